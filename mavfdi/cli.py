@@ -1,0 +1,52 @@
+"""The ``mavfdi`` command line: thin typer commands over the library.
+
+Each command lives in :mod:`mavfdi.commands` and registers itself here.  Any
+:class:`~mavfdi.errors.MavfdiError` becomes one line on stderr and exit code 2;
+an unexpected exception is a bug, reported in one line with exit code 3 (set
+``MAVFDI_DEBUG=1`` for the traceback).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import typer
+
+from .errors import MavfdiError
+
+app = typer.Typer(
+    name="mavfdi",
+    help="Detect and size rotor thrust loss from MAVLink gyro and motor-command telemetry.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _register() -> None:
+    # Each module adds its commands to ``app`` on import.
+    for mod in ("paper_cmd", "simulate_cmd", "analyze_cmd", "monitor_cmd", "selftest_cmd", "bench_cmd"):
+        try:
+            __import__(f"mavfdi.commands.{mod}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"mavfdi.commands.{mod}":
+                raise
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console-script entry point."""
+    _register()
+    try:
+        app(args=argv, standalone_mode=True)
+    except MavfdiError as exc:
+        typer.echo(f"mavfdi: error: {exc}", err=True)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        typer.echo("mavfdi: interrupted", err=True)
+        sys.exit(130)
+    except Exception as exc:  # a bug: still one line unless debugging
+        if os.environ.get("MAVFDI_DEBUG"):
+            raise
+        typer.echo(f"mavfdi: internal error: {type(exc).__name__}: {exc} (set MAVFDI_DEBUG=1 for details)", err=True)
+        sys.exit(3)
