@@ -24,6 +24,16 @@ app = typer.Typer(
 )
 
 
+@app.callback()
+def _root() -> None:
+    """Detect and size rotor thrust loss from MAVLink gyro and motor-command telemetry.
+
+    Attach to a live link (monitor), analyse recorded .tlog/.bin logs (analyze),
+    simulate a vehicle (simulate), check the whole chain on loopback (selftest),
+    or reproduce the paper (paper).
+    """
+
+
 def _register() -> None:
     # Each module adds its commands to ``app`` on import.
     for mod in ("paper_cmd", "simulate_cmd", "analyze_cmd", "monitor_cmd", "selftest_cmd", "bench_cmd"):

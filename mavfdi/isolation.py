@@ -1,0 +1,221 @@
+r"""Fault detection, isolation and reconstruction from the ESO's extended state.
+
+At convergence (eq 21) :math:`J w = -B (I - F) u + \Delta M`.  The paper splits
+this by axis for the "+" frame (eq 22), tests :math:`|w_1|, |w_2| > \bar w`
+(eq 23) to find the faulty *pair*, and solves least squares over the pair's
+columns (eqs 25, 28; X frame by sums and differences, eq 30).
+
+This module generalises that to any frame a vehicle file describes:
+
+* **Baseline ("a fault is a change").**  A real vehicle is never trimmed: a CG
+  offset or one stronger motor gives a constant torque from take-off.  While
+  the vehicle flies healthy we learn the trim torque :math:`\tau_0` and the
+  disturbance level :math:`\sigma_j` per axis (``settle_s + learn_s`` after a
+  (re)start: 3 s by default), and test :math:`r = J w - \tau_0`.
+* **Single-rotor hypotheses (eqs 25/28 with one column).**  For rotor i with
+  column :math:`c_i = B_{:,i} u_i` a loss :math:`\theta_i = 1 - f_i` gives
+  :math:`r = -c_i \theta_i`.  Weighted least squares, weights
+  :math:`W = \operatorname{diag}(1/\sigma_j^2)` (axes weighted by their
+  disturbance level, so that yaw, whose effectiveness is ~25x smaller, does not
+  dominate), gives
+
+  .. math:: \hat\theta_i = -\frac{c_i^T W r}{c_i^T W c_i},\qquad
+            \chi^2_i = \frac{(c_i^T W r)^2}{c_i^T W c_i}\ \text{if}\ \hat\theta_i > 0.
+
+  Within the paper's pair the two rotors push the residual in opposite
+  directions, so the sign (:math:`\hat\theta_i > 0`, thrust can only be lost)
+  and the yaw row name the single rotor.  :math:`\hat f_i = 1 - \operatorname{clip}(\hat\theta_i, 0, 1)`.
+* **Test (generalised eq 23) with persistence.**  The best rotor's
+  :math:`z = \sqrt{\chi^2}` over ``z_threshold`` *and* a loss above
+  ``min_loss`` is "suspect"; held for ``persist_s`` it is a "fault".  When the
+  second-best rotor explains nearly as much (``ambiguity_ratio``) the status is
+  "ambiguous".
+* **Model error is not a fault.**  The per-axis sigma is widened by
+  ``model_error_frac`` times the commanded torque about trim, so coefficient,
+  expo and lag errors in manoeuvres raise the uncertainty, not an alarm.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from .tuning import Tuning
+from .vehicle import Vehicle
+
+
+class Status(str, Enum):
+    """Per-step status. ``str`` values are what JSON and the console show."""
+
+    HEALTHY = "healthy"
+    SUSPECT = "suspect"
+    FAULT = "fault"
+    AMBIGUOUS = "ambiguous"
+    STALE = "stale"
+    LEARNING = "learning"
+    DISARMED = "disarmed"
+    LOW_RATE = "low_rate"
+
+    @property
+    def is_alarm(self) -> bool:
+        return self in (Status.SUSPECT, Status.FAULT, Status.AMBIGUOUS)
+
+
+STATUS_CODES = {s: i for i, s in enumerate(Status)}
+STATUS_BY_CODE = list(Status)
+
+
+@dataclass
+class IsolationResult:
+    """One step's verdict: status, rotor (0-based or -1), f-hat per rotor (n,),
+    the test statistic z (sigmas), per-axis normalised residual (3,), and the
+    alternative rotor when ambiguous."""
+
+    status: Status
+    rotor: int
+    f_hat: np.ndarray
+    z: float
+    z_axis: np.ndarray
+    f_sigma: float
+    alt_rotor: int = -1
+
+
+def pair_estimate(B: np.ndarray, u: np.ndarray, Jw: np.ndarray, pair: tuple[int, int]) -> np.ndarray:
+    """The paper's eqs (25)/(28): f-bar of a rotor pair by unweighted least squares.
+
+    ``B`` (3, n) N m/(rad/s)^2, ``u`` (n,) (rad/s)^2, ``Jw`` (3,) N m, ``pair``
+    0-based indices.  Returns (2,): ``1 + diag(u_p)^-1 (B_p^T B_p)^-1 B_p^T J w``.
+    """
+    Bp = B[:, list(pair)]
+    sol = np.linalg.solve(Bp.T @ Bp, Bp.T @ Jw)  # (B^T B)^-1 B^T J w
+    return 1.0 + sol / u[list(pair)]              # eq (25) / (28)
+
+
+def single_rotor_fit(C: np.ndarray, r: np.ndarray, inv_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted single-column least squares for every rotor.
+
+    ``C`` (3, n): column i is ``B[:, i] * u_i`` (N m per unit loss);
+    ``r`` (3,) residual torque N m; ``inv_var`` (3,) 1/N^2 m^2.
+    Returns ``theta`` (n,) (loss, unclipped) and ``chi2`` (n,) (0 where theta <= 0).
+    """
+    cw = C * inv_var[:, None]                    # W c_i
+    num = -(cw * r[:, None]).sum(axis=0)         # -c_i^T W r
+    den = (cw * C).sum(axis=0)                   # c_i^T W c_i
+    den = np.where(den > 0, den, np.inf)
+    theta = num / den
+    chi2 = np.where(theta > 0, num * num / den, 0.0)
+    return theta, chi2
+
+
+class Isolator:
+    """Baseline learning, weighted single-rotor isolation, threshold + persistence."""
+
+    def __init__(self, vehicle: Vehicle, tuning: Tuning):
+        self.vehicle = vehicle
+        self.tuning = tuning
+        self.B = vehicle.B
+        self.n = vehicle.n_motors
+        # Torque authority of one rotor at hover per axis, N m: sigma floor.
+        authority = np.abs(self.B).max(axis=1) * vehicle.hover_omega2()
+        self.sigma_floor = tuning.sigma_floor_frac * authority
+        self.baseline_ready = False
+        self.tau0 = np.zeros(3)
+        self.var_d = self.sigma_floor**2
+        self.reset()
+
+    def set_vehicle(self, vehicle: Vehicle) -> None:
+        """New ESC values (MOT_* params); geometry and baseline stay."""
+        self.vehicle = vehicle
+
+    def reset(self) -> None:
+        """After a gap or reboot: settle again; a learned baseline is kept."""
+        self.t_run = 0.0          # valid time since reset, s
+        self.r_f = None           # filtered residual (3,), N m
+        self.over_s = 0.0         # time the test has been over threshold
+        self.under_s = 0.0
+        self.state = Status.LEARNING
+        self.fault_rotor = -1
+        # learning accumulators
+        self._n = 0
+        self._sum = np.zeros(3)
+        self._sumsq = np.zeros(3)
+
+    def update(self, dt: float, Jw: np.ndarray, u: np.ndarray, tau_cmd: np.ndarray) -> IsolationResult:
+        """One step. ``Jw`` (3,) N m (eq 21's left side), ``u`` (n,) (rad/s)^2 as
+        the observer used it, ``tau_cmd`` (3,) = B u, N m."""
+        tn = self.tuning
+        self.t_run += dt
+        r_raw = Jw - self.tau0
+        a = 1.0 - math.exp(-dt / tn.residual_tau_s) if tn.residual_tau_s > 0 else 1.0
+        self.r_f = r_raw.copy() if self.r_f is None else self.r_f + a * (r_raw - self.r_f)
+        r = self.r_f
+        # Per-axis variance: learned disturbance + model error in manoeuvres + floor.
+        tau_dev = tau_cmd - self.tau0
+        var = self.var_d + (tn.model_error_frac * tau_dev) ** 2 + self.sigma_floor**2
+        inv_var = 1.0 / var
+        z_axis = np.abs(r) / np.sqrt(var)
+        C = self.B * u[None, :]
+        theta, chi2 = single_rotor_fit(C, r, inv_var)
+        f_hat = 1.0 - np.clip(theta, 0.0, 1.0)
+        order = np.argsort(chi2)[::-1]
+        best = int(order[0])
+        second = int(order[1]) if self.n > 1 else -1
+        z = math.sqrt(chi2[best])
+        den_best = float((C[:, best] ** 2 * inv_var).sum())
+        f_sigma = 1.0 / math.sqrt(den_best) if den_best > 0 else float("inf")
+
+        # --- settle, then learn the baseline (a fault is a change)
+        if self.t_run < tn.settle_s:
+            self.state = Status.LEARNING
+            return IsolationResult(Status.LEARNING, -1, f_hat, z, z_axis, f_sigma)
+        if not self.baseline_ready:
+            # tau0 is still 0 here, so r is the filtered J w itself.
+            self._n += 1
+            self._sum += r
+            self._sumsq += r * r
+            if self.t_run >= tn.settle_s + tn.learn_s and self._n >= 5:
+                mean = self._sum / self._n
+                self.tau0 = mean
+                self.var_d = np.maximum(self._sumsq / self._n - mean**2, 0.0)
+                self.baseline_ready = True
+                self.r_f = r - self.tau0
+            return IsolationResult(Status.LEARNING, -1, f_hat, z, z_axis, f_sigma)
+
+        # --- generalised eq (23) with persistence
+        over = z > tn.z_threshold and theta[best] > tn.min_loss
+        if over:
+            self.over_s += dt
+            self.under_s = 0.0
+        else:
+            self.under_s += dt
+            self.over_s = 0.0
+
+        ambiguous = (second >= 0 and chi2[second] >= tn.ambiguity_ratio * chi2[best]
+                     and theta[second] > tn.min_loss)
+        prev = self.state
+        if over:
+            if self.over_s >= tn.persist_s or prev in (Status.FAULT, Status.AMBIGUOUS):
+                self.state = Status.AMBIGUOUS if ambiguous else Status.FAULT
+                self.fault_rotor = best
+            else:
+                self.state = Status.SUSPECT
+        else:
+            if prev in (Status.FAULT, Status.AMBIGUOUS) and self.under_s < tn.clear_s:
+                pass  # hold the fault until it has been clear for clear_s
+            else:
+                self.state = Status.HEALTHY
+                self.fault_rotor = -1
+
+        # Baseline and disturbance level keep tracking slowly while healthy.
+        if self.state == Status.HEALTHY and z < 0.5 * tn.z_threshold:
+            b = 1.0 - math.exp(-dt / tn.baseline_tau_s)
+            self.tau0 = self.tau0 + b * r
+            self.var_d = self.var_d + b * (r * r - self.var_d)
+
+        rotor = self.fault_rotor if self.state in (Status.FAULT, Status.AMBIGUOUS) else (
+            best if self.state == Status.SUSPECT else -1)
+        return IsolationResult(self.state, rotor, f_hat, z, z_axis, f_sigma,
+                               alt_rotor=second if self.state == Status.AMBIGUOUS else -1)

@@ -1,0 +1,503 @@
+"""The simulated quadrotor: rigid body, motors, faults, disturbances, imperfections.
+
+This is the truth source of every test and benchmark, so it is a library first:
+:class:`Plant` steps a flight (in one call or in many, with the same result),
+:func:`simulate_flight` returns telemetry arrays without any MAVLink.
+
+Model (FRD body frame, NED world, NOTES.md section 1)::
+
+    J w' = -w x (J w) + B_true (F u) + dM                            eq (5)
+    u'   = (u_cmd - u) / tau_true                   first-order motor lag
+    u_cmd = omega_max_true^2 * esc_true(pwm) * (1 - sag * t / T)     battery sag
+    q'   = q (x) [0, w] / 2                          full attitude, quaternion
+    vz'  = g - (kT_true * sum(F u) / m) * R_zz                        altitude
+
+``F = diag(f_i)`` multiplies both the thrust and the drag torque of a faulted
+rotor (like ArduPilot SITL's ``SIM_ENGINE_MUL``).  ``B_true`` comes from the
+geometry with a CG offset (which gives a constant trim torque) and, with
+``mismatch``, from true thrust/torque coefficients that differ from the file.
+``dM`` is band-limited noise, clipped so that ``|dM_i| <= disturbance_nm``.
+
+The PWM that the controller (:mod:`mavfdi.sim.controller`) writes is rounded to
+integer microseconds, as on a real autopilot, and that is what the ESC sees.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+from scipy.signal import butter, lfilter, lfilter_zi
+
+from ..vehicle import Vehicle, effectiveness_matrix
+from .controller import (
+    G_ANG_P_RP, G_ANG_P_YAW, G_DTERM_HZ, G_GYRO_HZ, G_IMAX_RP, G_IMAX_YAW, G_POSZ_P,
+    G_RATE_D_RP, G_RATE_I_RP, G_RATE_I_YAW, G_RATE_P_RP, G_RATE_P_YAW, G_RMAX_RP,
+    G_RMAX_YAW, G_VELZ_I, G_VELZ_MAX, G_VELZ_P, G_YAW_HEADROOM, ControllerGains,
+    mix, mixer_factors, njit, pwm_to_thrust, thrust_to_pwm,
+)
+from .manoeuvres import Manoeuvre
+
+GRAVITY = 9.80665
+N_SERVO = 16
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything about a simulated flight except the vehicle. SI units.
+
+    Defaults are a realistic healthy flight of a 450-class quad in light wind.
+    """
+
+    fault_rotor: int | None = None     # 1-based motor number, None = healthy
+    fault_f: float = 1.0               # remaining thrust fraction of that rotor (0 = total loss)
+    fault_onset_s: float = 0.0         # s of simulated time
+    fault_ramp_s: float = 0.0          # s; > 0 ramps from 1 to f over this time
+    gyro_noise_rad_s: float = 0.005    # white noise std on each reported gyro sample
+    gyro_bias_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    disturbance_nm: float = 0.05       # bound on each axis of dM (band-limited gusts)
+    disturbance_hz: float = 2.0        # gust bandwidth
+    cg_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # FRD, CG minus geometric centre
+    battery_sag: float = 0.0           # common thrust loss reached at battery_duration_s (0.1 = 10 %)
+    battery_duration_s: float = 600.0  # s over which battery_sag builds up linearly
+    mismatch: bool = False             # true kT/kQ/expo/lag differ from the vehicle file
+    manoeuvre: str = "hover"           # hover | moderate | aggressive
+    seed: int = 0
+    initial_rates_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    dt_s: float = 0.001                # internal step (1 kHz)
+    gains: ControllerGains = field(default_factory=ControllerGains)
+
+    def validate(self, n_motors: int) -> None:
+        """Raise ValueError with one line if a value is out of range."""
+        if self.fault_rotor is not None and not 1 <= self.fault_rotor <= n_motors:
+            raise ValueError(f"fault rotor must be 1..{n_motors}, got {self.fault_rotor}")
+        if not 0.0 <= self.fault_f <= 1.0:
+            raise ValueError(f"fault fraction must be in [0, 1], got {self.fault_f}")
+        if self.fault_onset_s < 0 or self.fault_ramp_s < 0:
+            raise ValueError("fault onset and ramp must be >= 0")
+        if self.gyro_noise_rad_s < 0 or self.disturbance_nm < 0:
+            raise ValueError("noise and disturbance must be >= 0")
+        if not 0.0 <= self.battery_sag < 1.0:
+            raise ValueError(f"battery sag must be in [0, 1), got {self.battery_sag}")
+        if not 0.0 < self.dt_s <= 0.002:
+            raise ValueError(f"internal step must be in (0, 0.002] s (>= 500 Hz), got {self.dt_s}")
+        Manoeuvre(self.manoeuvre)  # raises on an unknown name
+
+
+@dataclass(frozen=True)
+class TrueParams:
+    """What the plant really is (differs from the vehicle file only with ``mismatch``)."""
+
+    thrust_coeff: float
+    torque_coeff: float
+    thrust_expo: float
+    time_constant_s: float
+    omega_max_rad_s: float
+    cg_offset_m: tuple[float, float, float]
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["cg_offset_m"] = list(self.cg_offset_m)
+        return d
+
+
+def true_params(vehicle: Vehicle, cfg: SimConfig) -> TrueParams:
+    """The plant's true coefficients: the file's, or seeded mismatched ones.
+
+    Mismatch ranges: kT +/- 8 %, kQ +/- 15 %, expo +/- 0.1, lag x 0.7..1.5.
+    """
+    kT, kQ, e, tau = vehicle.thrust_coeff, vehicle.torque_coeff, vehicle.esc.thrust_expo, vehicle.time_constant_s
+    if cfg.mismatch:
+        rng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), 3]))
+        kT *= 1.0 + rng.uniform(-0.08, 0.08)
+        kQ *= 1.0 + rng.uniform(-0.15, 0.15)
+        e = float(np.clip(e + rng.uniform(-0.1, 0.1), 0.0, 1.0))
+        tau = (tau if tau > 0 else 0.02) * rng.uniform(0.7, 1.5)
+    return TrueParams(float(kT), float(kQ), float(e), float(tau), vehicle.omega_max_rad_s,
+                      tuple(float(c) for c in cfg.cg_offset_m))
+
+
+# Controller state layout (kernel's ``cs`` array).
+_CS_GF, _CS_GPREV, _CS_DF, _CS_I = 0, 3, 6, 9
+_CS_YAWSP, _CS_IVZ, _CS_LIMIT, _CS_INIT = 12, 13, 14, 15
+_CS_LEN = 16
+
+
+@njit(cache=True)
+def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_norm,
+            esc_file, esc_true, om2max_true, a_motor, fault, sag, bias,
+            sp, dist, noise, out_w, out_q, out_u, out_pwm, out_z):
+    """Advance ``n`` internal steps in place; write per-step outputs.
+
+    q (4,) body->NED quaternion [w, x, y, z]; w (3,) rad/s FRD; u (nm,) Omega^2;
+    xz (2,) z down (m), vz down (m/s); sp (n, 4) roll, pitch, yaw-rate, z targets;
+    dist (n, 3) N m; noise (n, 3) rad/s (controller's gyro noise).
+    """
+    nm = u.shape[0]
+    g = 9.80665
+    a_g = 1.0 - math.exp(-2.0 * math.pi * gains[G_GYRO_HZ] * dt)
+    a_d = 1.0 - math.exp(-2.0 * math.pi * gains[G_DTERM_HZ] * dt)
+    thr_out = np.zeros(nm)
+    ue = np.zeros(nm)
+    rate_sp = np.zeros(3)
+    outs = np.zeros(3)
+    for k in range(n):
+        t = t0 + k * dt
+        # ---------------- controller: gyro filter and D-term state
+        for i in range(3):
+            meas = w[i] + bias[i] + noise[k, i]
+            if cs[_CS_INIT] == 0.0:
+                cs[_CS_GF + i] = meas
+                cs[_CS_GPREV + i] = meas
+            cs[_CS_GF + i] += a_g * (meas - cs[_CS_GF + i])
+            deriv = (cs[_CS_GF + i] - cs[_CS_GPREV + i]) / dt
+            cs[_CS_GPREV + i] = cs[_CS_GF + i]
+            cs[_CS_DF + i] += a_d * (deriv - cs[_CS_DF + i])
+        cs[_CS_INIT] = 1.0
+        # ---------------- angle P: quaternion error to a body-rate target
+        cs[_CS_YAWSP] += sp[k, 2] * dt
+        hr, hp, hy = 0.5 * sp[k, 0], 0.5 * sp[k, 1], 0.5 * cs[_CS_YAWSP]
+        cr, sr, cp, spp, cy, sy = math.cos(hr), math.sin(hr), math.cos(hp), math.sin(hp), math.cos(hy), math.sin(hy)
+        d0 = cr * cp * cy + sr * spp * sy
+        d1 = sr * cp * cy - cr * spp * sy
+        d2 = cr * spp * cy + sr * cp * sy
+        d3 = cr * cp * sy - sr * spp * cy
+        # q_e = conj(q) (x) q_d
+        e0 = q[0] * d0 + q[1] * d1 + q[2] * d2 + q[3] * d3
+        e1 = q[0] * d1 - q[1] * d0 - q[2] * d3 + q[3] * d2
+        e2 = q[0] * d2 + q[1] * d3 - q[2] * d0 - q[3] * d1
+        e3 = q[0] * d3 - q[1] * d2 + q[2] * d1 - q[3] * d0
+        sgn = 1.0 if e0 >= 0.0 else -1.0
+        rmax = gains[G_RMAX_RP]
+        rate_sp[0] = min(max(2.0 * sgn * gains[G_ANG_P_RP] * e1, -rmax), rmax)
+        rate_sp[1] = min(max(2.0 * sgn * gains[G_ANG_P_RP] * e2, -rmax), rmax)
+        ymax = gains[G_RMAX_YAW]
+        rate_sp[2] = min(max(2.0 * sgn * gains[G_ANG_P_YAW] * e3 + sp[k, 2], -ymax), ymax)
+        # ---------------- rate PID (normalised units), I frozen while the mixer limits
+        limit = int(cs[_CS_LIMIT])
+        for i in range(3):
+            err = rate_sp[i] - cs[_CS_GF + i]
+            if i < 2:
+                if (limit & 1) == 0:
+                    cs[_CS_I + i] += gains[G_RATE_I_RP] * err * dt
+                imax = gains[G_IMAX_RP]
+                cs[_CS_I + i] = min(max(cs[_CS_I + i], -imax), imax)
+                outs[i] = gains[G_RATE_P_RP] * err + cs[_CS_I + i] - gains[G_RATE_D_RP] * cs[_CS_DF + i]
+            else:
+                if (limit & 2) == 0:
+                    cs[_CS_I + i] += gains[G_RATE_I_YAW] * err * dt
+                imax = gains[G_IMAX_YAW]
+                cs[_CS_I + i] = min(max(cs[_CS_I + i], -imax), imax)
+                outs[i] = gains[G_RATE_P_YAW] * err + cs[_CS_I + i]
+        # ---------------- altitude hold: z P -> vz PI -> collective thrust
+        rzz = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
+        vmax = gains[G_VELZ_MAX]
+        vz_sp = min(max(gains[G_POSZ_P] * (sp[k, 3] - xz[0]), -vmax), vmax)
+        ev = vz_sp - xz[1]
+        cs[_CS_IVZ] = min(max(cs[_CS_IVZ] + gains[G_VELZ_I] * ev * dt, -6.0), 6.0)
+        a_down = gains[G_VELZ_P] * ev + cs[_CS_IVZ]
+        thr = mass * (g - a_down) / max(rzz, 0.5) / hover_norm
+        thr = min(max(thr, 0.0), 1.0)
+        limit = mix(thr, outs[0], outs[1], outs[2], fac, gains[G_YAW_HEADROOM], thr_out)
+        cs[_CS_LIMIT] = limit
+        # ---------------- fault and battery multipliers
+        sagm = 1.0 - sag[0] * min(t / sag[1], 1.0)
+        rot = int(fault[0])
+        fm = 1.0
+        if rot >= 0 and t >= fault[2]:
+            if fault[3] > 0.0:
+                fm = 1.0 - (1.0 - fault[1]) * min((t - fault[2]) / fault[3], 1.0)
+            else:
+                fm = fault[1]
+        # ---------------- ESC and motors
+        thrust = 0.0
+        for i in range(nm):
+            pwm = math.floor(thrust_to_pwm(thr_out[i], esc_file[0], esc_file[1], esc_file[2],
+                                           esc_file[3], esc_file[4]) + 0.5)
+            out_pwm[k, i] = pwm
+            ucmd = om2max_true * sagm * pwm_to_thrust(pwm, esc_true[0], esc_true[1], esc_true[2],
+                                                      esc_true[3], esc_true[4])
+            u[i] += a_motor * (ucmd - u[i])
+            ue[i] = u[i] * (fm if i == rot else 1.0)
+            thrust += kT_true * ue[i]
+        # ---------------- rigid body: J w' = -w x (J w) + B F u + dM   (eq 5)
+        Jw0, Jw1, Jw2 = J[0] * w[0], J[1] * w[1], J[2] * w[2]
+        c0 = w[1] * Jw2 - w[2] * Jw1
+        c1 = w[2] * Jw0 - w[0] * Jw2
+        c2 = w[0] * Jw1 - w[1] * Jw0
+        tau0 = dist[k, 0] - c0
+        tau1 = dist[k, 1] - c1
+        tau2 = dist[k, 2] - c2
+        for i in range(nm):
+            tau0 += Bt[0, i] * ue[i]
+            tau1 += Bt[1, i] * ue[i]
+            tau2 += Bt[2, i] * ue[i]
+        w[0] += dt * tau0 / J[0]
+        w[1] += dt * tau1 / J[1]
+        w[2] += dt * tau2 / J[2]
+        # q <- q (x) exp(w dt / 2)  (exact for constant w over the step)
+        wn = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+        half = 0.5 * wn * dt
+        if wn > 1e-12:
+            s = math.sin(half) / wn
+        else:
+            s = 0.5 * dt
+        r0, r1, r2, r3 = math.cos(half), w[0] * s, w[1] * s, w[2] * s
+        q0 = q[0] * r0 - q[1] * r1 - q[2] * r2 - q[3] * r3
+        q1 = q[0] * r1 + q[1] * r0 + q[2] * r3 - q[3] * r2
+        q2 = q[0] * r2 - q[1] * r3 + q[2] * r0 + q[3] * r1
+        q3 = q[0] * r3 + q[1] * r2 - q[2] * r1 + q[3] * r0
+        qn = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+        q[0], q[1], q[2], q[3] = q0 / qn, q1 / qn, q2 / qn, q3 / qn
+        # vertical: thrust along body -z
+        xz[1] += dt * (g - thrust * rzz / mass)
+        xz[0] += dt * xz[1]
+        for i in range(3):
+            out_w[k, i] = w[i]
+        for i in range(4):
+            out_q[k, i] = q[i]
+        for i in range(nm):
+            out_u[k, i] = u[i]
+        out_z[k] = xz[0]
+
+
+def quat_to_euler(q: np.ndarray) -> np.ndarray:
+    """Body->NED quaternion(s) [w, x, y, z], shape (..., 4) -> roll, pitch, yaw (rad), shape (..., 3)."""
+    q = np.asarray(q, dtype=float)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], axis=-1)
+
+
+@dataclass
+class StepRecord:
+    """Per internal step, from :meth:`Plant.step`: t (k,) s; omega (k, 3) rad/s FRD (true);
+    quat (k, 4); u_omega2 (k, n) true Omega^2 before the fault multiplier; pwm_us (k, n); z_m (k,)."""
+
+    t: np.ndarray
+    omega: np.ndarray
+    quat: np.ndarray
+    u_omega2: np.ndarray
+    pwm_us: np.ndarray
+    z_m: np.ndarray
+
+
+class Plant:
+    """A simulated multicopter under an ArduPilot-like controller.
+
+    ``Plant(vehicle, cfg)`` starts in hover equilibrium at t = 0.  :meth:`step`
+    runs internal steps; the random streams (gusts, controller gyro noise) are
+    drawn in fixed blocks, so any chunking gives the same flight.  Faults can be
+    changed while running with :meth:`set_fault` (MAV_CMD_INJECT_FAILURE).
+    """
+
+    _BLOCK = 1024
+
+    def __init__(self, vehicle: Vehicle, cfg: SimConfig | None = None):
+        cfg = cfg or SimConfig()
+        cfg.validate(vehicle.n_motors)
+        self.vehicle = vehicle
+        self.cfg = cfg
+        self.dt = float(cfg.dt_s)
+        self.true = true_params(vehicle, cfg)
+        tp = self.true
+        moved = [replace(m, x_m=m.x_m - tp.cg_offset_m[0], y_m=m.y_m - tp.cg_offset_m[1]) for m in vehicle.motors]
+        #: True effectiveness, shape (3, n), N m per (rad/s)^2 (CG offset and mismatch applied).
+        self.B_true = effectiveness_matrix(moved, tp.thrust_coeff, tp.torque_coeff)
+        self._fac = mixer_factors(vehicle)
+        self._gains = cfg.gains.as_array()
+        e = vehicle.esc
+        self._esc_file = np.array([e.pwm_min, e.pwm_max, e.spin_min, e.spin_max, e.thrust_expo])
+        self._esc_true = self._esc_file.copy()
+        self._esc_true[4] = tp.thrust_expo
+        self._om2max = tp.omega_max_rad_s ** 2
+        self._a_motor = 1.0 if tp.time_constant_s <= 0 else 1.0 - math.exp(-self.dt / tp.time_constant_s)
+        self._hover_norm = vehicle.n_motors * vehicle.thrust_coeff * vehicle.omega_max_rad_s ** 2
+        self._sag = np.array([cfg.battery_sag, max(cfg.battery_duration_s, 1e-9)])
+        self._bias = np.array(cfg.gyro_bias_rad_s, dtype=float)
+        self.set_fault(cfg.fault_rotor, cfg.fault_f, cfg.fault_onset_s, cfg.fault_ramp_s)
+        self.manoeuvre = Manoeuvre(cfg.manoeuvre, cfg.seed)
+        # state
+        n = vehicle.n_motors
+        self.q = np.array([1.0, 0.0, 0.0, 0.0])
+        self.w = np.array(cfg.initial_rates_rad_s, dtype=float)
+        u_h = vehicle.mass_kg * GRAVITY / (n * tp.thrust_coeff)
+        self.u = np.full(n, u_h)
+        self.xz = np.zeros(2)
+        self._cs = np.zeros(_CS_LEN)
+        self.k = 0  # internal steps done
+        self.pwm_us = np.round(vehicle.omega2_to_pwm(self.u)).astype(float)
+        # random streams in blocks
+        ss = np.random.SeedSequence([int(cfg.seed), 1])
+        self._rng_dist, self._rng_noise = (np.random.default_rng(s) for s in ss.spawn(2))
+        b, a = butter(2, min(cfg.disturbance_hz * 2 * self.dt, 0.99))
+        self._lp = (b, a)
+        self._zi = np.outer(lfilter_zi(b, a), np.zeros(3))
+        # Scale so a unit-variance white input gives an output std of bound/2.5 before clipping.
+        h_energy = np.sum(lfilter(b, a, np.r_[1.0, np.zeros(4095)]) ** 2)
+        self._dist_gain = cfg.disturbance_nm / 2.5 / math.sqrt(h_energy)
+        self._buf_dist = np.zeros((0, 3))
+        self._buf_noise = np.zeros((0, 3))
+        self._ctl_noise_std = cfg.gyro_noise_rad_s
+
+    # ----------------------------------------------------------------- faults
+    def set_fault(self, rotor: int | None, f: float = 1.0, onset_s: float | None = None,
+                  ramp_s: float = 0.0) -> None:
+        """Rotor ``rotor`` (1-based, None = healthy) delivers ``f`` of its thrust from ``onset_s``
+        (default: now), ramping over ``ramp_s``.  f multiplies thrust and drag torque."""
+        if rotor is not None and not 1 <= rotor <= self.vehicle.n_motors:
+            raise ValueError(f"fault rotor must be 1..{self.vehicle.n_motors}, got {rotor}")
+        if not 0.0 <= f <= 1.0:
+            raise ValueError(f"fault fraction must be in [0, 1], got {f}")
+        if onset_s is None:
+            onset_s = self.t if hasattr(self, "k") else 0.0
+        self._fault = np.array([-1.0 if rotor is None or f >= 1.0 else rotor - 1.0, f, onset_s, ramp_s])
+        self.fault_rotor = None if rotor is None or f >= 1.0 else int(rotor)
+        self.fault_f = None if self.fault_rotor is None else float(f)
+        self.fault_onset_s = None if self.fault_rotor is None else float(onset_s)
+        self.fault_ramp_s = float(ramp_s)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def t(self) -> float:
+        """Simulated time, s."""
+        return self.k * self.dt
+
+    @property
+    def euler(self) -> np.ndarray:
+        """Roll, pitch, yaw (rad), shape (3,)."""
+        return quat_to_euler(self.q)
+
+    def _draw(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        while self._buf_dist.shape[0] < n:
+            white = self._rng_dist.standard_normal((self._BLOCK, 3))
+            d, self._zi = lfilter(*self._lp, white, axis=0, zi=self._zi)
+            d = np.clip(d * self._dist_gain, -self.cfg.disturbance_nm, self.cfg.disturbance_nm)
+            self._buf_dist = np.concatenate([self._buf_dist, d])
+            nz = self._rng_noise.standard_normal((self._BLOCK, 3)) * self._ctl_noise_std
+            self._buf_noise = np.concatenate([self._buf_noise, nz])
+        d, self._buf_dist = self._buf_dist[:n], self._buf_dist[n:]
+        nz, self._buf_noise = self._buf_noise[:n], self._buf_noise[n:]
+        return d, nz
+
+    def step(self, n: int = 1) -> StepRecord:
+        """Run ``n`` internal steps; return what happened at each (state after the step)."""
+        n = int(n)
+        nm = self.vehicle.n_motors
+        t = (self.k + np.arange(n)) * self.dt
+        sp = self.manoeuvre.targets(t)
+        dist, noise = self._draw(n)
+        rec = StepRecord(t=t + self.dt, omega=np.empty((n, 3)), quat=np.empty((n, 4)),
+                         u_omega2=np.empty((n, nm)), pwm_us=np.empty((n, nm)), z_m=np.empty(n))
+        if n == 0:
+            return rec
+        _kernel(n, self.t, self.dt, self.q, self.w, self.u, self.xz, self._cs, self._gains,
+                self._fac, self.B_true, self.vehicle.J, self.true.thrust_coeff, self.vehicle.mass_kg,
+                self._hover_norm, self._esc_file, self._esc_true, self._om2max, self._a_motor,
+                self._fault, self._sag, self._bias, sp, dist, noise,
+                rec.omega, rec.quat, rec.u_omega2, rec.pwm_us, rec.z_m)
+        self.k += n
+        self.pwm_us = rec.pwm_us[-1].copy()
+        return rec
+
+    def advance_to(self, t_s: float) -> StepRecord:
+        """Step until simulated time reaches ``t_s`` (to the step)."""
+        n = max(0, int(math.floor(t_s / self.dt + 1e-9)) - self.k)
+        return self.step(n)
+
+    def servo_raw(self) -> np.ndarray:
+        """Current SERVO_OUTPUT_RAW servo1..16 (us, int), shape (16,), 0 = unused."""
+        out = np.zeros(N_SERVO, dtype=np.int64)
+        out[self.vehicle.servo_channels] = self.pwm_us.astype(np.int64)
+        return out
+
+    def truth(self) -> dict:
+        """The pinned truth dict: rotor (1-based | None), f, onset_s (plant time), plus extras."""
+        d = {"rotor": self.fault_rotor, "f": self.fault_f, "onset_s": self.fault_onset_s}
+        if self.fault_rotor is not None and self.fault_ramp_s > 0:
+            d["ramp_s"] = self.fault_ramp_s
+        if self.cfg.mismatch:
+            d["true"] = self.true.as_dict()
+        return d
+
+
+# ----------------------------------------------------------------- batch API
+@dataclass
+class SimResult:
+    """A simulated flight as telemetry arrays (no MAVLink).
+
+    gyro_t (N,) s, gyro (N, 3) rad/s FRD as the IMU reports it (truth + bias + noise);
+    servo_t (M,) s, servo (M, 16) int us (channel per ``vehicle.motors[i].servo``, unused 0);
+    t (K,) s per internal step with true omega (K, 3), quat (K, 4), euler (K, 3) rad,
+    u_omega2 (K, n), pwm_us (K, n), z_m (K,); truth {"rotor", "f", "onset_s", ...}.
+    """
+
+    vehicle: Vehicle
+    config: SimConfig
+    gyro_t: np.ndarray
+    gyro: np.ndarray
+    servo_t: np.ndarray
+    servo: np.ndarray
+    t: np.ndarray
+    omega: np.ndarray
+    quat: np.ndarray
+    euler: np.ndarray
+    u_omega2: np.ndarray
+    pwm_us: np.ndarray
+    z_m: np.ndarray
+    truth: dict
+    true_params: TrueParams
+    B_true: np.ndarray
+
+
+def sample_times(duration_s: float, rate_hz: float, jitter_s: float, loss: float,
+                 rng: np.random.Generator, t0: float = 0.0) -> np.ndarray:
+    """Telemetry sample instants: a grid at ``rate_hz`` with Gaussian jitter (std ``jitter_s``,
+    clipped to +/- 0.45 period, order kept) and a fraction ``loss`` dropped at random."""
+    if rate_hz <= 0:
+        return np.zeros(0)
+    period = 1.0 / rate_hz
+    t = t0 + np.arange(int(math.floor((duration_s - t0) * rate_hz + 1e-9)) + 1) * period
+    if jitter_s > 0:
+        t = t + np.clip(rng.normal(0.0, jitter_s, t.shape), -0.45 * period, 0.45 * period)
+    keep = rng.uniform(size=t.shape) >= loss if loss > 0 else np.ones(t.shape, bool)
+    t = t[keep & (t >= 0) & (t <= duration_s)]
+    return t
+
+
+def simulate_flight(vehicle: Vehicle, cfg: SimConfig | None = None, duration_s: float = 30.0,
+                    gyro_rate_hz: float = 200.0, servo_rate_hz: float = 50.0,
+                    jitter_s: float = 0.0, loss: float = 0.0) -> SimResult:
+    """Simulate a flight and sample its telemetry.  Deterministic for a given ``cfg.seed``.
+
+    Each telemetry sample reports the state of the last internal step at or
+    before its time (a zero-order hold, as an autopilot's scheduler does).
+    """
+    cfg = cfg or SimConfig()
+    if duration_s <= 0:
+        raise ValueError(f"duration must be > 0, got {duration_s}")
+    if not 0.0 <= loss < 1.0:
+        raise ValueError(f"loss must be in [0, 1), got {loss}")
+    plant = Plant(vehicle, cfg)
+    n = int(round(duration_s / plant.dt))
+    rec = plant.step(n)
+    t = np.r_[0.0, rec.t]
+    omega = np.vstack([np.array(cfg.initial_rates_rad_s, float), rec.omega])
+    quat = np.vstack([[1.0, 0, 0, 0], rec.quat])
+    u = np.vstack([rec.u_omega2[:1], rec.u_omega2])
+    pwm = np.vstack([rec.pwm_us[:1], rec.pwm_us])
+    z = np.r_[0.0, rec.z_m]
+    rng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), 2]))
+    gyro_t = sample_times(duration_s, gyro_rate_hz, jitter_s, loss, rng)
+    servo_t = sample_times(duration_s, servo_rate_hz, jitter_s, loss, rng)
+    gi = np.clip(np.floor(gyro_t / plant.dt + 1e-9).astype(int), 0, n)
+    si = np.clip(np.floor(servo_t / plant.dt + 1e-9).astype(int), 0, n)
+    gyro = omega[gi] + np.asarray(cfg.gyro_bias_rad_s) + rng.normal(0.0, cfg.gyro_noise_rad_s, (gi.size, 3))
+    servo = np.zeros((si.size, N_SERVO), dtype=np.int64)
+    servo[:, vehicle.servo_channels] = pwm[si].astype(np.int64)
+    return SimResult(vehicle=vehicle, config=cfg, gyro_t=gyro_t, gyro=gyro, servo_t=servo_t, servo=servo,
+                     t=t, omega=omega, quat=quat, euler=quat_to_euler(quat), u_omega2=u, pwm_us=pwm, z_m=z,
+                     truth=plant.truth(), true_params=plant.true, B_true=plant.B_true)

@@ -1,0 +1,97 @@
+"""Every gain and threshold of mavfdi, in one place, with unit, default and reason.
+
+PX4's failure-detector habit: each parameter says its unit and why its default
+is what it is.  A vehicle-independent default is given in physical units where
+possible; where it depends on the vehicle it is a fraction of something the
+vehicle file defines (one rotor's torque authority at hover).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+from .observer import ObserverGains
+
+
+@dataclass(frozen=True)
+class Tuning:
+    # ---------------------------------------------------------------- observer
+    #: delta_i of eqs (12)-(14), 1/s.  The paper's 0.01: it keeps k's floor
+    #: (2 delta) tiny, so healthy w is smooth, while eq (13) lets k grow quickly
+    #: (1/(2 delta lambda) per unit eta) when |eps| leaves the dead zone.
+    delta: float = 0.01
+    #: lambda_i of eqs (13)-(14).  l's floor is lambda/2, and l bounds how fast
+    #: w (hence f-hat) can move: rad/s^2 per second.  The paper's 10 gives
+    #: l ~ 5 and a 0.7 s delay for a 20 % loss (NOTES.md section 5); 60 gives
+    #: l ~ 30, closing a 20 % loss step (~8 rad/s^2 on a 450 quad) in ~0.25 s,
+    #: while the dead zone and the isolation filter keep healthy f-hat quiet.
+    lam: float = 80.0
+    #: Gyro noise standard deviation the dead zone is set against, rad/s.
+    #: 0.005 rad/s is a typical ArduPilot-filtered MEMS gyro in flight.
+    gyro_noise_rad_s: float = 0.005
+    #: Dead zone eta_bar of eq (12) in multiples of ``gyro_noise_rad_s``.  The
+    #: gains only ever grow (eq 12), so the dead zone must sit above the noise:
+    #: 4 sigma is exceeded by noise alone ~6e-5 of the time.
+    eta_bar_sigmas: float = 4.0
+    #: Cap on the adaptive state eta (an addition to the paper, whose eta is
+    #: unbounded): one glitch must not freeze k, l high for the rest of a flight.
+    eta_max: float = 2000.0
+
+    # -------------------------------------------------------------- isolation
+    #: Time after a (re)start before anything is learned or tested, s: the
+    #: observer's start-up transient (Fig 2) is over well within 1 s.
+    settle_s: float = 1.0
+    #: Healthy flight needed to learn the trim torque (baseline) and the
+    #: disturbance level per axis, s.  Detection starts after settle + learn.
+    learn_s: float = 2.0
+    #: After the first learning, the baseline keeps tracking slowly while the
+    #: vehicle is healthy, time constant s (CG shift, payload, battery).
+    baseline_tau_s: float = 30.0
+    #: Low-pass time constant on the torque residual J w before the test, s.
+    #: Rate-independent (alpha = 1 - exp(-dt/tau)); trades delay for noise.
+    residual_tau_s: float = 0.05
+    #: Threshold of the weighted residual test (generalised eq 23), in
+    #: standard deviations of the learned disturbance level.
+    z_threshold: float = 5.0
+    #: Smallest thrust loss (1 - f) reported as a fault: below 10 % model error
+    #: (coefficients 10-20 % off, expo, lag) and a fault cannot be told apart.
+    min_loss: float = 0.1
+    #: The test must hold this long before "fault" (persistence), s.
+    persist_s: float = 0.1
+    #: Below the threshold this long clears a fault, s.
+    clear_s: float = 1.0
+    #: Second-best rotor explaining at least this share of the best rotor's
+    #: chi^2 means the data cannot tell them apart: "ambiguous".
+    ambiguity_ratio: float = 0.6
+    #: Model error assumed in B u, as a fraction of the commanded torque about
+    #: trim: 10-20 % coefficient error, expo and lag widen the uncertainty in
+    #: manoeuvres instead of raising alarms.
+    model_error_frac: float = 0.25
+    #: Floor of the per-axis disturbance sigma, as a fraction of one rotor's
+    #: torque authority at hover on that axis (avoids dividing by a noise-free
+    #: simulation's zero).
+    sigma_floor_frac: float = 0.01
+
+    # ---------------------------------------------------------- data validity
+    #: A gap longer than this in gyro or servo data is "stale": reset, s.
+    stale_s: float = 0.5
+    #: Below these rates the observer cannot follow the 0.1 s dynamics of a
+    #: thrust loss (Nyquist for ~5 Hz content, and the ESO needs several
+    #: samples per persistence window), so mavfdi refuses to guess, Hz.
+    min_gyro_hz: float = 10.0
+    min_servo_hz: float = 5.0
+
+    @property
+    def eta_bar(self) -> float:
+        """Dead zone of eq (12), rad/s."""
+        return self.eta_bar_sigmas * self.gyro_noise_rad_s
+
+    def observer_gains(self) -> ObserverGains:
+        return ObserverGains.make(self.delta, self.lam, self.eta_bar, self.eta_max)
+
+    def with_(self, **changes) -> "Tuning":
+        known = {f.name for f in fields(self)}
+        bad = set(changes) - known
+        if bad:
+            raise ValueError(f"unknown tuning key(s): {', '.join(sorted(bad))}")
+        return replace(self, **changes)
