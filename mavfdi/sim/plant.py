@@ -136,6 +136,8 @@ def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_
     """
     nm = u.shape[0]
     g = 9.80665
+    rot_damp = 4e-4   # N m s^2
+    lin_drag = g / 225.0  # 1/m
     a_g = 1.0 - math.exp(-2.0 * math.pi * gains[G_GYRO_HZ] * dt)
     a_d = 1.0 - math.exp(-2.0 * math.pi * gains[G_DTERM_HZ] * dt)
     thr_out = np.zeros(nm)
@@ -226,9 +228,11 @@ def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_
         c0 = w[1] * Jw2 - w[2] * Jw1
         c1 = w[2] * Jw0 - w[0] * Jw2
         c2 = w[0] * Jw1 - w[1] * Jw0
-        tau0 = dist[k, 0] - c0
-        tau1 = dist[k, 1] - c1
-        tau2 = dist[k, 2] - c2
+        # aerodynamic rotational damping, -c |w| w (N m): negligible near hover,
+        # it bounds the spin after a total rotor loss (~25 rad/s on a 450 quad)
+        tau0 = dist[k, 0] - c0 - rot_damp * abs(w[0]) * w[0]
+        tau1 = dist[k, 1] - c1 - rot_damp * abs(w[1]) * w[1]
+        tau2 = dist[k, 2] - c2 - rot_damp * abs(w[2]) * w[2]
         for i in range(nm):
             tau0 += Bt[0, i] * ue[i]
             tau1 += Bt[1, i] * ue[i]
@@ -251,7 +255,8 @@ def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_
         qn = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
         q[0], q[1], q[2], q[3] = q0 / qn, q1 / qn, q2 / qn, q3 / qn
         # vertical: thrust along body -z
-        xz[1] += dt * (g - thrust * rzz / mass)
+        # vertical: thrust along body -z, quadratic drag (terminal speed ~ 15 m/s)
+        xz[1] += dt * (g - thrust * rzz / mass - lin_drag * abs(xz[1]) * xz[1])
         xz[0] += dt * xz[1]
         for i in range(3):
             out_w[k, i] = w[i]

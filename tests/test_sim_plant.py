@@ -1,0 +1,114 @@
+"""The simulated plant: flight behaviour, determinism and the batch telemetry API."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mavfdi.sim import Plant, SimConfig, simulate_flight
+from mavfdi.vehicle import load_vehicle
+
+V = load_vehicle("quad-x-450")
+
+
+def test_healthy_hover_holds_attitude_within_a_few_degrees():
+    r = simulate_flight(V, SimConfig(seed=1), duration_s=20.0)
+    tilt = np.degrees(np.abs(r.euler[:, :2])).max()
+    assert tilt < 3.0  # measured ~0.8 deg with 0.05 N m gusts
+    assert np.abs(r.z_m).max() < 0.2  # altitude hold
+    assert np.abs(np.degrees(r.euler[:, 2])).max() < 5.0  # heading hold
+
+
+def test_half_thrust_rotor_keeps_flying_and_its_pwm_is_higher():
+    r = simulate_flight(V, SimConfig(fault_rotor=1, fault_f=0.5, fault_onset_s=5.0, seed=2), duration_s=20.0)
+    after = r.t > 10.0
+    assert np.degrees(np.abs(r.euler[after, :2])).max() < 3.0  # recovered level
+    assert np.abs(r.omega[after, 2]).max() < 0.3  # yaw still controlled
+    assert np.abs(r.z_m).max() < 1.0
+    pwm = r.pwm_us[after].mean(axis=0)
+    # rotor 1 must make 2x the Omega^2 of the others: visibly higher PWM
+    assert pwm[0] > pwm[1:].max() + 150, pwm
+    # the servo telemetry shows it on servo1
+    s_after = r.servo_t > 10.0
+    assert r.servo[s_after, 0].mean() > r.servo[s_after, 1:4].mean() + 150
+    assert np.all(r.servo[:, 4:] == 0)
+
+
+def test_total_loss_loses_yaw_control():
+    r = simulate_flight(V, SimConfig(fault_rotor=2, fault_f=0.0, fault_onset_s=5.0, seed=3), duration_s=12.0)
+    before = r.t < 5.0
+    assert np.abs(r.omega[before, 2]).max() < 0.3
+    assert np.abs(r.omega[r.t > 10.0, 2]).min() > 5.0  # spun up, measured ~20 rad/s
+    assert np.all(np.isfinite(r.omega))
+
+
+def test_chunked_stepping_equals_one_call():
+    cfg = SimConfig(manoeuvre="moderate", fault_rotor=3, fault_f=0.6, fault_onset_s=2.0, seed=4)
+    a = Plant(V, cfg).step(5000)
+    p = Plant(V, cfg)
+    parts = [p.step(n) for n in (1, 7, 300, 1024, 2000, 1668)]
+    np.testing.assert_array_equal(a.omega, np.vstack([x.omega for x in parts]))
+    np.testing.assert_array_equal(a.pwm_us, np.vstack([x.pwm_us for x in parts]))
+
+
+def test_same_seed_same_flight_other_seed_other_gusts():
+    cfg = SimConfig(seed=5)
+    a = simulate_flight(V, cfg, 3.0)
+    b = simulate_flight(V, cfg, 3.0)
+    c = simulate_flight(V, SimConfig(seed=6), 3.0)
+    np.testing.assert_array_equal(a.gyro, b.gyro)
+    assert np.abs(a.gyro - c.gyro).max() > 1e-3
+
+
+def test_telemetry_rates_noise_bias_and_loss():
+    cfg = SimConfig(gyro_noise_rad_s=0.01, gyro_bias_rad_s=(0.02, -0.01, 0.0), disturbance_nm=0.0, seed=7)
+    r = simulate_flight(V, cfg, 10.0, gyro_rate_hz=100.0, servo_rate_hz=20.0, jitter_s=0.001, loss=0.1)
+    assert 850 < r.gyro_t.size < 950  # 1001 x 0.9
+    assert 160 < r.servo_t.size < 200
+    assert np.all(np.diff(r.gyro_t) > 0)
+    err = r.gyro - r.omega[np.floor(r.gyro_t / cfg.dt_s + 1e-9).astype(int)]
+    np.testing.assert_allclose(err.mean(axis=0), [0.02, -0.01, 0.0], atol=0.002)
+    np.testing.assert_allclose(err.std(axis=0), 0.01, rtol=0.1)
+    assert r.servo.dtype.kind == "i"
+
+
+def test_disturbance_is_bounded_and_gusty():
+    p = Plant(V, SimConfig(disturbance_nm=0.15, seed=8))
+    d, _ = p._draw(20000)
+    assert np.abs(d).max() <= 0.15
+    assert d.std() > 0.03  # not negligible
+    # band-limited: consecutive 1 ms samples are strongly correlated
+    assert np.corrcoef(d[:-1, 0], d[1:, 0])[0, 1] > 0.99
+
+
+def test_ramped_fault_and_truth():
+    cfg = SimConfig(fault_rotor=4, fault_f=0.6, fault_onset_s=2.0, fault_ramp_s=2.0, seed=9)
+    r = simulate_flight(V, cfg, 6.0)
+    assert r.truth == {"rotor": 4, "f": 0.6, "onset_s": 2.0, "ramp_s": 2.0}
+    pwm = r.pwm_us[:, 3]
+    mid, end = pwm[(r.t > 2.9) & (r.t < 3.1)].mean(), pwm[r.t > 5.5].mean()
+    assert pwm[r.t < 2].mean() + 20 < mid < end - 20  # a ramp, not a step
+
+
+def test_mismatch_changes_plant_not_file_and_sag_is_compensated():
+    cfg = SimConfig(mismatch=True, battery_sag=0.15, battery_duration_s=20.0, seed=10)
+    r = simulate_flight(V, cfg, 20.0)
+    tp = r.true_params
+    assert tp.thrust_coeff != V.thrust_coeff and tp.thrust_expo != V.esc.thrust_expo
+    assert "true" in r.truth
+    assert np.abs(r.z_m).max() < 0.5  # altitude loop absorbs 15 % sag
+    assert r.pwm_us[r.t > 18].mean() > r.pwm_us[(r.t > 2) & (r.t < 4)].mean() + 30
+
+
+def test_aggressive_manoeuvre_is_aggressive_but_stable():
+    r = simulate_flight(V, SimConfig(manoeuvre="aggressive", seed=11), 20.0)
+    tilt = np.degrees(np.abs(r.euler[:, :2])).max()
+    assert 12.0 < tilt < 45.0
+    assert np.abs(r.omega[:, :2]).max() > 1.0
+
+
+def test_bad_config_is_a_value_error():
+    with pytest.raises(ValueError, match="rotor must be 1..4"):
+        Plant(V, SimConfig(fault_rotor=5, fault_f=0.5))
+    with pytest.raises(ValueError, match="manoeuvre"):
+        Plant(V, SimConfig(manoeuvre="loop"))
