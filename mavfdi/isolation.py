@@ -24,15 +24,25 @@ This module generalises that to any frame a vehicle file describes:
 
   Within the paper's pair the two rotors push the residual in opposite
   directions, so the sign (:math:`\hat\theta_i > 0`, thrust can only be lost)
-  and the yaw row name the single rotor.  :math:`\hat f_i = 1 - \operatorname{clip}(\hat\theta_i, 0, 1)`.
+  and the yaw row name the single rotor.  The other rotors' losses come from
+  the pair (best, i) fit, as the paper's eqs (25)/(28) fit their pairs, and
+  :math:`\hat f_i = 1 - \operatorname{clip}(\hat\theta_i, -0.5, 1)`.
 * **Test (generalised eq 23) with persistence.**  The best rotor's
   :math:`z = \sqrt{\chi^2}` over ``z_threshold`` *and* a loss above
   ``min_loss`` is "suspect"; held for ``persist_s`` it is a "fault".  When the
   second-best rotor explains nearly as much (``ambiguity_ratio``) the status is
   "ambiguous".
-* **Model error is not a fault.**  The per-axis sigma is widened by
-  ``model_error_frac`` times the commanded torque about trim, so coefficient,
-  expo and lag errors in manoeuvres raise the uncertainty, not an alarm.
+* **Model error is not a fault.**  Coefficient, expo and lag errors scale
+  with the torque the vehicle spends on manoeuvres, so the per-axis sigma is
+  widened by ``model_error_frac`` times that torque about its learned trim.
+  The manoeuvre torque is taken per axis as the smaller of the commanded torque
+  :math:`B u` and the actual torque :math:`\tau_{act} = B u + J w`
+  (= :math:`B F u + \Delta M` at convergence), each about its trim: in a
+  manoeuvre both are large, but after a fault in closed loop :math:`B u` carries
+  the controller's compensation :math:`B(I-F)u`, and open loop
+  :math:`\tau_{act}` carries the fault torque itself.  Either alone would hide
+  the fault it contains; the smaller does not.  Manoeuvres raise the
+  uncertainty, not an alarm.
 """
 
 from __future__ import annotations
@@ -110,6 +120,32 @@ def single_rotor_fit(C: np.ndarray, r: np.ndarray, inv_var: np.ndarray) -> tuple
     return theta, chi2
 
 
+def conditional_losses(C: np.ndarray, r: np.ndarray, inv_var: np.ndarray, best: int,
+                       theta_single: np.ndarray) -> np.ndarray:
+    """Loss of every rotor given that ``best`` carries the fault (eqs 25/28 generalised).
+
+    For each other rotor i, weighted least squares over the pair (best, i), as
+    the paper solves its pairs (1, 3) and (2, 4): if ``best`` alone explains the
+    residual, theta_i ~ 0.  The best rotor keeps its single-rotor estimate.
+    Parallel columns (no data can separate them) fall back to the single fit.
+    Shapes: ``C`` (3, n), ``r`` (3,), ``inv_var`` (3,); returns (n,).
+    """
+    a = C[:, best]
+    aw = a * inv_var
+    aa = aw @ a
+    ar = aw @ r
+    bw = C * inv_var[:, None]
+    ab = bw.T @ a                     # (n,) a^T W b_i
+    bb = (bw * C).sum(axis=0)         # (n,) b_i^T W b_i
+    br = bw.T @ r                     # (n,) b_i^T W r
+    det = aa * bb - ab * ab
+    ok = det > 1e-9 * aa * bb
+    theta_pair = np.where(ok, (aa * (-br) - ab * (-ar)) / np.where(ok, det, 1.0), theta_single)
+    out = theta_pair
+    out[best] = theta_single[best]
+    return out
+
+
 class Isolator:
     """Baseline learning, weighted single-rotor isolation, threshold + persistence."""
 
@@ -122,7 +158,9 @@ class Isolator:
         authority = np.abs(self.B).max(axis=1) * vehicle.hover_omega2()
         self.sigma_floor = tuning.sigma_floor_frac * authority
         self.baseline_ready = False
-        self.tau0 = np.zeros(3)
+        self.tau0 = np.zeros(3)       # trim of J w, N m
+        self.act0 = np.zeros(3)       # trim of the actual torque B u + J w, N m
+        self.cmd0 = np.zeros(3)       # trim of the commanded torque B u, N m
         self.var_d = self.sigma_floor**2
         self.reset()
 
@@ -142,6 +180,8 @@ class Isolator:
         self._n = 0
         self._sum = np.zeros(3)
         self._sumsq = np.zeros(3)
+        self._sum_act = np.zeros(3)
+        self._sum_cmd = np.zeros(3)
 
     def update(self, dt: float, Jw: np.ndarray, u: np.ndarray, tau_cmd: np.ndarray) -> IsolationResult:
         """One step. ``Jw`` (3,) N m (eq 21's left side), ``u`` (n,) (rad/s)^2 as
@@ -153,15 +193,18 @@ class Isolator:
         self.r_f = r_raw.copy() if self.r_f is None else self.r_f + a * (r_raw - self.r_f)
         r = self.r_f
         # Per-axis variance: learned disturbance + model error in manoeuvres + floor.
-        tau_dev = tau_cmd - self.tau0
+        tau_act = tau_cmd + Jw
+        tau_dev = np.minimum(np.abs(tau_act - self.act0), np.abs(tau_cmd - self.cmd0))
         var = self.var_d + (tn.model_error_frac * tau_dev) ** 2 + self.sigma_floor**2
         inv_var = 1.0 / var
         z_axis = np.abs(r) / np.sqrt(var)
         C = self.B * u[None, :]
         theta, chi2 = single_rotor_fit(C, r, inv_var)
-        f_hat = 1.0 - np.clip(theta, 0.0, 1.0)
         order = np.argsort(chi2)[::-1]
         best = int(order[0])
+        # f-hat in [0, 1.5]: clipping at 1 would bias the mean of a noisy healthy
+        # estimate downwards; a value above 1 reads "stronger than the model".
+        f_hat = 1.0 - np.clip(conditional_losses(C, r, inv_var, best, theta), -0.5, 1.0)
         second = int(order[1]) if self.n > 1 else -1
         z = math.sqrt(chi2[best])
         den_best = float((C[:, best] ** 2 * inv_var).sum())
@@ -176,9 +219,13 @@ class Isolator:
             self._n += 1
             self._sum += r
             self._sumsq += r * r
+            self._sum_act += tau_act
+            self._sum_cmd += tau_cmd
             if self.t_run >= tn.settle_s + tn.learn_s and self._n >= 5:
                 mean = self._sum / self._n
                 self.tau0 = mean
+                self.act0 = self._sum_act / self._n
+                self.cmd0 = self._sum_cmd / self._n
                 self.var_d = np.maximum(self._sumsq / self._n - mean**2, 0.0)
                 self.baseline_ready = True
                 self.r_f = r - self.tau0
@@ -213,6 +260,8 @@ class Isolator:
         if self.state == Status.HEALTHY and z < 0.5 * tn.z_threshold:
             b = 1.0 - math.exp(-dt / tn.baseline_tau_s)
             self.tau0 = self.tau0 + b * r
+            self.act0 = self.act0 + b * (tau_act - self.act0)
+            self.cmd0 = self.cmd0 + b * (tau_cmd - self.cmd0)
             self.var_d = self.var_d + b * (r * r - self.var_d)
 
         rotor = self.fault_rotor if self.state in (Status.FAULT, Status.AMBIGUOUS) else (

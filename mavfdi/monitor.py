@@ -177,7 +177,7 @@ class Detector:
         self.servo_rate = _RateMeter()
         self.status = Status.LEARNING
         self.last: Step | None = None
-        self._hold_reason = ""
+        self._gyro_prev: np.ndarray | None = None
 
     # ----------------------------------------------------------- inputs
     def set_param(self, name: str, value: float) -> bool:
@@ -232,6 +232,7 @@ class Detector:
         self.observer.reset(None)
         self.isolator.reset()
         self.u_lag = None
+        self._gyro_prev = None
 
     # -------------------------------------------------------------- step
     def _gyro(self, t: float, omega: np.ndarray) -> Step | None:
@@ -274,7 +275,12 @@ class Detector:
             self.u_lag = self.u_cmd.copy()
         J = self._J
         tau_cmd = self._B @ self.u_lag                                  # B u, N m
-        f0 = (-np.cross(omega, J * omega) + tau_cmd) / J                # eq (10) model part
+        # eq (10)'s model part over the step, trapezoidal in the gyroscopic term
+        # (second order; matters when rates are large and samples sparse).
+        gyro_now = np.cross(omega, J * omega)
+        gyro_mid = gyro_now if self._gyro_prev is None else 0.5 * (gyro_now + self._gyro_prev)
+        self._gyro_prev = gyro_now
+        f0 = (-gyro_mid + tau_cmd) / J
         if not self.observer.initialised or dt <= 0.0:
             self.observer.reset(omega, keep_gains=False)
             return self._emit(t, Status.LEARNING, None)

@@ -60,11 +60,11 @@ def disturbance(seed: int, bound_nm: float = 0.149):
 
 
 def simulate_open_loop(vehicle: Vehicle, case: PaperCase, seed: int, rate_hz: float = 1000.0,
-                       duration_s: float = DURATION_S, substeps: int = 2):
+                       duration_s: float = DURATION_S, substeps: int = 2, disturbance_nm: float = 0.149):
     """Integrate eq (5) open loop; returns (t (N,), omega (N,3) rad/s, u (4,) (rad/s)^2)."""
     J, B = vehicle.J, vehicle.B
     u = np.full(vehicle.n_motors, vehicle.hover_omega2())
-    dM = disturbance(seed)
+    dM = disturbance(seed, disturbance_nm)
     h = 1.0 / rate_hz / substeps
 
     def rhs(t, om):

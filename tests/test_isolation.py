@@ -1,0 +1,94 @@
+"""Isolation names the single faulty rotor in + and X frames, and sizes the loss."""
+
+import numpy as np
+import pytest
+
+from mavfdi.isolation import STATUS_CODES, Isolator, Status, pair_estimate, single_rotor_fit
+from mavfdi.monitor import Detector
+from mavfdi.paper import PaperCase, simulate_open_loop
+from mavfdi.samples import GyroSample, ServoSample
+from mavfdi.tuning import Tuning
+from mavfdi.vehicle import load_vehicle
+
+ONSET = 4.0
+
+
+def detect(vehicle, rotor, f, *, rate_hz=200.0, duration_s=5.0, seed=0, disturbance_nm=0.03):
+    case = PaperCase("t", rotor, f, "")
+    t, omega, u = simulate_open_loop(vehicle, case, seed, rate_hz, duration_s, disturbance_nm=disturbance_nm)
+    pwm = np.zeros(16)
+    pwm[vehicle.servo_channels] = vehicle.omega2_to_pwm(u)
+    det = Detector(vehicle, Tuning())
+    for i, (ti, om) in enumerate(zip(t, omega)):
+        if i % 4 == 0:
+            det.feed(ServoSample(float(ti), pwm))
+        det.feed(GyroSample(float(ti), om))
+    return det, det.history.arrays()
+
+
+@pytest.mark.parametrize("name", ["quad-plus-450", "quad-x-450"])
+@pytest.mark.parametrize("rotor", [1, 2, 3, 4])
+def test_names_the_single_faulty_rotor(name, rotor):
+    v = load_vehicle(name)
+    det, h = detect(v, rotor, 0.6, seed=rotor)
+    t = h["t_s"]
+    alarm = np.isin(h["status"], [STATUS_CODES[s] for s in (Status.SUSPECT, Status.FAULT, Status.AMBIGUOUS)])
+    assert not alarm[t < ONSET].any()
+    fault = h["status"] == STATUS_CODES[Status.FAULT]
+    assert fault[t > ONSET + 0.4].all()
+    assert set(h["rotor"][fault]) == {rotor}
+    last = h["f_hat"][t > ONSET + 0.5].mean(axis=0)
+    assert last[rotor - 1] == pytest.approx(0.6, abs=0.05)
+    # the other rotors stay near 1 (no loss is attributed to them); the pair
+    # partner's estimate leans on the yaw row, the noisiest (eq 26's bound).
+    others = [j for j in range(4) if j != rotor - 1]
+    assert np.all(last[others] > 0.95), last
+    crit = [a for a in det.alerts if a.severity == "CRITICAL"]
+    assert crit and all(a.rotor == rotor for a in crit)
+    assert crit[0].t_s - ONSET < 0.3
+
+
+def test_healthy_flight_raises_nothing():
+    v = load_vehicle("quad-x-450")
+    det, h = detect(v, 1, 1.0, duration_s=8.0, disturbance_nm=0.05)
+    assert set(h["status"][h["t_s"] > 3.1]) == {STATUS_CODES[Status.HEALTHY]}
+    assert det.alerts == []
+
+
+def test_paper_pair_estimate_eq25_recovers_a_pair_fault():
+    v = load_vehicle("paper")
+    u = np.full(4, v.hover_omega2())
+    theta = np.array([0.0, 0.3, 0.0, 0.0])       # f2 = 0.7
+    Jw = -v.B @ (theta * u)                        # eq (21) without disturbance
+    np.testing.assert_allclose(pair_estimate(v.B, u, Jw, (1, 3)), [0.7, 1.0], atol=1e-12)
+
+
+def test_two_rotors_with_the_same_column_are_ambiguous():
+    # A coaxial-like layout: motors 1 and 5 share position and spin, so no data can tell them apart.
+    from mavfdi.vehicle import Motor, Vehicle
+    base = load_vehicle("quad-x-450")
+    motors = base.motors + (Motor(base.motors[0].x_m, base.motors[0].y_m, base.motors[0].spin, 5),)
+    v = Vehicle(**{**base.__dict__, "motors": motors, "name": "five"})
+    iso = Isolator(v, Tuning())
+    u = np.full(5, v.hover_omega2())
+    rng = np.random.default_rng(0)
+    dt = 0.005
+    for _ in range(int(3.5 / dt)):                  # settle + learn on a healthy residual
+        iso.update(dt, rng.normal(0, 0.002, 3), u, np.zeros(3))
+    theta = np.zeros(5)
+    theta[0] = 0.4
+    for _ in range(int(0.5 / dt)):
+        res = iso.update(dt, -v.B @ (theta * u) + rng.normal(0, 0.002, 3), u, v.B @ (theta * u))
+    assert res.status == Status.AMBIGUOUS
+    assert {res.rotor, res.alt_rotor} == {0, 4}
+
+
+def test_single_rotor_fit_sign_picks_the_rotor_not_the_pair():
+    v = load_vehicle("paper")
+    u = np.full(4, v.hover_omega2())
+    C = v.B * u
+    r = -C[:, 3] * 0.25                              # rotor 4 lost 25 %
+    theta, chi2 = single_rotor_fit(C, r, np.ones(3) / 0.01**2)
+    assert int(np.argmax(chi2)) == 3
+    assert theta[3] == pytest.approx(0.25)
+    assert theta[1] < 0 and chi2[1] == 0             # its pair partner pushes the other way
