@@ -340,3 +340,930 @@ def open_link(conn_str: str, source_system: int = 1, source_component: int = 191
         detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ConnectionFailed(f"connection {conn_str!r} failed: {detail}") from None
     return Link(conn, signing_key, require_signing, link_id=link_id)
+
+
+# =============================================================================
+# Reading: message -> sample conversion (shared by live links and log files)
+# =============================================================================
+#
+# Every path (live link, .tlog reference path, .tlog fast path) turns a message
+# into the same small "record" first (``_gyro_record`` / ``_servo_record``:
+# plain ints and floats), and every record goes through the same clock
+# (:class:`_Clock`).  The fast path only replaces *how* records are decoded
+# (numpy over the tlog framing instead of pymavlink objects) and, when a log is
+# clean, applies the clock's arithmetic to whole arrays; a test asserts both
+# give identical samples.
+
+import math  # noqa: E402
+from collections import Counter  # noqa: E402
+from typing import Callable, Iterable  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from .samples import (ArmedSample, ClockReset, GyroSample, ParamSample,  # noqa: E402
+                      SampleArrays, ServoSample)
+from .vehicle import Vehicle  # noqa: E402
+
+#: Gyro sources in priority order (first present wins).
+GYRO_PRIORITY: tuple[str, ...] = ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3",
+                                  "RAW_IMU", "ATTITUDE")
+SERVO_MESSAGE = "SERVO_OUTPUT_RAW"
+#: The only message types the readers decode.
+WANTED: tuple[str, ...] = GYRO_PRIORITY + (SERVO_MESSAGE, "HEARTBEAT", "PARAM_VALUE")
+
+#: MAV_TYPE values of multirotors (MAV_TYPE_QUADROTOR, COAXIAL, HEXAROTOR,
+#: OCTOROTOR, TRICOPTER, DODECAROTOR, DECAROTOR, GENERIC_MULTIROTOR).
+MULTIROTOR_TYPES = frozenset({2, 3, 13, 14, 15, 29, 35, 43})
+#: HEARTBEAT types that are never a vehicle (GCS, onboard controller, gimbal,
+#: ADSB, camera, ODID, battery, parachute, log, OSD, IMU, GPS, winch, servo,
+#: charging station, FLARM, illuminator, gripper, antenna tracker).
+NOT_VEHICLE_TYPES = frozenset({5, 6, 18, 26, 27, 30, 31, 32, 33, 34, 36, 37, 38, 39, 40, 41, 42, 44, 48})
+MAV_AUTOPILOT_INVALID = 8
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+#: ArduPilot MOT_* parameter -> EscMap field.
+MOT_PARAMS = {
+    "MOT_PWM_MIN": "pwm_min",
+    "MOT_PWM_MAX": "pwm_max",
+    "MOT_SPIN_MIN": "spin_min",
+    "MOT_SPIN_MAX": "spin_max",
+    "MOT_THST_EXPO": "thrust_expo",
+}
+_PARAMS_KEPT = frozenset(MOT_PARAMS) | {"RC3_MIN", "RC3_MAX"}
+
+# Clock rules (see :class:`_Clock`).
+RESET_BACK_US = 500_000  # a clock going back more than this is a reset (reboot)
+RESET_GAP_S = 1.0  # gap inserted after a reset: > 0.5 s, so downstream sees stale data
+SERVO_WAIT_S = 2.0  # servo waits this long (header time) for a gyro clock reference
+SERVO_AHEAD_US = 1_000_000  # servo may not run ahead of the gyro clock by more than this
+_U32 = 1 << 32
+_U31 = 1 << 31
+
+
+def _gyro_record(name: str, m: Any) -> tuple[int, float, float, float] | None:
+    """(boot_us, x, y, z rad/s FRD) of one gyro message, or None if it carries no gyro.
+
+    Units and scaling:
+
+    * HIGHRES_IMU x/y/zgyro: rad/s (float).  Only ``id`` 0; skipped when
+      ``fields_updated`` is non-zero but has none of the gyro bits (0x38).
+    * SCALED_IMU, SCALED_IMU2, SCALED_IMU3 x/y/zgyro: mrad/s (int16) / 1000.
+    * RAW_IMU x/y/zgyro: the spec says "raw sensor units"; we assume what
+      ArduPilot sends (``gyro * 1000``, i.e. mrad/s) and divide by 1000.
+      Only ``id`` 0.
+    * ATTITUDE roll/pitch/yawspeed: rad/s (the autopilot's filtered rates).
+
+    Time is the vehicle boot clock in microseconds (``time_usec`` or
+    ``time_boot_ms * 1000``).
+    """
+    if name == "HIGHRES_IMU":
+        if m.id != 0:
+            return None
+        fu = m.fields_updated
+        if fu != 0 and not fu & 0x38:
+            return None
+        return int(m.time_usec), float(m.xgyro), float(m.ygyro), float(m.zgyro)
+    if name == "ATTITUDE":
+        return int(m.time_boot_ms) * 1000, float(m.rollspeed), float(m.pitchspeed), float(m.yawspeed)
+    if name == "RAW_IMU":
+        if m.id != 0:
+            return None
+        return int(m.time_usec), m.xgyro / 1000.0, m.ygyro / 1000.0, m.zgyro / 1000.0
+    # SCALED_IMU, SCALED_IMU2, SCALED_IMU3
+    return int(m.time_boot_ms) * 1000, m.xgyro / 1000.0, m.ygyro / 1000.0, m.zgyro / 1000.0
+
+
+_SERVO_FIELDS = tuple(f"servo{i}_raw" for i in range(1, 17))
+
+
+def _servo_record(m: Any) -> tuple[int, tuple[int, ...]] | None:
+    """(time_usec as sent: uint32 us, 16 PWM values in us) or None for port != 0.
+
+    Only port 0 (outputs 1..16 in MAVLink 2) is used; ArduPilot and PX4 put the
+    main outputs there.
+    """
+    if m.port != 0:
+        return None
+    return int(m.time_usec), tuple(int(getattr(m, f)) for f in _SERVO_FIELDS)
+
+
+def is_vehicle_heartbeat(mav_type: int, autopilot: int) -> bool:
+    """A HEARTBEAT that may come from a vehicle (not a GCS, companion, gimbal...)."""
+    return mav_type not in NOT_VEHICLE_TYPES and autopilot != MAV_AUTOPILOT_INVALID
+
+
+def esc_overrides_from_params(params: dict[str, float]) -> tuple[dict[str, float], list[str]]:
+    """EscMap field overrides from MOT_* parameters, as ArduPilot applies them.
+
+    MOT_PWM_MIN / MOT_PWM_MAX of 0 mean "use RC3_MIN / RC3_MAX".  Returns
+    ``(overrides, notes)``; an inconsistent set (max <= min) is not applied
+    and a note says why.
+    """
+    out: dict[str, float] = {}
+    notes: list[str] = []
+    for pname, fname in MOT_PARAMS.items():
+        if pname not in params:
+            continue
+        v = float(params[pname])
+        if not math.isfinite(v):
+            notes.append(f"{pname}={v} ignored (not finite)")
+            continue
+        if pname in ("MOT_PWM_MIN", "MOT_PWM_MAX") and v == 0:
+            rc = "RC3_MIN" if pname == "MOT_PWM_MIN" else "RC3_MAX"
+            if rc in params and math.isfinite(params[rc]) and params[rc] > 0:
+                v = float(params[rc])
+                notes.append(f"{pname}=0: using {rc}={v:g}")
+            else:
+                notes.append(f"{pname}=0 and no {rc}: kept the vehicle file's value")
+                continue
+        out[fname] = v
+    return out, notes
+
+
+def _apply_esc(vehicle: Vehicle, overrides: dict[str, float]) -> tuple[Vehicle, dict[str, float], list[str]]:
+    notes: list[str] = []
+    if not overrides:
+        return vehicle, {}, notes
+    cand = vehicle.with_esc(**overrides)
+    e = cand.esc
+    if e.pwm_max <= e.pwm_min or e.spin_max <= e.spin_min or not -1 <= e.thrust_expo <= 1:
+        notes.append(f"MOT_* parameters {overrides} are inconsistent; kept the vehicle file's ESC values")
+        return vehicle, {}, notes
+    return cand, dict(overrides), notes
+
+
+class _Clock:
+    """One monotonic output clock for one vehicle component.
+
+    Input times are the vehicle's boot clock (message fields, microseconds);
+    ``hdr_s`` is the record's reception time (tlog header / wall clock) relative
+    to the log's first record and is used only to anchor each clock epoch and to
+    judge the servo stream's uint32 wrap.
+
+    Output time of a sample = ``anchor_out + (boot_us - anchor_boot_us) / 1e6``
+    within an epoch.  The first epoch is anchored at the header time of its
+    first sample; a reset (any stream going back more than 0.5 s: a reboot, a
+    restarted time_boot_ms) starts a new epoch anchored at
+    ``max(header time, last output + 1 s)``, emits a :class:`ClockReset`, and so
+    keeps output times increasing with a gap longer than the stale limit.
+
+    Within a stream (gyro, servo) a sample at or before the previous one is an
+    out-of-order or duplicated record and is dropped (counted).
+
+    SERVO_OUTPUT_RAW.time_usec is uint32 (wraps every 71.6 min).  It is unwrapped
+    against the latest gyro time (same boot clock): ``k = round((gyro - raw) /
+    2^32)``.  A servo sample before the epoch's first gyro sample waits (is
+    dropped) for up to 2 s of header time; after that the servo stream carries
+    the clock alone and unwraps against itself.  A servo time more than 1 s
+    ahead of the gyro clock (allowing for header time elapsed) is dropped.
+    """
+
+    def __init__(self, servo_wraps: bool = True) -> None:
+        self.servo_wraps = servo_wraps
+        self.skipped: Counter = Counter()
+        self.last_out: float | None = None
+        self.n_resets = 0
+        self._pending_reason: str | None = None
+        self._new_epoch_state()
+
+    def _new_epoch_state(self) -> None:
+        self.anchor_boot: int | None = None
+        self.anchor_out: float = 0.0
+        self.boot_max: int | None = None
+        self.last_gyro: int | None = None
+        self.last_servo: int | None = None
+        self.gyro_ref: int | None = None
+        self.gyro_ref_hdr: float = 0.0
+        self.servo_first_hdr: float | None = None
+        self.servo_alone = False
+        self.servo_k = 0
+        self.servo_last_raw: int | None = None
+
+    def _reset(self, boot_us: int) -> None:
+        back = (self.boot_max - boot_us) / 1e6
+        self._pending_reason = f"vehicle clock went back {back:.3f} s (reboot or reset)"
+        self.n_resets += 1
+        self._new_epoch_state()
+
+    def _place(self, hdr_s: float, boot_us: int, stream: str, out: list) -> float | None:
+        """Common part: reset check, anchoring, per-stream order, output time."""
+        if self.boot_max is not None and boot_us < self.boot_max - RESET_BACK_US:
+            self._reset(boot_us)
+        if self.anchor_boot is None:
+            if self.last_out is None:
+                self.anchor_out = hdr_s
+            else:
+                self.anchor_out = max(hdr_s, self.last_out + RESET_GAP_S)
+            self.anchor_boot = boot_us
+            self.boot_max = boot_us
+            if self._pending_reason is not None:
+                out.append(ClockReset(self.anchor_out, self._pending_reason))
+                self._pending_reason = None
+        last = self.last_gyro if stream == "gyro" else self.last_servo
+        if last is not None and boot_us <= last:
+            self.skipped["out_of_order"] += 1
+            return None
+        if stream == "gyro":
+            self.last_gyro = boot_us
+            self.gyro_ref = boot_us
+            self.gyro_ref_hdr = hdr_s
+        else:
+            self.last_servo = boot_us
+        if boot_us > self.boot_max:
+            self.boot_max = boot_us
+        t = self.anchor_out + (boot_us - self.anchor_boot) / 1e6
+        if self.last_out is None or t > self.last_out:
+            self.last_out = t
+        return t
+
+    def gyro(self, hdr_s: float, boot_us: int, out: list) -> float | None:
+        return self._place(hdr_s, boot_us, "gyro", out)
+
+    def servo(self, hdr_s: float, raw_us: int, out: list) -> float | None:
+        if not self.servo_wraps:
+            return self._place(hdr_s, raw_us, "servo", out)
+        if self.gyro_ref is not None:
+            k = (self.gyro_ref - raw_us + _U31) // _U32
+            value = raw_us + k * _U32
+            if value - self.gyro_ref > (hdr_s - self.gyro_ref_hdr) * 1e6 + SERVO_AHEAD_US:
+                self.skipped["servo_ahead_of_gyro"] += 1
+                return None
+            if self.boot_max is not None and value < self.boot_max - RESET_BACK_US:
+                self._reset(value)  # the servo saw the reboot first: wait for the gyro
+            else:
+                return self._place(hdr_s, value, "servo", out)
+        if not self.servo_alone:
+            if self.servo_first_hdr is None:
+                self.servo_first_hdr = hdr_s
+            if hdr_s - self.servo_first_hdr <= SERVO_WAIT_S:
+                self.skipped["servo_waiting_for_gyro_clock"] += 1
+                return None
+            self.servo_alone = True
+        if self.servo_last_raw is not None and raw_us < self.servo_last_raw - _U31:
+            self.servo_k += 1
+        self.servo_last_raw = raw_us
+        return self._place(hdr_s, raw_us + self.servo_k * _U32, "servo", out)
+
+    def event_time(self, hdr_s: float) -> float:
+        """Time for an untimed message (HEARTBEAT, PARAM_VALUE): the latest output time."""
+        return hdr_s if self.last_out is None else self.last_out
+
+
+class VehicleStream:
+    """Conversion state of one vehicle (sysid, compid): clock, gyro source, armed, params.
+
+    :meth:`feed_message` turns a live :class:`Message` into samples; the file
+    readers call :meth:`feed_gyro` / :meth:`feed_servo` / :meth:`feed_heartbeat`
+    / :meth:`feed_param` with the same records, so both paths share one
+    conversion.  ``gyro_source`` fixes the gyro message; when None (live) the
+    best source heard so far is used and a better one takes over when it
+    appears.
+    """
+
+    def __init__(self, sysid: int, compid: int, gyro_source: str | None = None,
+                 servo_wraps: bool = True, t0: float | None = None) -> None:
+        self.sysid = sysid
+        self.compid = compid
+        self.gyro_source = gyro_source
+        self._lock_source = gyro_source is not None
+        self.clock = _Clock(servo_wraps=servo_wraps)
+        self.t0 = t0  # reception time of the first record (s); times are relative to it
+        self.armed: bool | None = None
+        self.params: dict[str, float] = {}
+        self.counts: Counter = Counter()
+        self._last_event_t = 0.0  # events before the first sample sit at t = 0
+
+    @property
+    def skipped(self) -> Counter:
+        return self.clock.skipped
+
+    def _ev_t(self, hdr_s: float) -> float:
+        t = max(self._last_event_t, self.clock.event_time(hdr_s))
+        self._last_event_t = t
+        return t
+
+    def _note_events(self, out: list) -> None:
+        for s in out:
+            if isinstance(s, ClockReset):
+                self._last_event_t = max(self._last_event_t, s.t_s)
+
+    def feed_gyro(self, hdr_s: float, boot_us: int, x: float, y: float, z: float) -> list:
+        out: list = []
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            self.clock.skipped["non_finite_gyro"] += 1
+            return out
+        t = self.clock.gyro(hdr_s, boot_us, out)
+        self._note_events(out)
+        if t is not None:
+            out.append(GyroSample(t, np.array((x, y, z))))
+        return out
+
+    def feed_servo(self, hdr_s: float, raw_us: int, pwm: Iterable[int]) -> list:
+        out: list = []
+        t = self.clock.servo(hdr_s, raw_us, out)
+        self._note_events(out)
+        if t is not None:
+            out.append(ServoSample(t, np.array(pwm, dtype=float)))
+        return out
+
+    def feed_heartbeat(self, hdr_s: float, base_mode: int) -> list:
+        armed = bool(base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+        if armed == self.armed:
+            return []
+        self.armed = armed
+        return [ArmedSample(self._ev_t(hdr_s), armed)]
+
+    def feed_param(self, hdr_s: float, name: str, value: float) -> list:
+        if name not in _PARAMS_KEPT or self.params.get(name) == value:
+            return []
+        self.params[name] = value
+        return [ParamSample(self._ev_t(hdr_s), name, value)]
+
+    def feed_message(self, msg: Message) -> list:
+        """Samples from one live message of this vehicle (empty if not relevant)."""
+        if self.t0 is None:
+            self.t0 = msg.t_wall
+        hdr = msg.t_wall - self.t0
+        name = msg.name
+        m = msg.raw if msg.raw is not None else _FieldsView(msg.fields)
+        self.counts[name] += 1
+        if name in GYRO_PRIORITY:
+            if not self._lock_source:
+                cur = self.gyro_source
+                if cur is None or GYRO_PRIORITY.index(name) < GYRO_PRIORITY.index(cur):
+                    self.gyro_source = name
+            if name != self.gyro_source:
+                return []
+            rec = _gyro_record(name, m)
+            return [] if rec is None else self.feed_gyro(hdr, *rec)
+        if name == SERVO_MESSAGE:
+            rec = _servo_record(m)
+            return [] if rec is None else self.feed_servo(hdr, *rec)
+        if name == "HEARTBEAT":
+            return self.feed_heartbeat(hdr, int(m.base_mode))
+        if name == "PARAM_VALUE":
+            return self.feed_param(hdr, str(m.param_id), float(m.param_value))
+        return []
+
+    def esc_overrides(self) -> tuple[dict[str, float], list[str]]:
+        return esc_overrides_from_params(self.params)
+
+
+class _FieldsView:
+    """Attribute access over a Message.fields dict (for Messages built without .raw)."""
+
+    def __init__(self, fields: dict) -> None:
+        self.__dict__.update(fields)
+
+
+def message_to_samples(msg: Message, state: VehicleStream) -> list:
+    """Samples from one received message, using ``state`` (one per vehicle)."""
+    return state.feed_message(msg)
+
+
+class LiveSource:
+    """Demultiplex a live link into per-vehicle sample streams.
+
+    Only components whose HEARTBEAT is a multirotor MAV_TYPE are vehicles
+    (ground stations, companions, gimbals... are ignored); their gyro/servo
+    messages before that first HEARTBEAT are ignored too.  ``sysid``
+    restricts it to one vehicle.  :meth:`recv` returns ``[(sysid, sample), ...]``
+    (possibly empty on timeout).
+    """
+
+    def __init__(self, link: Link, sysid: int | None = None) -> None:
+        self.link = link
+        self.sysid = sysid
+        self.vehicles: dict[tuple[int, int], VehicleStream] = {}
+        self.ignored: Counter = Counter()  # (sysid, compid) -> messages ignored
+        self.t0: float | None = None
+
+    def process(self, msg: Message) -> list[tuple[int, Any]]:
+        if self.t0 is None:
+            self.t0 = msg.t_wall
+        key = (msg.sysid, msg.compid)
+        if self.sysid is not None and msg.sysid != self.sysid:
+            self.ignored[key] += 1
+            return []
+        st = self.vehicles.get(key)
+        if st is None:
+            if msg.name == "HEARTBEAT" and msg.fields.get("type") in MULTIROTOR_TYPES:
+                st = self.vehicles[key] = VehicleStream(msg.sysid, msg.compid, t0=self.t0)
+            else:
+                self.ignored[key] += 1
+                return []
+        return [(msg.sysid, s) for s in st.feed_message(msg)]
+
+    def recv(self, timeout_s: float) -> list[tuple[int, Any]]:
+        msg = self.link.recv(timeout_s)
+        return [] if msg is None else self.process(msg)
+
+
+# =============================================================================
+# Reading log files
+# =============================================================================
+@dataclass
+class LogData:
+    """Everything read from one log, for the chosen vehicle.
+
+    ``arrays`` holds the samples (times in seconds since the log's first
+    record, gyro (N, 3) rad/s FRD, servo (M, 16) us, events).  ``vehicle`` is
+    the caller's vehicle with ``esc_overrides`` (from MOT_* parameters in the
+    log) applied.  ``skipped`` counts what could not be used (bad CRC, garbage
+    bytes, out-of-order records...).  ``missing`` names what the log lacks.
+    """
+
+    path: str
+    kind: str  # "tlog" | "bin" | "log"
+    arrays: SampleArrays
+    vehicle: Vehicle
+    gyro_source: str | None
+    time_source: str
+    sysid: int | None
+    compid: int | None
+    vehicles: dict  # candidate sysid -> {"compid", "mav_type", "messages"}
+    counts: dict  # messages per type in the whole file
+    skipped: dict
+    esc_overrides: dict
+    params: dict
+    notes: list
+    first_t_unix: float | None
+    duration_s: float
+    gyro_rate_hz: float
+    servo_rate_hz: float
+    fast: bool = False
+
+    @property
+    def missing(self) -> list[str]:
+        out = []
+        if len(self.arrays.gyro_t) == 0:
+            out.append("gyro")
+        if len(self.arrays.servo_t) == 0:
+            out.append("servo")
+        return out
+
+    @property
+    def n_resets(self) -> int:
+        return sum(1 for e in self.arrays.events if isinstance(e, ClockReset))
+
+
+def _check_path(path: str | os.PathLike) -> tuple[Path, str]:
+    p = Path(path)
+    if not p.exists():
+        raise LogError(f"{p}: no such file")
+    if p.is_dir():
+        raise LogError(f"{p} is a directory, not a log file")
+    if not p.is_file():
+        raise LogError(f"{p} is not a regular file")
+    try:
+        size = p.stat().st_size
+        with open(p, "rb") as f:
+            head = f.read(4096)
+    except OSError as exc:
+        raise LogError(f"{p}: cannot read ({exc.strerror or exc})") from None
+    if size == 0:
+        raise LogError(f"{p} is empty")
+    suffix = p.suffix.lower()
+    if head[:2] == b"\xa3\x95":  # dataflash binary header
+        return p, "bin"
+    if suffix == ".bin":
+        raise LogError(f"{p} is not a dataflash log (no 0xA3 0x95 record header)")
+    if suffix == ".log":
+        text = head.decode("ascii", errors="replace")
+        if text.startswith("FMT,") or "\nFMT," in text:
+            return p, "log"
+    return p, "tlog"
+
+
+_EMPTY_F = np.zeros(0)
+_EMPTY_I = np.zeros(0, dtype=np.int64)
+
+
+def _cols(**kw: Any) -> dict:
+    return kw
+
+
+class _Decoded:
+    """Wanted records of a log, as columns (the same from both tlog decoders)."""
+
+    def __init__(self) -> None:
+        # gyro[source] / servo / heartbeat / param: dict of equal-length arrays;
+        # every table has ofs (record order), hdr (s), sysid, compid.
+        self.gyro: dict[str, dict] = {}
+        self.servo: dict | None = None
+        self.heartbeat: dict | None = None
+        self.param: dict | None = None
+        self.counts: dict[str, int] = {}
+        self.skipped: Counter = Counter()
+        self.t0: float | None = None
+        self.servo_wraps = True
+        self.time_source = ""
+        self.notes: list[str] = []
+        self.gyro_priority: tuple[str, ...] = GYRO_PRIORITY
+        self.single_key: tuple[int, int] | None = None  # dataflash: one vehicle
+        self.t0_unix: float | None = None
+
+
+def _to_table(rows: list, names: tuple, dtypes: tuple) -> dict:
+    if not rows:
+        return {n: np.zeros((0,) + ((16,) if n == "pwm" else ()), dtype=d) for n, d in zip(names, dtypes)}
+    cols = list(zip(*rows))
+    out = {}
+    for n, d, c in zip(names, dtypes, cols):
+        out[n] = list(c) if d is object else np.array(c, dtype=d)
+    return out
+
+
+_GYRO_COLS = (("ofs", "hdr", "sysid", "compid", "boot", "x", "y", "z"),
+              (np.int64, np.float64, np.int64, np.int64, np.int64, np.float64, np.float64, np.float64))
+_SERVO_COLS = (("ofs", "hdr", "sysid", "compid", "raw", "pwm"),
+               (np.int64, np.float64, np.int64, np.int64, np.int64, np.int64))
+_HB_COLS = (("ofs", "hdr", "sysid", "compid", "type", "autopilot", "base_mode"),
+            (np.int64, np.float64, np.int64, np.int64, np.int64, np.int64, np.int64))
+_PARAM_COLS = (("ofs", "hdr", "sysid", "compid", "name", "value"),
+               (np.int64, np.float64, np.int64, np.int64, object, np.float64))
+
+
+def _decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None) -> _Decoded:
+    """Reference decoder: pymavlink's own tlog reader, ``recv_match(type=WANTED)``."""
+    dec = _Decoded()
+    try:
+        # What mavutil.mavlink_connection(path) returns for an existing file,
+        # built directly so that a ':' in the path cannot turn it into a socket.
+        conn = mavutil.mavmmaplog(str(path))
+    except Exception as exc:  # noqa: BLE001 - pymavlink raises anything on bad files
+        raise LogError(f"{path}: pymavlink cannot read it ({type(exc).__name__}: {exc})".splitlines()[0]) from None
+    try:
+        offsets = getattr(conn, "offsets", {}) or {}
+        dec.counts = {conn.id_to_name[k]: int(v) for k, v in conn.counts.items() if v}
+        first = min((o[0] for o in offsets.values() if o), default=None)
+        if first is not None:
+            with open(path, "rb") as f:
+                f.seek(first)
+                (tusec,) = struct.unpack(">Q", f.read(8))
+            dec.t0 = tusec * 1.0e-6
+        g_rows: dict[str, list] = {n: [] for n in GYRO_PRIORITY}
+        s_rows, h_rows, p_rows = [], [], []
+        total = max(1, os.path.getsize(path))
+        n = 0
+        while True:
+            try:
+                m = conn.recv_match(type=list(WANTED) + ["BAD_DATA"])
+            except Exception as exc:  # noqa: BLE001
+                dec.notes.append(f"pymavlink stopped reading: {type(exc).__name__}: {exc}".splitlines()[0])
+                break
+            if m is None:
+                break
+            n += 1
+            if progress is not None and n % 2000 == 0:
+                progress(min(1.0, conn.offset / total))
+            name = m.get_type()
+            ofs = conn.offset
+            hdr = m._timestamp
+            if name == "BAD_DATA":
+                dec.skipped["bad_crc"] += 1
+                continue
+            sysid, compid = m.get_srcSystem(), m.get_srcComponent()
+            if name in g_rows:
+                rec = _gyro_record(name, m)
+                if rec is not None:
+                    g_rows[name].append((ofs, hdr, sysid, compid) + rec)
+            elif name == SERVO_MESSAGE:
+                rec = _servo_record(m)
+                if rec is not None:
+                    s_rows.append((ofs, hdr, sysid, compid, rec[0], rec[1]))
+            elif name == "HEARTBEAT":
+                h_rows.append((ofs, hdr, sysid, compid, m.type, m.autopilot, m.base_mode))
+            elif name == "PARAM_VALUE":
+                if m.param_id in _PARAMS_KEPT:
+                    p_rows.append((ofs, hdr, sysid, compid, m.param_id, float(m.param_value)))
+    finally:
+        conn.close()
+    dec.gyro = {k: _to_table(v, *_GYRO_COLS) for k, v in g_rows.items() if v}
+    dec.servo = _to_table(s_rows, *_SERVO_COLS)
+    dec.heartbeat = _to_table(h_rows, *_HB_COLS)
+    dec.param = _to_table(p_rows, *_PARAM_COLS)
+    dec.time_source = "message fields (time_usec / time_boot_ms, vehicle boot clock)"
+    return dec
+
+
+def _key_counts(dec: _Decoded) -> Counter:
+    """Wanted records per (sysid, compid)."""
+    c: Counter = Counter()
+    tables = list(dec.gyro.values()) + [dec.servo, dec.heartbeat]
+    for tb in tables:
+        if tb is None or len(tb["ofs"]) == 0:
+            continue
+        keys = tb["sysid"] * 256 + tb["compid"]
+        u, n = np.unique(keys, return_counts=True)
+        for k, v in zip(u.tolist(), n.tolist()):
+            c[(k // 256, k % 256)] += v
+    return c
+
+
+def _choose_vehicle(dec: _Decoded, sysid: int | None, path: Path) -> tuple[tuple[int, int] | None, dict, list[str]]:
+    """Pick the vehicle component: multirotor HEARTBEAT > other vehicle HEARTBEAT
+    > any component with gyro/servo data; most wanted records wins, then lowest id."""
+    notes: list[str] = []
+    if dec.single_key is not None:
+        return dec.single_key, {}, notes
+    counts = _key_counts(dec)
+    hb = dec.heartbeat
+    types: dict[tuple[int, int], tuple[int, int]] = {}
+    if hb is not None:
+        for s, c, t, a in zip(hb["sysid"].tolist(), hb["compid"].tolist(), hb["type"].tolist(),
+                              hb["autopilot"].tolist()):
+            types.setdefault((s, c), (t, a))
+    data_keys = set()
+    for tb in list(dec.gyro.values()) + [dec.servo]:
+        if tb is not None:
+            data_keys.update(zip(tb["sysid"].tolist(), tb["compid"].tolist()))
+    multi = [k for k, (t, a) in types.items() if t in MULTIROTOR_TYPES]
+    other = [k for k, (t, a) in types.items() if k not in multi and is_vehicle_heartbeat(t, a)]
+    unknown = [k for k in data_keys if k not in types]
+    cands = multi or other or unknown
+    if multi == [] and other:
+        notes.append("no multirotor HEARTBEAT; using a vehicle of another MAV_TYPE")
+    elif not multi and not other and unknown:
+        notes.append("no vehicle HEARTBEAT; chose the component that sends gyro/servo data")
+    vehicles = {}
+    for k in sorted(set(multi) | set(other)):
+        vehicles.setdefault(k[0], {"compid": k[1], "mav_type": types[k][0], "messages": counts[k]})
+    if sysid is not None:
+        cands = [k for k in (multi + other + unknown) if k[0] == sysid]
+        if not cands:
+            heard = ", ".join(str(s) for s in sorted({k[0] for k in counts})) or "none"
+            raise LogError(f"{path}: no vehicle with sysid {sysid} (heard sysids: {heard})")
+    if not cands:
+        return None, vehicles, notes
+    best = sorted(cands, key=lambda k: (-counts[k], k))[0]
+    return best, vehicles, notes
+
+
+def _select(tb: dict | None, key: tuple[int, int]) -> dict | None:
+    if tb is None:
+        return None
+    mask = (tb["sysid"] == key[0]) & (tb["compid"] == key[1])
+    return {n: ([v for v, k in zip(c, mask) if k] if isinstance(c, list) else c[mask]) for n, c in tb.items()}
+
+
+def _assemble_sequential(st: VehicleStream, g: dict | None, s: dict | None, h: dict | None,
+                         p: dict | None, t0: float) -> tuple[SampleArrays, Counter]:
+    """Feed every record, in file order, through the shared VehicleStream."""
+    recs: list = []
+    if g is not None:
+        recs += [(o, 0, i) for i, o in enumerate(g["ofs"].tolist())]
+    if s is not None:
+        recs += [(o, 1, i) for i, o in enumerate(s["ofs"].tolist())]
+    if h is not None:
+        recs += [(o, 2, i) for i, o in enumerate(h["ofs"].tolist())]
+    if p is not None:
+        recs += [(o, 3, i) for i, o in enumerate(p["ofs"].tolist())]
+    recs.sort()
+    gt, gv, srt, sv, ev = [], [], [], [], []
+    if g is not None:
+        ghdr, gboot, gx, gy, gz = (g[k].tolist() for k in ("hdr", "boot", "x", "y", "z"))
+    if s is not None:
+        shdr, sraw, spwm = s["hdr"].tolist(), s["raw"].tolist(), s["pwm"]
+    if h is not None:
+        hhdr, hbm = h["hdr"].tolist(), h["base_mode"].tolist()
+    if p is not None:
+        phdr, pname, pval = p["hdr"].tolist(), p["name"], p["value"].tolist()
+    for _, kind, i in recs:
+        if kind == 0:
+            out = st.feed_gyro(ghdr[i] - t0, gboot[i], gx[i], gy[i], gz[i])
+        elif kind == 1:
+            out = st.feed_servo(shdr[i] - t0, sraw[i], spwm[i])
+        elif kind == 2:
+            out = st.feed_heartbeat(hhdr[i] - t0, hbm[i])
+        else:
+            out = st.feed_param(phdr[i] - t0, pname[i], pval[i])
+        for smp in out:
+            if isinstance(smp, GyroSample):
+                gt.append(smp.t_s)
+                gv.append(smp.omega_rad_s)
+            elif isinstance(smp, ServoSample):
+                srt.append(smp.t_s)
+                sv.append(smp.pwm_us)
+            else:
+                ev.append(smp)
+    arrays = SampleArrays(
+        gyro_t=np.array(gt, dtype=float), gyro=np.array(gv, dtype=float).reshape(-1, 3),
+        servo_t=np.array(srt, dtype=float), servo=np.array(sv, dtype=float).reshape(-1, 16),
+        events=ev)
+    return arrays, st.skipped
+
+
+def _rate_hz(t: np.ndarray) -> float:
+    """Median sample rate (Hz) from the median interval; 0 with fewer than 2 samples."""
+    if len(t) < 2:
+        return 0.0
+    d = np.diff(t)
+    d = d[d > 0]
+    if len(d) == 0:
+        return 0.0
+    return float(1.0 / np.median(d))
+
+
+def _finish(path: Path, kind: str, dec: _Decoded, vehicle: Vehicle, sysid: int | None,
+            fast: bool, vector: bool, t_unix0: float | None) -> LogData:
+    key, vehicles, notes = _choose_vehicle(dec, sysid, path)
+    notes = dec.notes + notes
+    skipped: Counter = Counter(dec.skipped)
+    gyro_source = None
+    if key is None:
+        arrays = SampleArrays(np.zeros(0), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 16)), [])
+        params: dict = {}
+    else:
+        g = None
+        for name in dec.gyro_priority:
+            tb = _select(dec.gyro.get(name), key)
+            if tb is not None and len(tb["ofs"]):
+                gyro_source, g = name, tb
+                break
+        s = _select(dec.servo, key)
+        h = _select(dec.heartbeat, key)
+        p = _select(dec.param, key)
+        st = VehicleStream(key[0], key[1], gyro_source=gyro_source or "none", servo_wraps=dec.servo_wraps)
+        t0 = dec.t0 if dec.t0 is not None else 0.0
+        res = None
+        if vector:
+            res = _assemble_vector(st, g, s, h, p, t0)
+        if res is None:
+            res = _assemble_sequential(st, g, s, h, p, t0)
+        arrays, sk = res
+        skipped.update(sk)
+        params = dict(st.params)
+    overrides, pnotes = esc_overrides_from_params(params)
+    veh, applied, anotes = _apply_esc(vehicle, overrides)
+    notes += pnotes + anotes
+    if applied:
+        notes.append("ESC values from the log's MOT_* parameters: "
+                     + ", ".join(f"{k}={v:g}" for k, v in applied.items()))
+    if gyro_source is None:
+        notes.append("no gyro messages (" + ", ".join(dec.gyro_priority) + ") from the vehicle")
+    if len(arrays.servo_t) == 0:
+        notes.append("no SERVO_OUTPUT_RAW (port 0) / RCOU from the vehicle")
+    ts = [a[0] for a in (arrays.gyro_t, arrays.servo_t) if len(a)]
+    te = [a[-1] for a in (arrays.gyro_t, arrays.servo_t) if len(a)]
+    duration = float(max(te) - min(ts)) if ts else 0.0
+    return LogData(
+        path=str(path), kind=kind, arrays=arrays, vehicle=veh, gyro_source=gyro_source,
+        time_source=dec.time_source, sysid=None if key is None else key[0],
+        compid=None if key is None else key[1], vehicles=vehicles, counts=dict(dec.counts),
+        skipped={k: int(v) for k, v in sorted(skipped.items()) if v}, esc_overrides=applied,
+        params=params, notes=notes, first_t_unix=t_unix0, duration_s=duration,
+        gyro_rate_hz=_rate_hz(arrays.gyro_t), servo_rate_hz=_rate_hz(arrays.servo_t), fast=fast)
+
+
+def _assemble_vector(st, g, s, h, p, t0):  # replaced below by the array version
+    return None
+
+
+def read_log(path: str | os.PathLike, vehicle: Vehicle, *, sysid: int | None = None,
+             fast: bool = True, progress: Callable[[float], None] | None = None) -> LogData:
+    """Read a .tlog, dataflash .bin or text dataflash .log into samples.
+
+    Time (tlog): the vehicle's boot clock from message fields
+    (HIGHRES_IMU/RAW_IMU.time_usec, SCALED_IMU*/ATTITUDE.time_boot_ms,
+    SERVO_OUTPUT_RAW.time_usec unwrapped), one clock per vehicle, mapped to
+    seconds since the log's first record.  We chose the message fields over the
+    tlog header because the header is the ground station's *reception* time:
+    radios and routers deliver packets in bursts, so header intervals jitter by
+    tens of ms, while the observer differentiates body rates and needs the
+    vehicle's sampling instants.  The header time is used only to place each
+    clock epoch on the log's time line (see :class:`_Clock`).  Dataflash logs
+    use TimeUS (or the old TimeMS).
+
+    ``sysid`` chooses the vehicle; by default the multirotor (by HEARTBEAT
+    type) with the most messages.  ``fast`` uses the numpy decoder over the tlog
+    framing (identical samples to pymavlink's reader, ``fast=False``).
+    ``progress(fraction)`` is called now and then.
+
+    Raises :class:`LogError` (one line) only when nothing usable is in the
+    file; a log without gyro or servo returns with ``missing`` saying so.
+    """
+    p, kind = _check_path(path)
+    try:
+        if kind == "tlog":
+            dec = _decode_tlog_fast(p, progress) if fast else _decode_tlog_pymavlink(p, progress)
+            if dec is None:  # the fast decoder declined: a case only pymavlink's reader defines
+                dec = _decode_tlog_pymavlink(p, progress)
+                fast = False
+            t_unix0 = dec.t0
+            if not dec.counts:
+                raise LogError(f"{p}: no MAVLink messages found (not a tlog?)")
+        else:
+            dec = _decode_dataflash(p, kind, progress)
+            t_unix0 = dec.t0_unix
+            fast = False
+        data = _finish(p, kind, dec, vehicle, sysid, fast, vector=fast, t_unix0=t_unix0)
+    except (LogError, MemoryError, KeyboardInterrupt):
+        raise
+    except Exception as exc:  # noqa: BLE001 - never a traceback for a bad file
+        raise LogError(f"{p}: unreadable ({type(exc).__name__}: {exc})".splitlines()[0]) from None
+    if data.sysid is None and kind == "tlog":
+        raise LogError(f"{p}: MAVLink found but no vehicle messages (no HEARTBEAT, gyro or servo)")
+    if data.missing == ["gyro", "servo"]:
+        what = "dataflash IMU / RCOU" if kind != "tlog" else "gyro (" + "/".join(GYRO_PRIORITY) + ") or SERVO_OUTPUT_RAW"
+        who = "" if data.sysid is None else f" from vehicle sysid {data.sysid}"
+        raise LogError(f"{p}: no {what} messages{who}; nothing to analyse")
+    if progress is not None:
+        progress(1.0)
+    return data
+
+
+def _decode_tlog_fast(path: Path, progress) -> _Decoded | None:  # replaced below
+    return _decode_tlog_pymavlink(path, progress)
+
+
+def _decode_dataflash(path: Path, kind: str, progress) -> _Decoded:
+    """Dataflash .bin / text .log via pymavlink's DFReader.
+
+    IMU GyrX/Y/Z (rad/s, first instance only: ``I == 0`` or the plain ``IMU``
+    message of old logs), RCOU C1..C14 (or old Ch1..), PARM Name/Value,
+    armed from EV (Id 10 armed, 11 disarmed) or ARM.ArmState.  Time: TimeUS
+    (or old TimeMS), the boot clock; no wrap.
+    """
+    from pymavlink import DFReader
+
+    dec = _Decoded()
+    dec.gyro_priority = ("IMU",)
+    dec.single_key = (0, 0)
+    dec.servo_wraps = False
+    try:
+        r = DFReader.DFReader_binary(str(path)) if kind == "bin" else DFReader.DFReader_text(str(path))
+    except Exception as exc:  # noqa: BLE001
+        raise LogError(f"{path}: not a readable dataflash log ({type(exc).__name__}: {exc})".splitlines()[0]) from None
+    g_rows, s_rows, h_rows, p_rows = [], [], [], []
+    counts: Counter = Counter()
+    clock_name = None
+    n = 0
+    last_boot = 0
+    while True:
+        boot_ev = None
+        try:
+            m = r.recv_match(type=["IMU", "RCOU", "PARM", "EV", "ARM"])
+        except Exception as exc:  # noqa: BLE001
+            dec.notes.append(f"dataflash reader stopped: {type(exc).__name__}: {exc}".splitlines()[0])
+            break
+        if m is None:
+            break
+        n += 1
+        name = m.get_type()
+        counts[name] += 1
+        if progress is not None and n % 5000 == 0:
+            progress(min(0.99, getattr(r, "percent", 0.0) / 100.0))
+        tus = getattr(m, "TimeUS", None)
+        if tus is not None:
+            boot, clock_name = int(tus), clock_name or "TimeUS"
+        else:
+            tms = getattr(m, "TimeMS", None)
+            if tms is None:
+                boot = None
+            else:
+                boot, clock_name = int(tms) * 1000, clock_name or "TimeMS"
+        if boot is not None:
+            last_boot = boot
+        else:
+            boot_ev = last_boot
+        if boot is not None and dec.t0 is None:
+            dec.t0 = boot / 1e6
+            ts = getattr(m, "_timestamp", None)
+            if ts is not None and ts > 1e9:
+                dec.t0_unix = float(ts)
+        if name == "IMU":
+            if getattr(m, "I", 0) != 0 or boot is None:
+                continue
+            g_rows.append((n, boot / 1e6, 0, 0, boot, float(m.GyrX), float(m.GyrY), float(m.GyrZ)))
+        elif name == "RCOU":
+            if boot is None:
+                continue
+            pwm = [0] * 16
+            for i in range(16):
+                v = getattr(m, f"C{i + 1}", None)
+                if v is None:
+                    v = getattr(m, f"Ch{i + 1}", None)
+                if v is not None:
+                    pwm[i] = int(v)
+            s_rows.append((n, boot / 1e6, 0, 0, boot, tuple(pwm)))
+        elif name == "PARM":
+            pname = str(m.Name)
+            if pname in _PARAMS_KEPT:
+                p_rows.append((n, (boot if boot is not None else boot_ev) / 1e6, 0, 0, pname, float(m.Value)))
+        elif name == "EV":
+            if m.Id in (10, 11):
+                h_rows.append((n, (boot if boot is not None else boot_ev) / 1e6, 0, 0, 2, 3, 128 if m.Id == 10 else 0))
+        elif name == "ARM":
+            h_rows.append((n, (boot if boot is not None else boot_ev) / 1e6, 0, 0, 2, 3, 128 if m.ArmState else 0))
+    if n == 0:
+        raise LogError(f"{path}: no IMU, RCOU or PARM messages in the dataflash log")
+    dec.counts = dict(counts)
+    dec.gyro = {"IMU": _to_table(g_rows, *_GYRO_COLS)} if g_rows else {}
+    dec.servo = _to_table(s_rows, *_SERVO_COLS)
+    dec.heartbeat = _to_table(h_rows, *_HB_COLS)
+    dec.param = _to_table(p_rows, *_PARAM_COLS)
+    dec.time_source = f"dataflash {clock_name or 'TimeUS'} (vehicle boot clock)"
+    if dec.t0 is None:
+        dec.t0 = 0.0
+    return dec
