@@ -1116,10 +1116,6 @@ def _finish(path: Path, kind: str, dec: _Decoded, vehicle: Vehicle, sysid: int |
         gyro_rate_hz=_rate_hz(arrays.gyro_t), servo_rate_hz=_rate_hz(arrays.servo_t), fast=fast)
 
 
-def _assemble_vector(st, g, s, h, p, t0):  # replaced below by the array version
-    return None
-
-
 def read_log(path: str | os.PathLike, vehicle: Vehicle, *, sysid: int | None = None,
              fast: bool = True, progress: Callable[[float], None] | None = None) -> LogData:
     """Read a .tlog, dataflash .bin or text dataflash .log into samples.
@@ -1171,10 +1167,6 @@ def read_log(path: str | os.PathLike, vehicle: Vehicle, *, sysid: int | None = N
     if progress is not None:
         progress(1.0)
     return data
-
-
-def _decode_tlog_fast(path: Path, progress) -> _Decoded | None:  # replaced below
-    return _decode_tlog_pymavlink(path, progress)
 
 
 def _decode_dataflash(path: Path, kind: str, progress) -> _Decoded:
@@ -1267,3 +1259,409 @@ def _decode_dataflash(path: Path, kind: str, progress) -> _Decoded:
     if dec.t0 is None:
         dec.t0 = 0.0
     return dec
+
+
+# =============================================================================
+# The tlog fast path: numpy/numba over the tlog framing
+# =============================================================================
+#
+# pymavlink stays the reference (``read_log(..., fast=False)``).  The fast path
+# reproduces what ``mavutil.mavlink_connection(path).recv_match(type=...)``
+# does on a tlog (pymavlink's ``mavmmaplog``):
+#
+# * framing: at offset ``ofs`` an 8-byte header, then 0xFE (v1) or 0xFD (v2)
+#   at ``ofs + 8``; otherwise skip one byte.  Records of unknown ids are
+#   skipped by their length; a record of a type with an instance field whose
+#   payload runs past the end stops the scan (pymavlink's rule, applied only
+#   to types whose first record decoded);
+# * each wanted record is checked like pymavlink's decoder: v2 incompat flags,
+#   and the X.25 CRC with the message's ``crc_extra`` (from pymavlink's own
+#   message classes); failures count as ``bad_crc``;
+# * payloads are unpacked with numpy dtypes built from pymavlink's classes'
+#   struct formats (MAVLink 2 zero-truncated payloads are zero-padded).
+#
+# Where pymavlink's reader does something this path does not reproduce (its
+# timestamp re-scan after a bad record with a far-off header time, or its
+# failure on a truncated first record of a type), the fast decoder declines and
+# the reference path is used.  ``test_fast_path_identical_to_pymavlink`` checks
+# identity on clean, corrupted, truncated, rebooting and multi-vehicle logs.
+
+import re  # noqa: E402
+
+try:  # numba: a well-kept JIT with on-disk caching; the framing scan is a byte loop
+    from numba import njit as _njit
+except ImportError:  # pragma: no cover - numba is a dependency; plain Python still works
+    def _njit(*a, **k):
+        def deco(f):
+            return f
+        return deco
+
+
+@_njit(cache=True)
+def _x25(data, start, end, extra):  # pragma: no cover - compiled
+    crc = 0xFFFF
+    for i in range(start, end):
+        tmp = (data[i] ^ (crc & 0xFF)) & 0xFF
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    tmp = (extra ^ (crc & 0xFF)) & 0xFF
+    tmp = (tmp ^ (tmp << 4)) & 0xFF
+    crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    return crc
+
+
+@_njit(cache=True)
+def _good(data, ofs, n, extra):  # pragma: no cover - compiled
+    """pymavlink's decode checks for the complete record at ofs: 1 good, 0 bad."""
+    m = ofs + 8
+    marker = data[m]
+    plen = data[m + 1]
+    if marker == 0xFD:
+        if data[m + 2] & 0xFE:
+            return 0  # invalid incompat_flags
+        hl = 10
+    else:
+        hl = 6
+    end = m + hl + plen
+    crc = data[end] | (data[end + 1] << 8)
+    return 1 if crc == _x25(data, m + 1, end, extra) else 0
+
+
+@_njit(cache=True)
+def _scan_tlog(data, kind, crc_extra, wanted):  # pragma: no cover - compiled
+    """Index a tlog like pymavlink's mavmmaplog.init_arrays.
+
+    kind[id]: 0 unknown, 1 known, 2 known with an instance field.
+    Returns (ofs, msgid, total_len, good, garbage_bytes, unknown_records,
+    status, init_last_bad, init_last_good_idx); status 1 = pymavlink would fail.
+    good[i] is computed for wanted records and first records of each type
+    (-1 elsewhere).
+    """
+    n = data.shape[0]
+    cap = n // 14 + 1
+    out_ofs = np.empty(cap, np.int64)
+    out_id = np.empty(cap, np.int32)
+    out_len = np.empty(cap, np.int32)
+    out_good = np.empty(cap, np.int8)
+    seen = np.zeros(kind.shape[0], np.int8)  # 0 new, 1 seen (first bad), 2 seen (first good)
+    nrec = 0
+    garbage = 0
+    unknown = 0
+    status = 0
+    init_last_bad = 0
+    init_last_good = -1
+    ofs = 0
+    nk = kind.shape[0]
+    while ofs + 8 + 6 < n:
+        marker = data[ofs + 8]
+        plen = data[ofs + 9]
+        mlen = plen + 8
+        if marker == 0xFE:
+            mtype = data[ofs + 13]
+            mlen += 8
+            data_ofs = 14
+        elif marker == 0xFD:
+            if ofs + 8 + 10 > n:
+                break
+            mtype = data[ofs + 15] | (data[ofs + 16] << 8) | (data[ofs + 17] << 16)
+            mlen += 12
+            data_ofs = 18
+            if data[ofs + 10] & 1:
+                mlen += 13
+        else:
+            ofs += 1
+            garbage += 1
+            continue
+        if mtype >= nk or kind[mtype] == 0:
+            ofs += mlen
+            unknown += 1
+            continue
+        g = -1
+        if seen[mtype] == 0:
+            # pymavlink parses the first record of each type while indexing
+            if ofs + mlen > n:
+                status = 1  # its parser returns None there and the indexer fails
+                break
+            g = _good(data, ofs, n, crc_extra[mtype])
+            seen[mtype] = 2 if g == 1 else 1
+            init_last_bad = 1 - g
+            if g == 1:
+                init_last_good = nrec
+        if kind[mtype] == 2 and seen[mtype] == 2:
+            if ofs + data_ofs + plen > n:
+                break  # truncated log
+        if wanted[mtype] and g == -1 and ofs + mlen <= n:
+            g = _good(data, ofs, n, crc_extra[mtype])
+        out_ofs[nrec] = ofs
+        out_id[nrec] = mtype
+        out_len[nrec] = mlen
+        out_good[nrec] = g
+        nrec += 1
+        ofs += mlen
+    return (out_ofs[:nrec], out_id[:nrec], out_len[:nrec], out_good[:nrec], garbage, unknown,
+            status, init_last_bad, init_last_good)
+
+
+_DIALECT_TABLES: dict = {}
+
+
+def _dialect_tables():
+    """Lookup arrays from pymavlink's message classes (cached)."""
+    if not _DIALECT_TABLES:
+        mmap_ = mavlink2.mavlink_map
+        nk = max(mmap_) + 1
+        kind = np.zeros(nk, np.uint8)
+        extra = np.zeros(nk, np.uint8)
+        wanted = np.zeros(nk, np.bool_)
+        for mid, cls in mmap_.items():
+            kind[mid] = 2 if cls.instance_field is not None else 1
+            extra[mid] = cls.crc_extra
+        ids = {}
+        for name in WANTED:
+            mid = getattr(mavlink2, "MAVLINK_MSG_ID_" + name)
+            wanted[mid] = True
+            ids[name] = mid
+        _DIALECT_TABLES.update(kind=kind, extra=extra, wanted=wanted, ids=ids,
+                               names={mid: cls.msgname for mid, cls in mmap_.items()})
+    return _DIALECT_TABLES
+
+
+_STRUCT_NP = {"Q": "u8", "q": "i8", "I": "u4", "i": "i4", "H": "u2", "h": "i2", "B": "u1", "b": "i1",
+              "f": "f4", "d": "f8", "c": "S1"}
+
+
+def _payload_dtype(name: str) -> np.dtype:
+    """numpy dtype of a message's wire payload, from pymavlink's class."""
+    cls = mavlink2.mavlink_map[getattr(mavlink2, "MAVLINK_MSG_ID_" + name)]
+    fmt = cls.unpacker.format
+    fields = []
+    names = list(cls.ordered_fieldnames)
+    lengths = list(cls.array_lengths)
+    codes = re.findall(r"(\d*)([a-zA-Z])", fmt.lstrip("<"))
+    i = 0
+    for rep, code in codes:
+        rep = int(rep) if rep else 1
+        if code == "s":
+            fields.append((names[i], f"S{rep}"))
+            i += 1
+            continue
+        L = lengths[i] if lengths[i] else 1
+        if L > 1:  # an array field expands into L struct codes of one type
+            fields.append((names[i], f"<{_STRUCT_NP[code]}", (L,)))
+            i += 1
+            continue
+        for _ in range(rep):
+            fields.append((names[i], "<" + _STRUCT_NP[code] if _STRUCT_NP[code] != "S1" else "S1"))
+            i += 1
+    dt = np.dtype(fields)
+    assert dt.itemsize == cls.unpacker.size, name
+    return dt
+
+
+def _payloads(data: np.ndarray, ofs: np.ndarray, name: str) -> np.ndarray:
+    """Structured array of the payloads of records at ``ofs`` (zero-padded like pymavlink)."""
+    dt = _payload_dtype(name)
+    size = dt.itemsize
+    v2 = data[ofs + 8] == 0xFD
+    start = ofs + np.where(v2, 18, 14)
+    plen = data[ofs + 9].astype(np.int64)
+    col = np.arange(size)
+    idx = start[:, None] + col
+    mask = col[None, :] < plen[:, None]
+    buf = np.where(mask, data[np.minimum(idx, len(data) - 1)], 0).astype(np.uint8)
+    return np.ascontiguousarray(buf).view(dt).reshape(-1)
+
+
+def _decode_tlog_fast(path: Path, progress) -> _Decoded | None:
+    """The fast decoder; None when only pymavlink's reader defines the result."""
+    tb = _dialect_tables()
+    data = np.fromfile(path, dtype=np.uint8)
+    (ofs, mid, mlen, good, garbage, unknown, status, init_bad, init_good) = _scan_tlog(
+        data, tb["kind"], tb["extra"], tb["wanted"])
+    if status != 0:
+        return None
+    if progress is not None:
+        progress(0.5)
+    dec = _Decoded()
+    dec.skipped["garbage_bytes"] = int(garbage)
+    dec.skipped["unknown_records"] = int(unknown)
+    if len(ofs):
+        last_end = int(ofs[-1] + mlen[-1])
+        if last_end > len(data):
+            dec.skipped["truncated_bytes"] = int(len(data) - ofs[-1])
+    names = tb["names"]
+    cnt = np.bincount(mid) if len(mid) else np.zeros(0, np.int64)
+    dec.counts = {names[i]: int(c) for i, c in enumerate(cnt.tolist()) if c}
+    hdr_all = None
+    if len(ofs):
+        hb = np.stack([data[ofs + k] for k in range(8)], axis=1).astype(np.uint64)
+        tus = np.zeros(len(ofs), np.uint64)
+        for k in range(8):
+            tus = (tus << np.uint64(8)) | hb[:, k]
+        hdr_all = tus.astype(np.float64) * 1.0e-6
+        dec.t0 = float(hdr_all[0])
+    dec.time_source = "message fields (time_usec / time_boot_ms, vehicle boot clock)"
+    # the wanted records, in file order, up to the first one that runs past the end
+    w = np.nonzero(tb["wanted"][mid])[0] if len(mid) else np.zeros(0, np.int64)
+    complete = (ofs[w] + mlen[w]) <= len(data)
+    if not np.all(complete):
+        w = w[: int(np.argmin(complete))]
+    wgood = good[w] == 1
+    # pymavlink re-scans for a timestamp when the previous wanted record was bad
+    # and this header is > 3 days from the last good one: we do not copy that.
+    if len(w) and not np.all(wgood):
+        prev_bad = np.concatenate(([init_bad == 1], ~wgood[:-1]))
+        gidx = np.where(wgood, np.arange(len(w)), -1)
+        last_good = np.maximum.accumulate(np.concatenate(([-1], gidx[:-1])))
+        ts_w = hdr_all[w]
+        ref = np.where(last_good >= 0, ts_w[np.maximum(last_good, 0)],
+                       hdr_all[init_good] if init_good >= 0 else np.nan)
+        hazard = prev_bad & ~np.isnan(ref) & (np.abs(ts_w - ref) > 3 * 24 * 60 * 60)
+        if np.any(hazard):
+            return None
+    dec.skipped["bad_crc"] = int(np.count_nonzero(~wgood))
+    w = w[wgood]
+    wid = mid[w]
+    for name in WANTED:
+        sel = w[wid == tb["ids"][name]]
+        if len(sel) == 0:
+            continue
+        o = ofs[sel]
+        pl = _payloads(data, o, name)
+        v2 = data[o + 8] == 0xFD
+        sysid = np.where(v2, data[o + 13], data[o + 11]).astype(np.int64)
+        compid = np.where(v2, data[o + 14], data[o + 12]).astype(np.int64)
+        hdr = hdr_all[sel]
+        base = dict(ofs=o.astype(np.int64), hdr=hdr, sysid=sysid, compid=compid)
+        if name in GYRO_PRIORITY:
+            if name == "HIGHRES_IMU":
+                fu = pl["fields_updated"].astype(np.int64)
+                keep = (pl["id"] == 0) & ~((fu != 0) & ((fu & 0x38) == 0))
+                boot = pl["time_usec"].astype(np.int64)
+                xyz = [pl[f].astype(np.float64) for f in ("xgyro", "ygyro", "zgyro")]
+            elif name == "ATTITUDE":
+                keep = np.ones(len(o), bool)
+                boot = pl["time_boot_ms"].astype(np.int64) * 1000
+                xyz = [pl[f].astype(np.float64) for f in ("rollspeed", "pitchspeed", "yawspeed")]
+            else:
+                keep = (pl["id"] == 0) if name == "RAW_IMU" else np.ones(len(o), bool)
+                tf = "time_usec" if name == "RAW_IMU" else "time_boot_ms"
+                boot = pl[tf].astype(np.int64) * (1 if name == "RAW_IMU" else 1000)
+                xyz = [pl[f].astype(np.float64) / 1000.0 for f in ("xgyro", "ygyro", "zgyro")]
+            if not np.any(keep):
+                continue
+            t = {k: v[keep] for k, v in base.items()}
+            t.update(boot=boot[keep], x=xyz[0][keep], y=xyz[1][keep], z=xyz[2][keep])
+            dec.gyro[name] = t
+        elif name == SERVO_MESSAGE:
+            keep = pl["port"] == 0
+            t = {k: v[keep] for k, v in base.items()}
+            t["raw"] = pl["time_usec"].astype(np.int64)[keep]
+            t["pwm"] = np.stack([pl[f].astype(np.int64) for f in _SERVO_FIELDS], axis=1)[keep]
+            dec.servo = t
+        elif name == "HEARTBEAT":
+            base.update(type=pl["type"].astype(np.int64), autopilot=pl["autopilot"].astype(np.int64),
+                        base_mode=pl["base_mode"].astype(np.int64))
+            dec.heartbeat = base
+        else:  # PARAM_VALUE
+            pid = [b.split(b"\x00", 1)[0].decode("ascii", errors="replace") for b in pl["param_id"].tolist()]
+            keep = np.array([x in _PARAMS_KEPT for x in pid], bool)
+            t = {k: v[keep] for k, v in base.items()}
+            t["name"] = [x for x, k in zip(pid, keep) if k]
+            t["value"] = pl["param_value"].astype(np.float64)[keep]
+            dec.param = t
+    if dec.servo is None:
+        dec.servo = _to_table([], *_SERVO_COLS)
+    if dec.heartbeat is None:
+        dec.heartbeat = _to_table([], *_HB_COLS)
+    if dec.param is None:
+        dec.param = _to_table([], *_PARAM_COLS)
+    return dec
+
+
+def _assemble_vector(st: VehicleStream, g: dict | None, s: dict | None, h: dict | None,
+                     p: dict | None, t0: float) -> tuple[SampleArrays, Counter] | None:
+    """:class:`_Clock` applied to whole arrays, for a clean log (one epoch, nothing
+    out of order, no servo-alone stretch); None otherwise (then the record loop runs).
+
+    Same arithmetic, same order of floating-point operations as the record loop.
+    """
+    if g is None or len(g["ofs"]) == 0:
+        return None
+    skipped: Counter = Counter()
+    gx, gy, gz = g["x"], g["y"], g["z"]
+    fin = np.isfinite(gx) & np.isfinite(gy) & np.isfinite(gz)
+    if not np.all(fin):
+        skipped["non_finite_gyro"] += int(np.count_nonzero(~fin))
+        g = {k: (v[fin] if not isinstance(v, list) else v) for k, v in g.items()}
+        gx, gy, gz = g["x"], g["y"], g["z"]
+        if len(gx) == 0:
+            return None
+    g_ofs, g_boot = g["ofs"], g["boot"]
+    g_hdr = g["hdr"] - t0
+    if np.any(np.diff(g_boot) <= 0):
+        return None
+    if s is not None and len(s["ofs"]):
+        s_ofs, s_raw = s["ofs"], s["raw"]
+        s_hdr = s["hdr"] - t0
+        idx = np.searchsorted(g_ofs, s_ofs) - 1
+        before = idx < 0
+        keep = ~before
+        if np.any(before):
+            first = s_hdr[before][0]
+            if np.any(s_hdr[before] - first > SERVO_WAIT_S):
+                return None
+            skipped["servo_waiting_for_gyro_clock"] += int(np.count_nonzero(before))
+        if st.clock.servo_wraps:
+            ref = g_boot[np.maximum(idx, 0)]
+            ref_hdr = g_hdr[np.maximum(idx, 0)]
+            k = (ref - s_raw + _U31) // _U32
+            s_val = s_raw + k * _U32
+            ahead = (s_val - ref) > (s_hdr - ref_hdr) * 1e6 + SERVO_AHEAD_US
+            if np.any(ahead & keep):
+                return None
+        else:
+            if np.any(before):
+                return None
+            s_val = s_raw
+        s_ofs, s_val, s_hdr = s_ofs[keep], s_val[keep], s_hdr[keep]
+        s_pwm = s["pwm"][keep]
+        if np.any(np.diff(s_val) <= 0):
+            return None
+    else:
+        s_ofs = s_val = s_hdr = _EMPTY_I
+        s_pwm = np.zeros((0, 16), np.int64)
+    # merged record order of accepted samples; no clock may go back > 0.5 s
+    m_ofs = np.concatenate((g_ofs, s_ofs))
+    m_val = np.concatenate((g_boot, s_val))
+    order = np.argsort(m_ofs, kind="stable")
+    mv = m_val[order]
+    run_max = np.maximum.accumulate(mv)
+    if len(mv) > 1 and np.any(mv[1:] < run_max[:-1] - RESET_BACK_US):
+        return None
+    first = order[0]
+    anchor_out = float(np.concatenate((g_hdr, s_hdr))[first])
+    anchor_boot = int(mv[0])
+    g_t = anchor_out + (g_boot - anchor_boot) / 1e6
+    s_t = anchor_out + (s_val - anchor_boot) / 1e6
+    m_t = np.concatenate((g_t, s_t))[order]
+    last_out = np.maximum.accumulate(m_t)
+    m_sorted_ofs = m_ofs[order]
+    # events (few): the shared code, with the clock's "latest output" set per record
+    ev: list = []
+    recs = []
+    if h is not None:
+        recs += [(o, 2, i) for i, o in enumerate(h["ofs"].tolist())]
+    if p is not None:
+        recs += [(o, 3, i) for i, o in enumerate(p["ofs"].tolist())]
+    recs.sort()
+    for o, kind, i in recs:
+        j = int(np.searchsorted(m_sorted_ofs, o)) - 1
+        st.clock.last_out = None if j < 0 else float(last_out[j])
+        if kind == 2:
+            ev += st.feed_heartbeat(float(h["hdr"][i]) - t0, int(h["base_mode"][i]))
+        else:
+            ev += st.feed_param(float(p["hdr"][i]) - t0, p["name"][i], float(p["value"][i]))
+    arrays = SampleArrays(gyro_t=g_t, gyro=np.column_stack((gx, gy, gz)).astype(float),
+                          servo_t=s_t.astype(float), servo=s_pwm.astype(float).reshape(-1, 16), events=ev)
+    return arrays, skipped
