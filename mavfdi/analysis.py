@@ -1,0 +1,438 @@
+"""Recorded-log analysis: one log in, one JSON-ready verdict out.
+
+:func:`analyze_file` is the whole job for one file (read, detect, summarise,
+optionally plot).  It is a plain top-level function of picklable arguments
+that returns a plain dict, so it maps over a process pool
+(:func:`analyze_many`), Dask or Ray unchanged.
+
+The result's pinned keys (others may be added, none renamed)::
+
+    {"source": "flight.tlog", "duration_s": 20.0, "gyro_source": "HIGHRES_IMU", "samples": 4000,
+     "verdict": {"rotor": 3, "f": 0.61, "onset_s": 10.08},
+     "alerts": [{"t_s": 10.08, "severity": "CRITICAL", "text": "FDI: motor 3 thrust 61% (f=0.61)"}]}
+
+* ``rotor`` is the 1-based motor number, or null when no fault was found;
+* ``f`` is that rotor's f-hat averaged over the last 2 s of the fault;
+* ``onset_s`` is the time of the first ``fault`` status of that rotor (the
+  first CRITICAL alert naming it); it and every ``t_s`` are seconds since the
+  log's first record;
+* ``samples`` counts the gyro samples used (one detector step each).
+
+Added keys: ``path``, ``kind``, ``status_counts`` (detector steps per status),
+``skipped`` (corrupt or unusable records, by cause), ``time_source``,
+``rates_hz`` ({"gyro", "servo"}, median), ``esc_overrides`` (MOT_* from the
+log), ``vehicle`` ({"name", "from"}), ``sysid``, ``messages`` (per type),
+``notes``; ``verdict`` adds ``status`` ("fault", "healthy", "ambiguous" or
+"unusable") and, when the log cannot be judged, ``reason`` and ``hint``.
+
+When the log cannot be judged the verdict is null with a reason:
+
+* **rates too low** - the median gyro rate is below ``Tuning.min_gyro_hz``
+  (10 Hz) or the servo rate below ``Tuning.min_servo_hz`` (5 Hz).  A thrust
+  loss shows in the body rates within ~0.1 s; below those rates the observer
+  cannot follow it (Nyquist for ~5 Hz content, and it needs several samples per
+  persistence window), so a verdict would be a guess.  Ground-station default
+  streams are often 2-4 Hz, hence the hint on how to raise them;
+* **no gyro messages** / **no SERVO_OUTPUT_RAW** - one of the two inputs is
+  missing (a log missing both is a :class:`~mavfdi.errors.LogError`);
+* **vehicle never armed / never flew steadily** - the detector never left
+  ``disarmed`` / ``stale`` / ``learning``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+import numpy as np
+
+from .errors import LogError, MavfdiError, VehicleError
+from .isolation import STATUS_CODES, Status
+from .mavlink_io import read_log
+from .monitor import Detector
+from .report import plot_history, status_counts, verdict_window_mean
+from .tuning import Tuning
+from .vehicle import Vehicle, load_vehicle
+
+#: File suffixes taken from a directory or glob.
+LOG_SUFFIXES = (".tlog", ".bin")
+
+#: f-hat of the verdict is averaged over this window at the end of the fault, s.
+VERDICT_WINDOW_S = 2.0
+
+RATES_HINT = ("raise the stream rates: mavfdi monitor --request-rates 50, MAVProxy 'set streamrate 50', "
+              "or the SRn_ parameters (SR0_RAW_SENS, SR0_RC_CHAN / SR0_EXTRA1)")
+GYRO_HINT = ("stream an IMU message (HIGHRES_IMU, SCALED_IMU or RAW_IMU; SR0_RAW_SENS) or at least ATTITUDE "
+             "(SR0_EXTRA1); dataflash logs need IMU records (LOG_BITMASK)")
+SERVO_HINT = ("stream SERVO_OUTPUT_RAW (ArduPilot SR0_RC_CHAN; mavfdi monitor --request-rates 50); "
+              "dataflash logs need RCOU records")
+ARMED_HINT = "the log must contain armed flight with motors above MOT_PWM_MIN / MOT_SPIN_ARM"
+
+#: Table columns (CSV header order) of :func:`summary_rows`.
+TABLE_COLUMNS = ("source", "path", "ok", "verdict", "rotor", "f", "onset_s", "reason", "duration_s",
+                 "samples", "gyro_source", "gyro_hz", "servo_hz", "alerts", "skipped", "vehicle", "error")
+
+_JUDGING = {Status.HEALTHY, Status.SUSPECT, Status.FAULT, Status.AMBIGUOUS}
+
+
+# ----------------------------------------------------------------- helpers
+def _r(x: float | None, nd: int = 3) -> float | None:
+    """Round for JSON; NaN/inf become null (the JSON is written with allow_nan=False)."""
+    if x is None:
+        return None
+    x = float(x)
+    return round(x, nd) if math.isfinite(x) else None
+
+
+def sidecar_vehicle(path: str | os.PathLike) -> Path | None:
+    """``X.toml`` next to ``X.tlog`` (the simulator writes one), or None."""
+    p = Path(path).with_suffix(".toml")
+    return p if p.is_file() else None
+
+
+def resolve_vehicle(path: str | os.PathLike, vehicle: Vehicle | str | os.PathLike | None) -> tuple[Vehicle, str]:
+    """The vehicle to analyse ``path`` with, and where it came from (for the report).
+
+    An explicit ``vehicle`` (object, built-in name or TOML path) wins; else a
+    sidecar ``X.toml``; else the built-in default.
+    """
+    if isinstance(vehicle, Vehicle):
+        return vehicle, "given"
+    if vehicle is not None:
+        return load_vehicle(vehicle), f"--vehicle {vehicle}"
+    side = sidecar_vehicle(path)
+    if side is not None:
+        try:
+            return load_vehicle(side), f"{side.name} beside the log"
+        except VehicleError as exc:
+            raise VehicleError(f"{exc} (found beside {Path(path).name}; pass --vehicle to override)") from None
+    v = load_vehicle(None)
+    return v, "built-in default"
+
+
+def _unjudged(reason: str, hint: str | None = None) -> dict:
+    v = {"rotor": None, "f": None, "onset_s": None, "status": "unusable", "reason": reason}
+    if hint:
+        v["hint"] = hint
+    return v
+
+
+def _verdict(hist: dict, tuning: Tuning, data) -> dict:
+    """The pinned verdict from the detector history (see the module docstring)."""
+    gyro_hz, servo_hz = data.gyro_rate_hz, data.servo_rate_hz
+    missing = data.missing
+    if "gyro" in missing:
+        what = "IMU records" if data.kind != "tlog" else "gyro messages (HIGHRES_IMU, SCALED_IMU*, RAW_IMU, ATTITUDE)"
+        return _unjudged(f"no {what} from the vehicle", GYRO_HINT)
+    if "servo" in missing:
+        what = "RCOU records" if data.kind != "tlog" else "SERVO_OUTPUT_RAW messages"
+        return _unjudged(f"no {what} from the vehicle", SERVO_HINT)
+    if gyro_hz < tuning.min_gyro_hz or servo_hz < tuning.min_servo_hz:
+        return _unjudged(f"rates too low: gyro {gyro_hz:.1f} Hz, servo {servo_hz:.1f} Hz "
+                         f"(need >= {tuning.min_gyro_hz:g} and >= {tuning.min_servo_hz:g})", RATES_HINT)
+    st = hist["status"]
+    fault = st == STATUS_CODES[Status.FAULT]
+    if fault.any():
+        rotors = hist["rotor"][fault]
+        counts = np.bincount(rotors)
+        rotor = int(np.argmax(counts))  # the rotor faulted longest (a brief mis-isolation cannot win)
+        sel = fault & (hist["rotor"] == rotor)
+        t = hist["t_s"][sel]
+        f = hist["f_hat"][sel, rotor - 1]
+        f_mean = float(verdict_window_mean(t, f, float(t[-1]), VERDICT_WINDOW_S))
+        out = {"rotor": rotor, "f": _r(f_mean), "onset_s": _r(t[0]), "status": "fault",
+               "end_s": _r(t[-1])}
+        others = sorted(set(np.unique(rotors).tolist()) - {rotor})
+        if others:
+            out["also_flagged"] = others
+        return out
+    judged = np.isin(st, [STATUS_CODES[s] for s in _JUDGING])
+    if not judged.any():
+        if (st == STATUS_CODES[Status.DISARMED]).any() and not (st == STATUS_CODES[Status.LEARNING]).any():
+            return _unjudged("vehicle never armed (HEARTBEAT disarmed or motors at or below MOT_PWM_MIN)",
+                             ARMED_HINT)
+        if (st == STATUS_CODES[Status.LOW_RATE]).all():
+            return _unjudged(f"rates too low: gyro {gyro_hz:.1f} Hz, servo {servo_hz:.1f} Hz "
+                             f"(need >= {tuning.min_gyro_hz:g} and >= {tuning.min_servo_hz:g})", RATES_HINT)
+        need = tuning.settle_s + tuning.learn_s
+        return _unjudged(f"vehicle never armed and flying steadily for {need:g} s "
+                         "(the detector never finished learning)", ARMED_HINT)
+    out = {"rotor": None, "f": None, "onset_s": None, "status": "healthy"}
+    amb = st == STATUS_CODES[Status.AMBIGUOUS]
+    if amb.any():
+        a = hist["rotor"][amb]
+        b = hist["alt_rotor"][amb]
+        out["status"] = "ambiguous"
+        out["candidates"] = sorted({int(x) for x in np.r_[a, b] if x > 0})
+        out["ambiguous_from_s"] = _r(hist["t_s"][amb][0])
+    return out
+
+
+# ------------------------------------------------------------- one file
+def analyze_file(path: str | os.PathLike, vehicle: Vehicle | str | os.PathLike | None = None, *,
+                 tuning: Tuning | None = None, sysid: int | None = None,
+                 progress: Callable[[float], None] | None = None, plot: str | os.PathLike | None = None,
+                 force: bool = False, errors: str = "raise") -> dict:
+    """Analyse one .tlog / dataflash .bin and return its JSON-ready result (module docstring).
+
+    ``vehicle``: a :class:`Vehicle`, a built-in name or a TOML path; None uses
+    ``X.toml`` beside ``X.tlog`` if there is one, else the built-in default.
+    ``sysid`` picks the vehicle on a multi-vehicle log.  ``progress(fraction)``
+    is called now and then (0..1).  ``plot`` writes the analysis figure
+    (never over an existing file unless ``force``).
+
+    ``errors="raise"`` (default) raises :class:`~mavfdi.errors.MavfdiError`
+    (one line) for a file that cannot be read at all; ``errors="report"``
+    returns :func:`error_result` instead, for mapping over many files.
+    """
+    if errors not in ("raise", "report"):
+        raise ValueError("errors must be 'raise' or 'report'")
+    try:
+        return _analyze(path, vehicle, tuning or Tuning(), sysid, progress, plot, force)
+    except MavfdiError as exc:
+        if errors == "raise":
+            raise
+        return error_result(path, str(exc))
+    except (KeyboardInterrupt, MemoryError):
+        raise
+    except Exception as exc:  # noqa: BLE001 - a bug, still one line per file
+        if errors == "raise":
+            raise
+        return error_result(path, f"internal error: {type(exc).__name__}: {exc}".splitlines()[0])
+
+
+def error_result(path: str | os.PathLike, message: str) -> dict:
+    """The result object for a file that could not be read (pinned keys kept, null)."""
+    return {"source": Path(path).name, "path": str(path), "duration_s": None, "gyro_source": None,
+            "samples": 0, "verdict": _unjudged(message), "alerts": [], "error": message}
+
+
+def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force) -> dict:
+    if plot is not None:
+        from .outputs import check_writable
+        check_writable(plot, force)
+    veh, veh_from = resolve_vehicle(path, vehicle)
+
+    def read_prog(x: float) -> None:
+        if progress is not None:
+            progress(0.3 * x)
+
+    data = read_log(path, veh, sysid=sysid, progress=read_prog if progress else None)
+    arr = data.arrays
+    det = Detector(data.vehicle, tuning)
+    n_total = len(arr.gyro_t) + len(arr.servo_t) + len(arr.events)
+    every = max(1, n_total // 100)
+    for i, s in enumerate(arr.iter_samples()):
+        det.feed(s)
+        if progress is not None and i % every == 0:
+            progress(0.3 + 0.7 * i / max(1, n_total))
+    hist = det.history.arrays()
+    verdict = _verdict(hist, tuning, data)
+    skipped = dict(data.skipped)
+    c = det.counters
+    if c.gyro_dropped_nonfinite:
+        skipped["gyro_nonfinite"] = skipped.get("gyro_nonfinite", 0) + c.gyro_dropped_nonfinite
+    if c.gyro_dropped_order:
+        skipped["gyro_out_of_order"] = skipped.get("gyro_out_of_order", 0) + c.gyro_dropped_order
+    result = {
+        "source": Path(path).name,
+        "path": str(path),
+        "kind": data.kind,
+        "duration_s": _r(data.duration_s),
+        "gyro_source": data.gyro_source,
+        "samples": int(len(hist["t_s"])),
+        "verdict": verdict,
+        "alerts": [a.to_json() for a in det.alerts],
+        "status_counts": status_counts(hist),
+        "skipped": skipped,
+        "time_source": data.time_source,
+        "rates_hz": {"gyro": _r(data.gyro_rate_hz, 2), "servo": _r(data.servo_rate_hz, 2)},
+        "esc_overrides": dict(data.esc_overrides),
+        "vehicle": {"name": data.vehicle.name, "from": veh_from},
+        "sysid": data.sysid,
+        "clock_resets": data.n_resets,
+        "messages": dict(data.counts),
+        "notes": list(data.notes),
+    }
+    if "reason" in verdict:
+        result["reason"] = verdict["reason"]
+        if "hint" in verdict:
+            result["hint"] = verdict["hint"]
+    if plot is not None:
+        title = f"{result['source']}: " + verdict_line(result)
+        plot_history(hist, plot, title=title, alerts=det.alerts, z_threshold=tuning.z_threshold,
+                     gyro_t=arr.gyro_t, gyro=arr.gyro, force=force)
+        result["plot"] = str(plot)
+    if progress is not None:
+        progress(1.0)
+    return result
+
+
+def verdict_line(res: dict) -> str:
+    """One human line for a result's verdict."""
+    if res.get("error"):
+        return f"unusable: {res['error']}"
+    v = res["verdict"]
+    if v.get("rotor") is not None:
+        f = v["f"]
+        ftxt = "?" if f is None else f"f = {f:.2f} ({round(100 * f)} % thrust left)"
+        return f"motor {v['rotor']} lost thrust: {ftxt} from {v['onset_s']:.2f} s"
+    if v.get("reason"):
+        return f"no verdict: {v['reason']}"
+    if v.get("status") == "ambiguous":
+        return "ambiguous: motors " + " or ".join(str(r) for r in v.get("candidates", [])) + " (no single rotor)"
+    return "healthy: no thrust loss found"
+
+
+# ------------------------------------------------------------- many files
+def expand_inputs(items: Iterable[str | os.PathLike]) -> tuple[list[Path], list[dict]]:
+    """FILE / DIR / GLOB arguments -> (log paths, error results for inputs that name none).
+
+    A directory gives every .tlog/.bin below it (recursively, sorted); a glob
+    pattern that is not an existing path is expanded (``**`` allowed); a file
+    is taken as given, whatever its suffix.  Duplicates are dropped.
+    """
+    import glob as _glob
+
+    paths: list[Path] = []
+    errors: list[dict] = []
+    seen: set[str] = set()
+
+    def add(p: Path) -> None:
+        k = os.path.abspath(p)
+        if k not in seen:
+            seen.add(k)
+            paths.append(p)
+
+    for item in items:
+        s = str(item)
+        p = Path(s)
+        if p.is_dir():
+            found = sorted(q for q in p.rglob("*") if q.suffix.lower() in LOG_SUFFIXES and q.is_file())
+            if not found:
+                errors.append(error_result(p, f"{p}: directory holds no .tlog or .bin logs"))
+            for q in found:
+                add(q)
+        elif not p.exists() and any(ch in s for ch in "*?["):
+            found = sorted(Path(x) for x in _glob.glob(s, recursive=True))
+            found = [q for q in found if q.is_file() and (q.suffix.lower() in LOG_SUFFIXES)]
+            if not found:
+                errors.append(error_result(p, f"{s}: no .tlog or .bin file matches"))
+            for q in found:
+                add(q)
+        else:
+            add(p)  # a missing or odd file is reported by analyze_file
+    return paths, errors
+
+
+def _worker(args: tuple) -> dict:
+    path, vehicle, tuning, sysid, plot, force = args
+    return analyze_file(path, vehicle, tuning=tuning, sysid=sysid, plot=plot, force=force, errors="report")
+
+
+def analyze_many(paths: Iterable[str | os.PathLike], jobs: int = 1, vehicle: str | os.PathLike | None = None, *,
+                 tuning: Tuning | None = None, sysid: int | None = None,
+                 plots: dict | None = None, force: bool = False,
+                 progress: Callable[[int, int, dict], None] | None = None,
+                 file_progress: Callable[[float], None] | None = None) -> list[dict]:
+    """:func:`analyze_file` over many logs, in input order; ``jobs > 1`` uses that many processes.
+
+    Unreadable files give :func:`error_result` entries, never an exception.
+    ``plots`` maps a path to its figure path.  ``progress(done, total, result)``
+    is called as each file finishes; ``file_progress`` (sequential only) within
+    each file.
+    """
+    paths = [Path(p) for p in paths]
+    plots = plots or {}
+    tuning = tuning or Tuning()
+    total = len(paths)
+    if jobs < 1:
+        raise MavfdiError(f"--jobs must be >= 1, got {jobs}")
+    results: list[dict | None] = [None] * total
+    if jobs == 1 or total <= 1:
+        for i, p in enumerate(paths):
+            results[i] = analyze_file(p, vehicle, tuning=tuning, sysid=sysid, plot=plots.get(p), force=force,
+                                      progress=file_progress, errors="report")
+            if progress is not None:
+                progress(i + 1, total, results[i])
+        return results  # type: ignore[return-value]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # spawn: the parent may run a progress-bar thread, and fork with threads is unsafe.
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(jobs, total), mp_context=ctx) as ex:
+        futs = {ex.submit(_worker, (str(p), vehicle, tuning, sysid, plots.get(p), force)): i
+                for i, p in enumerate(paths)}
+        done = 0
+        for fut in as_completed(futs):
+            i = futs[fut]
+            try:
+                results[i] = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a worker died (killed, out of memory)
+                results[i] = error_result(paths[i], f"worker failed: {type(exc).__name__}: {exc}".splitlines()[0])
+            done += 1
+            if progress is not None:
+                progress(done, total, results[i])
+    return results  # type: ignore[return-value]
+
+
+# ------------------------------------------------------------------ table
+def summary_rows(results: list[dict]) -> list[dict]:
+    """One flat row per result (columns :data:`TABLE_COLUMNS`), for CSV and the table JSON."""
+    rows = []
+    for r in results:
+        v = r.get("verdict") or {}
+        rates = r.get("rates_hz") or {}
+        rows.append({
+            "source": r.get("source"), "path": r.get("path"), "ok": not r.get("error"),
+            "verdict": "error" if r.get("error") else v.get("status"),
+            "rotor": v.get("rotor"), "f": v.get("f"), "onset_s": v.get("onset_s"),
+            "reason": v.get("reason") if not r.get("error") else None,
+            "duration_s": r.get("duration_s"), "samples": r.get("samples"), "gyro_source": r.get("gyro_source"),
+            "gyro_hz": rates.get("gyro"), "servo_hz": rates.get("servo"), "alerts": len(r.get("alerts") or []),
+            "skipped": sum((r.get("skipped") or {}).values()),
+            "vehicle": (r.get("vehicle") or {}).get("name"), "error": r.get("error"),
+        })
+    return rows
+
+
+def table_csv(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(TABLE_COLUMNS), lineterminator="\n")
+    w.writeheader()
+    for row in rows:
+        w.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in TABLE_COLUMNS})
+    return buf.getvalue()
+
+
+def table_paths(out: str | os.PathLike) -> tuple[Path, Path]:
+    """``--table X.csv`` writes X.csv and X.json (either suffix given gives both)."""
+    p = Path(out)
+    if p.suffix.lower() in (".csv", ".json"):
+        stem = p.with_suffix("")
+    else:
+        stem = p
+    return stem.with_name(stem.name + ".csv"), stem.with_name(stem.name + ".json")
+
+
+def write_table(out: str | os.PathLike, results: list[dict], force: bool = False) -> tuple[Path, Path]:
+    """Write the batch summary as CSV and JSON (atomically, never over a file unless ``force``)."""
+    from .outputs import check_writable, write_json, write_text
+
+    csv_p, json_p = table_paths(out)
+    check_writable(csv_p, force)
+    check_writable(json_p, force)
+    rows = summary_rows(results)
+    write_text(csv_p, table_csv(rows), force=force)
+    write_json(json_p, rows, force=force)
+    return csv_p, json_p
+
+
+__all__ = ["analyze_file", "analyze_many", "error_result", "expand_inputs", "resolve_vehicle", "sidecar_vehicle",
+           "summary_rows", "table_csv", "table_paths", "verdict_line", "write_table", "LOG_SUFFIXES",
+           "RATES_HINT", "TABLE_COLUMNS", "LogError"]

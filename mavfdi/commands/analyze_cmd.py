@@ -1,0 +1,192 @@
+"""``mavfdi analyze``: recorded logs -> verdict, JSON, figure and batch table.
+
+Thin: argument checks and printing here; the work is
+:func:`mavfdi.analysis.analyze_file` / :func:`mavfdi.analysis.analyze_many`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ..analysis import (analyze_many, expand_inputs, table_paths, verdict_line, write_table)
+from ..cli import app
+from ..errors import MavfdiError
+from ..outputs import check_writable, write_json
+from ..vehicle import load_vehicle
+
+#: A single file larger than this gets a progress bar (on a terminal).
+LONG_FILE_BYTES = 2_000_000
+
+
+def _plot_paths(plot: Path, paths: list[Path]) -> dict:
+    """One log: exactly ``plot``.  Several: ``<plot stem>-<log stem>.png`` beside ``plot``."""
+    if len(paths) == 1:
+        return {paths[0]: plot}
+    out, used = {}, set()
+    for p in paths:
+        name = f"{plot.stem}-{p.stem}"
+        k, cand = 1, name
+        while cand in used:
+            k += 1
+            cand = f"{name}-{k}"
+        used.add(cand)
+        out[p] = plot.with_name(cand + (plot.suffix or ".png"))
+    return out
+
+
+def _fmt_counts(d: dict) -> str:
+    return ", ".join(f"{k} {v}" for k, v in d.items()) or "none"
+
+
+def _print_one(res: dict) -> None:
+    echo = typer.echo
+    if res.get("error"):
+        return
+    v = res["verdict"]
+    veh = res.get("vehicle") or {}
+    echo(f"{res['source']}: {res['duration_s']:.1f} s, vehicle {veh.get('name')} ({veh.get('from')})"
+         + (f", sysid {res['sysid']}" if res.get("sysid") is not None else ""))
+    echo(f"  verdict: {verdict_line(res)}")
+    if v.get("hint"):
+        echo(f"  hint: {v['hint']}")
+    rates = res.get("rates_hz") or {}
+    echo(f"  gyro: {res.get('gyro_source') or 'none'} at {rates.get('gyro') or 0:.1f} Hz, "
+         f"servo at {rates.get('servo') or 0:.1f} Hz, {res['samples']} steps")
+    echo(f"  time: {res.get('time_source')}" + (f", {res['clock_resets']} clock reset(s)"
+                                                  if res.get("clock_resets") else ""))
+    echo(f"  skipped: {_fmt_counts(res.get('skipped') or {})}")
+    if res.get("esc_overrides"):
+        echo("  ESC from log: " + ", ".join(f"{k}={val:g}" for k, val in res["esc_overrides"].items()))
+    echo(f"  status steps: {_fmt_counts(res.get('status_counts') or {})}")
+    alerts = res.get("alerts") or []
+    if alerts:
+        echo(f"  alerts ({len(alerts)}):")
+        for a in alerts[:8]:
+            echo(f"    {a['t_s']:8.3f} s  {a['severity']:8}  {a['text']}")
+        if len(alerts) > 8:
+            echo(f"    ... {len(alerts) - 8} more")
+    else:
+        echo("  alerts: none")
+    for n in res.get("notes") or []:
+        echo(f"  note: {n}")
+
+
+def _print_table(results: list[dict]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=f"{len(results)} logs", show_lines=False)
+    for col in ("log", "verdict", "rotor", "f", "onset s", "gyro Hz", "servo Hz", "alerts", "skipped"):
+        t.add_column(col, justify="left" if col in ("log", "verdict") else "right")
+    for r in results:
+        v = r.get("verdict") or {}
+        rates = r.get("rates_hz") or {}
+        status = "error" if r.get("error") else (v.get("status") or "")
+        if v.get("reason") and not r.get("error"):
+            status += f": {v['reason']}"
+        t.add_row(r.get("source") or "", status,
+                  "" if v.get("rotor") is None else str(v["rotor"]),
+                  "" if v.get("f") is None else f"{v['f']:.2f}",
+                  "" if v.get("onset_s") is None else f"{v['onset_s']:.2f}",
+                  "" if rates.get("gyro") is None else f"{rates['gyro']:.1f}",
+                  "" if rates.get("servo") is None else f"{rates['servo']:.1f}",
+                  str(len(r.get("alerts") or [])), str(sum((r.get("skipped") or {}).values())))
+    Console(width=max(100, int(os.environ.get("COLUMNS", "0") or 0))).print(t)
+
+
+@app.command("analyze")
+def analyze(
+    files: Annotated[list[str], typer.Argument(
+        help="Logs (.tlog, dataflash .bin), directories (every .tlog/.bin below) or glob patterns.",
+        show_default=False)],
+    vehicle: Annotated[str | None, typer.Option(
+        "--vehicle", help="Built-in vehicle name or TOML file. Default: X.toml beside X.tlog, else quad-x-450.")] = None,
+    json_out: Annotated[Path | None, typer.Option(
+        "--json", help="Write the result JSON here (an object for one log, a list for several).")] = None,
+    plot: Annotated[Path | None, typer.Option(
+        "--plot", help="Write the analysis figure (PNG); with several logs, OUT-<log>.png each.")] = None,
+    jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Analyse this many logs in parallel processes.")] = 1,
+    table: Annotated[Path | None, typer.Option(
+        "--table", help="Write the batch summary table as OUT.csv and OUT.json.")] = None,
+    sysid: Annotated[int | None, typer.Option("--sysid", min=1, max=255,
+                                              help="Analyse this vehicle only (multi-vehicle logs).")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite existing --json/--plot/--table files.")] = False,
+) -> None:
+    """Find which rotor lost thrust, and how much, in recorded logs.
+
+    Prints a summary per log (verdict, rotor, f, onset, gyro source, rates,
+    what was skipped, detector status counts).  Exit code 0 whether or not a
+    fault was found; 2 when no input was usable.
+    """
+    if vehicle is not None:
+        load_vehicle(vehicle)  # fail early, one line, on a bad vehicle
+    paths, bad_inputs = expand_inputs(files)
+    # Refuse before any work if an output exists (and --force was not given).
+    plots = _plot_paths(plot, paths) if (plot is not None and paths) else {}
+    outs: list[Path] = []
+    if json_out is not None:
+        outs.append(json_out)
+    if table is not None:
+        outs += list(table_paths(table))
+    outs += list(plots.values())
+    seen = set()
+    for o in outs:
+        k = os.path.abspath(o)
+        if k in seen:
+            raise MavfdiError(f"two outputs would both be written to {o}; choose other names")
+        seen.add(k)
+        check_writable(o, force)
+
+    batch = len(paths) + len(bad_inputs) > 1
+    results: list[dict] = []
+    if paths:
+        from rich.console import Console
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        err = Console(stderr=True)
+        long_file = any(p.is_file() and p.stat().st_size > LONG_FILE_BYTES for p in paths)
+        show = err.is_terminal and (batch or long_file)
+        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f}"),
+                      TimeElapsedColumn(), TimeRemainingColumn(), console=err, transient=True,
+                      disable=not show) as prog:
+            if len(paths) == 1:
+                task = prog.add_task(f"analysing {paths[0].name}", total=100)
+
+                def fprog(x: float) -> None:
+                    prog.update(task, completed=100 * x)
+
+                results = analyze_many(paths, 1, vehicle, sysid=sysid, plots=plots, force=force, file_progress=fprog)
+            else:
+                task = prog.add_task(f"analysing {len(paths)} logs ({jobs} jobs)", total=len(paths))
+
+                def bprog(done: int, total: int, res: dict) -> None:
+                    prog.update(task, completed=done)
+
+                results = analyze_many(paths, jobs, vehicle, sysid=sysid, plots=plots, force=force, progress=bprog)
+    results = bad_inputs + results  # inputs that named no log (empty dir, unmatched glob) first
+
+    usable = [r for r in results if not r.get("error")]
+    for r in results:
+        if r.get("error"):
+            typer.echo(f"mavfdi: {'warning' if usable else 'error'}: {r['error']}", err=True)
+    if batch:
+        _print_table(results)
+    else:
+        for r in usable:
+            _print_one(r)
+    if json_out is not None:
+        write_json(json_out, results if batch else results[0], force=force)
+        typer.echo(f"wrote {json_out}")
+    if table is not None:
+        c, j = write_table(table, results, force=force)
+        typer.echo(f"wrote {c} and {j}")
+    for r in usable:
+        if r.get("plot"):
+            typer.echo(f"wrote {r['plot']}")
+    if not usable:
+        raise typer.Exit(2)
+
