@@ -2,7 +2,8 @@
 
 * fault: CRITICAL ``FDI: motor 3 thrust 61% (f=0.61)``; while the fault lasts, a
   new CRITICAL when f-hat has moved by ``refine_df`` (the first alert comes
-  while f-hat is still converging), at most every ``refine_interval_s``;
+  while f-hat is still converging): every ``refine_interval_s`` at most during
+  the first ``converge_s`` of the fault, then at most every ``late_interval_s``;
 * ambiguous: WARNING ``FDI: motor 1 or 3 thrust 70% (ambiguous)``;
 * suspect: WARNING ``FDI: suspect motor 3 (f=0.85)``, at most one per
   ``suspect_interval_s``, so a flapping status cannot flood the link;
@@ -42,8 +43,11 @@ def fault_text(rotor: int, f: float) -> str:
 class AlertPolicy:
     """Turns the per-step status into alerts, rate-limited."""
 
-    def __init__(self, refine_df: float = 0.05, refine_interval_s: float = 0.3,
-                 suspect_interval_s: float = 5.0):
+    def __init__(self, refine_df: float = 0.05, refine_interval_s: float = 0.25,
+                 converge_s: float = 3.0, late_interval_s: float = 5.0, suspect_interval_s: float = 5.0):
+        self.converge_s = converge_s
+        self.late_interval_s = late_interval_s
+        self.fault_t0 = 0.0
         self.refine_df = refine_df
         self.refine_interval_s = refine_interval_s
         self.suspect_interval_s = suspect_interval_s
@@ -59,9 +63,14 @@ class AlertPolicy:
         if st == Status.FAULT:
             f = float(step.f_hat[step.rotor - 1])
             key = ("fault", step.rotor)
-            if key != self.last_key or (
-                    abs(f - self.last_f) >= self.refine_df and t - self.last_t >= self.refine_interval_s):
-                return self._emit(key, Alert(t, "CRITICAL", fault_text(step.rotor, f), st.value, step.rotor, f))
+            if key != self.last_key:
+                self.fault_t0 = t
+            else:
+                interval = (self.refine_interval_s if t - self.fault_t0 <= self.converge_s
+                            else self.late_interval_s)
+                if abs(f - self.last_f) < self.refine_df or t - self.last_t < interval:
+                    return None
+            return self._emit(key, Alert(t, "CRITICAL", fault_text(step.rotor, f), st.value, step.rotor, f))
             return None
         if st == Status.AMBIGUOUS:
             f = float(step.f_hat[step.rotor - 1])

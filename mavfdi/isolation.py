@@ -36,13 +36,13 @@ This module generalises that to any frame a vehicle file describes:
   with the torque the vehicle spends on manoeuvres, so the per-axis sigma is
   widened by ``model_error_frac`` times that torque about its learned trim.
   The manoeuvre torque is taken per axis as the smaller of the commanded torque
-  :math:`B u` and the actual torque :math:`\tau_{act} = B u + J w`
-  (= :math:`B F u + \Delta M` at convergence), each about its trim: in a
-  manoeuvre both are large, but after a fault in closed loop :math:`B u` carries
-  the controller's compensation :math:`B(I-F)u`, and open loop
-  :math:`\tau_{act}` carries the fault torque itself.  Either alone would hide
-  the fault it contains; the smaller does not.  Manoeuvres raise the
-  uncertainty, not an alarm.
+  :math:`B u` and the body's actual torque :math:`J\dot\omega + \omega\times J\omega`
+  (from the rate estimate, independent of ``w``), each about its trim: in a
+  manoeuvre both are large, but after a fault in closed loop :math:`B u`
+  carries the controller's compensation :math:`B(I-F)u`, and open loop the
+  body's torque carries the fault itself.  Either alone would hide the fault
+  it contains; the smaller does not.  Manoeuvres raise the uncertainty, not an
+  alarm.
 """
 
 from __future__ import annotations
@@ -120,30 +120,27 @@ def single_rotor_fit(C: np.ndarray, r: np.ndarray, inv_var: np.ndarray) -> tuple
     return theta, chi2
 
 
-def conditional_losses(C: np.ndarray, r: np.ndarray, inv_var: np.ndarray, best: int,
-                       theta_single: np.ndarray) -> np.ndarray:
+def conditional_losses(G: np.ndarray, g: np.ndarray, best: int) -> np.ndarray:
     """Loss of every rotor given that ``best`` carries the fault (eqs 25/28 generalised).
 
-    For each other rotor i, weighted least squares over the pair (best, i), as
-    the paper solves its pairs (1, 3) and (2, 4): if ``best`` alone explains the
-    residual, theta_i ~ 0.  The best rotor keeps its single-rotor estimate.
-    Parallel columns (no data can separate them) fall back to the single fit.
-    Shapes: ``C`` (3, n), ``r`` (3,), ``inv_var`` (3,); returns (n,).
+    ``G`` (n, n) and ``g`` (n,) are the weighted normal equations
+    ``G = sum C^T W C``, ``g = -sum C^T W r`` (one step, or accumulated over a
+    window).  The best rotor gets its single-rotor estimate ``g_b / G_bb``; each
+    other rotor i gets the least-squares fit over the pair (best, i), as the
+    paper solves its pairs (1, 3) and (2, 4), so theta_i ~ 0 when ``best``
+    alone explains the residual.  Parallel columns (no data can separate them)
+    fall back to the single fit.  Returns theta (n,).
     """
-    a = C[:, best]
-    aw = a * inv_var
-    aa = aw @ a
-    ar = aw @ r
-    bw = C * inv_var[:, None]
-    ab = bw.T @ a                     # (n,) a^T W b_i
-    bb = (bw * C).sum(axis=0)         # (n,) b_i^T W b_i
-    br = bw.T @ r                     # (n,) b_i^T W r
-    det = aa * bb - ab * ab
-    ok = det > 1e-9 * aa * bb
-    theta_pair = np.where(ok, (aa * (-br) - ab * (-ar)) / np.where(ok, det, 1.0), theta_single)
-    out = theta_pair
-    out[best] = theta_single[best]
-    return out
+    d = np.diag(G).copy()
+    d_safe = np.where(d > 0, d, np.inf)
+    single = g / d_safe
+    aa, ga = G[best, best], g[best]
+    ab = G[best]
+    det = aa * d - ab * ab
+    ok = det > 1e-9 * aa * d
+    pair = np.where(ok, (aa * g - ab * ga) / np.where(ok, det, 1.0), single)
+    pair[best] = single[best]
+    return pair
 
 
 class Isolator:
@@ -158,6 +155,7 @@ class Isolator:
         authority = np.abs(self.B).max(axis=1) * vehicle.hover_omega2()
         self.sigma_floor = tuning.sigma_floor_frac * authority
         self.baseline_ready = False
+        self._learned_s = 0.0
         self.tau0 = np.zeros(3)       # trim of J w, N m
         self.act0 = np.zeros(3)       # trim of the actual torque B u + J w, N m
         self.cmd0 = np.zeros(3)       # trim of the commanded torque B u, N m
@@ -174,6 +172,8 @@ class Isolator:
         self.r_f = None           # filtered residual (3,), N m
         self.over_s = 0.0         # time the test has been over threshold
         self.under_s = 0.0
+        self.G = None             # (n, n) EW normal equations of the f-hat fit
+        self.g = None             # (n,)
         self.state = Status.LEARNING
         self.fault_rotor = -1
         # learning accumulators
@@ -183,9 +183,11 @@ class Isolator:
         self._sum_act = np.zeros(3)
         self._sum_cmd = np.zeros(3)
 
-    def update(self, dt: float, Jw: np.ndarray, u: np.ndarray, tau_cmd: np.ndarray) -> IsolationResult:
+    def update(self, dt: float, Jw: np.ndarray, u: np.ndarray, tau_cmd: np.ndarray,
+               tau_act: np.ndarray) -> IsolationResult:
         """One step. ``Jw`` (3,) N m (eq 21's left side), ``u`` (n,) (rad/s)^2 as
-        the observer used it, ``tau_cmd`` (3,) = B u, N m."""
+        the observer used it, ``tau_cmd`` (3,) = B u and ``tau_act`` (3,) =
+        J omega' + omega x J omega (the body's actual torque), N m."""
         tn = self.tuning
         self.t_run += dt
         r_raw = Jw - self.tau0
@@ -193,7 +195,6 @@ class Isolator:
         self.r_f = r_raw.copy() if self.r_f is None else self.r_f + a * (r_raw - self.r_f)
         r = self.r_f
         # Per-axis variance: learned disturbance + model error in manoeuvres + floor.
-        tau_act = tau_cmd + Jw
         tau_dev = np.minimum(np.abs(tau_act - self.act0), np.abs(tau_cmd - self.cmd0))
         var = self.var_d + (tn.model_error_frac * tau_dev) ** 2 + self.sigma_floor**2
         inv_var = 1.0 / var
@@ -202,10 +203,19 @@ class Isolator:
         theta, chi2 = single_rotor_fit(C, r, inv_var)
         order = np.argsort(chi2)[::-1]
         best = int(order[0])
+        second = int(order[1]) if self.n > 1 else -1
+        # f-hat: exponentially weighted normal equations over f_tau_s.
+        CW = C * inv_var[:, None]
+        af = 1.0 - math.exp(-dt / tn.f_tau_s) if tn.f_tau_s > 0 else 1.0
+        if self.G is None:
+            self.G, self.g = CW.T @ C, -(CW.T @ r)
+        else:
+            self.G += af * (CW.T @ C - self.G)
+            self.g += af * (-(CW.T @ r) - self.g)
+        named = self.fault_rotor if self.fault_rotor >= 0 else best
         # f-hat in [0, 1.5]: clipping at 1 would bias the mean of a noisy healthy
         # estimate downwards; a value above 1 reads "stronger than the model".
-        f_hat = 1.0 - np.clip(conditional_losses(C, r, inv_var, best, theta), -0.5, 1.0)
-        second = int(order[1]) if self.n > 1 else -1
+        f_hat = 1.0 - np.clip(conditional_losses(self.G, self.g, named), -0.5, 1.0)
         z = math.sqrt(chi2[best])
         den_best = float((C[:, best] ** 2 * inv_var).sum())
         f_sigma = 1.0 / math.sqrt(den_best) if den_best > 0 else float("inf")
@@ -228,6 +238,7 @@ class Isolator:
                 self.cmd0 = self._sum_cmd / self._n
                 self.var_d = np.maximum(self._sumsq / self._n - mean**2, 0.0)
                 self.baseline_ready = True
+                self._learned_s = 0.0
                 self.r_f = r - self.tau0
             return IsolationResult(Status.LEARNING, -1, f_hat, z, z_axis, f_sigma)
 
@@ -244,7 +255,9 @@ class Isolator:
                      and theta[second] > tn.min_loss)
         prev = self.state
         if over:
-            if self.over_s >= tn.persist_s or prev in (Status.FAULT, Status.AMBIGUOUS):
+            if prev in (Status.FAULT, Status.AMBIGUOUS):
+                pass  # a declared fault keeps its rotor until it clears
+            elif self.over_s >= tn.persist_s:
                 self.state = Status.AMBIGUOUS if ambiguous else Status.FAULT
                 self.fault_rotor = best
             else:
@@ -258,7 +271,8 @@ class Isolator:
 
         # Baseline and disturbance level keep tracking slowly while healthy.
         if self.state == Status.HEALTHY and z < 0.5 * tn.z_threshold:
-            b = 1.0 - math.exp(-dt / tn.baseline_tau_s)
+            self._learned_s += dt
+            b = max(1.0 - math.exp(-dt / tn.baseline_tau_s), dt / (tn.learn_s + self._learned_s))
             self.tau0 = self.tau0 + b * r
             self.act0 = self.act0 + b * (tau_act - self.act0)
             self.cmd0 = self.cmd0 + b * (tau_cmd - self.cmd0)

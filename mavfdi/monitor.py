@@ -178,6 +178,7 @@ class Detector:
         self.status = Status.LEARNING
         self.last: Step | None = None
         self._gyro_prev: np.ndarray | None = None
+        self._acc_f: np.ndarray | None = None
 
     # ----------------------------------------------------------- inputs
     def set_param(self, name: str, value: float) -> bool:
@@ -233,6 +234,7 @@ class Detector:
         self.isolator.reset()
         self.u_lag = None
         self._gyro_prev = None
+        self._acc_f = None
 
     # -------------------------------------------------------------- step
     def _gyro(self, t: float, omega: np.ndarray) -> Step | None:
@@ -284,8 +286,15 @@ class Detector:
         if not self.observer.initialised or dt <= 0.0:
             self.observer.reset(omega, keep_gains=False)
             return self._emit(t, Status.LEARNING, None)
+        omega_hat_prev = self.observer.omega_hat
         self.observer.update(dt, omega, f0)
-        res = self.isolator.update(dt, J * self.observer.w, self.u_lag, tau_cmd)   # eq (21): J w
+        # The body's actual torque J omega' + omega x J omega, from the rate
+        # estimate's derivative (low-passed like the residual); see isolation.
+        acc = (self.observer.omega_hat - omega_hat_prev) / dt
+        a = 1.0 - math.exp(-dt / max(tn.residual_tau_s, 1e-6))
+        self._acc_f = acc if self._acc_f is None else self._acc_f + a * (acc - self._acc_f)
+        tau_act = J * self._acc_f + gyro_now
+        res = self.isolator.update(dt, J * self.observer.w, self.u_lag, tau_cmd, tau_act)   # eq (21): J w
         return self._emit(t, res.status, res)
 
     def _emit(self, t: float, status: Status, res: IsolationResult | None) -> Step:

@@ -22,10 +22,12 @@ class Tuning:
     delta: float = 0.01
     #: lambda_i of eqs (13)-(14).  l's floor is lambda/2, and l bounds how fast
     #: w (hence f-hat) can move: rad/s^2 per second.  The paper's 10 gives
-    #: l ~ 5 and a 0.7 s delay for a 20 % loss (NOTES.md section 5); 60 gives
-    #: l ~ 30, closing a 20 % loss step (~8 rad/s^2 on a 450 quad) in ~0.25 s,
-    #: while the dead zone and the isolation filter keep healthy f-hat quiet.
-    lam: float = 80.0
+    #: l ~ 5 and a 0.7 s delay for a 20 % loss (NOTES.md section 5).  With the
+    #: paper's delta the adaptation (12)-(14) raises k, not l (dk/dl = 1/delta),
+    #: so l's floor is what sets the speed: 120 gives l ~ 60, closing a 40 %
+    #: loss step (~15 rad/s^2 on a 450 quad) in ~0.25 s.  Healthy f-hat stays
+    #: quiet because of the dead zone and the isolation stage's filtering.
+    lam: float = 120.0
     #: Gyro noise standard deviation the dead zone is set against, rad/s.
     #: 0.005 rad/s is a typical ArduPilot-filtered MEMS gyro in flight.
     gyro_noise_rad_s: float = 0.005
@@ -45,11 +47,18 @@ class Tuning:
     #: disturbance level per axis, s.  Detection starts after settle + learn.
     learn_s: float = 2.0
     #: After the first learning, the baseline keeps tracking slowly while the
-    #: vehicle is healthy, time constant s (CG shift, payload, battery).
+    #: vehicle is healthy, time constant s (CG shift, payload, battery).  Until
+    #: it has seen this much healthy flight it is a plain running mean (every
+    #: second counts equally), then an exponential one.
     baseline_tau_s: float = 30.0
     #: Low-pass time constant on the torque residual J w before the test, s.
     #: Rate-independent (alpha = 1 - exp(-dt/tau)); trades delay for noise.
     residual_tau_s: float = 0.05
+    #: Averaging time of the f-hat estimate, s: exponentially weighted least
+    #: squares over the recent past.  It weights the moments when a rotor is
+    #: well excited (high u_i) most, so an idling rotor in a manoeuvre cannot
+    #: swing its estimate, at the cost of ~this much lag in f-hat.
+    f_tau_s: float = 0.12
     #: Threshold of the weighted residual test (generalised eq 23), in
     #: standard deviations of the learned disturbance level.
     z_threshold: float = 5.0

@@ -74,11 +74,11 @@ def test_two_rotors_with_the_same_column_are_ambiguous():
     rng = np.random.default_rng(0)
     dt = 0.005
     for _ in range(int(3.5 / dt)):                  # settle + learn on a healthy residual
-        iso.update(dt, rng.normal(0, 0.002, 3), u, np.zeros(3))
+        iso.update(dt, rng.normal(0, 0.002, 3), u, np.zeros(3), np.zeros(3))
     theta = np.zeros(5)
     theta[0] = 0.4
     for _ in range(int(0.5 / dt)):
-        res = iso.update(dt, -v.B @ (theta * u) + rng.normal(0, 0.002, 3), u, v.B @ (theta * u))
+        res = iso.update(dt, -v.B @ (theta * u) + rng.normal(0, 0.002, 3), u, v.B @ (theta * u), np.zeros(3))
     assert res.status == Status.AMBIGUOUS
     assert {res.rotor, res.alt_rotor} == {0, 4}
 
