@@ -1665,3 +1665,18 @@ def _assemble_vector(st: VehicleStream, g: dict | None, s: dict | None, h: dict 
     arrays = SampleArrays(gyro_t=g_t, gyro=np.column_stack((gx, gy, gz)).astype(float),
                           servo_t=s_t.astype(float), servo=s_pwm.astype(float).reshape(-1, 16), events=ev)
     return arrays, skipped
+
+
+# --- live monitor side
+def encode_packet(encoder: MavEncoder, msg_name: str, /, **fields: Any) -> bytes:
+    """``encoder.encode`` for messages that have a field called ``name``
+    (NAMED_VALUE_FLOAT, NAMED_VALUE_INT, PARAM_EXT_*): one MAVLink 2 packet as
+    bytes, signed if the encoder has a key, sequence number advanced."""
+    try:
+        fn = getattr(encoder._mav, msg_name.lower() + "_encode")
+    except AttributeError:
+        raise ValueError(f"unknown MAVLink message {msg_name!r} in the ardupilotmega dialect") from None
+    msg = fn(**{k: _as_wire(v) for k, v in fields.items()})
+    buf = bytes(msg.pack(encoder._mav))
+    encoder._mav.seq = (encoder._mav.seq + 1) % 256
+    return buf

@@ -1,0 +1,491 @@
+"""The live monitor: a MAVLink link in, one Detector per vehicle, alerts out on the same link.
+
+:class:`LiveMonitor` reads a :class:`~mavfdi.mavlink_io.Link`, follows every
+vehicle it hears (one :class:`~mavfdi.monitor.Detector` per sysid) and speaks
+on the link as its own component:
+
+* HEARTBEAT, MAV_TYPE_ONBOARD_CONTROLLER, 1 Hz, per identity;
+* STATUSTEXT on every alert of a Detector (fault -> MAV_SEVERITY_CRITICAL,
+  suspect / ambiguous -> WARNING, cleared -> NOTICE), text <= 50 characters;
+* NAMED_VALUE_FLOAT ``FDI_F1`` .. ``FDI_Fn`` (f-hat per rotor) at ``values_hz``;
+* only when asked (``request_rates_hz``): COMMAND_LONG
+  MAV_CMD_SET_MESSAGE_INTERVAL for the gyro and servo messages it needs.
+
+It sends nothing else, ever: every outgoing packet goes through
+:meth:`LiveMonitor._send`, which refuses any other message.
+
+**Who is a vehicle.**  A (sysid, compid) whose HEARTBEAT is a multirotor
+MAV_TYPE and a real autopilot (:func:`mavfdi.mavlink_io.is_vehicle_heartbeat`).
+Ground stations (type 6), onboard controllers (18, e.g. another mavfdi),
+gimbals, cameras... never feed an observer, and neither does anything a
+component sends before its first vehicle HEARTBEAT.  One component per sysid
+is followed (the first heard, normally the autopilot, compid 1).  ``sysid``
+restricts the monitor to one vehicle.
+
+**Identity.**  By default each vehicle's messages go out as that vehicle's
+sysid with component ``source_component`` (191, MAV_COMP_ID_ONBOARD_COMPUTER),
+as a companion computer of that vehicle would.  ``source_system`` fixes one
+sysid for everything instead.  On an outbound connection (udpout:, tcp:) the
+monitor must speak first to be heard at all, so until a vehicle is heard it
+sends its HEARTBEAT as ``source_system``, else ``sysid``, else 1.
+
+**Link-level cap on STATUSTEXT.**  The Detector's AlertPolicy already limits
+alerts; on top of that a token bucket (``statustext_burst`` packets, refilled
+at ``statustext_per_s``) bounds what all vehicles together may put on the
+link.  Alerts that find the bucket empty wait in a short per-vehicle queue; a
+newer alert of the same kind (a refined f-hat) replaces the waiting one, so
+the latest estimate goes out first when a token comes back.
+
+Times: the Detector runs on the vehicle's clock (message fields, see
+:class:`mavfdi.mavlink_io.VehicleStream`); everything the monitor reports about
+the link (rates, ``t_wall``) is local wall-clock time.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from typing import Callable
+
+from .alerts import Alert
+from .isolation import Status
+from .mavlink_io import (MULTIROTOR_TYPES, Link, MavEncoder, Message, VehicleStream, encode_packet,
+                         is_vehicle_heartbeat)
+from .monitor import Detector
+from .samples import GyroSample
+from .tuning import Tuning
+from .vehicle import Vehicle
+
+#: The only messages the monitor ever sends.  COMMAND_LONG only as
+#: MAV_CMD_SET_MESSAGE_INTERVAL, and only with ``request_rates_hz``.
+ALLOWED_OUT = frozenset({"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT", "COMMAND_LONG"})
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_AUTOPILOT_INVALID = 8
+MAV_STATE_ACTIVE = 4
+MAV_COMP_ID_ONBOARD_COMPUTER = 191
+#: Alert severity -> MAV_SEVERITY
+SEVERITY = {"EMERGENCY": 0, "ALERT": 1, "CRITICAL": 2, "ERROR": 3, "WARNING": 4, "NOTICE": 5, "INFO": 6}
+#: Gyro / servo message ids for SET_MESSAGE_INTERVAL (common.xml).
+MSG_ID = {"HIGHRES_IMU": 105, "SCALED_IMU": 26, "SCALED_IMU2": 116, "SCALED_IMU3": 129, "RAW_IMU": 27,
+          "SERVO_OUTPUT_RAW": 36}
+#: f-hat is not published when the vehicle's gyro has been silent this long, s.
+FRESH_S = 1.0
+#: Rate requests: re-sent every this many seconds while a stream is below 70 %
+#: of the asked rate, at most ``REQUEST_ATTEMPTS`` times per message.
+REQUEST_RETRY_S = 3.0
+REQUEST_ATTEMPTS = 3
+
+
+class TokenBucket:
+    """``capacity`` tokens, refilled at ``rate_per_s``; ``take(now)`` spends one if there is one."""
+
+    def __init__(self, capacity: float, rate_per_s: float, now: float) -> None:
+        self.capacity = float(capacity)
+        self.rate = float(rate_per_s)
+        self.tokens = float(capacity)
+        self.t = now
+
+    def _refill(self, now: float) -> None:
+        if now > self.t:
+            self.tokens = min(self.capacity, self.tokens + (now - self.t) * self.rate)
+        self.t = max(self.t, now)
+
+    def available(self, now: float) -> bool:
+        self._refill(now)
+        return self.tokens >= 1.0
+
+    def take(self, now: float) -> bool:
+        self._refill(now)
+        if self.tokens >= 1.0:
+            self.tokens -= 1.0
+            return True
+        return False
+
+
+class RateMeter:
+    """Messages per second per name over a sliding window of ``window_s`` (wall clock)."""
+
+    def __init__(self, window_s: float = 2.0) -> None:
+        self.window_s = window_s
+        self._events: dict[str, deque] = {}
+
+    def tick(self, name: str, now: float) -> None:
+        q = self._events.get(name)
+        if q is None:
+            q = self._events[name] = deque()
+        q.append(now)
+        while q and q[0] < now - self.window_s:
+            q.popleft()
+
+    def rates(self, now: float) -> dict[str, float]:
+        out = {}
+        for name, q in self._events.items():
+            while q and q[0] < now - self.window_s:
+                q.popleft()
+            out[name] = len(q) / self.window_s
+        return out
+
+    def rate(self, name: str, now: float) -> float:
+        return self.rates(now).get(name, 0.0)
+
+
+@dataclass
+class FollowedVehicle:
+    """State of one followed vehicle (one sysid)."""
+
+    sysid: int
+    compid: int
+    mav_type: int
+    detector: Detector
+    stream: VehicleStream
+    identity: tuple[int, int]
+    first_seen_wall: float
+    meter: RateMeter = field(default_factory=RateMeter)
+    last_gyro_wall: float | None = None
+    status: Status | None = None
+    alerts_seen: int = 0           # index into detector.alerts
+    pending: deque = field(default_factory=deque)  # alerts waiting for a STATUSTEXT token
+    alerts_sent: list = field(default_factory=list)  # (t_wall, Alert)
+    alerts_dropped: int = 0
+    requests: Counter = field(default_factory=Counter)  # message name -> attempts
+    last_request_wall: float = -1e9
+    statuses: Counter = field(default_factory=Counter)  # status -> gyro steps
+
+    def summary(self, now: float) -> dict:
+        d = self.detector
+        last = d.last
+        return {
+            "sysid": self.sysid, "compid": self.compid, "mav_type": self.mav_type,
+            "status": None if self.status is None else self.status.value,
+            "rotor": (last.rotor or None) if last is not None else None,
+            "f_hat": None if last is None else [round(float(x), 4) for x in last.f_hat],
+            "gyro_source": self.stream.gyro_source,
+            "rates_hz": {k: round(v, 1) for k, v in sorted(self.meter.rates(now).items())},
+            "alerts_sent": len(self.alerts_sent), "alerts_dropped": self.alerts_dropped,
+            "gyro_samples": d.counters.gyro, "resets": d.counters.resets,
+            "skipped": dict(self.stream.skipped),
+            "esc_params": dict(d.counters.params_applied),
+        }
+
+
+class LiveMonitor:
+    """Follow the vehicles on ``link`` and publish FDI results on it.
+
+    Call :meth:`poll` repeatedly (or :meth:`run`).  ``on_event(dict)`` receives
+    machine-readable events: ``vehicle`` (a new vehicle), ``status`` (a status
+    change), ``alert`` (an alert, with ``sent``: whether a STATUSTEXT went out
+    now), ``values`` (periodic f-hat, at ``values_hz``).  ``clock`` is the wall
+    clock (injectable for tests).
+    """
+
+    def __init__(self, link: Link, vehicle: Vehicle, tuning: Tuning | None = None, *,
+                 sysid: int | None = None, source_system: int | None = None,
+                 source_component: int = MAV_COMP_ID_ONBOARD_COMPUTER, values_hz: float = 5.0,
+                 heartbeat_hz: float = 1.0, request_rates_hz: float | None = None,
+                 signing_key: bytes | None = None, statustext_burst: int = 6,
+                 statustext_per_s: float = 2.0, pending_max: int = 3,
+                 announce: bool | None = None, on_event: Callable[[dict], None] | None = None,
+                 clock: Callable[[], float] = time.time) -> None:
+        if values_hz < 0 or heartbeat_hz <= 0:
+            raise ValueError("values rate must be >= 0 and heartbeat rate > 0 Hz")
+        if request_rates_hz is not None and not 0 < request_rates_hz <= 1000:
+            raise ValueError("requested stream rate must be in (0, 1000] Hz")
+        for name, v in (("sysid", sysid), ("source system", source_system)):
+            if v is not None and not 1 <= v <= 255:
+                raise ValueError(f"{name} must be 1..255, got {v}")
+        if not 0 <= source_component <= 255:
+            raise ValueError(f"source component must be 0..255, got {source_component}")
+        self.link = link
+        self.vehicle = vehicle
+        self.tuning = tuning or Tuning()
+        self.sysid = sysid
+        self.source_system = source_system
+        self.source_component = source_component
+        self.values_hz = values_hz
+        self.heartbeat_hz = heartbeat_hz
+        self.request_rates_hz = request_rates_hz
+        self.signing_key = signing_key
+        self.pending_max = pending_max
+        self.on_event = on_event
+        self.clock = clock
+        conn = getattr(link, "conn_str", None) or ""
+        self.announce = (str(conn).startswith(("udpout:", "tcp:", "udpbcast:"))
+                         if announce is None else bool(announce))
+        now = clock()
+        self.t_start = now
+        self.bucket = TokenBucket(statustext_burst, statustext_per_s, now)
+        self.vehicles: dict[int, FollowedVehicle] = {}
+        self.ignored: Counter = Counter()     # (sysid, compid) -> messages not fed to any observer
+        self.heard = RateMeter()              # all messages heard, by name
+        self.heard_total: Counter = Counter()
+        self.sent: Counter = Counter()        # message name -> packets sent
+        self._encoders: dict[tuple[int, int], MavEncoder] = {}
+        self._next_hb = now
+        self._next_values = now
+        self._stopped = False
+
+    # ------------------------------------------------------------ identity
+    def _identity_for(self, sysid: int) -> tuple[int, int]:
+        return (self.source_system if self.source_system is not None else sysid, self.source_component)
+
+    def identities(self) -> list[tuple[int, int]]:
+        """The (sysid, compid) pairs the monitor speaks as now."""
+        ids = sorted({v.identity for v in self.vehicles.values()})
+        if not ids and self.announce:
+            s = self.source_system or self.sysid or 1
+            ids = [(s, self.source_component)]
+        return ids
+
+    def _encoder(self, ident: tuple[int, int]) -> MavEncoder:
+        enc = self._encoders.get(ident)
+        if enc is None:
+            enc = self._encoders[ident] = MavEncoder(ident[0], ident[1], signing_key=self.signing_key)
+        return enc
+
+    def _send(self, ident: tuple[int, int], msg_name: str, /, **fields) -> None:
+        """The single exit: refuses anything but the four allowed messages."""
+        if msg_name not in ALLOWED_OUT:
+            raise AssertionError(f"the monitor never sends {msg_name}")
+        if msg_name == "COMMAND_LONG" and (self.request_rates_hz is None
+                                       or fields.get("command") != MAV_CMD_SET_MESSAGE_INTERVAL):
+            raise AssertionError("the monitor sends COMMAND_LONG only as SET_MESSAGE_INTERVAL, when asked")
+        self.link.send_bytes(encode_packet(self._encoder(ident), msg_name, **fields))
+        self.sent[msg_name] += 1
+
+    def _emit(self, event: dict) -> None:
+        if self.on_event is not None:
+            self.on_event(event)
+
+    # --------------------------------------------------------------- input
+    def process(self, msg: Message) -> None:
+        """Handle one received message."""
+        now = msg.t_wall
+        self.heard.tick(msg.name, now)
+        self.heard_total[msg.name] += 1
+        key = (msg.sysid, msg.compid)
+        if self.sysid is not None and msg.sysid != self.sysid:
+            self.ignored[key] += 1
+            return
+        fv = self.vehicles.get(msg.sysid)
+        if fv is None:
+            if not (msg.name == "HEARTBEAT" and self._is_vehicle(msg.fields)):
+                self.ignored[key] += 1
+                return
+            fv = self._follow(msg)
+        if msg.compid != fv.compid:
+            self.ignored[key] += 1
+            return
+        fv.meter.tick(msg.name, now)
+        for smp in fv.stream.feed_message(msg):
+            if isinstance(smp, GyroSample):
+                fv.last_gyro_wall = now
+            step = fv.detector.feed(smp)
+            if step is not None:
+                fv.statuses[step.status.value] += 1
+                if step.status != fv.status:
+                    fv.status = step.status
+                    self._emit({"type": "status", "t_wall": round(now, 3), "sysid": fv.sysid,
+                                "t_s": round(step.t_s, 3), "status": step.status.value,
+                                "rotor": step.rotor or None,
+                                "f_hat": [round(float(x), 4) for x in step.f_hat]})
+            alerts = fv.detector.alerts
+            while fv.alerts_seen < len(alerts):
+                self._queue_alert(fv, alerts[fv.alerts_seen], now)
+                fv.alerts_seen += 1
+            if len(alerts) > 1000:  # a long flight: keep the list short (we hold our own record)
+                del alerts[:500]
+                fv.alerts_seen -= 500
+
+    @staticmethod
+    def _is_vehicle(f: dict) -> bool:
+        t, a = int(f.get("type", -1)), int(f.get("autopilot", MAV_AUTOPILOT_INVALID))
+        return t in MULTIROTOR_TYPES and is_vehicle_heartbeat(t, a)
+
+    def _follow(self, msg: Message) -> FollowedVehicle:
+        det = Detector(self.vehicle, self.tuning, keep_history=False)
+        fv = FollowedVehicle(sysid=msg.sysid, compid=msg.compid, mav_type=int(msg.fields.get("type", -1)),
+                             detector=det, stream=VehicleStream(msg.sysid, msg.compid),
+                             identity=self._identity_for(msg.sysid), first_seen_wall=msg.t_wall)
+        self.vehicles[msg.sysid] = fv
+        self._emit({"type": "vehicle", "t_wall": round(msg.t_wall, 3), "sysid": fv.sysid, "compid": fv.compid,
+                    "mav_type": fv.mav_type, "identity": list(fv.identity)})
+        return fv
+
+    # -------------------------------------------------------------- alerts
+    def _queue_alert(self, fv: FollowedVehicle, alert: Alert, now: float) -> None:
+        q = fv.pending
+        for i, old in enumerate(q):
+            if (old.severity, old.rotor, old.status) == (alert.severity, alert.rotor, alert.status):
+                del q[i]  # a refined estimate replaces the waiting one
+                fv.alerts_dropped += 1
+                break
+        q.append(alert)
+        while len(q) > self.pending_max:
+            drop = next((i for i, a in enumerate(q) if a.severity != "CRITICAL"), 0)
+            del q[drop]
+            fv.alerts_dropped += 1
+        self._flush_alerts(now)
+        ev = {"type": "alert", "t_wall": round(now, 3), "sysid": fv.sysid, **alert.to_json(),
+              "sent": bool(fv.alerts_sent and fv.alerts_sent[-1][1] is alert)}
+        self._emit(ev)
+
+    def _flush_alerts(self, now: float) -> None:
+        for fv in self.vehicles.values():
+            while fv.pending and self.bucket.available(now):
+                alert = fv.pending.popleft()
+                self.bucket.take(now)
+                self._send(fv.identity, "STATUSTEXT", severity=SEVERITY[alert.severity],
+                           text=alert.text[:50], id=0, chunk_seq=0)
+                fv.alerts_sent.append((now, alert))
+
+    # ------------------------------------------------------------ periodic
+    def tick(self, now: float | None = None) -> None:
+        """Periodic output: HEARTBEAT, NAMED_VALUE_FLOAT, waiting alerts, rate requests."""
+        now = self.clock() if now is None else now
+        if now >= self._next_hb:
+            for ident in self.identities():
+                self._send(ident, "HEARTBEAT", type=MAV_TYPE_ONBOARD_CONTROLLER, autopilot=MAV_AUTOPILOT_INVALID,
+                           base_mode=0, custom_mode=0, system_status=MAV_STATE_ACTIVE, mavlink_version=3)
+            self._next_hb = max(self._next_hb + 1.0 / self.heartbeat_hz, now)
+        self._flush_alerts(now)
+        if self.values_hz > 0 and now >= self._next_values:
+            self._next_values = max(self._next_values + 1.0 / self.values_hz, now)
+            self._publish_values(now)
+        if self.request_rates_hz is not None:
+            for fv in self.vehicles.values():
+                self._request_rates(fv, now)
+
+    def _publish_values(self, now: float) -> None:
+        boot_ms = int((now - self.t_start) * 1000) & 0xFFFFFFFF
+        for fv in self.vehicles.values():
+            last = fv.detector.last
+            if last is None or fv.last_gyro_wall is None or now - fv.last_gyro_wall > FRESH_S:
+                continue
+            for i, f in enumerate(last.f_hat):
+                self._send(fv.identity, "NAMED_VALUE_FLOAT", time_boot_ms=boot_ms, name=f"FDI_F{i + 1}",
+                           value=float(f))
+            self._emit({"type": "values", "t_wall": round(now, 3), "sysid": fv.sysid, "t_s": round(last.t_s, 3),
+                        "status": last.status.value, "rotor": last.rotor or None,
+                        "f_hat": [round(float(x), 4) for x in last.f_hat]})
+
+    def wanted_messages(self, fv: FollowedVehicle) -> list[str]:
+        """Gyro and servo messages to ask for: the IMU message in use (HIGHRES_IMU when
+        only ATTITUDE or nothing is heard; SCALED_IMU too after a failed try), SERVO_OUTPUT_RAW."""
+        src = fv.stream.gyro_source
+        if src in MSG_ID and src != "SERVO_OUTPUT_RAW":
+            gyro = [src]
+        else:
+            gyro = ["HIGHRES_IMU"] + (["SCALED_IMU"] if fv.requests["HIGHRES_IMU"] >= 1 else [])
+        return gyro + ["SERVO_OUTPUT_RAW"]
+
+    def _request_rates(self, fv: FollowedVehicle, now: float) -> None:
+        if now - fv.last_request_wall < REQUEST_RETRY_S:
+            return
+        hz = float(self.request_rates_hz)
+        todo = [m for m in self.wanted_messages(fv)
+                if fv.requests[m] < REQUEST_ATTEMPTS and fv.meter.rate(m, now) < 0.7 * hz]
+        if not todo:
+            return
+        fv.last_request_wall = now
+        for m in todo:
+            self._send(fv.identity, "COMMAND_LONG", target_system=fv.sysid, target_component=fv.compid,
+                       command=MAV_CMD_SET_MESSAGE_INTERVAL, confirmation=fv.requests[m],
+                       param1=float(MSG_ID[m]), param2=float(round(1e6 / hz)), param3=0.0, param4=0.0,
+                       param5=0.0, param6=0.0, param7=0.0)
+            fv.requests[m] += 1
+            self._emit({"type": "request", "t_wall": round(now, 3), "sysid": fv.sysid, "message": m,
+                        "hz": hz, "attempt": fv.requests[m]})
+
+    # ----------------------------------------------------------------- run
+    def poll(self, timeout_s: float = 0.05) -> int:
+        """Receive and process messages for up to ``timeout_s``, then do the periodic output.
+
+        Returns the number of messages processed.  Bounded: at most 2000
+        messages per call, so periodic output keeps its rate under a flood.
+        """
+        n = 0
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        while n < 2000:
+            remaining = deadline - time.monotonic()
+            msg = self.link.recv(max(0.0, min(remaining, 0.02)))
+            if msg is not None:
+                self.process(msg)
+                n += 1
+            if msg is None or n % 50 == 0:
+                self.tick()
+            if remaining <= 0:
+                break
+        self.tick()
+        return n
+
+    def stop(self) -> None:
+        """Ask :meth:`run` to return (safe from a signal handler)."""
+        self._stopped = True
+
+    def run(self, duration_s: float | None = None, stop: Callable[[], bool] | None = None,
+            on_poll: Callable[["LiveMonitor"], None] | None = None) -> dict:
+        """Poll until ``duration_s`` (wall clock) passes, ``stop()`` is true or
+        :meth:`stop` is called.  KeyboardInterrupt ends it too.  Returns :meth:`summary`."""
+        t_end = None if duration_s is None else time.monotonic() + duration_s
+        try:
+            while not self._stopped and not (stop is not None and stop()):
+                if t_end is not None and time.monotonic() >= t_end:
+                    break
+                timeout = 0.05 if t_end is None else max(0.0, min(0.05, t_end - time.monotonic()))
+                self.poll(timeout)
+                if on_poll is not None:
+                    on_poll(self)
+        except KeyboardInterrupt:
+            pass
+        return self.summary()
+
+    def summary(self) -> dict:
+        now = self.clock()
+        return {
+            "duration_s": round(now - self.t_start, 3),
+            "vehicles": [fv.summary(now) for _, fv in sorted(self.vehicles.items())],
+            "heard": dict(sorted(self.heard_total.items())),
+            "heard_rates_hz": {k: round(v, 1) for k, v in sorted(self.heard.rates(now).items())},
+            "ignored": {f"{s}/{c}": n for (s, c), n in sorted(self.ignored.items())},
+            "sent": dict(sorted(self.sent.items())),
+            "rejected_signature": getattr(self.link, "rejected", 0),
+            "bad_packets": getattr(self.link, "bad", 0),
+            "alerts": [{"t_wall": round(t, 3), "sysid": fv.sysid, **a.to_json()}
+                       for fv in self.vehicles.values() for t, a in fv.alerts_sent],
+        }
+
+
+def load_signing_key(path) -> bytes:
+    """The 32-byte MAVLink 2 signing key from a file.
+
+    A file of exactly 32 bytes is the raw key (e.g. ``head -c 32 /dev/urandom``).
+    Anything else is a passphrase: the file's text, surrounding whitespace
+    stripped, hashed with SHA-256, exactly as MAVProxy's ``signing setup
+    PASSPHRASE`` derives its key.  Raises :class:`~mavfdi.errors.MavfdiError`.
+    """
+    import hashlib
+    from pathlib import Path
+
+    from .errors import MavfdiError
+
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except FileNotFoundError:
+        raise MavfdiError(f"signing key file {p} does not exist") from None
+    except IsADirectoryError:
+        raise MavfdiError(f"signing key file {p} is a directory") from None
+    except OSError as exc:
+        raise MavfdiError(f"cannot read signing key file {p}: {exc.strerror or exc}") from None
+    if len(data) == 32:
+        return data
+    try:
+        phrase = data.decode("utf-8").strip()
+    except UnicodeDecodeError:
+        raise MavfdiError(f"signing key file {p}: {len(data)} bytes is neither a 32-byte key "
+                          "nor a UTF-8 passphrase") from None
+    if not phrase:
+        raise MavfdiError(f"signing key file {p} is empty")
+    return hashlib.sha256(phrase.encode("utf-8")).digest()
