@@ -1281,8 +1281,9 @@ def _decode_dataflash(path: Path, kind: str, progress) -> _Decoded:
 #   struct formats (MAVLink 2 zero-truncated payloads are zero-padded).
 #
 # Where pymavlink's reader does something this path does not reproduce (its
-# timestamp re-scan after a bad record with a far-off header time, or its
-# failure on a truncated first record of a type), the fast decoder declines and
+# timestamp re-scan after a bad record with a far-off header time, bytes its
+# parser leaves behind after a short MAVLink 1 record, or its failure on a
+# truncated first record of a type), the fast decoder declines and
 # the reference path is used.  ``test_fast_path_identical_to_pymavlink`` checks
 # identity on clean, corrupted, truncated, rebooting and multi-vehicle logs.
 
@@ -1333,7 +1334,8 @@ def _scan_tlog(data, kind, crc_extra, wanted):  # pragma: no cover - compiled
 
     kind[id]: 0 unknown, 1 known, 2 known with an instance field.
     Returns (ofs, msgid, total_len, good, garbage_bytes, unknown_records,
-    status, init_last_bad, init_last_good_idx); status 1 = pymavlink would fail.
+    status, init_last_bad, init_last_good_idx); status 1 = pymavlink would fail,
+    2 = pymavlink would re-scan for a timestamp while indexing.
     good[i] is computed for wanted records and first records of each type
     (-1 elsewhere).
     """
@@ -1350,6 +1352,7 @@ def _scan_tlog(data, kind, crc_extra, wanted):  # pragma: no cover - compiled
     status = 0
     init_last_bad = 0
     init_last_good = -1
+    init_good_t = 0.0
     ofs = 0
     nk = kind.shape[0]
     while ofs + 8 + 6 < n:
@@ -1382,11 +1385,19 @@ def _scan_tlog(data, kind, crc_extra, wanted):  # pragma: no cover - compiled
             if ofs + mlen > n:
                 status = 1  # its parser returns None there and the indexer fails
                 break
+            ts = 0
+            for b in range(8):
+                ts = (ts << 8) | data[ofs + b]
+            t = ts * 1.0e-6
+            if init_last_bad == 1 and init_last_good >= 0 and abs(t - init_good_t) > 3 * 24 * 60 * 60:
+                status = 2  # pymavlink re-scans for a timestamp here: not reproduced
+                break
             g = _good(data, ofs, n, crc_extra[mtype])
             seen[mtype] = 2 if g == 1 else 1
             init_last_bad = 1 - g
             if g == 1:
                 init_last_good = nrec
+                init_good_t = t
         if kind[mtype] == 2 and seen[mtype] == 2:
             if ofs + data_ofs + plen > n:
                 break  # truncated log
@@ -1480,6 +1491,14 @@ def _decode_tlog_fast(path: Path, progress) -> _Decoded | None:
         data, tb["kind"], tb["extra"], tb["wanted"])
     if status != 0:
         return None
+    # pymavlink's parser starts each packet by reading 12 bytes after a MAVLink 2
+    # packet; a decoded MAVLink 1 record shorter than that leaves bytes behind
+    # that corrupt its next packets.  Only its reader defines that: decline.
+    if len(ofs):
+        marker = data[ofs + 8]
+        short_v1 = (marker == 0xFE) & (data[ofs + 9] < 4) & (good != -1)
+        if np.any(short_v1) and np.any(marker == 0xFD):
+            return None
     if progress is not None:
         progress(0.5)
     dec = _Decoded()
@@ -1505,7 +1524,7 @@ def _decode_tlog_fast(path: Path, progress) -> _Decoded | None:
     w = np.nonzero(tb["wanted"][mid])[0] if len(mid) else np.zeros(0, np.int64)
     complete = (ofs[w] + mlen[w]) <= len(data)
     if not np.all(complete):
-        w = w[: int(np.argmin(complete))]
+        w = w[: int(np.argmin(complete)) + 1]  # pymavlink reads its header, then stops
     wgood = good[w] == 1
     # pymavlink re-scans for a timestamp when the previous wanted record was bad
     # and this header is > 3 days from the last good one: we do not copy that.
@@ -1519,6 +1538,8 @@ def _decode_tlog_fast(path: Path, progress) -> _Decoded | None:
         hazard = prev_bad & ~np.isnan(ref) & (np.abs(ts_w - ref) > 3 * 24 * 60 * 60)
         if np.any(hazard):
             return None
+    if len(w) and not complete.all():
+        w, wgood = w[:-1], wgood[:-1]  # the record cut by the end of the file
     dec.skipped["bad_crc"] = int(np.count_nonzero(~wgood))
     w = w[wgood]
     wid = mid[w]

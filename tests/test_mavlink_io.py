@@ -439,3 +439,74 @@ def test_live_source_follows_only_vehicles():
         gy = [s for sid, s in got if type(s).__name__ == "GyroSample"]
         assert len(gy) == 5 and all(sid == 3 for sid, _ in got)
         assert gy[0].omega_rad_s[0] == pytest.approx(0.5)
+
+
+# ------------------------------------------------------------- fast path
+def assert_same_samples(a, b):
+    A, B = a.arrays, b.arrays
+    for k in ("gyro_t", "gyro", "servo_t", "servo"):
+        x, y = getattr(A, k), getattr(B, k)
+        assert x.shape == y.shape, k
+        np.testing.assert_array_equal(x, y, err_msg=k)
+    assert A.events == B.events
+    assert (a.gyro_source, a.sysid, a.compid, a.counts, a.esc_overrides) == \
+        (b.gyro_source, b.sysid, b.compid, b.counts, b.esc_overrides)
+    assert a.skipped.get("bad_crc", 0) == b.skipped.get("bad_crc", 0)
+
+
+def _mutate(data: bytes, seed: int) -> bytes:
+    """Seeded corruption: bit flips, garbage, a lying length, a duplicated and a moved record."""
+    rng = np.random.default_rng(seed)
+    b = bytearray(data)
+    for _ in range(20):
+        i = int(rng.integers(0, len(b)))
+        b[i] ^= 1 << int(rng.integers(0, 8))
+    starts = [i for i in range(0, len(b) - 20) if b[i + 8] == 0xFD]
+    s = int(rng.choice(starts))
+    b[s + 9] = int(rng.integers(0, 256))  # a length field that lies
+    s = int(rng.choice(starts))
+    b[s:s] = rng.bytes(int(rng.integers(1, 40)))  # garbage between records
+    s, e = sorted(int(x) for x in rng.choice(starts[:-1], 2, replace=False))
+    rec = bytes(b[s:s + 8 + 12 + b[s + 9]])
+    b[e:e] = rec  # duplicated (and so reordered) record
+    return bytes(b)
+
+
+def test_fast_path_identical_to_pymavlink(tmp_path):
+    logs = {
+        "clean": write_tlog(tmp_path / "clean.tlog", flight(3.0)),
+        "scaled": write_tlog(tmp_path / "scaled.tlog", flight(2.0, gyro="SCALED_IMU2", gyro_hz=100,
+                                                          params={"MOT_PWM_MIN": 0.0, "RC3_MIN": 1100.0})),
+        "reboot": write_tlog(tmp_path / "reboot.tlog", flight(3.0, reboot_at_s=1.5)),
+        "wrap": write_tlog(tmp_path / "wrap.tlog", flight(3.0, boot0_s=(1 << 32) / 1e6 - 1.0)),
+        "multi": write_tlog(tmp_path / "multi.tlog", flight(2.0, sysid=1), flight(2.0, sysid=2),
+                            [(T_UNIX0 + i * 0.1, hb(MavEncoder(255, 190), 6, autopilot=8)) for i in range(20)]),
+    }
+    clean = logs["clean"].read_bytes()
+    truncated = tmp_path / "truncated.tlog"
+    truncated.write_bytes(clean[: len(clean) * 2 // 3 + 5])
+    logs["truncated"] = truncated
+    for seed in range(6):
+        q = tmp_path / f"corrupt{seed}.tlog"
+        q.write_bytes(_mutate(clean, seed))
+        logs[f"corrupt{seed}"] = q
+    n_fast = 0
+    for name, path in logs.items():
+        ref = read_log(path, VEH, fast=False)
+        fast = read_log(path, VEH, fast=True)
+        assert not ref.fast
+        n_fast += fast.fast
+        assert_same_samples(ref, fast)
+    assert n_fast >= len(logs) - 2  # the fast decoder declined at most rarely
+    assert read_log(logs["corrupt0"], VEH).skipped.get("bad_crc", 0) > 0
+
+
+def test_vector_clock_equals_record_loop(tmp_path):
+    """The array version of the clock and the per-record loop agree exactly."""
+    from mavfdi.mavlink_io import _check_path, _decode_tlog_fast, _finish
+    p = write_tlog(tmp_path / "v.tlog", flight(3.0, params={"MOT_SPIN_MIN": 0.1}))
+    path, kind = _check_path(p)
+    a = _finish(path, kind, _decode_tlog_fast(path, None), VEH, None, True, vector=True, t_unix0=None)
+    b = _finish(path, kind, _decode_tlog_fast(path, None), VEH, None, True, vector=False, t_unix0=None)
+    assert_same_samples(a, b)
+    assert len(a.arrays.gyro_t) == 600 and a.arrays.events == b.arrays.events
