@@ -409,9 +409,22 @@ class Plant:
         return rec
 
     def advance_to(self, t_s: float) -> StepRecord:
-        """Step until simulated time reaches ``t_s`` (to the step)."""
-        n = max(0, int(math.floor(t_s / self.dt + 1e-9)) - self.k)
+        """Step until simulated time first reaches or passes ``t_s`` (whole steps)."""
+        n = max(0, int(math.ceil(t_s / self.dt - 1e-6)) - self.k)
         return self.step(n)
+
+    def fault_multiplier(self, t_s: float | None = None) -> np.ndarray:
+        """Per-rotor thrust multiplier F at ``t_s`` (default now), shape (n,)."""
+        t = self.t if t_s is None else t_s
+        m = np.ones(self.vehicle.n_motors)
+        rot, f, onset, ramp = self._fault
+        if rot >= 0 and t >= onset:
+            m[int(rot)] = 1.0 - (1.0 - f) * min((t - onset) / ramp, 1.0) if ramp > 0 else f
+        return m
+
+    def thrust_n(self) -> float:
+        """Total rotor thrust now, N (along body -z)."""
+        return float(self.true.thrust_coeff * np.dot(self.fault_multiplier(), self.u))
 
     def servo_raw(self) -> np.ndarray:
         """Current SERVO_OUTPUT_RAW servo1..16 (us, int), shape (16,), 0 = unused."""

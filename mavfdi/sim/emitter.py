@@ -1,0 +1,443 @@
+"""Plant -> MAVLink 2, the way an ArduPilot copter speaks it.
+
+:class:`Emitter` samples a :class:`~mavfdi.sim.plant.Plant` into messages at
+per-message rates (with jitter and loss), and answers a ground station:
+
+* PARAM_REQUEST_LIST / PARAM_REQUEST_READ -> PARAM_VALUE for MOT_PWM_MIN,
+  MOT_PWM_MAX, MOT_SPIN_MIN, MOT_SPIN_MAX, MOT_THST_EXPO;
+* COMMAND_LONG / COMMAND_INT MAV_CMD_SET_MESSAGE_INTERVAL (511),
+  MAV_CMD_REQUEST_MESSAGE (512), MAV_CMD_GET_MESSAGE_INTERVAL (510),
+  MAV_CMD_INJECT_FAILURE (420) -> COMMAND_ACK; any other command ->
+  COMMAND_ACK UNSUPPORTED;
+* REQUEST_DATA_STREAM (ArduPilot's stream groups);
+* STATUSTEXT -> printed on the console; everything else (other heartbeats,
+  FTP, PARAM_SET ...) is ignored, as are messages for another target system.
+
+MAV_CMD_INJECT_FAILURE: param1 failure unit (101 = motor), param2 failure type
+(0 OK clears the fault, 1 OFF and 5 SLOW fail it), param3 instance = rotor
+(1-based), **param4 the remaining thrust fraction** (0..1, default 0 = off;
+MAVLink has no partial-thrust type, so it travels in this spare parameter).
+
+Only :mod:`mavfdi.mavlink_io` touches pymavlink; this module builds field
+dicts and asks it for bytes.  :func:`run_to_tlog` runs faster than real time
+with simulated timestamps from a fixed epoch (byte-for-byte reproducible);
+:func:`run_live` runs in real time on a link.
+"""
+
+from __future__ import annotations
+
+import heapq
+import struct
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ..mavlink_io import MavEncoder, Message, TlogWriter
+from .plant import GRAVITY, Plant, quat_to_euler
+
+#: tlog timestamps in --out mode: simulated time from this fixed epoch (2024-01-01T00:00:00Z).
+TLOG_EPOCH_S = 1704067200.0
+
+MSG_IDS = {"HEARTBEAT": 0, "SYS_STATUS": 1, "SCALED_IMU": 26, "ATTITUDE": 30, "SERVO_OUTPUT_RAW": 36,
+           "HIGHRES_IMU": 105, "SCALED_IMU2": 116}
+MSG_NAMES = {v: k for k, v in MSG_IDS.items()}
+GYRO_MSGS = {"highres": "HIGHRES_IMU", "scaled": "SCALED_IMU", "scaled2": "SCALED_IMU2"}
+DEFAULT_RATES_HZ = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "ATTITUDE": 25.0, "SERVO_OUTPUT_RAW": 50.0,
+                    "HIGHRES_IMU": 200.0, "SCALED_IMU": 0.0, "SCALED_IMU2": 0.0}
+# REQUEST_DATA_STREAM groups (ArduPilot GCS_MAVLink stream ids)
+STREAMS = {1: ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2"), 2: ("SYS_STATUS",), 3: ("SERVO_OUTPUT_RAW",),
+           10: ("ATTITUDE",)}
+
+MAV_CMD_INJECT_FAILURE = 420
+MAV_CMD_GET_MESSAGE_INTERVAL = 510
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+FAILURE_UNIT_MOTOR = 101
+RESULT_ACCEPTED, RESULT_DENIED, RESULT_UNSUPPORTED, RESULT_FAILED = 0, 2, 3, 4
+MAV_PARAM_TYPE_REAL32 = 9
+SEVERITY = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
+
+
+@dataclass
+class EmitterConfig:
+    """Link-side settings of the simulated vehicle.
+
+    ``rates_hz`` overrides :data:`DEFAULT_RATES_HZ` per message name (0 = off);
+    the gyro message chosen by ``gyro_msg`` gets HIGHRES_IMU's default rate
+    unless given.  ``jitter_s`` is the std of each message's send-time jitter
+    (clipped to 0.45 of its period), ``loss`` the probability a message is lost.
+    """
+
+    rates_hz: dict[str, float] = field(default_factory=dict)
+    gyro_msg: str = "highres"
+    jitter_s: float = 0.0
+    loss: float = 0.0
+    sysid: int = 1
+    compid: int = 1
+    seed: int = 0
+    boot_offset_s: float = 20.0   # vehicle clock (time_boot_ms) at simulated t = 0
+    send_params_at_start: bool = False  # as if a GCS had fetched parameters (tlog mode)
+
+    def resolved_rates(self) -> dict[str, float]:
+        if self.gyro_msg not in GYRO_MSGS:
+            raise ValueError(f"gyro message must be one of {', '.join(GYRO_MSGS)}, got {self.gyro_msg!r}")
+        rates = dict(DEFAULT_RATES_HZ)
+        gname = GYRO_MSGS[self.gyro_msg]
+        if gname != "HIGHRES_IMU":
+            rates[gname] = rates["HIGHRES_IMU"]
+            rates["HIGHRES_IMU"] = 0.0
+        for k, v in self.rates_hz.items():
+            name = k.upper()
+            if name not in rates:
+                raise ValueError(f"unknown message {k!r} for a rate; choose from {', '.join(rates)}")
+            if not (v >= 0 and math.isfinite(v)) or v > 1000:
+                raise ValueError(f"rate of {name} must be 0..1000 Hz, got {v}")
+            rates[name] = float(v)
+        if not 0.0 <= self.loss < 1.0:
+            raise ValueError(f"loss must be in [0, 1), got {self.loss}")
+        if self.jitter_s < 0:
+            raise ValueError("jitter must be >= 0")
+        return rates
+
+
+class Emitter:
+    """Turns a plant into MAVLink packets and answers a ground station.
+
+    Use :meth:`next_time` / :meth:`due` to get packets on schedule (the caller
+    advances the plant), and :meth:`handle` for incoming messages; both return
+    lists of encoded packets to send.  ``console`` receives lines to show.
+    """
+
+    def __init__(self, plant: Plant, cfg: EmitterConfig | None = None,
+                 console: Callable[[str], None] = print, signing_key: bytes | None = None):
+        self.plant = plant
+        self.cfg = cfg or EmitterConfig()
+        self.rates = self.cfg.resolved_rates()
+        self.console = console
+        self.enc = MavEncoder(self.cfg.sysid, self.cfg.compid, signing_key=signing_key)
+        self._rng = np.random.default_rng(np.random.SeedSequence([int(self.cfg.seed), 5]))
+        self._noise_std = plant.cfg.gyro_noise_rad_s
+        self._bias = np.asarray(plant.cfg.gyro_bias_rad_s, dtype=float)
+        e = plant.vehicle.esc
+        self.params = {"MOT_PWM_MIN": e.pwm_min, "MOT_PWM_MAX": e.pwm_max, "MOT_SPIN_MIN": e.spin_min,
+                       "MOT_SPIN_MAX": e.spin_max, "MOT_THST_EXPO": e.thrust_expo}
+        self._heap: list[tuple[float, int, str, float, int]] = []  # (send time, order, name, grid time, generation)
+        self._gen = {name: 0 for name in self.rates}  # bumps when a rate changes
+        self._order = 0
+        self.sent: dict[str, int] = {name: 0 for name in self.rates}
+        self.injected: list[dict] = []  # faults injected over MAVLink, with plant time
+        for name, hz in self.rates.items():
+            self._schedule(name, plant.t)
+        self._pending: list[bytes] = []
+        if self.cfg.send_params_at_start:
+            self._pending += [self._param_value(i) for i in range(len(self.params))]
+
+    # -------------------------------------------------------------- schedule
+    def _schedule(self, name: str, grid_t: float) -> None:
+        hz = self.rates[name]
+        if hz <= 0:
+            return
+        period = 1.0 / hz
+        j = 0.0
+        if self.cfg.jitter_s > 0 and name not in ("HEARTBEAT", "SYS_STATUS"):
+            j = float(np.clip(self._rng.normal(0.0, self.cfg.jitter_s), -0.45 * period, 0.45 * period))
+        self._order += 1
+        heapq.heappush(self._heap, (max(grid_t + j, 0.0), self._order, name, grid_t, self._gen[name]))
+
+    def set_rate(self, name: str, hz: float) -> None:
+        """Change one message's rate (0 = off) from now on."""
+        self.rates[name] = max(0.0, float(hz))
+        self._gen[name] += 1  # cancels what is queued
+        self._schedule(name, self.plant.t + (1.0 / hz if hz > 0 else 0.0))
+
+    def next_time(self) -> float:
+        """Plant time of the next scheduled message (inf if none)."""
+        while self._heap and self._heap[0][4] != self._gen[self._heap[0][2]]:
+            heapq.heappop(self._heap)
+        return self._heap[0][0] if self._heap else math.inf
+
+    def due(self) -> list[bytes]:
+        """Packets due at the plant's current time (call after advancing the plant)."""
+        out, self._pending = self._pending, []
+        t = self.plant.t + 1e-9
+        while self._heap and self._heap[0][0] <= t:
+            _, _, name, grid_t, gen = heapq.heappop(self._heap)
+            if gen != self._gen[name]:
+                continue
+            pkt = self.encode_now(name)
+            if self.cfg.loss > 0 and self._rng.uniform() < self.cfg.loss:
+                pass  # lost on the link (the sequence number still advanced)
+            else:
+                out.append(pkt)
+                self.sent[name] += 1
+            self._schedule(name, grid_t + 1.0 / self.rates[name])
+        return out
+
+    # -------------------------------------------------------------- messages
+    def _gyro(self) -> np.ndarray:
+        return self.plant.w + self._bias + self._rng.normal(0.0, self._noise_std, 3)
+
+    def _boot_s(self) -> float:
+        return self.plant.t + self.cfg.boot_offset_s
+
+    def fields(self, name: str) -> dict:
+        """Field dict of message ``name`` from the plant's current state."""
+        p = self.plant
+        tb = self._boot_s()
+        ms = int(tb * 1000) & 0xFFFFFFFF
+        if name == "HEARTBEAT":
+            # MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA, armed | stabilize | manual | custom;
+            # custom_mode 2 = ALT_HOLD; MAV_STATE_ACTIVE
+            return dict(type=2, autopilot=3, base_mode=128 | 64 | 16 | 1, custom_mode=2,
+                        system_status=4, mavlink_version=3)
+        if name == "SYS_STATUS":
+            frac = min(p.t / p.cfg.battery_duration_s, 1.0)
+            volts = 16.4 - 1.6 * frac - 2.0 * p.cfg.battery_sag * frac
+            amps = p.thrust_n() * 1.0
+            sensors = 0x1 | 0x2 | 0x4 | 0x8 | 0x20 | 0x400 | 0x800 | 0x1000 | 0x8000
+            return dict(onboard_control_sensors_present=sensors, onboard_control_sensors_enabled=sensors,
+                        onboard_control_sensors_health=sensors, load=250, voltage_battery=int(volts * 1000),
+                        current_battery=int(amps * 100), battery_remaining=int(round(100 * (1 - 0.8 * frac))),
+                        drop_rate_comm=0, errors_comm=0, errors_count1=0, errors_count2=0,
+                        errors_count3=0, errors_count4=0)
+        if name == "ATTITUDE":
+            r, pi, y = quat_to_euler(p.q)
+            g = self._gyro()
+            return dict(time_boot_ms=ms, roll=float(r), pitch=float(pi), yaw=float(y),
+                        rollspeed=float(g[0]), pitchspeed=float(g[1]), yawspeed=float(g[2]))
+        if name in ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2"):
+            g = self._gyro()
+            acc = np.array([0.0, 0.0, -p.thrust_n() / p.vehicle.mass_kg]) + self._rng.normal(0.0, 0.05, 3)
+            mag = self._mag_body()
+            if name == "HIGHRES_IMU":
+                return dict(time_usec=int(tb * 1e6), xacc=float(acc[0]), yacc=float(acc[1]), zacc=float(acc[2]),
+                            xgyro=float(g[0]), ygyro=float(g[1]), zgyro=float(g[2]),
+                            xmag=float(mag[0]), ymag=float(mag[1]), zmag=float(mag[2]),
+                            abs_pressure=1013.25, diff_pressure=0.0, pressure_alt=float(-p.xz[0]),
+                            temperature=35.0, fields_updated=0x1FFF, id=0)
+            i16 = lambda v: int(np.clip(round(v), -32768, 32767))  # noqa: E731
+            a_mg = acc / GRAVITY * 1000.0
+            g_mrad = g * 1000.0  # SCALED_IMU gyro is mrad/s (int16)
+            return dict(time_boot_ms=ms, xacc=i16(a_mg[0]), yacc=i16(a_mg[1]), zacc=i16(a_mg[2]),
+                        xgyro=i16(g_mrad[0]), ygyro=i16(g_mrad[1]), zgyro=i16(g_mrad[2]),
+                        xmag=i16(mag[0] * 1000), ymag=i16(mag[1] * 1000), zmag=i16(mag[2] * 1000),
+                        temperature=3500)
+        if name == "SERVO_OUTPUT_RAW":
+            s = p.servo_raw()
+            d = {f"servo{i + 1}_raw": int(s[i]) for i in range(16)}
+            return dict(time_usec=int(tb * 1e6) & 0xFFFFFFFF, port=0, **d)  # uint32, wraps at ~71.6 min
+        raise ValueError(f"the simulator does not send {name}")
+
+    def _mag_body(self) -> np.ndarray:
+        w, x, y, z = self.plant.q
+        R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+        return R.T @ np.array([0.22, 0.0, 0.42])  # gauss, NED earth field
+
+    def encode_now(self, name: str) -> bytes:
+        return self.enc.encode(name, **self.fields(name))
+
+    def _param_value(self, index: int) -> bytes:
+        name = list(self.params)[index]
+        return self.enc.encode("PARAM_VALUE", param_id=name, param_value=float(self.params[name]),
+                               param_type=MAV_PARAM_TYPE_REAL32, param_count=len(self.params),
+                               param_index=index)
+
+    def _ack(self, cmd: int, result: int, msg: Message) -> bytes:
+        return self.enc.encode("COMMAND_ACK", command=cmd, result=result, progress=0, result_param2=0,
+                               target_system=msg.sysid, target_component=msg.compid)
+
+    # -------------------------------------------------------------- incoming
+    def _for_me(self, f: dict) -> bool:
+        ts, tc = f.get("target_system", 0), f.get("target_component", 0)
+        return ts in (0, self.cfg.sysid) and tc in (0, self.cfg.compid)
+
+    def handle(self, msg: Message) -> list[bytes]:
+        """Answer one message from a ground station; returns packets to send."""
+        if msg.sysid == self.cfg.sysid and msg.compid == self.cfg.compid:
+            return []  # our own echo
+        f = msg.fields
+        name = msg.name
+        if name == "STATUSTEXT":
+            sev = int(f.get("severity", 6))
+            label = SEVERITY[sev] if 0 <= sev < len(SEVERITY) else str(sev)
+            self.console(f"[t={self.plant.t:7.2f}s] STATUSTEXT from {msg.sysid}/{msg.compid} {label}: {f.get('text', '')}")
+            return []
+        if name == "PARAM_REQUEST_LIST":
+            return [self._param_value(i) for i in range(len(self.params))] if self._for_me(f) else []
+        if name == "PARAM_REQUEST_READ":
+            if not self._for_me(f):
+                return []
+            pid = f.get("param_id", "")
+            if isinstance(pid, bytes):
+                pid = pid.decode("utf-8", "replace")
+            pid = pid.rstrip("\x00")
+            names = list(self.params)
+            idx = int(f.get("param_index", -1))
+            if pid in self.params:
+                return [self._param_value(names.index(pid))]
+            if pid == "" and 0 <= idx < len(names):
+                return [self._param_value(idx)]
+            return []  # ArduPilot stays silent for an unknown parameter
+        if name == "REQUEST_DATA_STREAM":
+            if not self._for_me(f):
+                return []
+            sid, hz, on = int(f.get("req_stream_id", 0)), float(f.get("req_message_rate", 0)), int(f.get("start_stop", 0))
+            groups = list(STREAMS) if sid == 0 else [sid]
+            gyro = GYRO_MSGS[self.cfg.gyro_msg]
+            for g in groups:
+                for m in STREAMS.get(g, ()):
+                    if g == 1 and m != gyro:
+                        continue
+                    self.set_rate(m, hz if on else 0.0)
+            return []
+        if name in ("COMMAND_LONG", "COMMAND_INT"):
+            if not self._for_me(f):
+                return []
+            return self._command(msg)
+        return []  # heartbeats, FTP, PARAM_SET, mission traffic ...: ignored
+
+    def _command(self, msg: Message) -> list[bytes]:
+        f = msg.fields
+        cmd = int(f.get("command", -1))
+        p = [float(f.get(f"param{i}", 0.0)) for i in range(1, 5)]
+        if msg.name == "COMMAND_INT":
+            p += [float(f.get("x", 0)), float(f.get("y", 0))]
+        else:
+            p += [float(f.get("param5", 0.0)), float(f.get("param6", 0.0))]
+        if cmd == MAV_CMD_SET_MESSAGE_INTERVAL:
+            mname = MSG_NAMES.get(int(p[0]))
+            if mname is None:
+                return [self._ack(cmd, RESULT_DENIED, msg)]
+            iv = p[1]
+            if iv == 0:
+                hz = DEFAULT_RATES_HZ[mname] or (DEFAULT_RATES_HZ["HIGHRES_IMU"] if mname in GYRO_MSGS.values() else 0)
+            elif iv < 0:
+                hz = 0.0
+            else:
+                hz = min(1e6 / iv, 1000.0)
+            self.set_rate(mname, hz)
+            return [self._ack(cmd, RESULT_ACCEPTED, msg)]
+        if cmd == MAV_CMD_GET_MESSAGE_INTERVAL:
+            mname = MSG_NAMES.get(int(p[0]))
+            if mname is None:
+                return [self._ack(cmd, RESULT_DENIED, msg)]
+            hz = self.rates[mname]
+            iv = int(round(1e6 / hz)) if hz > 0 else -1
+            return [self._ack(cmd, RESULT_ACCEPTED, msg),
+                    self.enc.encode("MESSAGE_INTERVAL", message_id=int(p[0]), interval_us=iv)]
+        if cmd == MAV_CMD_REQUEST_MESSAGE:
+            mname = MSG_NAMES.get(int(p[0]))
+            if mname is None:
+                return [self._ack(cmd, RESULT_DENIED, msg)]
+            return [self._ack(cmd, RESULT_ACCEPTED, msg), self.encode_now(mname)]
+        if cmd == MAV_CMD_INJECT_FAILURE:
+            return [self._ack(cmd, self._inject(p), msg)]
+        return [self._ack(cmd, RESULT_UNSUPPORTED, msg)]
+
+    def _inject(self, p: list[float]) -> int:
+        unit, ftype, inst, frac = int(p[0]), int(p[1]), int(p[2]), p[3]
+        n = self.plant.vehicle.n_motors
+        if unit != FAILURE_UNIT_MOTOR or ftype not in (0, 1, 5):
+            return RESULT_UNSUPPORTED
+        if not 1 <= inst <= n or not (0.0 <= frac <= 1.0):
+            return RESULT_DENIED
+        t = self.plant.t
+        if ftype == 0:
+            self.plant.set_fault(None)
+            self.console(f"[t={t:7.2f}s] motor failure cleared (rotor {inst})")
+        else:
+            self.plant.set_fault(inst, frac, onset_s=t)
+            self.console(f"[t={t:7.2f}s] injected: rotor {inst} keeps {frac:.2f} of its thrust")
+        self.injected.append({"rotor": inst if ftype else None, "f": frac if ftype else None, "t_s": t})
+        return RESULT_ACCEPTED
+
+
+# ----------------------------------------------------------------------- runs
+def run_to_tlog(plant: Plant, cfg: EmitterConfig, duration_s: float, path, epoch_s: float = TLOG_EPOCH_S) -> dict:
+    """Fly ``duration_s`` faster than real time and write a .tlog at ``path``.
+
+    Record times are ``epoch_s`` + simulated time (never the wall clock), so the
+    same seeds give the same bytes.  Returns the truth dict with ``onset_s``
+    relative to the first record, plus ``first_record_s`` and ``messages``.
+    """
+    em = Emitter(plant, cfg, console=lambda s: None)
+    first = None
+    with TlogWriter(path) as w:
+        while True:
+            t_next = em.next_time()
+            if t_next > duration_s:
+                break
+            plant.advance_to(t_next)
+            for pkt in em.due():
+                if first is None:
+                    first = plant.t
+                w.write(epoch_s + plant.t, pkt)
+        plant.advance_to(duration_s)
+    truth = plant.truth()
+    first = first or 0.0
+    if truth["onset_s"] is not None:
+        truth["onset_s"] = round(truth["onset_s"] - first, 6)
+    truth["first_record_s"] = first
+    truth["messages"] = dict(em.sent)
+    return truth
+
+
+def run_live(plant: Plant, cfg: EmitterConfig, link, duration_s: float | None = None,
+             console: Callable[[str], None] = print, stop: Callable[[], bool] | None = None,
+             max_step_s: float = 0.01) -> Emitter:
+    """Fly in real time on ``link`` (a :class:`mavfdi.mavlink_io.Link`), answering requests.
+
+    Runs until ``duration_s`` of simulated time (None = forever) or ``stop()``
+    returns true.  Returns the emitter (``sent``, ``injected`` counters).
+    """
+    em = Emitter(plant, cfg, console=console)
+    t0 = time.monotonic() - plant.t
+    while (duration_s is None or plant.t < duration_s) and not (stop and stop()):
+        t_next = min(em.next_time(), plant.t + max_step_s)
+        if duration_s is not None:
+            t_next = min(t_next, duration_s)
+        plant.advance_to(max(t_next, plant.t + plant.dt))
+        for pkt in em.due():
+            link.send_bytes(pkt)
+        # answer the ground station until the wall clock reaches plant time
+        while True:
+            wait = t0 + plant.t - time.monotonic()
+            msg = link.recv(max(wait, 0.0))
+            if msg is not None:
+                for pkt in em.handle(msg):
+                    link.send_bytes(pkt)
+            if wait <= 0 or msg is None:
+                break
+        lag = time.monotonic() - (t0 + plant.t)
+        if lag > 1.0:  # too slow (debugger, overloaded host): do not try to catch up
+            t0 += lag
+    return em
+
+
+def split_tlog(data: bytes) -> list[tuple[float, bytes]]:
+    """Split .tlog bytes into (unix time s, packet bytes) records (MAVLink 1 or 2 packets).
+
+    Stops at the first record that does not start with a MAVLink magic byte.
+    """
+    out = []
+    i, n = 0, len(data)
+    while i + 8 + 8 <= n:
+        (us,) = struct.unpack(">Q", data[i:i + 8])
+        j = i + 8
+        magic, ln = data[j], data[j + 1]
+        if magic == 0xFD:
+            size = 12 + ln + (13 if data[j + 2] & 0x01 else 0)
+        elif magic == 0xFE:
+            size = 8 + ln
+        else:
+            break
+        if j + size > n:
+            break
+        out.append((us / 1e6, data[j:j + size]))
+        i = j + size
+    return out
