@@ -441,3 +441,41 @@ def split_tlog(data: bytes) -> list[tuple[float, bytes]]:
         out.append((us / 1e6, data[j:j + size]))
         i = j + size
     return out
+
+
+def write_simulated_log(path, vehicle, sim_cfg, em_cfg: EmitterConfig | None = None, duration_s: float = 30.0,
+                        force: bool = False, epoch_s: float = TLOG_EPOCH_S) -> dict:
+    """Write ``X.tlog``, ``X.toml`` (the vehicle file, pinned format) and ``X.truth.json``.
+
+    The truth file is ``{"rotor": int|null, "f": float|null, "onset_s": float|null, ...}``
+    with onset_s in seconds since the log's first record; with ``mismatch`` it
+    also holds the plant's true values under ``"true"``.  Refuses to overwrite
+    any of the three without ``force`` (:class:`~mavfdi.errors.OutputExists`).
+    Returns the truth dict.
+    """
+    import json
+    from pathlib import Path
+
+    from ..outputs import atomic_path, check_writable, write_json, write_text
+
+    tlog = Path(path)
+    base = tlog.with_suffix("") if tlog.suffix == ".tlog" else tlog
+    toml_p, truth_p = Path(f"{base}.toml"), Path(f"{base}.truth.json")
+    for p in (tlog, toml_p, truth_p):
+        check_writable(p, force)
+    em_cfg = em_cfg or EmitterConfig(send_params_at_start=True, seed=sim_cfg.seed)
+    plant = Plant(vehicle, sim_cfg)
+    with atomic_path(tlog, force) as tmp:
+        truth = run_to_tlog(plant, em_cfg, duration_s, tmp, epoch_s=epoch_s)
+    truth.update({"vehicle": vehicle.name, "duration_s": duration_s, "seed": sim_cfg.seed,
+                  "manoeuvre": sim_cfg.manoeuvre, "gyro_noise_rad_s": sim_cfg.gyro_noise_rad_s,
+                  "disturbance_nm": sim_cfg.disturbance_nm, "gyro_msg": em_cfg.gyro_msg,
+                  "rates_hz": {k: v for k, v in em_cfg.resolved_rates().items() if v > 0}})
+    if sim_cfg.battery_sag:
+        truth["battery_sag"] = sim_cfg.battery_sag
+    if any(sim_cfg.cg_offset_m):
+        truth["cg_offset_m"] = list(sim_cfg.cg_offset_m)
+    json.dumps(truth)  # fail before writing if something is not JSON
+    write_text(toml_p, vehicle.to_toml(), force=force)
+    write_json(truth_p, truth, force=force)
+    return truth

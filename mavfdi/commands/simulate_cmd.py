@@ -1,0 +1,149 @@
+"""``mavfdi simulate``: the built-in simulated vehicle, to a .tlog or live on a link."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from ..cli import app
+from ..errors import MavfdiError
+from ..vehicle import DEFAULT_VEHICLE, load_vehicle
+
+_FAULT_RE = re.compile(r"^\s*(\d+)\s*:\s*([0-9.]+)\s*@\s*([0-9.]+)\s*(?:\+\s*([0-9.]+))?\s*$")
+
+
+def parse_fault(spec: str) -> tuple[int, float, float, float]:
+    """``ROTOR:F@T`` or ``ROTOR:F@T+RAMP`` -> (rotor, f, onset_s, ramp_s)."""
+    m = _FAULT_RE.match(spec or "")
+    if not m:
+        raise MavfdiError(f"--fault {spec!r}: expected ROTOR:F@T (e.g. 3:0.6@10) or ROTOR:F@T+RAMP (e.g. 3:0.6@10+2)")
+    try:
+        rotor, f, t = int(m.group(1)), float(m.group(2)), float(m.group(3))
+        ramp = float(m.group(4)) if m.group(4) else 0.0
+    except ValueError:
+        raise MavfdiError(f"--fault {spec!r}: not a number") from None
+    if not 0.0 <= f <= 1.0:
+        raise MavfdiError(f"--fault {spec!r}: the remaining fraction F must be in 0..1 (0 = total loss)")
+    return rotor, f, t, ramp
+
+
+def parse_rate(spec: str) -> tuple[str, float]:
+    """``MSG=HZ`` -> (MESSAGE_NAME, hz)."""
+    name, sep, hz = (spec or "").partition("=")
+    try:
+        val = float(hz)
+    except ValueError:
+        val = math.nan
+    if not sep or not name.strip() or not math.isfinite(val) or val < 0:
+        raise MavfdiError(f"--rate {spec!r}: expected MSG=HZ, e.g. SERVO_OUTPUT_RAW=10 (0 turns it off)")
+    return name.strip().upper(), val
+
+
+def _vector(spec: str, what: str) -> tuple[float, float, float]:
+    try:
+        v = tuple(float(x) for x in spec.split(","))
+    except ValueError:
+        v = ()
+    if len(v) != 3 or not all(math.isfinite(x) for x in v):
+        raise MavfdiError(f"{what} {spec!r}: expected three numbers X,Y,Z")
+    return v  # type: ignore[return-value]
+
+
+@app.command("simulate")
+def simulate(
+    out: Annotated[Optional[Path], typer.Option(
+        "--out", help="Write this .tlog (faster than real time, simulated timestamps) plus X.toml and X.truth.json.")] = None,
+    connect: Annotated[Optional[str], typer.Option(
+        "--connect", help="Fly in real time on this MAVLink connection, e.g. udpout:127.0.0.1:14550.")] = None,
+    vehicle: Annotated[str, typer.Option(
+        "--vehicle", help="Built-in vehicle name or a vehicle TOML file.")] = DEFAULT_VEHICLE,
+    fault: Annotated[Optional[str], typer.Option(
+        "--fault", help="ROTOR:F@T, rotor (1-based) keeps F of its thrust from T s; ROTOR:F@T+RAMP ramps over RAMP s. "
+                        "E.g. 3:0.6@10, 2:0@12, 1:0.5@10+3.")] = None,
+    duration: Annotated[float, typer.Option(
+        "--duration", help="Flight length, s (with --connect, 0 = until Ctrl-C).")] = 30.0,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of every random stream (gusts, noise, manoeuvre, link).")] = 0,
+    manoeuvre: Annotated[str, typer.Option(
+        "--manoeuvre", help="hover | moderate (~10 deg) | aggressive (~30 deg, 90 deg/s yaw).")] = "hover",
+    mismatch: Annotated[bool, typer.Option(
+        "--mismatch", help="Make the plant's true kT, kQ, expo and motor lag differ from the vehicle file "
+                           "(the truth file records them).")] = False,
+    noise: Annotated[float, typer.Option("--noise", help="Gyro noise std, rad/s.")] = 0.005,
+    disturbance: Annotated[float, typer.Option(
+        "--disturbance", help="Bound of the band-limited disturbance torque per axis, N m.")] = 0.05,
+    gyro_bias: Annotated[str, typer.Option("--gyro-bias", help="Gyro bias X,Y,Z, rad/s.")] = "0,0,0",
+    cg_offset: Annotated[str, typer.Option("--cg-offset", help="CG offset X,Y,Z from the frame centre, m (FRD).")] = "0,0,0",
+    battery_sag: Annotated[float, typer.Option(
+        "--battery-sag", help="Common thrust loss reached at the end of the flight, e.g. 0.1 = 10 %.")] = 0.0,
+    gyro_msg: Annotated[str, typer.Option(
+        "--gyro-msg", help="Gyro message: highres (HIGHRES_IMU), scaled (SCALED_IMU) or scaled2 (SCALED_IMU2).")] = "highres",
+    rate: Annotated[Optional[list[str]], typer.Option(
+        "--rate", help="MSG=HZ, repeatable. Defaults: HIGHRES_IMU=200 SERVO_OUTPUT_RAW=50 ATTITUDE=25 "
+                       "HEARTBEAT=1 SYS_STATUS=1.")] = None,
+    jitter_ms: Annotated[float, typer.Option("--jitter-ms", help="Std of each message's timing jitter, ms.")] = 0.0,
+    loss: Annotated[float, typer.Option("--loss", help="Probability that a message is lost, 0..1.")] = 0.0,
+    sysid: Annotated[int, typer.Option("--sysid", help="MAVLink system id of the vehicle.")] = 1,
+    compid: Annotated[int, typer.Option("--compid", help="MAVLink component id of the vehicle.")] = 1,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite existing --out files.")] = False,
+) -> None:
+    """Fly the built-in simulated quadrotor (ArduPilot-like) and emit MAVLink 2.
+
+    \b
+    --out X.tlog  writes X.tlog, X.toml (the vehicle file) and
+                  X.truth.json {"rotor", "f", "onset_s"} (onset in s
+                  since the first record).
+    --connect C   runs in real time and answers PARAM_REQUEST_*,
+                  SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM and
+                  MAV_CMD_INJECT_FAILURE (420): param1 101 = motor,
+                  param2 1 = off / 0 = clear, param3 = rotor,
+                  param4 = remaining fraction (default 0).
+    """
+    from ..sim.emitter import EmitterConfig, run_live, write_simulated_log
+    from ..sim.plant import Plant, SimConfig
+
+    if (out is None) == (connect is None):
+        raise MavfdiError("give exactly one of --out FILE.tlog or --connect CONNECTION")
+    if not math.isfinite(duration) or duration < 0 or (out is not None and duration == 0):
+        raise MavfdiError(f"--duration must be > 0 s, got {duration}")
+    if not 0 < sysid < 256 or not 0 < compid < 256:
+        raise MavfdiError("--sysid and --compid must be 1..255")
+    rotor, f, onset, ramp = parse_fault(fault) if fault else (None, 1.0, 0.0, 0.0)
+    rates = dict(parse_rate(r) for r in (rate or []))
+    veh = load_vehicle(vehicle)
+    try:
+        cfg = SimConfig(fault_rotor=rotor, fault_f=f, fault_onset_s=onset, fault_ramp_s=ramp,
+                        gyro_noise_rad_s=noise, gyro_bias_rad_s=_vector(gyro_bias, "--gyro-bias"),
+                        disturbance_nm=disturbance, cg_offset_m=_vector(cg_offset, "--cg-offset"),
+                        battery_sag=battery_sag, battery_duration_s=duration if duration > 0 else 600.0,
+                        mismatch=mismatch, manoeuvre=manoeuvre, seed=seed)
+        cfg.validate(veh.n_motors)
+        if out is not None and rotor is not None and onset >= duration:
+            raise ValueError(f"fault onset {onset} s is not inside the {duration} s flight")
+        if not 0 <= loss < 1 or jitter_ms < 0:
+            raise ValueError("--loss must be in [0, 1) and --jitter-ms >= 0")
+        ecfg = EmitterConfig(rates_hz=rates, gyro_msg=gyro_msg, jitter_s=jitter_ms / 1000.0, loss=loss,
+                             sysid=sysid, compid=compid, seed=seed, send_params_at_start=out is not None)
+        ecfg.resolved_rates()
+    except ValueError as exc:
+        raise MavfdiError(str(exc)) from None
+    if out is not None:
+        truth = write_simulated_log(out, veh, cfg, ecfg, duration, force=force)
+        n = sum(truth["messages"].values())
+        what = "healthy" if truth["rotor"] is None else f"rotor {truth['rotor']} at f = {truth['f']} from {truth['onset_s']} s"
+        typer.echo(f"wrote {out} ({n} messages, {duration:g} s, {what}), "
+                   f"{out.with_suffix('.toml')} and {out.with_suffix('')}.truth.json")
+        return
+    from ..mavlink_io import open_link
+
+    link = open_link(connect, source_system=sysid, source_component=compid)
+    typer.echo(f"simulating {veh.name} as system {sysid}/{compid} on {connect} (Ctrl-C to stop)")
+    try:
+        em = run_live(Plant(veh, cfg), ecfg, link, duration_s=duration if duration > 0 else None,
+                      console=typer.echo)
+    finally:
+        link.close()
+    typer.echo(f"done: sent {sum(em.sent.values())} messages")
