@@ -1,0 +1,438 @@
+"""Accuracy benchmark: a seeded Monte Carlo over the simulator, three observers on the same data.
+
+Every simulated flight is run once through :func:`mavfdi.sim.plant.simulate_flight`
+and then through :class:`~mavfdi.monitor.Detector` three times, with the
+adaptive super-twisting ESO (the method), a linear ESO (Gao 2003) and a
+fixed-gain super-twisting ESO (:mod:`mavfdi.baselines`).  All three use the
+same isolation stage, tuning and thresholds (:class:`~mavfdi.tuning.Tuning`
+defaults); only the observer differs.
+
+Scenarios (issue 5)
+-------------------
+Faulty flights cross rotors 1-4, f in {0, 0.25, 0.5, 0.7, 0.8, 0.9} and the
+gyro/servo rate pairs 200/50, 50/25, 25/10 Hz (the full run also crosses the
+QUAD X and QUAD + frames); everything else is drawn per flight from its seed:
+onset uniform in [5, 10] s (the detector needs 3 s to learn), gyro noise in
+{0.002, 0.005, 0.01} rad/s, disturbance bound uniform 0.02-0.15 N m, motor lag
+uniform 0-40 ms (plant and vehicle file alike), manoeuvre hover / moderate /
+aggressive, and each with probability 0.3: 5 % packet loss with 2 ms jitter,
+a CG offset (up to 2 cm), file mismatch (the simulator's ``mismatch``:
+kT +/- 8 %, kQ +/- 15 %, expo +/- 0.1, lag x 0.7-1.5) and battery sag
+(5-15 % over the flight).  Fault-free flights (f = 1) are 120 s each, drawn the
+same way: 30 of them (1 h), 300 with ``long`` (10 h), 8 with ``quick``.
+
+Metrics (per method)
+--------------------
+* ``detection_rate``: faulty flights with f <= 0.8 that show a "fault" or
+  "ambiguous" status at or after onset, over all faulty flights with f <= 0.8.
+* ``isolation_rate``: of the same flights (not only the detected ones), those
+  whose first alarm after onset is "fault" naming the true rotor.
+* ``delay_*``: first "fault"/"ambiguous" status minus onset, s, over the
+  detected f <= 0.8 flights; also per rate pair.
+* ``f_err_*``: |f-hat - f| of the true rotor **per step**, pooled over all steps
+  from onset + 1 s to the end of every f <= 0.8 flight (detected or not).
+* ``false_alarms_per_hour``: alarm episodes (entries into "fault" or
+  "ambiguous") in fault-free flights plus those before onset in faulty ones,
+  per hour of that flight time.
+* ``healthy_f_noise``: std of f-hat (every rotor, about its per-flight mean)
+  over the "healthy" steps of the fault-free flights: the noise half of the
+  noise/speed trade.
+
+Baseline tuning (honest)
+------------------------
+:func:`tune_baselines` runs *tuning* flights (healthy, seeds disjoint from the
+evaluation's) and picks the linear ESO's bandwidth omega_o and the fixed STW's
+Levant scale L by bisection on a log scale so that each baseline's healthy
+f-hat noise equals the adaptive observer's on those flights.  The evaluation
+then compares detection delay and accuracy at equal healthy noise.  If a
+baseline cannot be made as quiet within its range, the bound is used and the
+report says so.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, replace
+from functools import partial
+from multiprocessing import get_context
+
+import numpy as np
+
+from .baselines import FixedSTESO, LinearESO
+from .isolation import STATUS_CODES, Status
+from .monitor import Detector
+from .samples import SampleArrays
+from .sim.plant import SimConfig, simulate_flight
+from .tuning import Tuning
+from .vehicle import load_vehicle
+
+METHODS = ("adaptive-stw", "linear-eso", "fixed-stw")
+RATE_PAIRS = ((200.0, 50.0), (50.0, 25.0), (25.0, 10.0))
+F_VALUES = (0.0, 0.25, 0.5, 0.7, 0.8, 0.9)
+FRAMES = ("quad-x-450", "quad-plus-450")
+NOISES = (0.002, 0.005, 0.01)
+MANOEUVRES = ("hover", "moderate", "aggressive")
+HEALTHY_FLIGHT_S = 120.0
+FAULT_AFTER_S = 6.0          # flight continues this long after onset
+F_ERR_FROM_S = 1.0           # |f-hat - f| counted from onset + this
+DETECT_F_MAX = 0.8
+PINNED = ("detection_rate", "isolation_rate", "delay_median_s", "delay_p95_s",
+          "f_err_median", "f_err_p95", "false_alarms_per_hour")
+
+_FAULT = STATUS_CODES[Status.FAULT]
+_AMBIG = STATUS_CODES[Status.AMBIGUOUS]
+_HEALTHY = STATUS_CODES[Status.HEALTHY]
+
+#: Search ranges of the baselines' one free parameter (log-bisection).
+LINEAR_RANGE = (2.0, 200.0)      # omega_o, rad/s
+FIXED_RANGE = (1.0, 20000.0)     # L, rad/s^3 (k = 1.5 sqrt L, l = 1.1 L)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One simulated flight; rotor None = fault-free.  SI units."""
+
+    index: int
+    seed: int
+    frame: str
+    rotor: int | None
+    f: float
+    onset_s: float
+    duration_s: float
+    gyro_hz: float
+    servo_hz: float
+    gyro_noise: float
+    disturbance_nm: float
+    lag_s: float
+    manoeuvre: str
+    loss: float
+    jitter_s: float
+    cg_offset_m: tuple[float, float, float]
+    mismatch: bool
+    battery_sag: float
+
+
+def _draw(index: int, seed: int, frame: str | None, rotor, f, rates, duration_s, onset_s) -> Scenario:
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 77]))
+    frame = frame or FRAMES[int(rng.integers(2))]
+    if rates is None:
+        rates = RATE_PAIRS[int(rng.integers(3))]
+    if onset_s is None:
+        onset_s = float(rng.uniform(5.0, 10.0))
+    if duration_s is None:
+        duration_s = onset_s + FAULT_AFTER_S
+    lossy = rng.uniform() < 0.3
+    cg = rng.uniform() < 0.3
+    cg_off = tuple(float(x) for x in rng.uniform(-0.02, 0.02, 2)) + (0.0,) if cg else (0.0, 0.0, 0.0)
+    mismatch = bool(rng.uniform() < 0.3)
+    sag = float(rng.uniform(0.05, 0.15)) if rng.uniform() < 0.3 else 0.0
+    return Scenario(index=index, seed=seed, frame=frame, rotor=rotor, f=float(f), onset_s=float(onset_s),
+                    duration_s=float(duration_s), gyro_hz=rates[0], servo_hz=rates[1],
+                    gyro_noise=float(NOISES[int(rng.integers(3))]),
+                    disturbance_nm=float(rng.uniform(0.02, 0.15)), lag_s=float(rng.uniform(0.0, 0.04)),
+                    manoeuvre=MANOEUVRES[int(rng.integers(3))], loss=0.05 if lossy else 0.0,
+                    jitter_s=0.002 if lossy else 0.0, cg_offset_m=cg_off, mismatch=mismatch, battery_sag=sag)
+
+
+def make_scenarios(seed: int = 0, quick: bool = False, long: bool = False) -> list[Scenario]:
+    """The evaluation set: faulty flights crossed over rotor x f x rate pair (x frame unless quick),
+    then the fault-free flights.  Deterministic in ``seed``."""
+    out: list[Scenario] = []
+    frames = (None,) if quick else FRAMES
+    k = 0
+    for frame in frames:
+        for rates in RATE_PAIRS:
+            for f in F_VALUES:
+                for rotor in (1, 2, 3, 4):
+                    out.append(_draw(len(out), seed * 1_000_003 + k, frame, rotor, f, rates, None, None))
+                    k += 1
+    n_healthy = 8 if quick else (300 if long else 30)
+    for _ in range(n_healthy):
+        out.append(_draw(len(out), seed * 1_000_003 + k, None, None, 1.0, None, HEALTHY_FLIGHT_S, 0.0))
+        k += 1
+    return out
+
+
+def tuning_scenarios(seed: int = 0, n: int = 6, duration_s: float = 30.0) -> list[Scenario]:
+    """Healthy tuning flights, seeds disjoint from :func:`make_scenarios` (offset 10^9), one per
+    rate pair in turn."""
+    return [_draw(i, 1_000_000_000 + seed * 1009 + i, None, None, 1.0, RATE_PAIRS[i % 3], duration_s, 0.0)
+            for i in range(n)]
+
+
+# ------------------------------------------------------------------ running
+def simulate(sc: Scenario):
+    """Vehicle (as the detector knows it) and SampleArrays of one scenario."""
+    veh = replace(load_vehicle(sc.frame), time_constant_s=sc.lag_s)
+    cfg = SimConfig(fault_rotor=sc.rotor, fault_f=sc.f if sc.rotor else 1.0, fault_onset_s=sc.onset_s,
+                    gyro_noise_rad_s=sc.gyro_noise, disturbance_nm=sc.disturbance_nm,
+                    cg_offset_m=sc.cg_offset_m, battery_sag=sc.battery_sag,
+                    battery_duration_s=sc.duration_s, mismatch=sc.mismatch, manoeuvre=sc.manoeuvre,
+                    seed=sc.seed)
+    r = simulate_flight(veh, cfg, duration_s=sc.duration_s, gyro_rate_hz=sc.gyro_hz,
+                        servo_rate_hz=sc.servo_hz, jitter_s=sc.jitter_s, loss=sc.loss)
+    return veh, SampleArrays(r.gyro_t, r.gyro, r.servo_t, r.servo)
+
+
+def observer_factory(method: str, params: dict):
+    """``observer_factory`` for :class:`Detector`: None (the adaptive default) or a baseline."""
+    if method == "adaptive-stw":
+        return None
+    if method == "linear-eso":
+        wo = params["linear_omega_o"]
+        return lambda tn: LinearESO(wo)
+    if method == "fixed-stw":
+        L = params["fixed_L"]
+        return lambda tn: FixedSTESO.levant(L)
+    raise ValueError(f"unknown method {method!r}")
+
+
+def flight_metrics(sc: Scenario, hist: dict) -> dict:
+    """Per-flight outcome from a Detector history (see the module docstring for definitions)."""
+    t, st = hist["t_s"], hist["status"]
+    alarm = (st == _FAULT) | (st == _AMBIG)
+    rising = alarm & ~np.r_[False, alarm[:-1]]
+    faulty = sc.rotor is not None
+    pre = t < sc.onset_s if faulty else np.ones(t.shape, bool)
+    out = {"false_alarms": int(np.count_nonzero(rising & pre)),
+           "clean_s": float(sc.onset_s if faulty else sc.duration_s)}
+    if faulty:
+        post = np.flatnonzero(alarm & (t >= sc.onset_s))
+        out["detected"] = bool(post.size)
+        if post.size:
+            i = post[0]
+            out["delay_s"] = float(t[i] - sc.onset_s)
+            out["isolated"] = bool(st[i] == _FAULT and hist["rotor"][i] == sc.rotor)
+        else:
+            out["delay_s"] = None
+            out["isolated"] = False
+        late = t >= sc.onset_s + F_ERR_FROM_S
+        out["f_err"] = np.abs(hist["f_hat"][late, sc.rotor - 1] - sc.f)
+    else:
+        h = st == _HEALTHY
+        fh = hist["f_hat"][h]
+        if fh.shape[0] > 1:
+            dev = fh - fh.mean(axis=0)
+            out["noise_ss"] = float((dev * dev).sum())
+            out["noise_n"] = int(dev.size)
+        else:
+            out["noise_ss"], out["noise_n"] = 0.0, 0
+    return out
+
+
+def run_scenario(sc: Scenario, params: dict, methods=METHODS) -> tuple[Scenario, dict]:
+    """Simulate once, run every method on the same samples; returns (scenario, {method: metrics})."""
+    veh, arrays = simulate(sc)
+    res = {}
+    for m in methods:
+        det = Detector(veh, Tuning(), observer_factory=observer_factory(m, params))
+        det.run(arrays.iter_samples())
+        res[m] = flight_metrics(sc, det.history.arrays())
+    return sc, res
+
+
+def _map(fn, items, jobs: int, progress=None):
+    out = []
+    if jobs <= 1:
+        for i, x in enumerate(items):
+            out.append(fn(x))
+            if progress:
+                progress(i + 1, len(items))
+        return out
+    with get_context("fork" if os.name == "posix" else "spawn").Pool(jobs) as pool:
+        for i, r in enumerate(pool.imap_unordered(fn, items, chunksize=1)):
+            out.append(r)
+            if progress:
+                progress(i + 1, len(items))
+    return out
+
+
+def healthy_noise(results: list[dict], method: str) -> float:
+    ss = sum(r[method].get("noise_ss", 0.0) for r in results)
+    n = sum(r[method].get("noise_n", 0) for r in results)
+    return math.sqrt(ss / n) if n else float("nan")
+
+
+def tune_baselines(seed: int = 0, jobs: int = 2, iterations: int = 7, n_flights: int = 6) -> dict:
+    """Match each baseline's healthy f-hat noise to the adaptive observer's on tuning flights.
+
+    Log-bisection of omega_o in :data:`LINEAR_RANGE` and L in :data:`FIXED_RANGE`;
+    noise grows with either.  Returns the parameters, the noises reached and the target.
+    """
+    scs = tuning_scenarios(seed, n_flights)
+    base = _map(partial(run_scenario, params={}, methods=("adaptive-stw",)), scs, jobs)
+    target = healthy_noise([r for _, r in base], "adaptive-stw")
+    out = {"target_noise": target, "tuning_seeds": [s.seed for s in scs],
+           "criterion": "healthy f-hat noise equal to adaptive-stw's on the tuning flights"}
+    for method, key, (lo, hi) in (("linear-eso", "linear_omega_o", LINEAR_RANGE),
+                                  ("fixed-stw", "fixed_L", FIXED_RANGE)):
+        def noise(p):
+            rs = _map(partial(run_scenario, params={key: p}, methods=(method,)), scs, jobs)
+            return healthy_noise([r for _, r in rs], method)
+        a, b = math.log(lo), math.log(hi)
+        n_lo = noise(lo)
+        if n_lo >= target:          # even the slowest setting is noisier: use it, say so
+            out[key], out[method + "_noise"], out[method + "_note"] = lo, n_lo, "at lower bound (noisier)"
+            continue
+        best = (lo, n_lo)
+        for _ in range(iterations):
+            mid = 0.5 * (a + b)
+            nm = noise(math.exp(mid))
+            if nm > target:
+                b = mid
+            else:
+                a = mid
+                best = (math.exp(mid), nm)
+        out[key], out[method + "_noise"] = best
+    return out
+
+
+# ------------------------------------------------------------------ summary
+def _q(x, p):
+    return float(np.percentile(x, p)) if len(x) else None
+
+
+def _r(x, nd=4):
+    return None if x is None or (isinstance(x, float) and not math.isfinite(x)) else round(float(x), nd)
+
+
+def summarise(pairs: list[tuple[Scenario, dict]], method: str) -> dict:
+    """Pinned metrics plus per-f, per-rate, noise and counts for one method."""
+    faulty = [(s, r[method]) for s, r in pairs if s.rotor is not None]
+    core = [(s, m) for s, m in faulty if s.f <= DETECT_F_MAX]
+    healthy = [(s, r[method]) for s, r in pairs if s.rotor is None]
+    delays = [m["delay_s"] for _, m in core if m["detected"]]
+    ferr = np.concatenate([m["f_err"] for _, m in core]) if core else np.zeros(0)
+    fa = sum(m["false_alarms"] for _, m in faulty + healthy)
+    hours = sum(m["clean_s"] for _, m in faulty + healthy) / 3600.0
+    out = {
+        "detection_rate": _r(np.mean([m["detected"] for _, m in core]) if core else None),
+        "isolation_rate": _r(np.mean([m["isolated"] for _, m in core]) if core else None),
+        "delay_median_s": _r(_q(delays, 50)), "delay_p95_s": _r(_q(delays, 95)),
+        "f_err_median": _r(_q(ferr, 50)), "f_err_p95": _r(_q(ferr, 95)),
+        "false_alarms_per_hour": _r(fa / hours if hours else None, 3),
+        "healthy_f_noise": _r(healthy_noise([{method: m} for _, m in healthy], method), 5),
+        "false_alarms_fault_free": sum(m["false_alarms"] for _, m in healthy),
+        "fault_free_hours": _r(sum(m["clean_s"] for _, m in healthy) / 3600.0, 3),
+        "n_faulty": len(faulty), "n_core": len(core), "n_fault_free": len(healthy),
+    }
+    per_f = {}
+    for f in F_VALUES:
+        sel = [m for s, m in faulty if s.f == f]
+        if sel:
+            d = [m["delay_s"] for m in sel if m["detected"]]
+            fe = np.concatenate([m["f_err"] for m in sel])
+            per_f[f"{f:g}"] = {"n": len(sel), "detection_rate": _r(np.mean([m["detected"] for m in sel])),
+                               "isolation_rate": _r(np.mean([m["isolated"] for m in sel])),
+                               "delay_median_s": _r(_q(d, 50)), "f_err_median": _r(_q(fe, 50)),
+                               "f_err_p95": _r(_q(fe, 95))}
+    out["per_f"] = per_f
+    per_rate = {}
+    for g, sv in RATE_PAIRS:
+        sel = [m for s, m in core if s.gyro_hz == g]
+        if sel:
+            d = [m["delay_s"] for m in sel if m["detected"]]
+            per_rate[f"{g:g}/{sv:g}"] = {"n": len(sel), "detection_rate": _r(np.mean([m["detected"] for m in sel])),
+                                         "delay_median_s": _r(_q(d, 50)), "delay_p95_s": _r(_q(d, 95))}
+    out["per_rate"] = per_rate
+    return out
+
+
+def verdict(methods: dict) -> dict:
+    """Does the adaptive observer beat both baselines on the noise/speed trade?
+
+    "Beats" = healthy f-hat noise no higher (within 5 %) *and* median delay
+    no longer (within 0.01 s) than each baseline's, with at least one strictly better.
+    """
+    a = methods["adaptive-stw"]
+    out = {}
+    for b in ("linear-eso", "fixed-stw"):
+        m = methods[b]
+        if None in (a["delay_median_s"], m["delay_median_s"]) or not all(
+                isinstance(x, float) for x in (a["healthy_f_noise"], m["healthy_f_noise"])):
+            out[b] = "undecided (missing data)"
+            continue
+        quieter = a["healthy_f_noise"] <= 1.05 * m["healthy_f_noise"]
+        faster = a["delay_median_s"] <= m["delay_median_s"] + 0.01
+        strictly = (a["healthy_f_noise"] < 0.95 * m["healthy_f_noise"]) or (
+            a["delay_median_s"] < m["delay_median_s"] - 0.01)
+        out[b] = "beats" if (quieter and faster and strictly) else (
+            "ties" if quieter and faster else "does not beat")
+    return out
+
+
+def run_accuracy(quick: bool = False, long: bool = False, seed: int = 0, jobs: int = 2,
+                 progress=None, params: dict | None = None) -> dict:
+    """The whole benchmark: tune the baselines, run the evaluation set, summarise (pinned JSON)."""
+    t0 = time.perf_counter()
+    tuned = params or tune_baselines(seed, jobs, iterations=6 if quick else 8)
+    scs = make_scenarios(seed, quick, long)
+    pairs = _map(partial(run_scenario, params=tuned), scs, jobs, progress)
+    pairs.sort(key=lambda p: p[0].index)
+    methods = {m: summarise(pairs, m) for m in METHODS}
+    methods["linear-eso"]["parameter"] = {"omega_o_rad_s": _r(tuned["linear_omega_o"], 3)}
+    methods["fixed-stw"]["parameter"] = {"L": _r(tuned["fixed_L"], 2),
+                                         "k": _r(1.5 * math.sqrt(tuned["fixed_L"]), 3),
+                                         "l": _r(1.1 * tuned["fixed_L"], 2)}
+    tn = Tuning()
+    methods["adaptive-stw"]["parameter"] = {"delta": tn.delta, "lambda": tn.lam, "eta_bar": tn.eta_bar}
+    return {
+        "methods": methods,
+        "verdict": verdict(methods),
+        "tuning": {k: (_r(v, 6) if isinstance(v, float) else v) for k, v in tuned.items()},
+        "config": {"quick": quick, "long": long, "seed": seed, "jobs": jobs, "flights": len(scs),
+                   "f_values": list(F_VALUES), "rate_pairs": [f"{g:g}/{s:g}" for g, s in RATE_PAIRS],
+                   "healthy_flight_s": HEALTHY_FLIGHT_S, "f_err": "per step, true rotor, from onset + 1 s, f <= 0.8",
+                   "detection": "fault or ambiguous status at or after onset, f <= 0.8",
+                   "wall_s": round(time.perf_counter() - t0, 1)},
+        "scenarios_example": asdict(scs[0]),
+    }
+
+
+def _fmt(x, nd=3, pct=False):
+    if x is None:
+        return "n/a"
+    return f"{100 * x:.1f} %" if pct else f"{x:.{nd}f}"
+
+
+def markdown(report: dict) -> str:
+    """The README table (and per-f / per-rate tables, the tuning and the verdict)."""
+    M = report["methods"]
+    c = report["config"]
+    lines = [f"### Accuracy benchmark ({'quick' if c['quick'] else ('long' if c['long'] else 'full')} run, "
+             f"seed {c['seed']}, {c['flights']} flights, {M['adaptive-stw']['fault_free_hours']} h fault-free)", "",
+             "| method | detection (f ≤ 0.8) | correct rotor | delay median / p95 (s) | delay median at 50/25 Hz (s) "
+             "| abs(f̂ − f) median / p95 | false alarms / h | healthy f̂ noise (std) | parameter |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for name in METHODS:
+        m = M[name]
+        r50 = m["per_rate"].get("50/25", {}).get("delay_median_s")
+        par = ", ".join(f"{k} = {v}" for k, v in m["parameter"].items())
+        lines.append(f"| {name} | {_fmt(m['detection_rate'], pct=True)} | {_fmt(m['isolation_rate'], pct=True)} "
+                     f"| {_fmt(m['delay_median_s'])} / {_fmt(m['delay_p95_s'])} | {_fmt(r50)} "
+                     f"| {_fmt(m['f_err_median'])} / {_fmt(m['f_err_p95'])} | {_fmt(m['false_alarms_per_hour'], 2)} "
+                     f"| {_fmt(m['healthy_f_noise'], 4)} | {par} |")
+    lines += ["", "Detection rate / median delay (s) per f:", "",
+              "| f | " + " | ".join(METHODS) + " |", "|---|" + "---|" * len(METHODS)]
+    for f in M["adaptive-stw"]["per_f"]:
+        cells = []
+        for name in METHODS:
+            p = M[name]["per_f"][f]
+            cells.append(f"{_fmt(p['detection_rate'], pct=True)} / {_fmt(p['delay_median_s'])}")
+        lines.append(f"| {f} | " + " | ".join(cells) + " |")
+    lines += ["", "Median delay (s) per gyro/servo rate (f ≤ 0.8):", "",
+              "| rates (Hz) | " + " | ".join(METHODS) + " |", "|---|" + "---|" * len(METHODS)]
+    for rp in M["adaptive-stw"]["per_rate"]:
+        lines.append(f"| {rp} | " + " | ".join(_fmt(M[n]["per_rate"][rp]["delay_median_s"]) for n in METHODS) + " |")
+    tu = report["tuning"]
+    lines += ["", f"Baselines tuned on {len(tu['tuning_seeds'])} separate healthy tuning flights so that their healthy "
+              f"f̂ noise equals the adaptive observer's ({_fmt(tu['target_noise'], 4)}): linear ESO ω_o = "
+              f"{_fmt(tu['linear_omega_o'], 2)} rad/s (noise {_fmt(tu.get('linear-eso_noise'), 4)}), fixed STW "
+              f"L = {_fmt(tu['fixed_L'], 1)} (noise {_fmt(tu.get('fixed-stw_noise'), 4)}).", ""]
+    v = report["verdict"]
+    lines.append("**Noise/speed verdict:** the adaptive observer "
+                 + "; ".join(f"{res} the {b}" for b, res in v.items())
+                 + " (beats = no more healthy f̂ noise and no longer median delay, one of them strictly).")
+    return "\n".join(lines) + "\n"

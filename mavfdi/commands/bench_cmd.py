@@ -1,0 +1,71 @@
+"""``mavfdi bench``: the accuracy benchmark against the baselines (and a pointer to throughput).
+
+Thin: the work is :func:`mavfdi.bench.run_accuracy` and :func:`mavfdi.bench.markdown`.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ..cli import app
+from ..errors import MavfdiError
+from ..outputs import check_writable, write_json, write_text
+
+bench_app = typer.Typer(help="Benchmarks: accuracy against baselines (Monte Carlo over the simulator).",
+                        no_args_is_help=True)
+app.add_typer(bench_app, name="bench")
+
+
+@bench_app.command("accuracy")
+def accuracy(
+    quick: Annotated[bool, typer.Option("--quick", help="Smaller subset (< 5 min on 2 cores).")] = False,
+    long: Annotated[bool, typer.Option("--long", help="10 h of fault-free flight instead of 1 h.")] = False,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the pinned JSON here.")] = None,
+    markdown_out: Annotated[Path | None, typer.Option("--markdown", help="Write the README table here.")] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the evaluation set.")] = 0,
+    jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Worker processes.")] = 2,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")] = False,
+) -> None:
+    """Seeded Monte Carlo: adaptive STW ESO vs linear ESO vs fixed-gain STW ESO, same isolation stage."""
+    from ..bench import markdown, run_accuracy
+
+    if quick and long:
+        raise MavfdiError("--quick and --long exclude each other")
+    for p in (json_out, markdown_out):
+        if p is not None:
+            check_writable(p, force)
+
+    def progress(i: int, n: int) -> None:
+        if i == n or i % 10 == 0:
+            typer.echo(f"  {i}/{n} flights", err=True)
+
+    report = run_accuracy(quick=quick, long=long, seed=seed, jobs=jobs, progress=progress)
+    md = markdown(report)
+    typer.echo(md)
+    if json_out is not None:
+        write_json(json_out, report, force)
+        typer.echo(f"wrote {json_out}", err=True)
+    if markdown_out is not None:
+        write_text(markdown_out, md, force)
+        typer.echo(f"wrote {markdown_out}", err=True)
+
+
+@bench_app.command("throughput")
+def throughput(
+    minutes: Annotated[float, typer.Option(help="Length of the synthetic log, min.")] = 10.0,
+    repeats: Annotated[int, typer.Option(help="Repetitions (medians are reported).")] = 3,
+) -> None:
+    """Time analysis against a plain pymavlink read of the same log (benchmarks/throughput.py)."""
+    import importlib.util
+
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "throughput.py"
+    if not script.exists():
+        raise MavfdiError("benchmarks/throughput.py is not available (installed without the source tree)")
+    spec = importlib.util.spec_from_file_location("mavfdi_throughput", script)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    typer.echo(json.dumps(mod.main(minutes=minutes, repeats=repeats), indent=2))

@@ -1,0 +1,84 @@
+"""The accuracy benchmark: scenarios are seeded, metrics mean what they say, the JSON is pinned."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from mavfdi import bench
+from mavfdi.cli import _register, app
+from mavfdi.isolation import STATUS_CODES, Status
+
+PARAMS = {"linear_omega_o": 15.0, "fixed_L": 300.0}
+
+
+def test_scenarios_are_seeded_and_cover_the_grid():
+    a, b = bench.make_scenarios(0, quick=True), bench.make_scenarios(0, quick=True)
+    assert a == b
+    faulty = [s for s in a if s.rotor]
+    assert {s.f for s in faulty} == set(bench.F_VALUES)
+    assert {s.rotor for s in faulty} == {1, 2, 3, 4}
+    assert {(s.gyro_hz, s.servo_hz) for s in faulty} == set(bench.RATE_PAIRS)
+    assert all(5.0 <= s.onset_s <= 10.0 for s in faulty)
+    assert all(s.rotor is None and s.duration_s == 120.0 for s in a if s not in faulty)
+    full = bench.make_scenarios(0)
+    assert sum(s.duration_s for s in full if s.rotor is None) >= 3600.0
+    assert {s.frame for s in full if s.rotor} == set(bench.FRAMES)
+    # tuning seeds never overlap the evaluation seeds
+    assert not {s.seed for s in bench.tuning_scenarios(0)} & {s.seed for s in full}
+
+
+def test_flight_metrics_on_a_synthetic_history():
+    sc = bench.Scenario(0, 1, "quad-x-450", 3, 0.5, 5.0, 8.0, 50.0, 25.0, 0.005, 0.05, 0.0, "hover",
+                        0.0, 0.0, (0.0, 0.0, 0.0), False, 0.0)
+    t = np.arange(0, 8.0, 0.02)
+    st = np.full(t.size, STATUS_CODES[Status.HEALTHY])
+    st[(t >= 2.0) & (t < 2.1)] = STATUS_CODES[Status.FAULT]      # a false alarm before onset
+    st[t >= 5.2] = STATUS_CODES[Status.FAULT]                    # detection 0.2 s after onset
+    rotor = np.where(st == STATUS_CODES[Status.FAULT], 3, 0)
+    fh = np.ones((t.size, 4))
+    fh[t >= 5.0, 2] = 0.52
+    m = bench.flight_metrics(sc, {"t_s": t, "status": st, "rotor": rotor, "f_hat": fh})
+    assert m["false_alarms"] == 1
+    assert m["detected"] and m["isolated"]
+    assert m["delay_s"] == pytest.approx(0.2, abs=0.021)
+    assert np.allclose(m["f_err"], 0.02) and m["f_err"].size == np.count_nonzero(t >= 6.0)
+
+
+def test_each_method_detects_a_large_loss_on_the_same_flight():
+    sc = bench._draw(0, 12345, "quad-x-450", 2, 0.25, (50.0, 25.0), None, 6.0)
+    _, res = bench.run_scenario(sc, PARAMS)
+    for m in bench.METHODS:
+        assert res[m]["detected"], m
+        assert res[m]["isolated"], m
+        assert 0.0 <= res[m]["delay_s"] < 2.0
+        assert res[m]["false_alarms"] == 0
+
+
+def test_summary_has_the_pinned_keys_and_rates_in_unit_interval():
+    scs = [bench._draw(0, 7, "quad-x-450", 1, 0.5, (50.0, 25.0), None, 6.0),
+           bench._draw(1, 8, "quad-plus-450", 4, 0.9, (25.0, 10.0), None, 6.0),
+           bench._draw(2, 9, None, None, 1.0, (50.0, 25.0), 20.0, 0.0)]
+    pairs = [bench.run_scenario(s, PARAMS) for s in scs]
+    methods = {m: bench.summarise(pairs, m) for m in bench.METHODS}
+    for m in bench.METHODS:
+        s = methods[m]
+        assert set(bench.PINNED) <= set(s)
+        for k in ("detection_rate", "isolation_rate"):
+            assert 0.0 <= s[k] <= 1.0
+        assert s["false_alarms_per_hour"] >= 0.0
+        assert s["n_core"] == 1 and s["n_fault_free"] == 1
+        assert 0.0 < s["healthy_f_noise"] < 0.5
+    json.dumps({"methods": methods}, allow_nan=False)
+    assert set(bench.verdict(methods)) == {"linear-eso", "fixed-stw"}
+
+
+def test_bench_cli_refuses_to_overwrite(tmp_path):
+    _register()
+    out = tmp_path / "a.json"
+    out.write_text("{}")
+    r = CliRunner().invoke(app, ["bench", "accuracy", "--quick", "--json", str(out)])
+    assert r.exit_code != 0
+    assert out.read_text() == "{}"
