@@ -186,7 +186,7 @@ class LiveMonitor:
                  heartbeat_hz: float = 1.0, request_rates_hz: float | None = None,
                  signing_key: bytes | None = None, statustext_burst: int = 6,
                  statustext_per_s: float = 2.0, pending_max: int = 3,
-                 announce: bool | None = None, on_event: Callable[[dict], None] | None = None,
+                 announce: bool = False, on_event: Callable[[dict], None] | None = None,
                  clock: Callable[[], float] = time.time) -> None:
         if values_hz < 0 or heartbeat_hz <= 0:
             raise ValueError("values rate must be >= 0 and heartbeat rate > 0 Hz")
@@ -210,9 +210,7 @@ class LiveMonitor:
         self.pending_max = pending_max
         self.on_event = on_event
         self.clock = clock
-        conn = getattr(link, "conn_str", None) or ""
-        self.announce = (str(conn).startswith(("udpout:", "tcp:", "udpbcast:"))
-                         if announce is None else bool(announce))
+        self.announce = bool(announce)
         now = clock()
         self.t_start = now
         self.bucket = TokenBucket(statustext_burst, statustext_per_s, now)

@@ -99,6 +99,7 @@ def monitor(
         mon = LiveMonitor(link, veh, sysid=sysid, source_system=source_system,
                           source_component=source_component, values_hz=values_rate,
                           request_rates_hz=request_rates, signing_key=key,
+                          announce=connection.startswith(("udpout:", "tcp:", "udpbcast:")),
                           on_event=_json_line if json_lines else None)
     except ValueError as exc:
         link.close()
