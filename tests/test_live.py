@@ -1,0 +1,202 @@
+"""LiveMonitor in-process (a scripted link) and the ``mavfdi monitor`` CLI's one-line errors."""
+
+from __future__ import annotations
+
+import hashlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mavfdi.alerts import Alert
+from mavfdi.errors import MavfdiError
+from mavfdi.live import ALLOWED_OUT, LiveMonitor, TokenBucket, load_signing_key
+from mavfdi.mavlink_io import MavEncoder, encode_packet, parse_packets
+from mavfdi.vehicle import load_vehicle
+
+
+class ScriptedLink:
+    """A Link stand-in: ``recv`` pops queued Messages, ``send_bytes`` records what was sent."""
+
+    def __init__(self, msgs=()):
+        self.queue = list(msgs)
+        self.out: list[bytes] = []
+        self.conn_str = "scripted"
+        self.rejected = 0
+        self.bad = 0
+
+    def recv(self, timeout_s):
+        return self.queue.pop(0) if self.queue else None
+
+    def send_bytes(self, data):
+        self.out.append(bytes(data))
+
+    def sent_messages(self):
+        return [m for d in self.out for m in parse_packets(d)]
+
+
+def _msgs(enc: MavEncoder, name: str, t: float, **fields):
+    (m,) = parse_packets(enc.encode(name, **fields))
+    m.t_wall = t
+    return m
+
+
+def _heartbeat(sysid, compid, mav_type, autopilot, t):
+    return _msgs(MavEncoder(sysid, compid), "HEARTBEAT", t, type=mav_type, autopilot=autopilot,
+                 base_mode=128, custom_mode=0, system_status=4, mavlink_version=3)
+
+
+def _imu(sysid, compid, t_boot, t):
+    return _msgs(MavEncoder(sysid, compid), "HIGHRES_IMU", t, time_usec=int(t_boot * 1e6), xacc=0, yacc=0,
+                 zacc=-9.8, xgyro=0.0, ygyro=0.0, zgyro=0.0, xmag=0, ymag=0, zmag=0, abs_pressure=0,
+                 diff_pressure=0, pressure_alt=0, temperature=0, fields_updated=0x1FFF, id=0)
+
+
+def test_only_multirotor_vehicle_heartbeats_start_a_pipeline():
+    # a GCS (6), an onboard controller (18, e.g. another mavfdi), a gimbal (26) and a quad
+    # whose autopilot is INVALID (8) are never followed; the quad with ArduPilot (3) is.
+    msgs = [_heartbeat(255, 190, 6, 8, 0.0), _heartbeat(1, 191, 18, 8, 0.0), _heartbeat(1, 154, 26, 8, 0.0),
+            _heartbeat(7, 1, 2, 8, 0.0), _heartbeat(1, 1, 2, 3, 0.0)]
+    mon = LiveMonitor(ScriptedLink(msgs), load_vehicle("quad-x-450"), clock=lambda: 0.0)
+    for m in list(mon.link.queue):
+        mon.process(m)
+    assert sorted(mon.vehicles) == [1]
+    assert mon.vehicles[1].compid == 1
+    assert set(mon.ignored) == {(255, 190), (1, 191), (1, 154), (7, 1)}
+
+
+def test_gyro_from_a_non_vehicle_component_never_reaches_an_observer():
+    msgs = [_heartbeat(1, 1, 2, 3, 0.0)] + [_imu(1, 191, 0.01 * i, 0.01 * i) for i in range(1, 50)]
+    mon = LiveMonitor(ScriptedLink(msgs), load_vehicle("quad-x-450"), clock=lambda: 0.0)
+    for m in list(mon.link.queue):
+        mon.process(m)
+    assert mon.vehicles[1].detector.counters.gyro == 0   # every IMU came from compid 191
+    assert mon.ignored[(1, 191)] == 49
+
+
+def test_sysid_restriction_ignores_other_vehicles():
+    msgs = [_heartbeat(1, 1, 2, 3, 0.0), _heartbeat(2, 1, 2, 3, 0.0)]
+    mon = LiveMonitor(ScriptedLink(msgs), load_vehicle("quad-x-450"), sysid=2, clock=lambda: 0.0)
+    for m in list(mon.link.queue):
+        mon.process(m)
+    assert sorted(mon.vehicles) == [2]
+
+
+def test_send_refuses_anything_but_the_four_messages():
+    link = ScriptedLink()
+    mon = LiveMonitor(link, load_vehicle("quad-x-450"), clock=lambda: 0.0)
+    for name, fields in (("COMMAND_LONG", dict(target_system=1, target_component=1, command=400, confirmation=0,
+                                               param1=1, param2=0, param3=0, param4=0, param5=0, param6=0,
+                                               param7=0)),
+                         ("PARAM_SET", dict(target_system=1, target_component=1, param_id="MOT_SPIN_MIN",
+                                            param_value=0.2, param_type=9))):
+        with pytest.raises(AssertionError):
+            mon._send((1, 191), name, **fields)
+    # even SET_MESSAGE_INTERVAL is refused unless rates were asked for
+    with pytest.raises(AssertionError):
+        mon._send((1, 191), "COMMAND_LONG", target_system=1, target_component=1, command=511, confirmation=0,
+                  param1=105, param2=5000, param3=0, param4=0, param5=0, param6=0, param7=0)
+    assert link.out == []
+
+
+def test_heartbeat_identity_and_rate():
+    # identity = the followed vehicle's sysid, component 191, MAV_TYPE_ONBOARD_CONTROLLER, 1 Hz
+    t = [0.0]
+    link = ScriptedLink([_heartbeat(4, 1, 2, 3, 0.0)])
+    mon = LiveMonitor(link, load_vehicle("quad-x-450"), clock=lambda: t[0])
+    mon.process(link.queue.pop(0))
+    for i in range(101):          # 10 s in 0.1 s ticks
+        t[0] = 0.1 * i
+        mon.tick(t[0])
+    hb = [m for m in link.sent_messages() if m.name == "HEARTBEAT"]
+    assert len(hb) == 11          # t = 0, 1, ..., 10
+    assert {(m.sysid, m.compid) for m in hb} == {(4, 191)}
+    assert {m.fields["type"] for m in hb} == {18}
+
+
+def test_statustext_link_cap_under_flapping_alerts():
+    # 100 alerts in 1 s (a flapping status that got past the AlertPolicy): the bucket lets
+    # the burst (6) out, then 2/s; the latest waiting alert of a kind replaces older ones.
+    t = [0.0]
+    link = ScriptedLink([_heartbeat(1, 1, 2, 3, 0.0)])
+    mon = LiveMonitor(link, load_vehicle("quad-x-450"), clock=lambda: t[0])
+    mon.process(link.queue.pop(0))
+    fv = mon.vehicles[1]
+    for i in range(100):
+        t[0] = 0.01 * i
+        crit = i % 2 == 0
+        a = Alert(t[0], "CRITICAL" if crit else "NOTICE", f"FDI: motor 3 thrust {i}% (f=0.{i:02d})" if crit
+                  else "FDI: cleared, motors nominal", "fault" if crit else "healthy", 3 if crit else 0,
+                  0.5 if crit else None)
+        mon._queue_alert(fv, a, t[0])
+    for i in range(100, 300):     # 2 more seconds
+        t[0] = 0.01 * i
+        mon.tick(t[0])
+    st = [m for m in link.sent_messages() if m.name == "STATUSTEXT"]
+    assert 6 <= len(st) <= 6 + 2 * 3 + 1
+    assert len(st) < 20
+    assert {m.fields["severity"] for m in st} <= {2, 5}
+
+
+def test_token_bucket():
+    b = TokenBucket(2, 1.0, now=0.0)
+    assert b.take(0.0) and b.take(0.0) and not b.take(0.0)
+    assert not b.take(0.5)
+    assert b.take(1.0)
+
+
+def test_named_value_float_encodes_name_field():
+    enc = MavEncoder(1, 191)
+    (m,) = parse_packets(encode_packet(enc, "NAMED_VALUE_FLOAT", time_boot_ms=5, name="FDI_F3", value=0.61))
+    assert m.fields["name"] == "FDI_F3"
+    assert m.fields["value"] == pytest.approx(0.61)
+
+
+def test_allowed_out_is_exactly_the_documented_set():
+    assert ALLOWED_OUT == {"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT", "COMMAND_LONG"}
+
+
+def test_signing_key_raw_and_passphrase(tmp_path):
+    raw = bytes(range(32))
+    (tmp_path / "raw.key").write_bytes(raw)
+    assert load_signing_key(tmp_path / "raw.key") == raw
+    (tmp_path / "phrase.txt").write_text("correct horse battery staple\n")
+    assert load_signing_key(tmp_path / "phrase.txt") == hashlib.sha256(b"correct horse battery staple").digest()
+    (tmp_path / "empty").write_bytes(b"")
+    with pytest.raises(MavfdiError, match="empty"):
+        load_signing_key(tmp_path / "empty")
+    with pytest.raises(MavfdiError, match="does not exist"):
+        load_signing_key(tmp_path / "nope")
+
+
+def _cli(*args, timeout=30):
+    return subprocess.run([sys.executable, "-m", "mavfdi", "monitor", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize("conn, expect", [
+    ("udpin:127.0.0.1", "expected udpin:HOST:PORT"),
+    ("udpin:127.0.0.1:99999", "port 1..65535"),
+    ("bogus:thing:1", "unknown kind"),
+    ("/dev/does-not-exist-mavfdi", "no such serial device"),
+])
+def test_bad_connection_is_one_line(conn, expect):
+    r = _cli(conn, "--duration", "1")
+    assert r.returncode == 2
+    assert expect in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in r.stderr
+
+
+def test_bad_vehicle_file_is_one_line(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("this is [ not toml")
+    r = _cli("udpin:127.0.0.1:14999", "--vehicle", str(bad), "--duration", "1")
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+def test_require_signing_needs_a_key():
+    r = _cli("udpin:127.0.0.1:14998", "--require-signing", "--duration", "1")
+    assert r.returncode == 2 and "--signing-key" in r.stderr
