@@ -159,8 +159,8 @@ def _verdict(hist: dict, tuning: Tuning, data) -> dict:
             return _unjudged(f"rates too low: gyro {gyro_hz:.1f} Hz, servo {servo_hz:.1f} Hz "
                              f"(need >= {tuning.min_gyro_hz:g} and >= {tuning.min_servo_hz:g})", RATES_HINT)
         need = tuning.settle_s + tuning.learn_s
-        return _unjudged(f"vehicle never armed and flying steadily for {need:g} s "
-                         "(the detector never finished learning)", ARMED_HINT)
+        return _unjudged(f"vehicle never moving: no {need:g} s of steady armed flight for the detector to "
+                         "learn from (log too short, or disarmed / stale throughout)", ARMED_HINT)
     out = {"rotor": None, "f": None, "onset_s": None, "status": "healthy"}
     amb = st == STATUS_CODES[Status.AMBIGUOUS]
     if amb.any():
@@ -235,7 +235,7 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force) -> dic
     skipped = dict(data.skipped)
     c = det.counters
     if c.gyro_dropped_nonfinite:
-        skipped["gyro_nonfinite"] = skipped.get("gyro_nonfinite", 0) + c.gyro_dropped_nonfinite
+        skipped["non_finite_gyro"] = skipped.get("non_finite_gyro", 0) + c.gyro_dropped_nonfinite
     if c.gyro_dropped_order:
         skipped["gyro_out_of_order"] = skipped.get("gyro_out_of_order", 0) + c.gyro_dropped_order
     result = {
@@ -253,7 +253,7 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force) -> dic
         "rates_hz": {"gyro": _r(data.gyro_rate_hz, 2), "servo": _r(data.servo_rate_hz, 2)},
         "esc_overrides": dict(data.esc_overrides),
         "vehicle": {"name": data.vehicle.name, "from": veh_from},
-        "sysid": data.sysid,
+        "sysid": data.sysid if data.kind == "tlog" else None,  # dataflash logs carry no sysid
         "clock_resets": data.n_resets,
         "messages": dict(data.counts),
         "notes": list(data.notes),

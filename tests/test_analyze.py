@@ -301,6 +301,15 @@ def test_glob_and_several_files_give_a_list(sample_dir, tmp_path):
                                                         if p.suffix == ".tlog")
 
 
+def test_plot_with_several_logs_writes_one_figure_each(sample_dir, tmp_path):
+    logs = [p for p in sample_logs(sample_dir) if not is_low_rate_sample(p)][:2]
+    proc = run_cli(*logs, "--plot", tmp_path / "fig.png", "--jobs", "2")
+    assert proc.returncode == 0, proc.stderr
+    for p in logs:
+        assert (tmp_path / f"fig-{p.stem}.png").read_bytes()[:4] == b"\x89PNG"
+    assert not (tmp_path / "fig.png").exists()
+
+
 # --------------------------------------------------------------- bad input
 def test_missing_file(tmp_path):
     assert_one_line_error(run_cli(tmp_path / "nope.tlog"), "nope.tlog: no such file")

@@ -81,7 +81,8 @@ def _print_table(results: list[dict]) -> None:
 
     t = Table(title=f"{len(results)} logs", show_lines=False)
     for col in ("log", "verdict", "rotor", "f", "onset s", "gyro Hz", "servo Hz", "alerts", "skipped"):
-        t.add_column(col, justify="left" if col in ("log", "verdict") else "right")
+        t.add_column(col, justify="left" if col in ("log", "verdict") else "right",
+                     overflow="fold" if col in ("log", "verdict") else "ellipsis")
     for r in results:
         v = r.get("verdict") or {}
         rates = r.get("rates_hz") or {}
