@@ -161,7 +161,7 @@ class Emitter:
 
     def due(self) -> list[bytes]:
         """Packets due at the plant's current time (call after advancing the plant)."""
-        out, self._pending = self._pending, []
+        out: list[bytes] = []
         t = self.plant.t + 1e-9
         while self._heap and self._heap[0][0] <= t:
             _, _, name, grid_t, gen = heapq.heappop(self._heap)
@@ -174,6 +174,8 @@ class Emitter:
                 out.append(pkt)
                 self.sent[name] += 1
             self._schedule(name, grid_t + 1.0 / self.rates[name])
+        out += self._pending  # parameters after the first HEARTBEAT
+        self._pending = []
         return out
 
     # -------------------------------------------------------------- messages
