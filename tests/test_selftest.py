@@ -1,0 +1,45 @@
+"""``mavfdi selftest`` end to end (real processes, real UDP on 127.0.0.1), and its judge."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import time
+
+from mavfdi.selftest import judge
+
+
+def test_selftest_passes_end_to_end_in_under_30_s():
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-m", "mavfdi", "selftest"], capture_output=True, text=True, timeout=60)
+    elapsed = time.monotonic() - t0
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "selftest: PASS" in r.stdout
+    assert "alerts during the healthy phase: 0" in r.stdout
+    m = re.search(r"latest CRITICAL within 1 s: motor (\d), f = ([0-9.]+), \|f - f_true\| = ([0-9.]+), "
+                  r"latency ([0-9.]+) s", r.stdout)
+    assert m, r.stdout
+    assert int(m.group(1)) == 3
+    assert float(m.group(3)) <= 0.05
+    assert float(m.group(4)) <= 1.0
+    assert elapsed < 30.0
+    print(r.stdout)   # the figures, with pytest -s
+
+
+def test_judge_uses_the_latest_critical_within_the_window():
+    t0 = 100.0
+    texts = [(t0 + 0.3, 2, "FDI: motor 3 thrust 81% (f=0.81)"), (t0 + 0.8, 2, "FDI: motor 3 thrust 61% (f=0.61)"),
+             (t0 + 1.5, 2, "FDI: motor 3 thrust 60% (f=0.60)")]
+    v = judge(texts, t0, rotor=3, f_true=0.6)
+    assert v["passed"] and v["f_reported"] == 0.61 and abs(v["latest_critical_latency_s"] - 0.8) < 1e-9
+
+
+def test_judge_fails_on_a_healthy_phase_alert_wrong_motor_or_late_estimate():
+    t0 = 100.0
+    assert not judge([(t0 - 2, 4, "FDI: suspect motor 1 (f=0.85)"), (t0 + 0.5, 2, "FDI: motor 3 thrust 60% (f=0.60)")],
+                     t0, 3, 0.6)["passed"]
+    assert not judge([(t0 + 0.5, 2, "FDI: motor 2 thrust 60% (f=0.60)")], t0, 3, 0.6)["passed"]
+    assert not judge([(t0 + 0.5, 2, "FDI: motor 3 thrust 70% (f=0.70)")], t0, 3, 0.6)["passed"]
+    assert not judge([(t0 + 1.2, 2, "FDI: motor 3 thrust 60% (f=0.60)")], t0, 3, 0.6)["passed"]
+    assert not judge([(t0 + 0.5, 4, "FDI: motor 3 or 1 thrust 60% (ambiguous)")], t0, 3, 0.6)["passed"]
