@@ -177,3 +177,26 @@ def test_cli_bad_arguments_are_one_line(capsys):
         err = capsys.readouterr().err.strip()
         assert err.startswith("mavfdi: error:") and "\n" not in err, err
     assert not Path("x.tlog").exists()
+
+
+def test_make_logs_reproduces_the_sample_logs_byte_for_byte():
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parent.parent
+    r = subprocess.run([sys.executable, str(root / "scripts" / "make_logs.py"), "--check"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    for p in (root / "logs").glob("*.tlog"):
+        assert p.stat().st_size < 1_000_000
+
+
+def test_mismatch_truth_records_the_true_plant(tmp_path):
+    p = tmp_path / "m.tlog"
+    truth = write_simulated_log(p, V, SimConfig(mismatch=True, seed=12), duration_s=2.0)
+    saved = json.loads((tmp_path / "m.truth.json").read_text())
+    assert saved["rotor"] is None and saved["f"] is None and saved["onset_s"] is None
+    t = saved["true"]
+    assert t == truth["true"]
+    assert t["thrust_coeff"] != V.thrust_coeff and t["thrust_expo"] != V.esc.thrust_expo
+    assert load_vehicle(tmp_path / "m.toml").thrust_coeff == V.thrust_coeff  # the file keeps the nominal

@@ -155,3 +155,32 @@ def test_two_vehicles_side_by_side_only_the_target_obeys():
         b.close()
         gcs.close()
     assert b.plant.fault_rotor == 3 and a.plant.fault_rotor is None
+
+
+def test_cli_connect_streams_in_real_time():
+    from mavfdi.cli import _register, main
+
+    _register()
+    port = free_udp_port()
+    gcs = open_link(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    t = threading.Thread(target=lambda: _run_cli(main, port), daemon=True)
+    t0 = time.monotonic()
+    t.start()
+    try:
+        msgs = collect(gcs, 1.2, sysid=7)
+    finally:
+        t.join(5.0)
+        gcs.close()
+    assert time.monotonic() - t0 >= 1.4  # real time, not faster
+    names = [m.name for m in msgs]
+    assert names.count("SCALED_IMU2") > 0.8 * 1.2 * 20 and "HIGHRES_IMU" not in names
+    imu = [m for m in msgs if m.name == "SCALED_IMU2"]
+    assert all(isinstance(m.fields["xgyro"], int) for m in imu)
+
+
+def _run_cli(main, port):
+    try:
+        main(["simulate", "--connect", f"udpout:127.0.0.1:{port}", "--duration", "1.5", "--sysid", "7",
+              "--gyro-msg", "scaled2", "--rate", "SCALED_IMU2=20"])
+    except SystemExit:
+        pass
