@@ -222,14 +222,24 @@ def flight_metrics(sc: Scenario, hist: dict) -> dict:
     return out
 
 
-def run_scenario(sc: Scenario, params: dict, methods=METHODS) -> tuple[Scenario, dict]:
-    """Simulate once, run every method on the same samples; returns (scenario, {method: metrics})."""
+def run_scenario(sc: Scenario, params: dict, methods=METHODS, engine: str = "fast") -> tuple[Scenario, dict]:
+    """Simulate once, run every method on the same samples; returns (scenario, {method: metrics}).
+
+    ``engine`` "fast" runs :func:`mavfdi.fastpath.run` (the numba port of the Detector,
+    bit-identical to it, see tests/test_fastpath.py); "python" runs :class:`Detector`
+    with the baseline plugged in through ``observer_factory``.
+    """
     veh, arrays = simulate(sc)
     res = {}
     for m in methods:
-        det = Detector(veh, Tuning(), observer_factory=observer_factory(m, params))
-        det.run(arrays.iter_samples())
-        res[m] = flight_metrics(sc, det.history.arrays())
+        if engine == "fast":
+            from .fastpath import run as fast_run
+            hist = fast_run(veh, Tuning(), arrays, observer=m, params=params, alerts=False).history
+        else:
+            det = Detector(veh, Tuning(), observer_factory=observer_factory(m, params))
+            det.run(arrays.iter_samples())
+            hist = det.history.arrays()
+        res[m] = flight_metrics(sc, hist)
     return sc, res
 
 

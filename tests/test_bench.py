@@ -82,3 +82,12 @@ def test_bench_cli_refuses_to_overwrite(tmp_path):
     r = CliRunner().invoke(app, ["bench", "accuracy", "--quick", "--json", str(out)])
     assert r.exit_code != 0
     assert out.read_text() == "{}"
+
+
+def test_fast_and_python_engines_give_the_same_flight_metrics():
+    sc = bench._draw(0, 4242, "quad-plus-450", 3, 0.5, (50.0, 25.0), None, 6.0)
+    _, fast = bench.run_scenario(sc, PARAMS, engine="fast")
+    _, slow = bench.run_scenario(sc, PARAMS, engine="python")
+    for m in bench.METHODS:
+        assert fast[m]["delay_s"] == pytest.approx(slow[m]["delay_s"], abs=1e-12)
+        np.testing.assert_allclose(fast[m]["f_err"], slow[m]["f_err"], atol=1e-9)
