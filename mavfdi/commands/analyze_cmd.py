@@ -38,6 +38,11 @@ def _plot_paths(plot: Path, paths: list[Path]) -> dict:
     return out
 
 
+def _is_pattern(item: str) -> bool:
+    p = Path(item)
+    return p.is_dir() or (not p.exists() and any(ch in item for ch in "*?["))
+
+
 def _fmt_counts(d: dict) -> str:
     return ", ".join(f"{k} {v}" for k, v in d.items()) or "none"
 
@@ -107,7 +112,7 @@ def analyze(
     vehicle: Annotated[str | None, typer.Option(
         "--vehicle", help="Built-in vehicle name or TOML file. Default: X.toml beside X.tlog, else quad-x-450.")] = None,
     json_out: Annotated[Path | None, typer.Option(
-        "--json", help="Write the result JSON here (an object for one log, a list for several).")] = None,
+        "--json", help="Write the result JSON here: an object for one log file, a list for several or a directory/glob.")] = None,
     plot: Annotated[Path | None, typer.Option(
         "--plot", help="Write the analysis figure (PNG); with several logs, OUT-<log>.png each.")] = None,
     jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Analyse this many logs in parallel processes.")] = 1,
@@ -142,7 +147,8 @@ def analyze(
         seen.add(k)
         check_writable(o, force)
 
-    batch = len(paths) + len(bad_inputs) > 1
+    # A list (and the batch table view) for several inputs or any directory / glob, even if it names one log.
+    batch = len(files) > 1 or len(paths) + len(bad_inputs) > 1 or any(_is_pattern(f) for f in files)
     results: list[dict] = []
     if paths:
         from rich.console import Console
