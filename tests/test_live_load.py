@@ -1,0 +1,28 @@
+"""Issue 6 part 3, short version of benchmarks/live_load.py: rates, a small flood and latency on loopback."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("live_load_bench", REPO / "benchmarks" / "live_load.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_monitor_keeps_up_with_400hz_plus_four_vehicles_under_a_flood():
+    r = _bench().run_load(duration_s=5.5, onset_s=4.0, flood_hz=2000.0, malformed_hz=50.0)
+    assert r["vehicles"] == [1, 2, 3, 4, 5]                      # every vehicle followed
+    assert r["flood"] > 9000 and r["malformed"] > 200
+    assert r["steps"][1] >= 0.8 * r["gyro_sent_main"]           # 400 Hz held (loopback, shared CPU)
+    for s in (2, 3, 4, 5):
+        assert r["steps"][s] >= 0.8 * r["other_gyro_sent"]
+    assert "250/190" in r["ignored"]                            # the flood never fed an observer
+    assert set(r["sent_by_monitor"]) <= {"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT"}
+    assert r["latency_s"] is not None and 0.0 < r["latency_s"] < 1.0  # fault onset -> CRITICAL STATUSTEXT
