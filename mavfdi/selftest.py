@@ -216,10 +216,14 @@ def simulate_cmd(conn: str, sysid: int = 1, seed: int = 1, duration_s: float | N
     """The command line of the built-in simulated vehicle on ``conn``.
 
     ``python -m mavfdi simulate --connect CONN`` when that command exists,
-    else this module's own minimal vehicle process (:func:`vehicle_main`).
+    else (and for signed traffic, which ``simulate`` does not offer) this
+    module's own minimal vehicle process (:func:`vehicle_main`, same plant and
+    emitter).
     """
     if have_simulate_command() and signing_key_file is None:
         cmd = python_cmd("simulate", "--connect", conn, "--sysid", str(sysid), "--seed", str(seed))
+        if duration_s is None:
+            duration_s = 60.0  # a safety net: its default is 30 s; a killed test leaves no vehicle running
     else:
         cmd = [sys.executable, "-m", "mavfdi.selftest", "vehicle", "--connect", conn, "--sysid", str(sysid),
                "--seed", str(seed)]

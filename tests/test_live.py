@@ -200,3 +200,22 @@ def test_bad_vehicle_file_is_one_line(tmp_path):
 def test_require_signing_needs_a_key():
     r = _cli("udpin:127.0.0.1:14998", "--require-signing", "--duration", "1")
     assert r.returncode == 2 and "--signing-key" in r.stderr
+
+
+def test_sigint_exits_cleanly_with_a_summary():
+    import signal
+    import socket
+    import time
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    p = subprocess.Popen([sys.executable, "-m", "mavfdi", "monitor", f"udpin:127.0.0.1:{port}", "--duration", "20"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(2.5)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=10)
+    assert p.returncode == 0, err
+    assert "monitored" in out and "no vehicle heard" in out
+    assert "Traceback" not in err

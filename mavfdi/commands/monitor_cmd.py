@@ -130,6 +130,7 @@ def monitor(
                         live.update(_table(m))
                 summary = mon.run(duration, on_poll=_refresh)
                 live.update(_table(mon))
+            console.print()
     finally:
         signal.signal(signal.SIGTERM, old_term)
         link.close()
