@@ -176,7 +176,7 @@ def _verdict(hist: dict, tuning: Tuning, data) -> dict:
 def analyze_file(path: str | os.PathLike, vehicle: Vehicle | str | os.PathLike | None = None, *,
                  tuning: Tuning | None = None, sysid: int | None = None,
                  progress: Callable[[float], None] | None = None, plot: str | os.PathLike | None = None,
-                 force: bool = False, errors: str = "raise") -> dict:
+                 force: bool = False, errors: str = "raise", fast: bool = True) -> dict:
     """Analyse one .tlog / dataflash .bin and return its JSON-ready result (module docstring).
 
     ``vehicle``: a :class:`Vehicle`, a built-in name or a TOML path; None uses
@@ -188,11 +188,16 @@ def analyze_file(path: str | os.PathLike, vehicle: Vehicle | str | os.PathLike |
     ``errors="raise"`` (default) raises :class:`~mavfdi.errors.MavfdiError`
     (one line) for a file that cannot be read at all; ``errors="report"``
     returns :func:`error_result` instead, for mapping over many files.
+
+    ``fast`` runs the detector as :mod:`mavfdi.fastpath`'s compiled kernel
+    (bit-identical to :class:`~mavfdi.monitor.Detector`, ~100x faster); if
+    that is unavailable or fails, the Python Detector runs instead and the
+    result's ``detector`` key says "python".
     """
     if errors not in ("raise", "report"):
         raise ValueError("errors must be 'raise' or 'report'")
     try:
-        return _analyze(path, vehicle, tuning or Tuning(), sysid, progress, plot, force)
+        return _analyze(path, vehicle, tuning or Tuning(), sysid, progress, plot, force, fast)
     except MavfdiError as exc:
         if errors == "raise":
             raise
@@ -211,7 +216,36 @@ def error_result(path: str | os.PathLike, message: str) -> dict:
             "samples": 0, "verdict": _unjudged(message), "alerts": [], "error": message}
 
 
-def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force) -> dict:
+def _detect_fast(data, tuning: Tuning):
+    """(history, alerts, counters dict) from the compiled kernel, or None if it cannot run."""
+    try:
+        from . import fastpath
+
+        res = fastpath.run(data.vehicle, tuning, data.arrays)
+    except (KeyboardInterrupt, MemoryError):
+        raise
+    except Exception:  # noqa: BLE001 - any failure of the accelerator: use the reference path
+        return None
+    return res.history, res.alerts, dict(res.counters)
+
+
+def _detect_python(data, tuning: Tuning, progress):
+    """(history, alerts, counters dict) from the reference :class:`Detector`, with progress."""
+    arr = data.arrays
+    det = Detector(data.vehicle, tuning)
+    n_total = len(arr.gyro_t) + len(arr.servo_t) + len(arr.events)
+    every = max(1, n_total // 100)
+    for i, s in enumerate(arr.iter_samples()):
+        det.feed(s)
+        if progress is not None and i % every == 0:
+            progress(0.3 + 0.7 * i / max(1, n_total))
+    c = det.counters
+    counters = {"gyro": c.gyro, "servo": c.servo, "gyro_dropped_nonfinite": c.gyro_dropped_nonfinite,
+                "gyro_dropped_order": c.gyro_dropped_order, "resets": c.resets}
+    return det.history.arrays(), det.alerts, counters
+
+
+def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) -> dict:
     if plot is not None:
         from .outputs import check_writable
         check_writable(plot, force)
@@ -223,21 +257,17 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force) -> dic
 
     data = read_log(path, veh, sysid=sysid, progress=read_prog if progress else None)
     arr = data.arrays
-    det = Detector(data.vehicle, tuning)
-    n_total = len(arr.gyro_t) + len(arr.servo_t) + len(arr.events)
-    every = max(1, n_total // 100)
-    for i, s in enumerate(arr.iter_samples()):
-        det.feed(s)
-        if progress is not None and i % every == 0:
-            progress(0.3 + 0.7 * i / max(1, n_total))
-    hist = det.history.arrays()
+    got = _detect_fast(data, tuning) if fast else None
+    detector = "fastpath"
+    if got is None:
+        got, detector = _detect_python(data, tuning, progress), "python"
+    hist, alerts, counters = got
     verdict = _verdict(hist, tuning, data)
     skipped = dict(data.skipped)
-    c = det.counters
-    if c.gyro_dropped_nonfinite:
-        skipped["non_finite_gyro"] = skipped.get("non_finite_gyro", 0) + c.gyro_dropped_nonfinite
-    if c.gyro_dropped_order:
-        skipped["gyro_out_of_order"] = skipped.get("gyro_out_of_order", 0) + c.gyro_dropped_order
+    if counters["gyro_dropped_nonfinite"]:
+        skipped["non_finite_gyro"] = skipped.get("non_finite_gyro", 0) + counters["gyro_dropped_nonfinite"]
+    if counters["gyro_dropped_order"]:
+        skipped["gyro_out_of_order"] = skipped.get("gyro_out_of_order", 0) + counters["gyro_dropped_order"]
     result = {
         "source": Path(path).name,
         "path": str(path),
@@ -246,7 +276,7 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force) -> dic
         "gyro_source": data.gyro_source,
         "samples": int(len(hist["t_s"])),
         "verdict": verdict,
-        "alerts": [a.to_json() for a in det.alerts],
+        "alerts": [a.to_json() for a in alerts],
         "status_counts": status_counts(hist),
         "skipped": skipped,
         "time_source": data.time_source,
@@ -257,6 +287,8 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force) -> dic
         "clock_resets": data.n_resets,
         "messages": dict(data.counts),
         "notes": list(data.notes),
+        "detector": detector,
+        "observer_resets": counters["resets"],
     }
     if "reason" in verdict:
         result["reason"] = verdict["reason"]
@@ -264,7 +296,7 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force) -> dic
             result["hint"] = verdict["hint"]
     if plot is not None:
         title = f"{result['source']}: " + verdict_line(result)
-        plot_history(hist, plot, title=title, alerts=det.alerts, z_threshold=tuning.z_threshold,
+        plot_history(hist, plot, title=title, alerts=alerts, z_threshold=tuning.z_threshold,
                      gyro_t=arr.gyro_t, gyro=arr.gyro, force=force)
         result["plot"] = str(plot)
     if progress is not None:

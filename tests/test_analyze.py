@@ -422,3 +422,11 @@ def test_never_armed_log_says_so(one_input_logs, tmp_path):
     res = json.loads(out.read_text())
     assert res["verdict"]["rotor"] is None and res["verdict"]["reason"].startswith("vehicle never armed")
     assert res["alerts"] == [] and set(res["status_counts"]) <= {"disarmed", "stale"}
+
+
+def test_fast_kernel_and_python_detector_give_the_same_result(faulty_tlog):
+    """analyze_file's compiled detector (mavfdi.fastpath) against the reference Python Detector."""
+    fast = analyze_file(faulty_tlog)
+    ref = analyze_file(faulty_tlog, fast=False)
+    assert fast.pop("detector") == "fastpath" and ref.pop("detector") == "python"
+    assert fast == ref
