@@ -50,7 +50,6 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from .errors import MavfdiError
 from .mavlink_io import MavEncoder, Message, parse_packets
 
 MAV_CMD_INJECT_FAILURE = 420
@@ -474,4 +473,4 @@ if __name__ == "__main__":
 
 
 __all__ = ["Hub", "Child", "SelftestResult", "judge", "run_selftest", "simulate_cmd", "monitor_cmd",
-           "statustexts_from", "MavfdiError"]
+           "statustexts_from", "vehicle_main"]
