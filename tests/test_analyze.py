@@ -430,3 +430,21 @@ def test_fast_kernel_and_python_detector_give_the_same_result(faulty_tlog):
     ref = analyze_file(faulty_tlog, fast=False)
     assert fast.pop("detector") == "fastpath" and ref.pop("detector") == "python"
     assert fast == ref
+
+
+def test_sysid_selects_or_refuses(faulty_tlog, tmp_path):
+    out = tmp_path / "s.json"
+    assert run_cli(faulty_tlog, "--sysid", "1", "--json", out).returncode == 0
+    assert json.loads(out.read_text())["sysid"] == 1
+    assert_one_line_error(run_cli(faulty_tlog, "--sysid", "9"), "no vehicle with sysid 9")
+
+
+def test_bad_sidecar_vehicle_file_is_named(faulty_tlog, tmp_path):
+    p = tmp_path / "flight.tlog"
+    shutil.copy(faulty_tlog, p)
+    (tmp_path / "flight.toml").write_text("name = 'x'\n[frame]\npreset = 'hexacopter-of-dreams'\n")
+    proc = run_cli(p)
+    assert_one_line_error(proc, "flight.toml")
+    assert "pass --vehicle to override" in proc.stderr
+    # --vehicle overrides the broken sidecar
+    assert run_cli(p, "--vehicle", "quad-x-450").returncode == 0
