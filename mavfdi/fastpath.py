@@ -218,7 +218,9 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
             # servo_rate.tick
             if s_has_last:
                 d = t - s_last
-                if d > 0:
+                if d > stale_s:
+                    s_has_mean = False
+                elif d > 0:
                     if not s_has_mean:
                         s_mean = d
                         s_has_mean = True
@@ -231,7 +233,7 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
             for i in range(n):
                 p = float(servo[si - 1, servo_idx[i]])
                 pwm[i] = p
-                if not (math.isfinite(p) and p >= esc[0] - 25.0 and p < 2500.0):
+                if not (math.isfinite(p) and p > esc[0] and p < 2500.0):
                     valid = False
             pwm_valid = valid
             t_servo = t
@@ -265,6 +267,10 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
                 if ev_kind[ei - 1] == 1:
                     has_tg = False
                     has_ts = False
+                    g_has_last = False
+                    g_has_mean = False
+                    s_has_last = False
+                    s_has_mean = False
             continue
         if kind == 1:
             continue
@@ -285,7 +291,9 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
         counters[0] += 1
         if g_has_last:
             d = t - g_last
-            if d > 0:
+            if d > stale_s:
+                g_has_mean = False
+            elif d > 0:
                 if not g_has_mean:
                     g_mean = d
                     g_has_mean = True

@@ -400,6 +400,12 @@ _U32 = 1 << 32
 _U31 = 1 << 31
 
 
+def _i64(x: int) -> int:
+    """A uint64 field as int64, wrapping as numpy's ``astype(np.int64)`` does (the
+    fast path's cast), so an absurd ``time_usec`` is one bad record, not an overflow."""
+    return x - (1 << 64) if x >= (1 << 63) else x
+
+
 def _gyro_record(name: str, m: Any) -> tuple[int, float, float, float] | None:
     """(boot_us, x, y, z rad/s FRD) of one gyro message, or None if it carries no gyro.
 
@@ -422,13 +428,13 @@ def _gyro_record(name: str, m: Any) -> tuple[int, float, float, float] | None:
         fu = m.fields_updated
         if fu != 0 and not fu & 0x38:
             return None
-        return int(m.time_usec), float(m.xgyro), float(m.ygyro), float(m.zgyro)
+        return _i64(int(m.time_usec)), float(m.xgyro), float(m.ygyro), float(m.zgyro)
     if name == "ATTITUDE":
         return int(m.time_boot_ms) * 1000, float(m.rollspeed), float(m.pitchspeed), float(m.yawspeed)
     if name == "RAW_IMU":
         if m.id != 0:
             return None
-        return int(m.time_usec), m.xgyro / 1000.0, m.ygyro / 1000.0, m.zgyro / 1000.0
+        return _i64(int(m.time_usec)), m.xgyro / 1000.0, m.ygyro / 1000.0, m.zgyro / 1000.0
     # SCALED_IMU, SCALED_IMU2, SCALED_IMU3
     return int(m.time_boot_ms) * 1000, m.xgyro / 1000.0, m.ygyro / 1000.0, m.zgyro / 1000.0
 
@@ -887,21 +893,31 @@ _PARAM_COLS = (("ofs", "hdr", "sysid", "compid", "name", "value"),
 def _decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None) -> _Decoded:
     """Reference decoder: pymavlink's own tlog reader, ``recv_match(type=WANTED)``."""
     dec = _Decoded()
+    streaming = False
     try:
         # What mavutil.mavlink_connection(path) returns for an existing file,
         # built directly so that a ':' in the path cannot turn it into a socket.
         conn = mavutil.mavmmaplog(str(path))
     except Exception as exc:  # noqa: BLE001 - pymavlink raises anything on bad files
-        raise LogError(f"{path}: pymavlink cannot read it ({type(exc).__name__}: {exc})".splitlines()[0]) from None
+        # mavmmaplog indexes the whole file first and gives up on some damaged
+        # ones; pymavlink's sequential reader still reads what it can.
+        try:
+            conn = mavutil.mavlogfile(str(path))
+            streaming = True
+            dec.notes.append(f"pymavlink's indexed reader failed ({type(exc).__name__}); read sequentially")
+        except Exception as exc2:  # noqa: BLE001
+            raise LogError(f"{path}: pymavlink cannot read it ({type(exc2).__name__}: {exc2})".splitlines()[0]) from None
     try:
-        offsets = getattr(conn, "offsets", {}) or {}
-        dec.counts = {conn.id_to_name[k]: int(v) for k, v in conn.counts.items() if v}
-        first = min((o[0] for o in offsets.values() if o), default=None)
-        if first is not None:
-            with open(path, "rb") as f:
-                f.seek(first)
-                (tusec,) = struct.unpack(">Q", f.read(8))
-            dec.t0 = tusec * 1.0e-6
+        if not streaming:
+            offsets = getattr(conn, "offsets", {}) or {}
+            dec.counts = {conn.id_to_name[k]: int(v) for k, v in conn.counts.items() if v}
+            first = min((o[0] for o in offsets.values() if o), default=None)
+            if first is not None:
+                with open(path, "rb") as f:
+                    f.seek(first)
+                    (tusec,) = struct.unpack(">Q", f.read(8))
+                dec.t0 = tusec * 1.0e-6
+        stream_counts: Counter = Counter()
         g_rows: dict[str, list] = {n: [] for n in GYRO_PRIORITY}
         s_rows, h_rows, p_rows = [], [], []
         total = max(1, os.path.getsize(path))
@@ -915,11 +931,15 @@ def _decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None)
             if m is None:
                 break
             n += 1
+            ofs = conn.f.tell() if streaming else conn.offset
             if progress is not None and n % 2000 == 0:
-                progress(min(1.0, conn.offset / total))
+                progress(min(1.0, ofs / total))
             name = m.get_type()
-            ofs = conn.offset
             hdr = m._timestamp
+            if streaming:
+                stream_counts[name] += 1
+                if dec.t0 is None:
+                    dec.t0 = hdr
             if name == "BAD_DATA":
                 dec.skipped["bad_crc"] += 1
                 continue
@@ -939,6 +959,8 @@ def _decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None)
                     p_rows.append((ofs, hdr, sysid, compid, m.param_id, float(m.param_value)))
     finally:
         conn.close()
+    if streaming:
+        dec.counts = {k: v for k, v in stream_counts.items() if k != "BAD_DATA"}
     dec.gyro = {k: _to_table(v, *_GYRO_COLS) for k, v in g_rows.items() if v}
     dec.servo = _to_table(s_rows, *_SERVO_COLS)
     dec.heartbeat = _to_table(h_rows, *_HB_COLS)

@@ -10,8 +10,8 @@ Input validity (each gives a status, never a fault):
 * gyro NaN/inf: the sample is dropped and counted;
 * a gap in gyro or servo data longer than ``stale_s``, a clock reset (reboot,
   time going backwards): ``stale``, the observer resets;
-* PWM of 0, >= 2500 (65535) or below ``pwm_min`` on any motor, or HEARTBEAT
-  disarmed: ``disarmed``, the observer resets;
+* PWM of 0, >= 2500 (65535) or at/below ``pwm_min`` on any motor, or
+  HEARTBEAT disarmed: ``disarmed``, the observer resets;
 * gyro or servo rate below ``min_gyro_hz`` / ``min_servo_hz``: ``low_rate``.
 """
 
@@ -119,16 +119,23 @@ class Counters:
 
 
 class _RateMeter:
-    """Sample rate over the recent past: EWMA of the interval, time constant ~1 s."""
+    """Sample rate over the recent past: EWMA of the interval, time constant ~1 s.
 
-    def __init__(self):
+    An interval longer than ``max_gap_s`` is a gap (stale), not a rate: the
+    meter starts again instead of averaging it in.
+    """
+
+    def __init__(self, max_gap_s: float = 0.5):
+        self.max_gap_s = max_gap_s
         self.t_last: float | None = None
         self.mean_dt: float | None = None
 
     def tick(self, t: float) -> None:
         if self.t_last is not None:
             dt = t - self.t_last
-            if dt > 0:
+            if dt > self.max_gap_s:
+                self.mean_dt = None
+            elif dt > 0:
                 if self.mean_dt is None:
                     self.mean_dt = dt
                 else:
@@ -173,8 +180,8 @@ class Detector:
         self.armed = True                      # until a HEARTBEAT says otherwise
         self.t_gyro: float | None = None
         self.t_servo: float | None = None
-        self.gyro_rate = _RateMeter()
-        self.servo_rate = _RateMeter()
+        self.gyro_rate = _RateMeter(self.tuning.stale_s)
+        self.servo_rate = _RateMeter(self.tuning.stale_s)
         self.status = Status.LEARNING
         self.last: Step | None = None
         self._gyro_prev: np.ndarray | None = None
@@ -215,6 +222,8 @@ class Detector:
         elif isinstance(sample, ClockReset):
             self._reset()
             self.t_gyro = self.t_servo = None
+            self.gyro_rate.reset()
+            self.servo_rate.reset()
         return None
 
     def _servo(self, t: float, pwm_all: np.ndarray) -> None:
@@ -222,7 +231,10 @@ class Detector:
         self.servo_rate.tick(t)
         pwm = np.asarray(pwm_all, dtype=float)[self._servo_idx]
         esc = self.vehicle.esc
-        valid = bool(np.all(np.isfinite(pwm)) and np.all(pwm >= esc.pwm_min - 25.0) and np.all(pwm < 2500.0))
+        # Motors stopped (disarmed, or MOT_SAFE_DISARM's 0): any output at or below
+        # pwm_min, or an impossible value (65535, NaN).  Armed ArduPilot idles at
+        # pwm_min + spin_arm * range, above pwm_min.
+        valid = bool(np.all(np.isfinite(pwm)) and np.all(pwm > esc.pwm_min) and np.all(pwm < 2500.0))
         self.pwm_valid = valid
         self.t_servo = t
         if valid:

@@ -141,12 +141,6 @@ def test_reboot_mid_log_is_a_clock_reset_and_stale(tmp_path, recs):
     assert res["status_counts"].get("learning", 0) > 300 + 50  # learns again after the reboot
 
 
-LOW_RATE_BUG = ("monitor.Detector.feed (monitor.py:215-217) resets t_gyro/t_servo on a ClockReset but not "
-                "servo_rate; _servo (monitor.py:222) then ticks the 1 s reset gap into the EWMA, so the servo rate "
-                "reads ~1 Hz and ~2.4 s of healthy 50 Hz data after a reboot (or a servo gap) are low_rate")
-
-
-@pytest.mark.xfail(strict=True, reason=LOW_RATE_BUG)
 def test_no_low_rate_after_a_reboot_at_full_rates(tmp_path, recs):
     _shift_boot(recs, EVENT_S, lambda us: us - round((20.0 + EVENT_S - 3.0) * 1e6))
     res = analyze(tmp_path, recs)

@@ -191,12 +191,7 @@ def test_cli_one_unusable_file_is_one_line_error(tmp_path):
     assert len(lines) == 1 and lines[0].startswith("mavfdi: error:") and "Traceback" not in r.stderr
 
 
-HUGE_BUG = ("mavlink_io._to_table (mavlink_io.py:873) builds the gyro 'boot' column as int64 "
-            "(_GYRO_COLS, :877); pymavlink's reader gives HIGHRES_IMU.time_usec >= 2**63 as a Python int, "
-            "np.array raises OverflowError and read_log turns the whole log into 'unreadable'")
-
-
-@pytest.mark.parametrize("fast", [True, pytest.param(False, marks=pytest.mark.xfail(strict=True, reason=HUGE_BUG))])
+@pytest.mark.parametrize("fast", [True, False])
 def test_huge_time_usec_is_one_bad_record_not_an_unreadable_log(long_fault_log, tmp_path, fast):
     """A valid-CRC HIGHRES_IMU with time_usec >= 2**63 (uint64 on the wire) is one bad
     record, not an unreadable log.  The fast reader is used unless a log has damage
