@@ -31,7 +31,7 @@ them, and the three small matrix products (``B @ u``, ``CW.T @ C``,
 ``CW.T @ r``) go through BLAS as numpy's do (numba calls scipy's OpenBLAS,
 numpy its own; the test checks that they agree on this machine).
 
-Hooking it in (for the owner of monitor.py): ``Detector.run_arrays(arrays)``
+Hooking it in: ``analysis.analyze_file`` already calls :func:`run`; for ``monitor.py``, ``Detector.run_arrays(arrays)``
 can call ``fastpath.run(self.vehicle, self.tuning, arrays, observer=...)``
 when no custom ``observer_factory`` is set and ``keep_history`` is true, then
 fill ``self.history`` / ``self.alerts`` / ``self.counters`` from the result.
