@@ -77,7 +77,8 @@ def _print_one(res: dict) -> None:
     else:
         echo("  alerts: none")
     for n in res.get("notes") or []:
-        echo(f"  note: {n}")
+        if not n.startswith("ESC values from the log's MOT_*"):  # shown above
+            echo(f"  note: {n}")
 
 
 def _print_table(results: list[dict]) -> None:
