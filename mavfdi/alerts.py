@@ -1,9 +1,10 @@
 """Status changes -> operator alerts (the text that goes out as STATUSTEXT).
 
 * fault: CRITICAL ``FDI: motor 3 thrust 61% (f=0.61)``; while the fault lasts, a
-  new CRITICAL when f-hat has moved by ``refine_df`` (the first alert comes
-  while f-hat is still converging): every ``refine_interval_s`` at most during
-  the first ``converge_s`` of the fault, then at most every ``late_interval_s``;
+  new CRITICAL when f-hat has moved (the first alert comes while f-hat is still
+  converging): by ``converge_df`` and at most every ``refine_interval_s``
+  during the first ``converge_s`` of the fault, then by ``refine_df`` and at
+  most every ``late_interval_s``;
 * ambiguous: WARNING ``FDI: motor 1 or 3 thrust 70% (ambiguous)``;
 * suspect: WARNING ``FDI: suspect motor 3 (f=0.85)``, at most one per
   ``suspect_interval_s``, so a flapping status cannot flood the link;
@@ -43,8 +44,10 @@ def fault_text(rotor: int, f: float) -> str:
 class AlertPolicy:
     """Turns the per-step status into alerts, rate-limited."""
 
-    def __init__(self, refine_df: float = 0.05, refine_interval_s: float = 0.25,
-                 converge_s: float = 3.0, late_interval_s: float = 5.0, suspect_interval_s: float = 5.0):
+    def __init__(self, refine_df: float = 0.05, refine_interval_s: float = 0.2,
+                 converge_s: float = 3.0, late_interval_s: float = 5.0, suspect_interval_s: float = 5.0,
+                 converge_df: float = 0.02):
+        self.converge_df = converge_df
         self.converge_s = converge_s
         self.late_interval_s = late_interval_s
         self.fault_t0 = 0.0
@@ -66,9 +69,10 @@ class AlertPolicy:
             if key != self.last_key:
                 self.fault_t0 = t
             else:
-                interval = (self.refine_interval_s if t - self.fault_t0 <= self.converge_s
-                            else self.late_interval_s)
-                if abs(f - self.last_f) < self.refine_df or t - self.last_t < interval:
+                early = t - self.fault_t0 <= self.converge_s
+                interval = self.refine_interval_s if early else self.late_interval_s
+                df = self.converge_df if early else self.refine_df
+                if abs(f - self.last_f) < df or t - self.last_t < interval:
                     return None
             return self._emit(key, Alert(t, "CRITICAL", fault_text(step.rotor, f), st.value, step.rotor, f))
             return None
