@@ -17,7 +17,13 @@ runs in the main thread.  Figures: messages sent / heard, detector steps per
 vehicle against gyro samples sent (rates held), and the latency from the
 wall time the fault-onset sample was sent to the first CRITICAL STATUSTEXT
 naming motor 2 received back by the sender.  All loops are bounded by
-``--duration``.  Not done here: the 10-minute memory soak.
+``--duration``.  Also printed: the kernel's count of datagrams dropped on
+the monitor's socket (``/proc/net/udp``, receive buffer full), its SO_RCVBUF,
+and the corrupt packets the link counted.  The 10-minute memory soak is
+``benchmarks/soak.py``.
+
+The sender is a thread of this process, so it shares the interpreter (GIL)
+and the CPU with the monitor: figures on a loaded machine are a lower bound.
 """
 
 from __future__ import annotations
@@ -47,6 +53,19 @@ def _free_port() -> int:
     p = s.getsockname()[1]
     s.close()
     return p
+
+
+def udp_socket_stats(port: int) -> dict | None:
+    """rx_queue (bytes) and drops of the IPv4 UDP socket bound to ``port`` (Linux /proc/net/udp)."""
+    try:
+        lines = Path("/proc/net/udp").read_text().splitlines()[1:]
+    except OSError:
+        return None
+    for line in lines:
+        f = line.split()
+        if f[1].endswith(f":{port:04X}"):
+            return {"rx_queue": int(f[4].split(":")[1], 16), "drops": int(f[-1])}
+    return None
 
 
 def _schedule(veh, duration_s: float, onset_s: float, main_hz: float, other_hz: float, n_other: int):
@@ -130,6 +149,8 @@ def run_load(duration_s: float = 10.0, onset_s: float = 6.0, main_hz: float = 40
     done.set()
     th.join(5.0)
     cpu = time.process_time() - cpu0
+    kstats = udp_socket_stats(port)
+    rcvbuf = link._conn.port.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
     link.close()
     tx.close()
     steps = {v["sysid"]: v["gyro_samples"] for v in summary["vehicles"]}
@@ -141,7 +162,8 @@ def run_load(duration_s: float = 10.0, onset_s: float = 6.0, main_hz: float = 40
             "malformed": stats["malformed"], "sender_late_s_max": stats["late_s_max"],
             "latency_s": lat, "statustext": stats["statustext"], "heard": summary["heard"],
             "ignored": summary["ignored"], "sent_by_monitor": summary["sent"],
-            "bad_packets": summary.get("bad_packets"), "cpu_s": cpu,
+            "bad_packets": summary.get("bad_packets"), "cpu_s": cpu, "rcvbuf": rcvbuf,
+            "kernel_drops": None if kstats is None else kstats["drops"],
             "other_gyro_sent": sum(1 for t, s, p in sched if s != 1 and p[7] == 105) // max(1, n_other)}
 
 
@@ -161,7 +183,12 @@ def main(argv=None) -> int:
     print(f"  detector steps: vehicle 1 {r['steps'].get(1, 0)} of {r['gyro_sent_main']} gyro samples sent "
           f"({100 * r['steps'].get(1, 0) / max(1, r['gyro_sent_main']):.1f} %); others "
           + ", ".join(f"{s}: {n}/{r['other_gyro_sent']}" for s, n in sorted(r['steps'].items()) if s != 1))
-    print(f"  monitor CPU {r['cpu_s']:.1f} s over {r['duration_s'] + 1:.0f} s wall; sent {r['sent_by_monitor']}")
+    print(f"  monitor CPU {r['cpu_s']:.1f} s over {r['duration_s'] + 1:.0f} s wall (sender thread included); "
+          f"sent {r['sent_by_monitor']}")
+    total = r["sent"] + r["flood"] + r["malformed"]
+    print(f"  heard {sum(r['heard'].values())} good messages of {r['sent'] + r['flood']} good sent; "
+          f"corrupt/garbage packets counted {r['bad_packets']}; kernel drops "
+          f"{r['kernel_drops']} of {total} datagrams (SO_RCVBUF {r['rcvbuf']} B)")
     lat = r["latency_s"]
     print("  latency fault onset -> CRITICAL STATUSTEXT motor 2: "
           + ("not received" if lat is None else f"{1000 * lat:.0f} ms"))

@@ -14,6 +14,7 @@ environment cannot change what we speak.
 from __future__ import annotations
 
 import os
+import socket
 import struct
 import time
 from dataclasses import dataclass, field
@@ -339,6 +340,8 @@ def open_link(conn_str: str, source_system: int = 1, source_component: int = 191
     except Exception as exc:  # noqa: BLE001 - pymavlink raises many kinds
         detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ConnectionFailed(f"connection {conn_str!r} failed: {detail}") from None
+    if conn_str.startswith(("udpin:", "udpout:", "udp:")):  # 1 MiB: the 208 kB default holds ~25 ms of a 10k msg/s flood
+        conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
     return Link(conn, signing_key, require_signing, link_id=link_id)
 
 

@@ -26,3 +26,24 @@ def test_monitor_keeps_up_with_400hz_plus_four_vehicles_under_a_flood():
     assert "250/190" in r["ignored"]                            # the flood never fed an observer
     assert set(r["sent_by_monitor"]) <= {"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT"}
     assert r["latency_s"] is not None and 0.0 < r["latency_s"] < 1.0  # fault onset -> CRITICAL STATUSTEXT
+    assert r["bad_packets"] >= r["malformed"] // 2               # garbage is counted, not followed
+
+
+def test_udp_links_ask_for_a_1mib_receive_buffer():
+    """A 10k msg/s flood fills the 208 kB default in ~25 ms of monitor stall (kernel drops, issue 6)."""
+    import socket
+
+    from mavfdi.mavlink_io import open_link
+
+    try:
+        rmem_max = int(Path("/proc/sys/net/core/rmem_max").read_text())
+    except OSError:
+        rmem_max = 1 << 20
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    for conn in (f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"):
+        with open_link(conn) as link:
+            got = link._conn.port.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+            assert got >= min(1 << 20, rmem_max), (conn, got)  # Linux reports twice what was set
