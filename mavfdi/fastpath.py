@@ -69,6 +69,7 @@ _S_STALE = STATUS_CODES[Status.STALE]
 _S_LEARNING = STATUS_CODES[Status.LEARNING]
 _S_DISARMED = STATUS_CODES[Status.DISARMED]
 _S_LOW_RATE = STATUS_CODES[Status.LOW_RATE]
+_S_GROUND = STATUS_CODES[Status.GROUND]
 
 
 @njit(cache=True)
@@ -85,6 +86,35 @@ def _thrust_u(pwm, esc, om2):
 
 
 @njit(cache=True)
+def _argmax_last(x, exclude):
+    """isolation._argmax_last: the largest entry, the highest index on ties."""
+    best = -1
+    for i in range(x.shape[0]):
+        if i != exclude and (best < 0 or x[i] >= x[best]):
+            best = i
+    return best
+
+
+@njit(cache=True)
+def _cond_losses(G, g, named, out):
+    """isolation.conditional_losses(G, g, named) into ``out``."""
+    n = g.shape[0]
+    aa = G[named, named]
+    ga = g[named]
+    for i in range(n):
+        di = G[i, i]
+        single = g[i] / (di if di > 0 else np.inf)
+        ab = G[named, i]
+        det = aa * di - ab * ab
+        if i == named:
+            out[i] = single
+        elif det > 1e-9 * aa * di:
+            out[i] = (aa * g[i] - ab * ga) / det
+        else:
+            out[i] = single
+
+
+@njit(cache=True)
 def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
             servo_idx, esc0, om2, tau_m, B, J, sigma_floor, tn,
             obs_kind, op, out, counters):
@@ -96,6 +126,8 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
     residual_tau_s, f_tau_s, z_threshold, min_loss = tn[3], tn[4], tn[5], tn[6]
     persist_s, clear_s, ambiguity_ratio, mef = tn[7], tn[8], tn[9], tn[10]
     settle_s, learn_s, baseline_tau_s = tn[11], tn[12], tn[13]
+    slow_tau_s, z_slow_threshold, f_slow_tau_s, f_change = tn[14], tn[15], tn[16], tn[17]
+    warm_s, learn_gate, ground_u = tn[18], tn[19], tn[20]
     esc = esc0.copy()
     # ---- detector state
     u_cmd = np.zeros(n)
@@ -133,19 +165,32 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
     act0 = np.zeros(3)
     cmd0 = np.zeros(3)
     var_d = sigma_floor * sigma_floor
+    var_s = sigma_floor * sigma_floor
     t_run = 0.0
     r_f = np.zeros(3)
+    r_s = np.zeros(3)
     has_rf = False
+    airborne = False
     over_s = 0.0
     under_s = 0.0
     G = np.zeros((n, n))
     g = np.zeros(n)
+    Gs = np.zeros((n, n))
+    gs = np.zeros(n)
+    dd = np.zeros(n)
+    hh = np.zeros(n)
+    dds = np.zeros(n)
+    hhs = np.zeros(n)
+    since_change = 0.0
+    alt_rotor = -1
     has_G = False
     state = _S_LEARNING
     fault_rotor = -1
     nl = 0
     s_sum = np.zeros(3)
     s_sumsq = np.zeros(3)
+    s_sum_s = np.zeros(3)
+    s_sumsq_s = np.zeros(3)
     s_act = np.zeros(3)
     s_cmd = np.zeros(3)
     # scratch
@@ -159,11 +204,20 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
     r = np.zeros(3)
     var = np.zeros(3)
     inv_var = np.zeros(3)
+    inv_var_s = np.zeros(3)
+    var_w = np.zeros(3)
+    rs = np.zeros(3)
     z_axis = np.zeros(3)
     C = np.zeros((3, n))
     CW = np.zeros((3, n))
     theta = np.zeros(n)
     chi2 = np.zeros(n)
+    theta_s = np.zeros(n)
+    chi2_s = np.zeros(n)
+    th_fast = np.zeros(n)
+    th_slow = np.zeros(n)
+    thb = np.zeros(n)
+    chb = np.zeros(n)
     f_hat = np.ones(n)
     pwm = np.zeros(n)
     t = 0.0
@@ -254,11 +308,15 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
                 over_s = 0.0
                 under_s = 0.0
                 has_G = False
+                since_change = 0.0
                 state = _S_LEARNING
                 fault_rotor = -1
+                alt_rotor = -1
                 nl = 0
                 s_sum[:] = 0.0
                 s_sumsq[:] = 0.0
+                s_sum_s[:] = 0.0
+                s_sumsq_s[:] = 0.0
                 s_act[:] = 0.0
                 s_cmd[:] = 0.0
                 has_ulag = False
@@ -321,6 +379,17 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
             shz = 1.0 / s_mean if (s_has_mean and s_mean != 0.0) else 0.0
             if (g_has_mean and ghz < min_gyro_hz) or (s_has_mean and shz < min_servo_hz):
                 status = _S_LOW_RATE
+            else:
+                um = 0.0
+                for i in range(n):
+                    um += u_cmd[i]
+                um = um / n
+                if um >= ground_u:
+                    airborne = True
+                elif um < 0.5 * ground_u:
+                    airborne = False
+                if not airborne:
+                    status = _S_GROUND
         emit_none = False
         if status >= 0:
             if initialised or has_ulag:
@@ -334,11 +403,15 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
                 over_s = 0.0
                 under_s = 0.0
                 has_G = False
+                since_change = 0.0
                 state = _S_LEARNING
                 fault_rotor = -1
+                alt_rotor = -1
                 nl = 0
                 s_sum[:] = 0.0
                 s_sumsq[:] = 0.0
+                s_sum_s[:] = 0.0
+                s_sumsq_s[:] = 0.0
                 s_act[:] = 0.0
                 s_cmd[:] = 0.0
                 has_ulag = False
@@ -421,85 +494,118 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
                 # ------------------------------------------------ isolator.update
                 t_run += dt
                 a = 1.0 - math.exp(-dt / residual_tau_s) if residual_tau_s > 0 else 1.0
+                a_s = 1.0 - math.exp(-dt / slow_tau_s) if slow_tau_s > 0 else 1.0
                 for j in range(3):
                     r_raw = J[j] * w[j] - tau0[j]
                     if not has_rf:
                         r_f[j] = r_raw
+                        r_s[j] = r_raw
                     else:
                         r_f[j] = r_f[j] + a * (r_raw - r_f[j])
+                        r_s[j] = r_s[j] + a_s * (r_raw - r_s[j])
                 has_rf = True
                 for j in range(3):
                     r[j] = r_f[j]
+                    rs[j] = r_s[j]
                     d1 = abs(tau_act[j] - act0[j])
                     d2 = abs(tau_cmd[j] - cmd0[j])
                     td = d1 if d1 < d2 else d2
                     if math.isnan(d1) or math.isnan(d2):
                         td = np.nan
                     q = mef * td
-                    var[j] = var_d[j] + q * q + sigma_floor[j] * sigma_floor[j]
+                    var_w[j] = q * q + sigma_floor[j] * sigma_floor[j]
+                    var[j] = var_d[j] + var_w[j]
                     inv_var[j] = 1.0 / var[j]
+                    inv_var_s[j] = 1.0 / (var_s[j] + var_w[j])
                     z_axis[j] = abs(r[j]) / math.sqrt(var[j])
                 for i in range(n):
                     num = 0.0
                     den = 0.0
+                    nums = 0.0
+                    dens = 0.0
                     for j in range(3):
                         C[j, i] = B[j, i] * u_lag[i]
                         CW[j, i] = C[j, i] * inv_var[j]
                         num += CW[j, i] * r[j]
                         den += CW[j, i] * C[j, i]
+                        cws = C[j, i] * inv_var_s[j]
+                        nums += cws * rs[j]
+                        dens += cws * C[j, i]
                     num = -num
+                    nums = -nums
                     if not den > 0:
                         den = inf
+                    if not dens > 0:
+                        dens = inf
                     theta[i] = num / den
                     chi2[i] = num * num / den if theta[i] > 0 else 0.0
-                # argsort(chi2)[::-1]: ties -> the highest index first
-                best = 0
-                for i in range(1, n):
-                    if chi2[i] >= chi2[best]:
-                        best = i
-                second = -1
-                if n > 1:
-                    for i in range(n):
-                        if i != best and (second < 0 or chi2[i] >= chi2[second]):
-                            second = i
+                    theta_s[i] = nums / dens
+                    chi2_s[i] = nums * nums / dens if theta_s[i] > 0 else 0.0
+                best_f = _argmax_last(chi2, -1)
+                best_s = _argmax_last(chi2_s, -1)
+                z_f = math.sqrt(chi2[best_f])
+                z_s = math.sqrt(chi2_s[best_s])
                 af = 1.0 - math.exp(-dt / f_tau_s) if f_tau_s > 0 else 1.0
-                Gs = CW.T @ C                       # BLAS, as isolation.py's CW.T @ C
-                gs = CW.T @ r
-                for i in range(n):
-                    if not has_G:
-                        g[i] = -gs[i]
-                    else:
-                        g[i] += af * (-gs[i] - g[i])
-                    for m in range(n):
-                        if not has_G:
-                            G[i, m] = Gs[i, m]
-                        else:
-                            G[i, m] += af * (Gs[i, m] - G[i, m])
+                afs = 1.0 - math.exp(-dt / f_slow_tau_s) if f_slow_tau_s > 0 else 1.0
+                GCt = CW.T @ C                      # BLAS, as isolation.py's CW.T @ C
+                gCt = CW.T @ r
+                if not has_G:
+                    for i in range(n):
+                        g[i] = -gCt[i]
+                        gs[i] = g[i]
+                        dd[i] = CW[0, i] * C[0, i] + CW[1, i] * C[1, i]
+                        hh[i] = -(CW[0, i] * r[0] + CW[1, i] * r[1])
+                        dds[i] = dd[i]
+                        hhs[i] = hh[i]
+                        for m in range(n):
+                            G[i, m] = GCt[i, m]
+                            Gs[i, m] = GCt[i, m]
+                else:
+                    since_change += dt
+                    afs2 = dt / (f_tau_s + since_change)
+                    if afs2 > afs:
+                        afs = afs2
+                    for i in range(n):
+                        gci = -gCt[i]
+                        dci = CW[0, i] * C[0, i] + CW[1, i] * C[1, i]
+                        hci = -(CW[0, i] * r[0] + CW[1, i] * r[1])
+                        g[i] += af * (gci - g[i])
+                        dd[i] += af * (dci - dd[i])
+                        hh[i] += af * (hci - hh[i])
+                        gs[i] += afs * (gci - gs[i])
+                        dds[i] += afs * (dci - dds[i])
+                        hhs[i] += afs * (hci - hhs[i])
+                        for m in range(n):
+                            G[i, m] += af * (GCt[i, m] - G[i, m])
+                            Gs[i, m] += afs * (GCt[i, m] - Gs[i, m])
                 has_G = True
-                named = fault_rotor if fault_rotor >= 0 else best
-                # conditional_losses(G, g, named)
-                aa = G[named, named]
-                ga = g[named]
+                named = fault_rotor if fault_rotor >= 0 else best_f
+                _cond_losses(G, g, named, th_fast)
+                _cond_losses(Gs, gs, named, th_slow)
+                if dd[named] > 0 and dds[named] > 0:
+                    th_fast[named] = hh[named] / dd[named]
+                    th_slow[named] = hhs[named] / dds[named]
+                lim = f_change if since_change > 4.0 * f_tau_s else 0.5 * f_change
+                if abs(th_fast[named] - th_slow[named]) > lim:
+                    for i in range(n):
+                        gs[i] = g[i]
+                        dds[i] = dd[i]
+                        hhs[i] = hh[i]
+                        th_slow[i] = th_fast[i]
+                        for m in range(n):
+                            Gs[i, m] = G[i, m]
+                    since_change = 0.0
                 for i in range(n):
-                    di = G[i, i]
-                    single = g[i] / (di if di > 0 else inf)
-                    ab = G[named, i]
-                    det = aa * di - ab * ab
-                    if i == named:
-                        th = single
-                    elif det > 1e-9 * aa * di:
-                        th = (aa * g[i] - ab * ga) / det
-                    else:
-                        th = single
+                    th = th_slow[i]
                     if th < -0.5:
                         th = -0.5
                     elif th > 1.0:
                         th = 1.0
                     f_hat[i] = 1.0 - th
-                z = math.sqrt(chi2[best])
+                z = z_s if z_s > z_f else z_f
                 den_best = 0.0
                 for j in range(3):
-                    den_best += C[j, best] ** 2 * inv_var[j]
+                    den_best += C[j, best_f] ** 2 * inv_var[j]
                 f_sigma = 1.0 / math.sqrt(den_best) if den_best > 0 else inf
                 res_status = _S_LEARNING
                 res_rotor = -1
@@ -511,29 +617,52 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
                     for j in range(3):
                         s_sum[j] += r[j]
                         s_sumsq[j] += r[j] * r[j]
+                        s_sum_s[j] += rs[j]
+                        s_sumsq_s[j] += rs[j] * rs[j]
                         s_act[j] += tau_act[j]
                         s_cmd[j] += tau_cmd[j]
                     if t_run >= settle_s + learn_s and nl >= 5:
                         for j in range(3):
                             mean = s_sum[j] / nl
+                            mean_s = s_sum_s[j] / nl
                             tau0[j] = mean
                             act0[j] = s_act[j] / nl
                             cmd0[j] = s_cmd[j] / nl
                             v = s_sumsq[j] / nl - mean ** 2
                             var_d[j] = v if v > 0.0 else 0.0
+                            v = s_sumsq_s[j] / nl - mean_s ** 2
+                            var_s[j] = v if v > 0.0 else 0.0
                             r_f[j] = r[j] - tau0[j]
+                            r_s[j] = rs[j] - tau0[j]
                         baseline_ready = True
                         learned_s = 0.0
                 else:
-                    over = z > z_threshold and theta[best] > min_loss
+                    learned = learn_s + learned_s
+                    warm = math.sqrt(warm_s / learned)
+                    if not warm > 1.0:
+                        warm = 1.0
+                    over_f = z_f > z_threshold * warm and theta[best_f] > min_loss
+                    over_sl = z_s > z_slow_threshold * warm and theta_s[best_s] > min_loss
+                    over = over_f or over_sl
+                    if over_f or not over_sl:
+                        best = best_f
+                        for i in range(n):
+                            thb[i] = theta[i]
+                            chb[i] = chi2[i]
+                    else:
+                        best = best_s
+                        for i in range(n):
+                            thb[i] = theta_s[i]
+                            chb[i] = chi2_s[i]
+                    second = _argmax_last(chb, best) if n > 1 else -1
                     if over:
                         over_s += dt
                         under_s = 0.0
                     else:
                         under_s += dt
                         over_s = 0.0
-                    ambiguous = (second >= 0 and chi2[second] >= ambiguity_ratio * chi2[best]
-                                 and theta[second] > min_loss)
+                    ambiguous = (second >= 0 and chb[second] >= ambiguity_ratio * chb[best]
+                                 and thb[second] > min_loss)
                     prev = state
                     if over:
                         if prev == _S_FAULT or prev == _S_AMBIG:
@@ -541,6 +670,7 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
                         elif over_s >= persist_s:
                             state = _S_AMBIG if ambiguous else _S_FAULT
                             fault_rotor = best
+                            alt_rotor = second if ambiguous else -1
                         else:
                             state = _S_SUSPECT
                     else:
@@ -549,23 +679,27 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
                         else:
                             state = _S_HEALTHY
                             fault_rotor = -1
-                    if state == _S_HEALTHY and z < 0.5 * z_threshold:
+                            alt_rotor = -1
+                    if (state == _S_HEALTHY and z_f < learn_gate * z_threshold
+                            and z_s < learn_gate * z_slow_threshold):
                         learned_s += dt
-                        b1_ = 1.0 - math.exp(-dt / baseline_tau_s)
-                        b2_ = dt / (learn_s + learned_s)
-                        bb = b1_ if b1_ >= b2_ else b2_
+                        bm = 1.0 - math.exp(-dt / baseline_tau_s)
+                        bv = dt / (learn_s + learned_s)
+                        if not bv > bm:
+                            bv = bm
                         for j in range(3):
-                            tau0[j] = tau0[j] + bb * r[j]
-                            act0[j] = act0[j] + bb * (tau_act[j] - act0[j])
-                            cmd0[j] = cmd0[j] + bb * (tau_cmd[j] - cmd0[j])
-                            var_d[j] = var_d[j] + bb * (r[j] * r[j] - var_d[j])
+                            tau0[j] = tau0[j] + bm * r[j]
+                            act0[j] = act0[j] + bm * (tau_act[j] - act0[j])
+                            cmd0[j] = cmd0[j] + bm * (tau_cmd[j] - cmd0[j])
+                            var_d[j] = var_d[j] + bv * (r[j] * r[j] - var_d[j])
+                            var_s[j] = var_s[j] + bv * (rs[j] * rs[j] - var_s[j])
                     res_status = state
                     if state == _S_FAULT or state == _S_AMBIG:
                         res_rotor = fault_rotor
                     elif state == _S_SUSPECT:
                         res_rotor = best
                     if state == _S_AMBIG:
-                        res_alt = second
+                        res_alt = alt_rotor
                 status = res_status
         # ------------------------------------------------------------ emit
         if obs_kind == 0:
@@ -606,10 +740,12 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
     return row
 
 
-def _tuning_array(tn: Tuning) -> np.ndarray:
+def _tuning_array(tn: Tuning, ground_u: float) -> np.ndarray:
     return np.array([tn.stale_s, tn.min_gyro_hz, tn.min_servo_hz, tn.residual_tau_s, tn.f_tau_s,
                      tn.z_threshold, tn.min_loss, tn.persist_s, tn.clear_s, tn.ambiguity_ratio,
-                     tn.model_error_frac, tn.settle_s, tn.learn_s, tn.baseline_tau_s], dtype=float)
+                     tn.model_error_frac, tn.settle_s, tn.learn_s, tn.baseline_tau_s,
+                     tn.slow_tau_s, tn.z_slow_threshold, tn.f_slow_tau_s, tn.f_change,
+                     tn.warm_s, tn.learn_gate, ground_u], dtype=float)
 
 
 def _observer_array(kind: str, tn: Tuning, params: dict | None) -> tuple[int, np.ndarray]:
@@ -703,7 +839,7 @@ def run(vehicle: Vehicle, tuning: Tuning | None, arrays: SampleArrays, *, observ
                    ev_t, ev_k, ev_v, vehicle.servo_channels.astype(np.int64), esc,
                    float(vehicle.omega_max_rad_s ** 2), float(vehicle.time_constant_s),
                    np.ascontiguousarray(vehicle.B, dtype=float), np.ascontiguousarray(vehicle.J, dtype=float),
-                   sigma_floor, _tuning_array(tn), kind, op, out, counters)
+                   sigma_floor, _tuning_array(tn, tn.airborne_frac * vehicle.hover_omega2()), kind, op, out, counters)
     hist = history_arrays(out[:rows], n)
     cnt = dict(zip(("gyro", "servo", "gyro_dropped_nonfinite", "gyro_dropped_order", "resets"),
                    (int(c) for c in counters)))

@@ -68,6 +68,7 @@ class Status(str, Enum):
     LEARNING = "learning"
     DISARMED = "disarmed"
     LOW_RATE = "low_rate"
+    GROUND = "on_ground"
 
     @property
     def is_alarm(self) -> bool:
@@ -143,6 +144,15 @@ def conditional_losses(G: np.ndarray, g: np.ndarray, best: int) -> np.ndarray:
     return pair
 
 
+def _argmax_last(x: np.ndarray, exclude: int = -1) -> int:
+    """Index of the largest entry, the highest index on ties (``argsort(x)[::-1][0]``)."""
+    best = -1
+    for i in range(len(x)):
+        if i != exclude and (best < 0 or x[i] >= x[best]):
+            best = i
+    return best
+
+
 class Isolator:
     """Baseline learning, weighted single-rotor isolation, threshold + persistence."""
 
@@ -160,6 +170,7 @@ class Isolator:
         self.act0 = np.zeros(3)       # trim of the actual torque B u + J w, N m
         self.cmd0 = np.zeros(3)       # trim of the commanded torque B u, N m
         self.var_d = self.sigma_floor**2
+        self.var_s = self.sigma_floor**2
         self.reset()
 
     def set_vehicle(self, vehicle: Vehicle) -> None:
@@ -169,17 +180,26 @@ class Isolator:
     def reset(self) -> None:
         """After a gap or reboot: settle again; a learned baseline is kept."""
         self.t_run = 0.0          # valid time since reset, s
-        self.r_f = None           # filtered residual (3,), N m
+        self.r_f = None           # fast-filtered residual (3,), N m
+        self.r_s = None           # slow-filtered residual (3,), N m
         self.over_s = 0.0         # time the test has been over threshold
         self.under_s = 0.0
-        self.G = None             # (n, n) EW normal equations of the f-hat fit
+        self.G = None             # (n, n) EW normal equations of the f-hat fit, f_tau_s
         self.g = None             # (n,)
+        self.Gs = None            # the same over f_slow_tau_s
+        self.gs = None
+        self.d = self.h = None    # (n,) roll/pitch-only single-rotor normal equations, fast
+        self.ds = self.hs = None  # and slow
+        self.since_change = 0.0   # s since the slow f-hat average restarted
         self.state = Status.LEARNING
         self.fault_rotor = -1
-        # learning accumulators
+        self.alt_rotor = -1       # the other candidate of an ambiguous fault, held with it
+        # learning accumulators: sums of r_f, r_f^2, r_s^2, tau_act, tau_cmd
         self._n = 0
         self._sum = np.zeros(3)
         self._sumsq = np.zeros(3)
+        self._sum_s = np.zeros(3)
+        self._sumsq_s = np.zeros(3)
         self._sum_act = np.zeros(3)
         self._sum_cmd = np.zeros(3)
 
@@ -192,32 +212,74 @@ class Isolator:
         self.t_run += dt
         r_raw = Jw - self.tau0
         a = 1.0 - math.exp(-dt / tn.residual_tau_s) if tn.residual_tau_s > 0 else 1.0
+        a_s = 1.0 - math.exp(-dt / tn.slow_tau_s) if tn.slow_tau_s > 0 else 1.0
         self.r_f = r_raw.copy() if self.r_f is None else self.r_f + a * (r_raw - self.r_f)
-        r = self.r_f
+        self.r_s = r_raw.copy() if self.r_s is None else self.r_s + a_s * (r_raw - self.r_s)
+        r, rs = self.r_f, self.r_s
         # Per-axis variance: learned disturbance + model error in manoeuvres + floor.
         tau_dev = np.minimum(np.abs(tau_act - self.act0), np.abs(tau_cmd - self.cmd0))
-        var = self.var_d + (tn.model_error_frac * tau_dev) ** 2 + self.sigma_floor**2
+        var_w = (tn.model_error_frac * tau_dev) ** 2 + self.sigma_floor**2
+        var = self.var_d + var_w
         inv_var = 1.0 / var
+        inv_var_s = 1.0 / (self.var_s + var_w)
         z_axis = np.abs(r) / np.sqrt(var)
         C = self.B * u[None, :]
+        # Two tests of the generalised eq (23): fast (residual_tau_s) for large
+        # losses, slow (slow_tau_s, against the slow residual's own learned
+        # level) for small ones, which band-limited gusts would otherwise hide.
         theta, chi2 = single_rotor_fit(C, r, inv_var)
-        order = np.argsort(chi2)[::-1]
-        best = int(order[0])
-        second = int(order[1]) if self.n > 1 else -1
-        # f-hat: exponentially weighted normal equations over f_tau_s.
+        theta_s, chi2_s = single_rotor_fit(C, rs, inv_var_s)
+        best_f = _argmax_last(chi2)
+        best_s = _argmax_last(chi2_s)
+        z_f = math.sqrt(chi2[best_f])
+        z_s = math.sqrt(chi2_s[best_s])
+        # f-hat: exponentially weighted normal equations, fast and slow; the slow
+        # one is reported, and restarts from the fast one when they disagree
+        # (a change), so steps are followed quickly and steady losses averaged.
         CW = C * inv_var[:, None]
+        GC, gC = CW.T @ C, -(CW.T @ r)
+        # The named rotor's own loss is sized from the roll and pitch rows only:
+        # yaw is the least well modelled axis (rotor drag, yaw-rate damping are
+        # not in eq 5), and a spinning vehicle after a large loss makes it worse.
+        dC = (CW[:2] * C[:2]).sum(axis=0)
+        hC = -(CW[:2] * r[:2, None]).sum(axis=0)
         af = 1.0 - math.exp(-dt / tn.f_tau_s) if tn.f_tau_s > 0 else 1.0
+        afs = 1.0 - math.exp(-dt / tn.f_slow_tau_s) if tn.f_slow_tau_s > 0 else 1.0
         if self.G is None:
-            self.G, self.g = CW.T @ C, -(CW.T @ r)
+            self.G, self.g, self.d, self.h = GC.copy(), gC.copy(), dC.copy(), hC.copy()
+            self.Gs, self.gs, self.ds, self.hs = GC.copy(), gC.copy(), dC.copy(), hC.copy()
         else:
-            self.G += af * (CW.T @ C - self.G)
-            self.g += af * (-(CW.T @ r) - self.g)
-        named = self.fault_rotor if self.fault_rotor >= 0 else best
+            self.G += af * (GC - self.G)
+            self.g += af * (gC - self.g)
+            self.d += af * (dC - self.d)
+            self.h += af * (hC - self.h)
+            # The slow average is a running mean since its last restart, up to
+            # f_slow_tau_s: right after a change it follows like the fast one.
+            self.since_change += dt
+            afs = max(afs, dt / (tn.f_tau_s + self.since_change))
+            self.Gs += afs * (GC - self.Gs)
+            self.gs += afs * (gC - self.gs)
+            self.ds += afs * (dC - self.ds)
+            self.hs += afs * (hC - self.hs)
+        named = self.fault_rotor if self.fault_rotor >= 0 else best_f
+        th_fast = conditional_losses(self.G, self.g, named)
+        th_slow = conditional_losses(self.Gs, self.gs, named)
+        if self.d[named] > 0 and self.ds[named] > 0:
+            th_fast[named] = self.h[named] / self.d[named]
+            th_slow[named] = self.hs[named] / self.ds[named]
+        # A change: the estimates part by f_change, or, within f_tau_s * 4 of the
+        # last restart (the fast one may still be converging), by half of it.
+        lim = tn.f_change if self.since_change > 4.0 * tn.f_tau_s else 0.5 * tn.f_change
+        if abs(th_fast[named] - th_slow[named]) > lim:
+            self.Gs, self.gs = self.G.copy(), self.g.copy()
+            self.ds, self.hs = self.d.copy(), self.h.copy()
+            self.since_change = 0.0
+            th_slow = th_fast
         # f-hat in [0, 1.5]: clipping at 1 would bias the mean of a noisy healthy
         # estimate downwards; a value above 1 reads "stronger than the model".
-        f_hat = 1.0 - np.clip(conditional_losses(self.G, self.g, named), -0.5, 1.0)
-        z = math.sqrt(chi2[best])
-        den_best = float((C[:, best] ** 2 * inv_var).sum())
+        f_hat = 1.0 - np.clip(th_slow, -0.5, 1.0)
+        z = max(z_f, z_s)
+        den_best = float((C[:, best_f] ** 2 * inv_var).sum())
         f_sigma = 1.0 / math.sqrt(den_best) if den_best > 0 else float("inf")
 
         # --- settle, then learn the baseline (a fault is a change)
@@ -225,25 +287,41 @@ class Isolator:
             self.state = Status.LEARNING
             return IsolationResult(Status.LEARNING, -1, f_hat, z, z_axis, f_sigma)
         if not self.baseline_ready:
-            # tau0 is still 0 here, so r is the filtered J w itself.
+            # tau0 is still 0 here, so r and rs are the filtered J w itself.
             self._n += 1
             self._sum += r
             self._sumsq += r * r
+            self._sum_s += rs
+            self._sumsq_s += rs * rs
             self._sum_act += tau_act
             self._sum_cmd += tau_cmd
             if self.t_run >= tn.settle_s + tn.learn_s and self._n >= 5:
                 mean = self._sum / self._n
+                mean_s = self._sum_s / self._n
                 self.tau0 = mean
                 self.act0 = self._sum_act / self._n
                 self.cmd0 = self._sum_cmd / self._n
                 self.var_d = np.maximum(self._sumsq / self._n - mean**2, 0.0)
+                self.var_s = np.maximum(self._sumsq_s / self._n - mean_s**2, 0.0)
                 self.baseline_ready = True
                 self._learned_s = 0.0
                 self.r_f = r - self.tau0
+                self.r_s = rs - self.tau0
             return IsolationResult(Status.LEARNING, -1, f_hat, z, z_axis, f_sigma)
 
-        # --- generalised eq (23) with persistence
-        over = z > tn.z_threshold and theta[best] > tn.min_loss
+        # --- generalised eq (23) with persistence.  Until the baseline has seen
+        # warm_s of healthy flight its disturbance level is a rough estimate, so
+        # the threshold starts higher (x sqrt(warm_s / learned)) and relaxes.
+        learned = tn.learn_s + self._learned_s
+        warm = max(1.0, math.sqrt(tn.warm_s / learned))
+        over_f = z_f > tn.z_threshold * warm and theta[best_f] > tn.min_loss
+        over_sl = z_s > tn.z_slow_threshold * warm and theta_s[best_s] > tn.min_loss
+        over = over_f or over_sl
+        if over_f or not over_sl:
+            best, th_b, ch = best_f, theta, chi2
+        else:
+            best, th_b, ch = best_s, theta_s, chi2_s
+        second = _argmax_last(ch, exclude=best) if self.n > 1 else -1
         if over:
             self.over_s += dt
             self.under_s = 0.0
@@ -251,8 +329,8 @@ class Isolator:
             self.under_s += dt
             self.over_s = 0.0
 
-        ambiguous = (second >= 0 and chi2[second] >= tn.ambiguity_ratio * chi2[best]
-                     and theta[second] > tn.min_loss)
+        ambiguous = (second >= 0 and ch[second] >= tn.ambiguity_ratio * ch[best]
+                     and th_b[second] > tn.min_loss)
         prev = self.state
         if over:
             if prev in (Status.FAULT, Status.AMBIGUOUS):
@@ -260,6 +338,7 @@ class Isolator:
             elif self.over_s >= tn.persist_s:
                 self.state = Status.AMBIGUOUS if ambiguous else Status.FAULT
                 self.fault_rotor = best
+                self.alt_rotor = second if ambiguous else -1
             else:
                 self.state = Status.SUSPECT
         else:
@@ -268,17 +347,27 @@ class Isolator:
             else:
                 self.state = Status.HEALTHY
                 self.fault_rotor = -1
+                self.alt_rotor = -1
 
-        # Baseline and disturbance level keep tracking slowly while healthy.
-        if self.state == Status.HEALTHY and z < 0.5 * tn.z_threshold:
+        # Baseline and disturbance levels keep tracking while healthy and the
+        # residual is unremarkable (both tests under 0.8 of their thresholds): a loss too
+        # small to trip the test must not be learned into the baseline, and a
+        # gate at 4 sigma barely truncates the variance.
+        if (self.state == Status.HEALTHY and z_f < tn.learn_gate * tn.z_threshold
+                and z_s < tn.learn_gate * tn.z_slow_threshold):
             self._learned_s += dt
-            b = max(1.0 - math.exp(-dt / tn.baseline_tau_s), dt / (tn.learn_s + self._learned_s))
-            self.tau0 = self.tau0 + b * r
-            self.act0 = self.act0 + b * (tau_act - self.act0)
-            self.cmd0 = self.cmd0 + b * (tau_cmd - self.cmd0)
-            self.var_d = self.var_d + b * (r * r - self.var_d)
+            # The trims follow slowly (baseline_tau_s), so a loss under the test's
+            # threshold is not absorbed within a flight's minute; the levels are a
+            # running mean until warm, then follow at the same pace.
+            bm = 1.0 - math.exp(-dt / tn.baseline_tau_s)
+            bv = max(bm, dt / (tn.learn_s + self._learned_s))
+            self.tau0 = self.tau0 + bm * r
+            self.act0 = self.act0 + bm * (tau_act - self.act0)
+            self.cmd0 = self.cmd0 + bm * (tau_cmd - self.cmd0)
+            self.var_d = self.var_d + bv * (r * r - self.var_d)
+            self.var_s = self.var_s + bv * (rs * rs - self.var_s)
 
         rotor = self.fault_rotor if self.state in (Status.FAULT, Status.AMBIGUOUS) else (
             best if self.state == Status.SUSPECT else -1)
         return IsolationResult(self.state, rotor, f_hat, z, z_axis, f_sigma,
-                               alt_rotor=second if self.state == Status.AMBIGUOUS else -1)
+                               alt_rotor=self.alt_rotor if self.state == Status.AMBIGUOUS else -1)

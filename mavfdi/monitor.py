@@ -12,7 +12,11 @@ Input validity (each gives a status, never a fault):
   time going backwards): ``stale``, the observer resets;
 * PWM of 0, >= 2500 (65535) or at/below ``pwm_min`` on any motor, or
   HEARTBEAT disarmed: ``disarmed``, the observer resets;
-* gyro or servo rate below ``min_gyro_hz`` / ``min_servo_hz``: ``low_rate``.
+* gyro or servo rate below ``min_gyro_hz`` / ``min_servo_hz``: ``low_rate``;
+* mean commanded thrust below ``airborne_frac`` of the hover thrust the
+  vehicle file implies, until it first exceeds it, and again once it drops
+  below half of that: ``on_ground`` (armed, idling or taking off: the ground
+  holds the vehicle, so nothing is learned or tested), the observer resets.
 """
 
 from __future__ import annotations
@@ -174,6 +178,9 @@ class Detector:
         self._B = vehicle.B
         self._servo_idx = vehicle.servo_channels
         self._tau = vehicle.time_constant_s
+        # Below this mean Omega^2 the vehicle cannot be flying (see module docstring).
+        self._ground_u = self.tuning.airborne_frac * vehicle.hover_omega2()
+        self.airborne = False
         self.u_cmd: np.ndarray | None = None   # (n,) (rad/s)^2 from the last PWM
         self.u_lag: np.ndarray | None = None   # (n,) after the motor-lag model
         self.pwm_valid = False
@@ -275,6 +282,16 @@ class Detector:
         elif (self.gyro_rate.mean_dt is not None and self.gyro_rate.hz < tn.min_gyro_hz) or (
                 self.servo_rate.mean_dt is not None and self.servo_rate.hz < tn.min_servo_hz):
             status = Status.LOW_RATE
+        else:
+            # Hysteresis: airborne from airborne_frac of hover thrust up, back on
+            # the ground only below half of that (a descent throttles down too).
+            um = self.u_cmd.mean()
+            if um >= self._ground_u:
+                self.airborne = True
+            elif um < 0.5 * self._ground_u:
+                self.airborne = False
+            if not self.airborne:
+                status = Status.GROUND
         if status is not None:
             if self.observer.initialised or self.u_lag is not None:
                 self._reset()

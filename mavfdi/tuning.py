@@ -27,7 +27,7 @@ class Tuning:
     #: so l's floor is what sets the speed: 120 gives l ~ 60, closing a 40 %
     #: loss step (~15 rad/s^2 on a 450 quad) in ~0.25 s.  Healthy f-hat stays
     #: quiet because of the dead zone and the isolation stage's filtering.
-    lam: float = 120.0
+    lam: float = 1000.0
     #: Gyro noise standard deviation the dead zone is set against, rad/s.
     #: 0.005 rad/s is a typical ArduPilot-filtered MEMS gyro in flight.
     gyro_noise_rad_s: float = 0.005
@@ -46,10 +46,11 @@ class Tuning:
     #: Healthy flight needed to learn the trim torque (baseline) and the
     #: disturbance level per axis, s.  Detection starts after settle + learn.
     learn_s: float = 2.0
-    #: After the first learning, the baseline keeps tracking slowly while the
-    #: vehicle is healthy, time constant s (CG shift, payload, battery).  Until
-    #: it has seen this much healthy flight it is a plain running mean (every
-    #: second counts equally), then an exponential one.
+    #: After the first learning, the baseline (trim torque) keeps tracking
+    #: slowly while the vehicle is healthy, time constant s (CG shift, payload,
+    #: battery); slowly, so that a loss too small to trip the test is not
+    #: learned as the new normal.  The disturbance levels are a running mean
+    #: (every healthy second counts equally) until they reach this time scale.
     baseline_tau_s: float = 30.0
     #: Low-pass time constant on the torque residual J w before the test, s.
     #: Rate-independent (alpha = 1 - exp(-dt/tau)); trades delay for noise.
@@ -59,9 +60,32 @@ class Tuning:
     #: well excited (high u_i) most, so an idling rotor in a manoeuvre cannot
     #: swing its estimate, at the cost of ~this much lag in f-hat.
     f_tau_s: float = 0.12
+    #: Averaging time of the reported f-hat while it is steady, s.  It restarts
+    #: from the f_tau_s estimate whenever the two differ by more than f_change,
+    #: so a new loss shows within f_tau_s and a steady one is averaged over
+    #: ~1 s of gusts.
+    f_slow_tau_s: float = 1.0
+    #: Difference between the fast and the slow loss estimate that counts as a
+    #: change (restarts the slow average).
+    f_change: float = 0.08
+    #: Low-pass time constant of the second, slow residual test, s.  Gusts are
+    #: band-limited (~2 Hz): over 1 s they average down several times more
+    #: than a step does, so a 20 % loss in strong gusts is still found (later).
+    slow_tau_s: float = 1.0
+    #: The baseline and disturbance levels learn only from steps whose test
+    #: statistics are under this fraction of z_threshold.
+    learn_gate: float = 0.8
+    #: Healthy flight after which the learned disturbance level is trusted, s.
+    #: Before it the threshold is raised by sqrt(warm_s / learned): a 2 s
+    #: sample of band-limited gusts under- or over-states their level by ~50 %.
+    warm_s: float = 6.0
     #: Threshold of the weighted residual test (generalised eq 23), in
     #: standard deviations of the learned disturbance level.
     z_threshold: float = 5.0
+    #: Threshold of the slow test, sigmas of the slow residual's learned level.
+    #: Lower than the fast one: averaged over 1 s the statistic is close to
+    #: Gaussian, while the fast one sees manoeuvre transients with heavy tails.
+    z_slow_threshold: float = 4.0
     #: Smallest thrust loss (1 - f) reported as a fault: below 10 % model error
     #: (coefficients 10-20 % off, expo, lag) and a fault cannot be told apart.
     min_loss: float = 0.1
@@ -89,6 +113,13 @@ class Tuning:
     #: samples per persistence window), so mavfdi refuses to guess, Hz.
     min_gyro_hz: float = 10.0
     min_servo_hz: float = 5.0
+
+    #: Mean commanded thrust, as a fraction of the hover thrust that the vehicle
+    #: file's mass implies, below which the vehicle is taken to be on the
+    #: ground (idle after arming, spooling up).  Half: a vehicle file's mass
+    #: may be off by tens of percent, and no multirotor flies on half its
+    #: hover thrust.
+    airborne_frac: float = 0.5
 
     @property
     def eta_bar(self) -> float:

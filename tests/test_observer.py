@@ -39,7 +39,7 @@ G_CONST = np.array([5.0, -8.0, 2.0])  # rad/s^2
 def test_converges_on_constant_disturbance(rate_hz):
     t, w = run(lambda t: G_CONST, lambda t: G_CONST * t, rate_hz, seed=rate_hz)
     late = t > 2.0
-    # l's floor is ~lambda/2 = 40 rad/s^3: an 8 rad/s^2 step closes in ~0.2 s, and
+    # l's floor is ~lambda/2 = 500 rad/s^3: an 8 rad/s^2 step closes in ~0.02 s, and
     # without noise the implicit scheme then holds eps = 0 and w = g exactly.
     err = np.abs(w[late] - G_CONST).max(axis=0)
     assert np.all(err < 1e-3), err
@@ -63,7 +63,9 @@ def test_noise_does_not_grow_the_gains_and_w_stays_quiet(rate_hz):
     t, w = run(lambda t: G_CONST, lambda t: G_CONST * t, rate_hz, seed=3, noise=sigma, duration_s=8.0)
     late = t > 3.0
     assert np.all(np.abs(w[late].mean(axis=0) - G_CONST) < 0.3)
-    assert np.all(w[late].std(axis=0) < 0.5)
+    # l's floor (~lambda/2 = 500) lets w follow the noise more at high rates; the
+    # isolation stage averages it (f_tau_s, f_slow_tau_s).
+    assert np.all(w[late].std(axis=0) < 2.0)
 
 
 def test_vectorised_step_matches_scalar_reference():
