@@ -218,6 +218,7 @@ class Link:
     def __init__(self, conn: Any, signing_key: bytes | None, require_signing: bool, link_id: int = 0) -> None:
         self._conn = conn
         self._pending: list = []
+        self._datagram = isinstance(conn, mavutil.mavudp)
         self.rejected = 0  # packets dropped for missing / bad signature
         self.bad = 0  # packets dropped for bad CRC / garbage
         self.conn_str = getattr(conn, "address", None)
@@ -271,6 +272,19 @@ class Link:
                 msg = self._take(self._pending.pop(0))
                 if msg is not None:
                     return msg
+            if self._datagram:
+                # On UDP a packet never spans datagrams, so bytes pymavlink still
+                # holds from the last one are either whole packets or junk (a
+                # lying length field would otherwise swallow the next datagrams).
+                mav = self._conn.mav
+                if mav.buf_len():
+                    self._pending.extend(mav.parse_buffer(b"") or [])
+                    if self._pending:
+                        continue
+                    if mav.buf_len():
+                        mav.buf = bytearray()
+                        mav.buf_index = 0
+                        self.bad += 1
             try:
                 m = self._conn.recv_msg()
             except mavlink2.MAVError:
