@@ -356,7 +356,19 @@ def open_link(conn_str: str, source_system: int = 1, source_component: int = 191
         raise ConnectionFailed(f"connection {conn_str!r} failed: {detail}") from None
     if conn_str.startswith(("udpin:", "udpout:", "udp:")):  # 1 MiB: the 208 kB default holds ~25 ms of a 10k msg/s flood
         conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+    if conn_str.startswith("udpout:") and _is_loopback(conn_str.split(":")[1]):
+        # An unbound sending socket is bound by the kernel to every interface on
+        # its first send, so replies could come from anywhere: to a loopback
+        # peer, bind to loopback ourselves.
+        try:
+            conn.port.bind(("127.0.0.1", 0))
+        except OSError:
+            pass
     return Link(conn, signing_key, require_signing, link_id=link_id)
+
+
+def _is_loopback(host: str) -> bool:
+    return host == "localhost" or host.startswith("127.")
 
 
 # =============================================================================

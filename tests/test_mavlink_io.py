@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import socket
+from pathlib import Path
 import struct
 
 import numpy as np
@@ -510,3 +511,21 @@ def test_vector_clock_equals_record_loop(tmp_path):
     b = _finish(path, kind, _decode_tlog_fast(path, None), VEH, None, True, vector=False, t_unix0=None)
     assert_same_samples(a, b)
     assert len(a.arrays.gyro_t) == 600 and a.arrays.events == b.arrays.events
+
+
+SHIPPED = sorted((Path(__file__).resolve().parent.parent / "logs").glob("*.tlog"))
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_fast_path_identical_on_the_shipped_logs(path, tmp_path):
+    """issue 5: the fast path yields exactly pymavlink's samples on every log in logs/,
+    and on a corrupted copy of it."""
+    assert SHIPPED, "logs/ holds no .tlog"
+    veh = load_vehicle(path.with_suffix(".toml"))
+    ref, fast = read_log(path, veh, fast=False), read_log(path, veh, fast=True)
+    assert fast.fast and len(ref.arrays.gyro_t) > 50
+    assert_same_samples(ref, fast)
+    bad = tmp_path / "corrupt.tlog"
+    bad.write_bytes(_mutate(path.read_bytes(), 3))
+    ref, fast = read_log(bad, veh, fast=False), read_log(bad, veh, fast=True)
+    assert_same_samples(ref, fast)

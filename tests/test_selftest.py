@@ -43,3 +43,22 @@ def test_judge_fails_on_a_healthy_phase_alert_wrong_motor_or_late_estimate():
     assert not judge([(t0 + 0.5, 2, "FDI: motor 3 thrust 70% (f=0.70)")], t0, 3, 0.6)["passed"]
     assert not judge([(t0 + 1.2, 2, "FDI: motor 3 thrust 60% (f=0.60)")], t0, 3, 0.6)["passed"]
     assert not judge([(t0 + 0.5, 4, "FDI: motor 3 or 1 thrust 60% (ambiguous)")], t0, 3, 0.6)["passed"]
+
+
+def test_selftest_binds_only_loopback():
+    """issue 6: the selftest's router and the children's sockets are on 127.0.0.1."""
+    from mavfdi.mavlink_io import open_link
+    from mavfdi.selftest import Hub
+
+    hub = Hub()
+    try:
+        assert hub.sock.getsockname()[0] == "127.0.0.1"
+        assert hub.conn_str.startswith("udpout:127.0.0.1:")
+        link = open_link(hub.conn_str, 1, 191)   # what the vehicle and the monitor open
+        try:
+            link.send("HEARTBEAT", type=18, autopilot=8, base_mode=0, custom_mode=0, system_status=4)
+            assert link._conn.port.getsockname()[0] == "127.0.0.1"
+        finally:
+            link.close()
+    finally:
+        hub.close()
