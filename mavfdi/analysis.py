@@ -61,6 +61,9 @@ from .vehicle import Vehicle, load_vehicle
 #: File suffixes taken from a directory or glob.
 LOG_SUFFIXES = (".tlog", ".bin")
 
+#: Reader counts that are not damage (records before the clock they need).
+UNUSED_NOT_DAMAGE = ("servo_waiting_for_gyro_clock",)
+
 #: f-hat of the verdict is averaged over this window at the end of the fault, s.
 VERDICT_WINDOW_S = 2.0
 
@@ -264,6 +267,9 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
     hist, alerts, counters = got
     verdict = _verdict(hist, tuning, data)
     skipped = dict(data.skipped)
+    # Records that are fine but come before the clock they need (servo before
+    # the first gyro sample): unused, not damage.
+    unused = {k: skipped.pop(k) for k in UNUSED_NOT_DAMAGE if k in skipped}
     if counters["gyro_dropped_nonfinite"]:
         skipped["non_finite_gyro"] = skipped.get("non_finite_gyro", 0) + counters["gyro_dropped_nonfinite"]
     if counters["gyro_dropped_order"]:
@@ -279,6 +285,7 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
         "alerts": [a.to_json() for a in alerts],
         "status_counts": status_counts(hist),
         "skipped": skipped,
+        "unused": unused,
         "time_source": data.time_source,
         "rates_hz": {"gyro": _r(data.gyro_rate_hz, 2), "servo": _r(data.servo_rate_hz, 2)},
         "esc_overrides": dict(data.esc_overrides),
