@@ -26,12 +26,19 @@ This module generalises that to any frame a vehicle file describes:
   directions, so the sign (:math:`\hat\theta_i > 0`, thrust can only be lost)
   and the yaw row name the single rotor.  The other rotors' losses come from
   the pair (best, i) fit, as the paper's eqs (25)/(28) fit their pairs, and
-  :math:`\hat f_i = 1 - \operatorname{clip}(\hat\theta_i, -0.5, 1)`.
-* **Test (generalised eq 23) with persistence.**  The best rotor's
-  :math:`z = \sqrt{\chi^2}` over ``z_threshold`` *and* a loss above
-  ``min_loss`` is "suspect"; held for ``persist_s`` it is a "fault".  When the
-  second-best rotor explains nearly as much (``ambiguity_ratio``) the status is
-  "ambiguous".
+  :math:`\hat f_i = 1 - \operatorname{clip}(\hat\theta_i, -0.5, 1)`.  The
+  named rotor's own loss is sized from the roll and pitch rows (yaw is the
+  least well modelled axis).  The normal equations are averaged exponentially
+  over ``f_tau_s`` (fast) and, for the reported f-hat, over up to
+  ``f_slow_tau_s`` since the last change (restarted when the two disagree).
+* **Test (generalised eq 23) with persistence.**  Two residuals are tested,
+  low-passed over ``residual_tau_s`` (fast, large losses) and ``slow_tau_s``
+  (small losses, against that residual's own learned level).  The best
+  rotor's :math:`z = \sqrt{\chi^2}` over its threshold (``z_threshold``,
+  ``z_slow_threshold``; raised while the baseline is young, ``warm_s``) *and*
+  a loss above ``min_loss`` is "suspect"; held for ``persist_s`` it is a
+  "fault".  When the second-best rotor explains nearly as much
+  (``ambiguity_ratio``) the status is "ambiguous", and the pair is held.
 * **Model error is not a fault.**  Coefficient, expo and lag errors scale
   with the torque the vehicle spends on manoeuvres, so the per-axis sigma is
   widened by ``model_error_frac`` times that torque about its learned trim.

@@ -1,7 +1,6 @@
 """The accuracy benchmark: scenarios are seeded, metrics mean what they say, the JSON is pinned."""
 
 import json
-import math
 
 import numpy as np
 import pytest

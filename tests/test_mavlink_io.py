@@ -129,7 +129,7 @@ def test_require_signing_without_key_fails():
 
 
 # =================================================================== reading
-from mavfdi.mavlink_io import (ClockReset, LiveSource, Message, VehicleStream,  # noqa: E402
+from mavfdi.mavlink_io import (ClockReset, LiveSource, VehicleStream,  # noqa: E402
                                message_to_samples, read_log)
 from mavfdi.samples import ArmedSample, ParamSample  # noqa: E402
 from mavfdi.vehicle import load_vehicle  # noqa: E402
