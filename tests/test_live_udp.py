@@ -177,3 +177,37 @@ def test_signing_signed_input_followed_unsigned_and_wrong_key_dropped(tmp_path):
             assert s["rejected_signature"] > 100       # vehicle 2 (wrong key) and 3 (unsigned)
         finally:
             _children(mon, v1, v2)
+
+
+def test_mavproxy_style_monitor_listens_and_answers_on_udpin():
+    """The README's attach path: the vehicle (as MAVProxy's --out would) sends to the
+    monitor's udpin port; the monitor answers on the same link, so the vehicle's console
+    shows its STATUSTEXT, and the alert names the faulted motor."""
+    import socket
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    mon = Child(monitor_cmd(f"udpin:127.0.0.1:{port}", duration_s=16.0), "monitor")
+    time.sleep(1.0)
+    sim = Child(simulate_cmd(f"udpout:127.0.0.1:{port}", sysid=1, seed=3,
+                             extra=("--fault", "3:0.6@9", "--duration", "15")), "vehicle")
+    try:
+        assert sim.proc.wait(timeout=40) == 0
+        mon.proc.wait(timeout=20)
+        events = _json_lines(mon)
+        crit = [e for e in events if e.get("type") == "alert" and e.get("severity") == "CRITICAL"]
+        assert crit, events[-5:]
+        m = TEXT_RE.search(crit[-1]["text"])
+        assert m and int(m.group(1)) == 3 and abs(float(m.group(2)) - 0.6) <= 0.05
+        # nothing during the healthy phase: the first alert of any kind comes with the
+        # fault, about 9 s into a flight whose first f-hat values came at its start
+        alerts = [e for e in events if e.get("type") == "alert"]
+        first_values = min(e["t_s"] for e in events if e.get("type") == "values")
+        assert alerts[0]["t_s"] - first_values > 6.0, (first_values, alerts[:2])
+        assert crit[0]["t_s"] - alerts[0]["t_s"] < 0.5
+        sim_out = "\n".join(sim.output())
+        assert "FDI: motor 3" in sim_out      # the vehicle heard the monitor's STATUSTEXT
+    finally:
+        _children(sim, mon)
