@@ -54,6 +54,8 @@ import math
 
 import numpy as np
 
+from .observer import implicit_stw_update
+
 
 def _axes(v) -> np.ndarray:
     return np.broadcast_to(np.asarray(v, dtype=float), (3,)).copy()
@@ -143,17 +145,8 @@ class FixedSTESO(_ESOBase):
         if not self.initialised:
             self.reset(omega_rad_s, keep_gains=True)
             return self.eps
-        k, l = self._k, self._l  # noqa: E741
-        e = omega_rad_s - self.omega_hat - h * (f0 + self.w)
-        hl = h * h * l
-        ae = np.abs(e)
-        inside = ae <= hl
-        s = np.where(inside, e / np.where(hl > 0, hl, 1.0), np.sign(e))
-        hk = h * k
-        x = 0.5 * (-hk + np.sqrt(hk * hk + 4.0 * np.maximum(ae - hl, 0.0)))
-        eps = np.where(inside, 0.0, np.sign(e) * x * x)
-        self.omega_hat = omega_rad_s - eps                      # eq (10), implicit Euler
-        self.w = self.w + h * l * s                             # w' = l sign(eps)
+        self.omega_hat, self.w, eps = implicit_stw_update(self.omega_hat, self.w, h, omega_rad_s, f0,
+                                                          self._k, self._l)
         self.eps = eps
         return eps
 

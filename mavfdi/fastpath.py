@@ -46,7 +46,7 @@ import numpy as np
 
 from .alerts import AlertPolicy
 from .isolation import STATUS_BY_CODE, STATUS_CODES, Status
-from .monitor import ESC_PARAMS, Step
+from .monitor import ESC_PARAMS, Step, history_columns
 from .samples import ArmedSample, ClockReset, ParamSample, SampleArrays
 from .tuning import Tuning
 from .vehicle import Vehicle
@@ -804,14 +804,6 @@ class FastResult:
     alerts: list = field(default_factory=list)
 
 
-def history_arrays(a: np.ndarray, n: int) -> dict:
-    o = 5 + n
-    return {
-        "t_s": a[:, 0], "status": a[:, 1].astype(int), "rotor": a[:, 2].astype(int),
-        "z": a[:, 3], "f_sigma": a[:, 4], "f_hat": a[:, 5:5 + n],
-        "w": a[:, o:o + 3], "k": a[:, o + 3:o + 6], "l": a[:, o + 6:o + 9],
-        "eps": a[:, o + 9:o + 12], "z_axis": a[:, o + 12:o + 15], "alt_rotor": a[:, o + 15].astype(int),
-    }
 
 
 def run(vehicle: Vehicle, tuning: Tuning | None, arrays: SampleArrays, *, observer: str = "adaptive-stw",
@@ -840,7 +832,7 @@ def run(vehicle: Vehicle, tuning: Tuning | None, arrays: SampleArrays, *, observ
                    float(vehicle.omega_max_rad_s ** 2), float(vehicle.time_constant_s),
                    np.ascontiguousarray(vehicle.B, dtype=float), np.ascontiguousarray(vehicle.J, dtype=float),
                    sigma_floor, _tuning_array(tn, tn.airborne_frac * vehicle.hover_omega2()), kind, op, out, counters)
-    hist = history_arrays(out[:rows], n)
+    hist = history_columns(out[:rows], n)   # the kernel writes History's row layout
     cnt = dict(zip(("gyro", "servo", "gyro_dropped_nonfinite", "gyro_dropped_order", "resets"),
                    (int(c) for c in counters)))
     res = FastResult(hist, cnt)

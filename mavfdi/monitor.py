@@ -99,14 +99,18 @@ class History:
     def arrays(self) -> dict[str, np.ndarray]:
         """Column arrays: t_s, status (codes), rotor, z, f_sigma, f_hat (N,n), w, k, l, eps, z_axis (N,3)."""
         a = np.concatenate(self._rows + [self._buf[: self._i]]) if (self._rows or self._i) else np.empty((0, self.width))
-        n = self.n
-        o = 5 + n
-        return {
-            "t_s": a[:, 0], "status": a[:, 1].astype(int), "rotor": a[:, 2].astype(int),
-            "z": a[:, 3], "f_sigma": a[:, 4], "f_hat": a[:, 5:5 + n],
-            "w": a[:, o:o + 3], "k": a[:, o + 3:o + 6], "l": a[:, o + 6:o + 9],
-            "eps": a[:, o + 9:o + 12], "z_axis": a[:, o + 12:o + 15], "alt_rotor": a[:, o + 15].astype(int),
-        }
+        return history_columns(a, self.n)
+
+
+def history_columns(a: np.ndarray, n: int) -> dict[str, np.ndarray]:
+    """Split history rows (N, 5 + n + 16), the layout :meth:`History.append` writes, into columns."""
+    o = 5 + n
+    return {
+        "t_s": a[:, 0], "status": a[:, 1].astype(int), "rotor": a[:, 2].astype(int),
+        "z": a[:, 3], "f_sigma": a[:, 4], "f_hat": a[:, 5:5 + n],
+        "w": a[:, o:o + 3], "k": a[:, o + 3:o + 6], "l": a[:, o + 6:o + 9],
+        "eps": a[:, o + 9:o + 12], "z_axis": a[:, o + 12:o + 15], "alt_rotor": a[:, o + 15].astype(int),
+    }
 
     def __len__(self) -> int:
         return sum(len(r) for r in self._rows) + self._i

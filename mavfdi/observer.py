@@ -112,6 +112,25 @@ def implicit_stw_step(e: float, h: float, k: float, l: float) -> tuple[float, fl
     return s * x * x, s
 
 
+def implicit_stw_update(omega_hat: np.ndarray, w: np.ndarray, h: float, omega_rad_s: np.ndarray,
+                        f0: np.ndarray, k: np.ndarray, l: np.ndarray):  # noqa: E741
+    """One implicit-Euler step of the super-twisting ESO for all axes (module docstring).
+
+    Returns the new ``(omega_hat, w, eps)``, each (3,).  Shared by the adaptive
+    observer and the fixed-gain baseline, which differ only in where k, l come from.
+    """
+    # Prediction error e = w_{n+1} - w_hat_n - h (f0 + w_n)
+    e = omega_rad_s - omega_hat - h * (f0 + w)
+    hl = h * h * l
+    ae = np.abs(e)
+    inside = ae <= hl
+    s = np.where(inside, e / np.where(hl > 0, hl, 1.0), np.sign(e))
+    hk = h * k
+    x = 0.5 * (-hk + np.sqrt(hk * hk + 4.0 * np.maximum(ae - hl, 0.0)))
+    eps = np.where(inside, 0.0, np.sign(e) * x * x)
+    return omega_rad_s - eps, w + h * l * s, eps        # eq (10), implicit Euler; w' = l sign(eps)
+
+
 class AdaptiveSTESO:
     """Three independent axes of the adaptive super-twisting ESO (eqs 10-14).
 
@@ -160,17 +179,7 @@ class AdaptiveSTESO:
         g = self.gains
         k = g.k(self.eta)
         l = g.l(self.eta)  # noqa: E741
-        # Prediction error e = w_{n+1} - w_hat_n - h (f0 + w_n)
-        e = omega_rad_s - self.omega_hat - h * (f0 + self.w)
-        hl = h * h * l
-        ae = np.abs(e)
-        inside = ae <= hl
-        s = np.where(inside, e / np.where(hl > 0, hl, 1.0), np.sign(e))
-        hk = h * k
-        x = 0.5 * (-hk + np.sqrt(hk * hk + 4.0 * np.maximum(ae - hl, 0.0)))
-        eps = np.where(inside, 0.0, np.sign(e) * x * x)
-        self.omega_hat = omega_rad_s - eps                      # eq (10), implicit Euler
-        self.w = self.w + h * l * s                             # eq (10), w' = l sign(eps)
+        self.omega_hat, self.w, eps = implicit_stw_update(self.omega_hat, self.w, h, omega_rad_s, f0, k, l)
         # eq (12) with erratum |eps_i|; eq (13)/(14) evaluated lazily from eta
         grow = np.abs(eps) > g.eta_bar
         self.eta = np.minimum(self.eta + np.where(grow, h * np.sqrt(np.abs(eps)) / (2 * g.delta), 0.0),
