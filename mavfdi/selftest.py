@@ -214,13 +214,14 @@ def simulate_cmd(conn: str, sysid: int = 1, seed: int = 1, duration_s: float | N
                  signing_key_file: str | None = None, extra: tuple[str, ...] = ()) -> list[str]:
     """The command line of the built-in simulated vehicle on ``conn``.
 
-    ``python -m mavfdi simulate --connect CONN`` when that command exists,
-    else (and for signed traffic, which ``simulate`` does not offer) this
-    module's own minimal vehicle process (:func:`vehicle_main`, same plant and
-    emitter).
+    ``python -m mavfdi simulate --connect CONN [--signing-key FILE]`` when that
+    command exists, else this module's own minimal vehicle process
+    (:func:`vehicle_main`, the same plant, emitter and :func:`run_live`).
     """
-    if have_simulate_command() and signing_key_file is None:
+    if have_simulate_command():
         cmd = python_cmd("simulate", "--connect", conn, "--sysid", str(sysid), "--seed", str(seed))
+        if signing_key_file is not None:
+            cmd += ["--signing-key", signing_key_file]
         if duration_s is None:
             duration_s = 60.0  # a safety net: its default is 30 s; a killed test leaves no vehicle running
     else:
@@ -425,7 +426,7 @@ def vehicle_main(argv: list[str] | None = None) -> int:
 
     from .live import load_signing_key
     from .mavlink_io import open_link
-    from .sim.emitter import Emitter, EmitterConfig
+    from .sim.emitter import EmitterConfig, run_live
     from .sim.plant import Plant, SimConfig
     from .vehicle import load_vehicle
 
@@ -441,24 +442,11 @@ def vehicle_main(argv: list[str] | None = None) -> int:
     veh = load_vehicle(a.vehicle)
     plant = Plant(veh, SimConfig(seed=a.seed))
     link = open_link(a.connect, a.sysid, 1, signing_key=key)
-    em = Emitter(plant, EmitterConfig(sysid=a.sysid, compid=1, seed=a.seed), signing_key=key,
-                 console=lambda s: print(s, flush=True))
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
-    t0 = time.monotonic()
     try:
-        while not stop and (a.duration is None or plant.t < a.duration):
-            plant.advance_to(max(min(em.next_time(), plant.t + 0.01), plant.t + plant.dt))
-            for pkt in em.due():
-                link.send_bytes(pkt)
-            while True:
-                wait = t0 + plant.t - time.monotonic()
-                msg = link.recv(max(wait, 0.0))
-                if msg is not None:
-                    for pkt in em.handle(msg):
-                        link.send_bytes(pkt)
-                if wait <= 0 or msg is None:
-                    break
+        run_live(plant, EmitterConfig(sysid=a.sysid, compid=1, seed=a.seed), link, duration_s=a.duration,
+                 console=lambda s: print(s, flush=True), stop=lambda: bool(stop), signing_key=key)
     except KeyboardInterrupt:
         pass
     finally:

@@ -89,6 +89,9 @@ def simulate(
     sysid: Annotated[int, typer.Option("--sysid", help="MAVLink system id of the vehicle.")] = 1,
     compid: Annotated[int, typer.Option("--compid", help="MAVLink component id of the vehicle.")] = 1,
     force: Annotated[bool, typer.Option("--force", help="Overwrite existing --out files.")] = False,
+    signing_key: Annotated[Optional[Path], typer.Option(
+        "--signing-key", help="With --connect: sign what the vehicle sends (MAVLink 2 signing; a 32-byte key "
+                              "file or a passphrase file, as 'mavfdi monitor --signing-key').")] = None,
 ) -> None:
     """Fly the built-in simulated quadrotor (ArduPilot-like) and emit MAVLink 2.
 
@@ -137,13 +140,15 @@ def simulate(
         typer.echo(f"wrote {out} ({n} messages, {duration:g} s, {what}), "
                    f"{out.with_suffix('.toml')} and {out.with_suffix('')}.truth.json")
         return
+    from ..live import load_signing_key
     from ..mavlink_io import open_link
 
-    link = open_link(connect, source_system=sysid, source_component=compid)
+    key = load_signing_key(signing_key) if signing_key is not None else None
+    link = open_link(connect, source_system=sysid, source_component=compid, signing_key=key)
     typer.echo(f"simulating {veh.name} as system {sysid}/{compid} on {connect} (Ctrl-C to stop)")
     try:
         em = run_live(Plant(veh, cfg), ecfg, link, duration_s=duration if duration > 0 else None,
-                      console=typer.echo)
+                      console=typer.echo, signing_key=key)
     finally:
         link.close()
     typer.echo(f"done: sent {sum(em.sent.values())} messages")

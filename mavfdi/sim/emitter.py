@@ -391,13 +391,13 @@ def run_to_tlog(plant: Plant, cfg: EmitterConfig, duration_s: float, path, epoch
 
 def run_live(plant: Plant, cfg: EmitterConfig, link, duration_s: float | None = None,
              console: Callable[[str], None] = print, stop: Callable[[], bool] | None = None,
-             max_step_s: float = 0.01) -> Emitter:
+             max_step_s: float = 0.01, signing_key: bytes | None = None) -> Emitter:
     """Fly in real time on ``link`` (a :class:`mavfdi.mavlink_io.Link`), answering requests.
 
     Runs until ``duration_s`` of simulated time (None = forever) or ``stop()``
     returns true.  Returns the emitter (``sent``, ``injected`` counters).
     """
-    em = Emitter(plant, cfg, console=console)
+    em = Emitter(plant, cfg, console=console, signing_key=signing_key)
     t0 = time.monotonic() - plant.t
     while (duration_s is None or plant.t < duration_s) and not (stop and stop()):
         t_next = min(em.next_time(), plant.t + max_step_s)
