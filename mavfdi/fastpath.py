@@ -127,7 +127,7 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
     persist_s, clear_s, ambiguity_ratio, mef = tn[7], tn[8], tn[9], tn[10]
     settle_s, learn_s, baseline_tau_s = tn[11], tn[12], tn[13]
     slow_tau_s, z_slow_threshold, f_slow_tau_s, f_change = tn[14], tn[15], tn[16], tn[17]
-    warm_s, learn_gate, ground_u = tn[18], tn[19], tn[20]
+    warm_s, learn_gate, ground_u, ground_hold_s = tn[18], tn[19], tn[20], tn[21]
     esc = esc0.copy()
     # ---- detector state
     u_cmd = np.zeros(n)
@@ -171,6 +171,7 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
     r_s = np.zeros(3)
     has_rf = False
     airborne = False
+    low_s = 0.0
     over_s = 0.0
     under_s = 0.0
     G = np.zeros((n, n))
@@ -386,8 +387,13 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
                 um = um / n
                 if um >= ground_u:
                     airborne = True
+                    low_s = 0.0
                 elif um < 0.5 * ground_u:
-                    airborne = False
+                    low_s += dt
+                    if low_s >= ground_hold_s:
+                        airborne = False
+                else:
+                    low_s = 0.0
                 if not airborne:
                     status = _S_GROUND
         emit_none = False
@@ -642,7 +648,8 @@ def _kernel(gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val,
                     if not warm > 1.0:
                         warm = 1.0
                     over_f = z_f > z_threshold * warm and theta[best_f] > min_loss
-                    over_sl = z_s > z_slow_threshold * warm and theta_s[best_s] > min_loss
+                    slow_ready = t_run >= settle_s + 2.0 * slow_tau_s
+                    over_sl = slow_ready and z_s > z_slow_threshold * warm and theta_s[best_s] > min_loss
                     over = over_f or over_sl
                     if over_f or not over_sl:
                         best = best_f
@@ -745,7 +752,7 @@ def _tuning_array(tn: Tuning, ground_u: float) -> np.ndarray:
                      tn.z_threshold, tn.min_loss, tn.persist_s, tn.clear_s, tn.ambiguity_ratio,
                      tn.model_error_frac, tn.settle_s, tn.learn_s, tn.baseline_tau_s,
                      tn.slow_tau_s, tn.z_slow_threshold, tn.f_slow_tau_s, tn.f_change,
-                     tn.warm_s, tn.learn_gate, ground_u], dtype=float)
+                     tn.warm_s, tn.learn_gate, ground_u, tn.ground_hold_s], dtype=float)
 
 
 def _observer_array(kind: str, tn: Tuning, params: dict | None) -> tuple[int, np.ndarray]:

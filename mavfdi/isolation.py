@@ -322,7 +322,10 @@ class Isolator:
         learned = tn.learn_s + self._learned_s
         warm = max(1.0, math.sqrt(tn.warm_s / learned))
         over_f = z_f > tn.z_threshold * warm and theta[best_f] > tn.min_loss
-        over_sl = z_s > tn.z_slow_threshold * warm and theta_s[best_s] > tn.min_loss
+        # The slow residual restarts with a (re)start; its test waits until it has
+        # averaged over two of its time constants, as its learned level assumes.
+        slow_ready = self.t_run >= tn.settle_s + 2.0 * tn.slow_tau_s
+        over_sl = slow_ready and z_s > tn.z_slow_threshold * warm and theta_s[best_s] > tn.min_loss
         over = over_f or over_sl
         if over_f or not over_sl:
             best, th_b, ch = best_f, theta, chi2

@@ -14,8 +14,8 @@ Input validity (each gives a status, never a fault):
   HEARTBEAT disarmed: ``disarmed``, the observer resets;
 * gyro or servo rate below ``min_gyro_hz`` / ``min_servo_hz``: ``low_rate``;
 * mean commanded thrust below ``airborne_frac`` of the hover thrust the
-  vehicle file implies, until it first exceeds it, and again once it drops
-  below half of that: ``on_ground`` (armed, idling or taking off: the ground
+  vehicle file implies, until it first exceeds it, and again once it stays
+  below half of that for ``ground_hold_s``: ``on_ground`` (armed, idling or taking off: the ground
   holds the vehicle, so nothing is learned or tested), the observer resets.
 """
 
@@ -185,6 +185,7 @@ class Detector:
         # Below this mean Omega^2 the vehicle cannot be flying (see module docstring).
         self._ground_u = self.tuning.airborne_frac * vehicle.hover_omega2()
         self.airborne = False
+        self._low_s = 0.0                      # s of low throttle while airborne
         self.u_cmd: np.ndarray | None = None   # (n,) (rad/s)^2 from the last PWM
         self.u_lag: np.ndarray | None = None   # (n,) after the motor-lag model
         self.pwm_valid = False
@@ -292,8 +293,15 @@ class Detector:
             um = self.u_cmd.mean()
             if um >= self._ground_u:
                 self.airborne = True
+                self._low_s = 0.0
             elif um < 0.5 * self._ground_u:
-                self.airborne = False
+                # in flight, only a sustained low throttle (ground_hold_s) is a
+                # landing: an aggressive manoeuvre idles every motor briefly
+                self._low_s += dt
+                if self._low_s >= tn.ground_hold_s:
+                    self.airborne = False
+            else:
+                self._low_s = 0.0
             if not self.airborne:
                 status = Status.GROUND
         if status is not None:

@@ -120,6 +120,10 @@ class Tuning:
     #: may be off by tens of percent, and no multirotor flies on half its
     #: hover thrust.
     airborne_frac: float = 0.5
+    #: Once airborne, the low throttle must last this long to count as landed,
+    #: s (ArduPilot's land detector also waits 1 s): aggressive manoeuvres and
+    #: hard descents idle every motor for a moment.
+    ground_hold_s: float = 1.0
 
     @property
     def eta_bar(self) -> float:
