@@ -43,16 +43,10 @@ sys.path.insert(0, str(REPO))
 from mavfdi import fuzz  # noqa: E402
 from mavfdi.live import LiveMonitor  # noqa: E402
 from mavfdi.mavlink_io import MavEncoder, open_link, parse_packets  # noqa: E402
+from mavfdi.selftest import free_udp_port  # noqa: E402
 from mavfdi.sim.plant import SimConfig, simulate_flight  # noqa: E402
 from mavfdi.vehicle import load_vehicle  # noqa: E402
 
-
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
 
 
 def udp_socket_stats(port: int) -> dict | None:
@@ -87,7 +81,7 @@ def run_load(duration_s: float = 10.0, onset_s: float = 6.0, main_hz: float = 40
     veh = load_vehicle(None)
     sched = _schedule(veh, duration_s, onset_s, main_hz, other_hz, n_other)
     n_gyro_main = sum(1 for t, s, p in sched if s == 1 and p[7] == 105)
-    port = _free_port()
+    port = free_udp_port()
     link = open_link(f"udpin:127.0.0.1:{port}")
     mon = LiveMonitor(link, veh, values_hz=5.0)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -34,6 +33,7 @@ sys.path.insert(0, str(REPO))
 
 from mavfdi.live import LiveMonitor  # noqa: E402
 from mavfdi.mavlink_io import open_link  # noqa: E402
+from mavfdi.selftest import free_udp_port  # noqa: E402
 from mavfdi.vehicle import load_vehicle  # noqa: E402
 
 
@@ -45,13 +45,6 @@ def rss_kb(pid: int | str = "self") -> int:
                 return int(line.split()[1])
     raise RuntimeError("no VmRSS in /proc status")
 
-
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
 
 
 def slope_kb_per_min(samples: list[dict]) -> float | None:
@@ -73,7 +66,7 @@ def soak(duration_s: float = 600.0, sample_s: float = 30.0, warmup_s: float | No
     """Run the soak; returns the figures (see the module docstring)."""
     warmup_s = sample_s if warmup_s is None else warmup_s
     veh = load_vehicle(None)
-    port = _free_port()
+    port = free_udp_port()
     rss_start = rss_kb()
     link = open_link(f"udpin:127.0.0.1:{port}")
     mon = LiveMonitor(link, veh, values_hz=5.0)

@@ -68,6 +68,20 @@ class Heard:
     msg: Message
 
 
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago (for a child process to bind).
+
+    Racy by nature; where this process binds the socket itself, bind port 0 instead
+    (as :class:`Hub` does).
+    """
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+    finally:
+        s.close()
+
+
 class Hub:
     """A minimal MAVLink UDP router on ``host`` (127.0.0.1 by default), for tests and the selftest.
 

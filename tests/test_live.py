@@ -12,6 +12,7 @@ from mavfdi.alerts import Alert
 from mavfdi.errors import MavfdiError
 from mavfdi.live import ALLOWED_OUT, LiveMonitor, TokenBucket, load_signing_key
 from mavfdi.mavlink_io import MavEncoder, encode_packet, parse_packets
+from mavfdi.selftest import free_udp_port
 from mavfdi.vehicle import load_vehicle
 
 
@@ -203,13 +204,9 @@ def test_require_signing_needs_a_key():
 
 def test_sigint_exits_cleanly_with_a_summary():
     import signal
-    import socket
     import time
 
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
+    port = free_udp_port()
     p = subprocess.Popen([sys.executable, "-m", "mavfdi", "monitor", f"udpin:127.0.0.1:{port}", "--duration", "20"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(2.5)

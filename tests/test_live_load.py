@@ -34,15 +34,13 @@ def test_udp_links_ask_for_a_1mib_receive_buffer():
     import socket
 
     from mavfdi.mavlink_io import open_link
+    from mavfdi.selftest import free_udp_port
 
     try:
         rmem_max = int(Path("/proc/sys/net/core/rmem_max").read_text())
     except OSError:
         rmem_max = 1 << 20
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
+    port = free_udp_port()
     for conn in (f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"):
         with open_link(conn) as link:
             got = link._conn.port.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)

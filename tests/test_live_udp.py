@@ -15,7 +15,7 @@ import time
 import pytest
 
 from mavfdi.mavlink_io import MavEncoder, parse_packets
-from mavfdi.selftest import Child, Hub, monitor_cmd, simulate_cmd
+from mavfdi.selftest import Child, Hub, free_udp_port, monitor_cmd, simulate_cmd
 
 ALLOWED = {"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT"}
 TEXT_RE = re.compile(r"motor (\d+)\D.*\(f=([0-9.]+)\)")
@@ -183,12 +183,7 @@ def test_mavproxy_style_monitor_listens_and_answers_on_udpin():
     """The README's attach path: the vehicle (as MAVProxy's --out would) sends to the
     monitor's udpin port; the monitor answers on the same link, so the vehicle's console
     shows its STATUSTEXT, and the alert names the faulted motor."""
-    import socket
-
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
+    port = free_udp_port()
     mon = Child(monitor_cmd(f"udpin:127.0.0.1:{port}", duration_s=16.0), "monitor")
     time.sleep(1.0)
     sim = Child(simulate_cmd(f"udpout:127.0.0.1:{port}", sysid=1, seed=3,

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 from pathlib import Path
 import struct
 
@@ -11,16 +10,10 @@ import pytest
 
 from mavfdi.errors import ConnectionFailed, LogError
 from mavfdi.mavlink_io import MavEncoder, TlogWriter, open_link, parse_packets
+from mavfdi.selftest import free_udp_port
 
 KEY = bytes(range(32))
 
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def heartbeat(enc: MavEncoder, mav_type: int = 2, armed: bool = False) -> bytes:

@@ -3,26 +3,19 @@ changes a message interval, injects a motor failure and sees the controller reac
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
 
 import numpy as np
 
 from mavfdi.mavlink_io import open_link
+from mavfdi.selftest import free_udp_port
 from mavfdi.sim import Plant, SimConfig
 from mavfdi.sim.emitter import EmitterConfig, run_live
 from mavfdi.vehicle import load_vehicle
 
 V = load_vehicle("quad-x-450")
 
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 class Vehicle(threading.Thread):
