@@ -2,24 +2,38 @@
 
 * fault: CRITICAL ``FDI: motor 3 thrust 61% (f=0.61)``; while the fault lasts, a
   new CRITICAL when f-hat has moved (the first alert comes while f-hat is still
-  converging): by ``converge_df`` and at most every ``refine_interval_s``
-  during the first ``converge_s`` of the fault, then by ``refine_df`` and at
-  most every ``late_interval_s``;
+  converging): by ``alert_converge_df`` and at most every
+  ``alert_refine_interval_s`` during the first ``alert_converge_s`` of the
+  fault, then by ``alert_refine_df`` and at most every ``alert_late_interval_s``;
 * ambiguous: WARNING ``FDI: motor 1 or 3 thrust 70% (ambiguous)``;
 * suspect: WARNING ``FDI: suspect motor 3 (f=0.85)``, at most one per
-  ``suspect_interval_s``, so a flapping status cannot flood the link;
+  ``alert_suspect_interval_s``, so a flapping status cannot flood the link;
 * cleared (an alarm back to healthy): NOTICE ``FDI: cleared, motors nominal``.
 
-Texts are at most 50 characters (STATUSTEXT's field).  Times are the step's.
+The decision is a compiled step (:func:`alert_update`) over the detector's
+state record, called once per detector step by the live and the batch path;
+only an alert that fires becomes a Python :class:`Alert` with its text
+(:func:`make_alert`).  Texts are at most 50 characters (STATUSTEXT's field).
+Times are the step's.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .isolation import Status
+from .isolation import S_AMBIG, S_FAULT, S_HEALTHY, S_SUSPECT, STATUS_BY_CODE, Status
+from .jit import njit
 
 MAX_TEXT = 50
+
+#: alert codes of :func:`alert_update` (0: no alert)
+A_NONE, A_FAULT, A_AMBIG, A_SUSPECT, A_CLEARED = range(5)
+
+#: Alert-policy state: the last alert's kind (an A_* code), rotor and alternative
+#: (1-based), f-hat and time; when the current fault began; the last suspect
+#: warning's time; whether a fault or ambiguous alarm is standing.
+STATE_FIELDS = [("al_kind", "i8"), ("al_rotor", "i8"), ("al_alt", "i8"), ("al_f", "f8"), ("al_t", "f8"),
+                ("al_fault_t0", "f8"), ("al_suspect_t", "f8"), ("al_in_alarm", "b1")]
 
 
 @dataclass(frozen=True)
@@ -41,67 +55,71 @@ def fault_text(rotor: int, f: float) -> str:
     return f"FDI: motor {rotor} thrust {round(100 * f):d}% (f={f:.2f})"[:MAX_TEXT]
 
 
-class AlertPolicy:
-    """Turns the per-step status into alerts, rate-limited."""
+@njit
+def alert_init(st):
+    st.al_kind = A_NONE
+    st.al_rotor = 0
+    st.al_alt = 0
+    st.al_f = 0.0
+    st.al_t = -1e9
+    st.al_fault_t0 = 0.0
+    st.al_suspect_t = -1e9
+    st.al_in_alarm = False
 
-    def __init__(self, refine_df: float = 0.05, refine_interval_s: float = 0.2,
-                 converge_s: float = 3.0, late_interval_s: float = 5.0, suspect_interval_s: float = 5.0,
-                 converge_df: float = 0.02):
-        self.converge_df = converge_df
-        self.converge_s = converge_s
-        self.late_interval_s = late_interval_s
-        self.fault_t0 = 0.0
-        self.refine_df = refine_df
-        self.refine_interval_s = refine_interval_s
-        self.suspect_interval_s = suspect_interval_s
-        self.last_key: tuple | None = None
-        self.last_f: float | None = None
-        self.last_t = -1e9
-        self.last_suspect_t = -1e9
-        self.in_alarm = False
 
-    def update(self, step) -> Alert | None:
-        st = step.status
-        t = step.t_s
-        if st == Status.FAULT:
-            f = float(step.f_hat[step.rotor - 1])
-            key = ("fault", step.rotor)
-            if key != self.last_key:
-                self.fault_t0 = t
-            else:
-                early = t - self.fault_t0 <= self.converge_s
-                interval = self.refine_interval_s if early else self.late_interval_s
-                df = self.converge_df if early else self.refine_df
-                if abs(f - self.last_f) < df or t - self.last_t < interval:
-                    return None
-            return self._emit(key, Alert(t, "CRITICAL", fault_text(step.rotor, f), st.value, step.rotor, f))
-            return None
-        if st == Status.AMBIGUOUS:
-            f = float(step.f_hat[step.rotor - 1])
-            key = ("ambiguous", step.rotor, step.alt_rotor)
-            if key != self.last_key:
-                a, b = sorted((step.rotor, step.alt_rotor))
-                text = f"FDI: motor {a} or {b} thrust {round(100 * f):d}% (ambiguous)"[:MAX_TEXT]
-                return self._emit(key, Alert(t, "WARNING", text, st.value, step.rotor, f))
-            return None
-        if st == Status.SUSPECT:
-            if self.in_alarm or t - self.last_suspect_t < self.suspect_interval_s:
-                return None
-            f = float(step.f_hat[step.rotor - 1])
-            self.last_suspect_t = t
-            return self._emit(("suspect", step.rotor),
-                              Alert(t, "WARNING", f"FDI: suspect motor {step.rotor} (f={f:.2f})", st.value,
-                                    step.rotor, f))
-        if st == Status.HEALTHY and self.last_key is not None and self.last_key[0] != "cleared":
-            alert = Alert(t, "NOTICE", "FDI: cleared, motors nominal", st.value, 0, None)
-            self.in_alarm = False
-            return self._emit(("cleared",), alert)
-        return None
+@njit
+def _emit(st, kind, rotor, alt, f, t):
+    st.al_kind = kind
+    st.al_rotor = rotor
+    st.al_alt = alt
+    st.al_f = f
+    st.al_t = t
+    if kind == A_FAULT or kind == A_AMBIG:
+        st.al_in_alarm = True
+    return kind
 
-    def _emit(self, key: tuple, alert: Alert) -> Alert:
-        self.last_key = key
-        self.last_f = alert.f
-        self.last_t = alert.t_s
-        if key[0] in ("fault", "ambiguous"):
-            self.in_alarm = True
-        return alert
+
+@njit
+def alert_update(st, tn, t, status, rotor, alt, f):
+    """One detector step's status (code), rotor and alternative (1-based) and the
+    rotor's f-hat at time ``t`` -> the alert code to send (A_NONE for none)."""
+    if status == S_FAULT:
+        if st.al_kind == A_FAULT and st.al_rotor == rotor:
+            early = t - st.al_fault_t0 <= tn.alert_converge_s
+            interval = tn.alert_refine_interval_s if early else tn.alert_late_interval_s
+            df = tn.alert_converge_df if early else tn.alert_refine_df
+            if abs(f - st.al_f) < df or t - st.al_t < interval:
+                return A_NONE
+        else:
+            st.al_fault_t0 = t
+        return _emit(st, A_FAULT, rotor, 0, f, t)
+    if status == S_AMBIG:
+        if st.al_kind == A_AMBIG and st.al_rotor == rotor and st.al_alt == alt:
+            return A_NONE
+        return _emit(st, A_AMBIG, rotor, alt, f, t)
+    if status == S_SUSPECT:
+        if st.al_in_alarm or t - st.al_suspect_t < tn.alert_suspect_interval_s:
+            return A_NONE
+        st.al_suspect_t = t
+        return _emit(st, A_SUSPECT, rotor, 0, f, t)
+    if status == S_HEALTHY and st.al_kind != A_NONE and st.al_kind != A_CLEARED:
+        st.al_in_alarm = False
+        return _emit(st, A_CLEARED, 0, 0, 0.0, t)
+    return A_NONE
+
+
+def make_alert(code: int, t_s: float, status_code: int, rotor: int, alt: int, f: float) -> Alert:
+    """The :class:`Alert` (text and severity) for an alert code of :func:`alert_update`."""
+    status = STATUS_BY_CODE[int(status_code)].value
+    f = float(f)
+    if code == A_FAULT:
+        return Alert(t_s, "CRITICAL", fault_text(rotor, f), status, rotor, f)
+    if code == A_AMBIG:
+        a, b = sorted((rotor, alt))
+        return Alert(t_s, "WARNING", f"FDI: motor {a} or {b} thrust {round(100 * f):d}% (ambiguous)"[:MAX_TEXT],
+                     status, rotor, f)
+    if code == A_SUSPECT:
+        return Alert(t_s, "WARNING", f"FDI: suspect motor {rotor} (f={f:.2f})"[:MAX_TEXT], status, rotor, f)
+    if code == A_CLEARED:
+        return Alert(t_s, "NOTICE", "FDI: cleared, motors nominal", Status.HEALTHY.value, 0, None)
+    raise ValueError(f"unknown alert code {code}")

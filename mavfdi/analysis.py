@@ -192,10 +192,10 @@ def analyze_file(path: str | os.PathLike, vehicle: Vehicle | str | os.PathLike |
     (one line) for a file that cannot be read at all; ``errors="report"``
     returns :func:`error_result` instead, for mapping over many files.
 
-    ``fast`` runs the detector as :mod:`mavfdi.fastpath`'s compiled kernel
-    (bit-identical to :class:`~mavfdi.monitor.Detector`, ~100x faster); if
-    that is unavailable or fails, the Python Detector runs instead and the
-    result's ``detector`` key says "python".
+    ``fast`` runs the detector over the whole log in one compiled loop
+    (:meth:`~mavfdi.monitor.Detector.run_arrays`); ``fast=False`` feeds it
+    sample by sample as the live monitor does.  Both run the same compiled
+    steps; the result's ``detector`` key says "batch" or "per-sample".
     """
     if errors not in ("raise", "report"):
         raise ValueError("errors must be 'raise' or 'report'")
@@ -219,33 +219,22 @@ def error_result(path: str | os.PathLike, message: str) -> dict:
             "samples": 0, "verdict": _unjudged(message), "alerts": [], "error": message}
 
 
-def _detect_fast(data, tuning: Tuning):
-    """(history, alerts, counters dict) from the compiled kernel, or None if it cannot run."""
-    try:
-        from . import fastpath
-
-        res = fastpath.run(data.vehicle, tuning, data.arrays)
-    except (KeyboardInterrupt, MemoryError):
-        raise
-    except Exception:  # noqa: BLE001 - any failure of the accelerator: use the reference path
-        return None
-    return res.history, res.alerts, dict(res.counters)
-
-
-def _detect_python(data, tuning: Tuning, progress):
-    """(history, alerts, counters dict) from the reference :class:`Detector`, with progress."""
+def _detect(data, tuning: Tuning, progress, batch: bool):
+    """(history, alerts, counters dict) of the detector over the log's samples: all
+    at once in compiled code (``batch``) or sample by sample, as the live monitor
+    feeds it (the same compiled steps; ``progress`` is reported then)."""
     arr = data.arrays
     det = Detector(data.vehicle, tuning)
-    n_total = len(arr.gyro_t) + len(arr.servo_t) + len(arr.events)
-    every = max(1, n_total // 100)
-    for i, s in enumerate(arr.iter_samples()):
-        det.feed(s)
-        if progress is not None and i % every == 0:
-            progress(0.3 + 0.7 * i / max(1, n_total))
-    c = det.counters
-    counters = {"gyro": c.gyro, "servo": c.servo, "gyro_dropped_nonfinite": c.gyro_dropped_nonfinite,
-                "gyro_dropped_order": c.gyro_dropped_order, "resets": c.resets}
-    return det.history.arrays(), det.alerts, counters
+    if batch:
+        det.run_arrays(arr)
+    else:
+        n_total = len(arr.gyro_t) + len(arr.servo_t) + len(arr.events)
+        every = max(1, n_total // 100)
+        for i, s in enumerate(arr.iter_samples()):
+            det.feed(s)
+            if progress is not None and i % every == 0:
+                progress(0.3 + 0.7 * i / max(1, n_total))
+    return det.history.arrays(), det.alerts, det.counters.as_dict()
 
 
 def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) -> dict:
@@ -260,11 +249,8 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
 
     data = read_log(path, veh, sysid=sysid, progress=read_prog if progress else None)
     arr = data.arrays
-    got = _detect_fast(data, tuning) if fast else None
-    detector = "fastpath"
-    if got is None:
-        got, detector = _detect_python(data, tuning, progress), "python"
-    hist, alerts, counters = got
+    hist, alerts, counters = _detect(data, tuning, progress, batch=fast)
+    detector = "batch" if fast else "per-sample"
     verdict = _verdict(hist, tuning, data)
     skipped = dict(data.skipped)
     # Records that are fine but come before the clock they need (servo before

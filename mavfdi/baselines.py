@@ -1,7 +1,7 @@
 r"""Baseline observers for the accuracy benchmark, with :class:`~mavfdi.observer.AdaptiveSTESO`'s interface.
 
-Both plug into :class:`~mavfdi.monitor.Detector` through ``observer_factory``,
-so they feed the *same* isolation stage (baseline, weighted single-rotor fit,
+Both are other ``obs_kind`` values of :func:`mavfdi.observer.observer_update`
+(the one compiled step), selected by ``Detector(observer=...)``, so they feed the *same* isolation stage (baseline, weighted single-rotor fit,
 thresholds, persistence) as the adaptive observer; only the estimate of the
 extended state ``w`` differs.
 
@@ -52,37 +52,10 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
-from .observer import implicit_stw_update
+from .observer import ESO, fixed_config, linear_config
 
 
-def _axes(v) -> np.ndarray:
-    return np.broadcast_to(np.asarray(v, dtype=float), (3,)).copy()
-
-
-class _ESOBase:
-    """Shared state and reset of the three-axis ESOs (shapes (3,), FRD body axes)."""
-
-    def __init__(self):
-        self.omega_hat = np.zeros(3)   # rad/s
-        self.w = np.zeros(3)           # rad/s^2, extended state
-        self.eta = np.zeros(3)         # no adaptation: always 0
-        self.eps = np.zeros(3)         # rad/s, last error
-        self.initialised = False
-
-    def reset(self, omega_rad_s: np.ndarray | None = None, keep_gains: bool = False) -> None:
-        """Start again from a measurement (or uninitialised); ``w`` back to 0."""
-        self.w = np.zeros(3)
-        self.eps = np.zeros(3)
-        if omega_rad_s is None:
-            self.initialised = False
-        else:
-            self.omega_hat = np.array(omega_rad_s, dtype=float)
-            self.initialised = True
-
-
-class LinearESO(_ESOBase):
+class LinearESO(ESO):
     """Linear ESO with bandwidth ``omega_o`` (rad/s, scalar or (3,)): beta1 = 2 omega_o, beta2 = omega_o^2.
 
     ``k`` and ``l`` report beta1 and beta2 (the places of the STW's gains).
@@ -90,71 +63,26 @@ class LinearESO(_ESOBase):
 
     name = "linear-eso"
 
-    def __init__(self, omega_o: float | np.ndarray):
-        super().__init__()
-        self.omega_o = _axes(omega_o)
-        self.beta1 = 2.0 * self.omega_o          # 1/s
-        self.beta2 = self.omega_o ** 2           # 1/s^2
-
-    @property
-    def k(self) -> np.ndarray:
-        return self.beta1
-
-    @property
-    def l(self) -> np.ndarray:  # noqa: E743
-        return self.beta2
-
-    def update(self, h: float, omega_rad_s: np.ndarray, f0: np.ndarray) -> np.ndarray:
-        """Advance by ``h`` s to the new measurement (3,) rad/s with model term ``f0`` (3,) rad/s^2; return eps."""
-        if not self.initialised:
-            self.reset(omega_rad_s, keep_gains=True)
-            return self.eps
-        e = omega_rad_s - self.omega_hat - h * (f0 + self.w)          # prediction error
-        eps = e / (1.0 + h * self.beta1 + h * h * self.beta2)          # implicit Euler, new error
-        self.omega_hat = omega_rad_s - eps                             # w_hat' = f0 + w + beta1 eps
-        self.w = self.w + h * self.beta2 * eps                         # w' = beta2 eps
-        self.eps = eps
-        return eps
+    def __init__(self, omega_o):
+        super().__init__(linear_config(omega_o))
+        self.beta1 = self.k
+        self.beta2 = self.l
 
 
-class FixedSTESO(_ESOBase):
+class FixedSTESO(ESO):
     """Super-twisting ESO (eq 10) with constant gains ``k``, ``l`` (scalars or (3,)), implicit Euler."""
 
     name = "fixed-stw"
 
-    def __init__(self, k: float | np.ndarray, l: float | np.ndarray):  # noqa: E741
-        super().__init__()
-        self._k = _axes(k)
-        self._l = _axes(l)
+    def __init__(self, k, l):  # noqa: E741
+        super().__init__(fixed_config(k, l))
 
     @classmethod
     def levant(cls, L: float) -> "FixedSTESO":
         """Levant's gains for |g'| <= L (rad/s^3): k = 1.5 sqrt(L), l = 1.1 L."""
-        return cls(1.5 * math.sqrt(L), 1.1 * L)
-
-    @property
-    def k(self) -> np.ndarray:
-        return self._k
-
-    @property
-    def l(self) -> np.ndarray:  # noqa: E743
-        return self._l
-
-    def update(self, h: float, omega_rad_s: np.ndarray, f0: np.ndarray) -> np.ndarray:
-        """Same step as :meth:`AdaptiveSTESO.update` with eta frozen; return eps (3,) rad/s."""
-        if not self.initialised:
-            self.reset(omega_rad_s, keep_gains=True)
-            return self.eps
-        self.omega_hat, self.w, eps = implicit_stw_update(self.omega_hat, self.w, h, omega_rad_s, f0,
-                                                          self._k, self._l)
-        self.eps = eps
-        return eps
+        return cls(*levant_gains(L))
 
 
-def linear_factory(omega_o: float):
-    """``observer_factory`` for :class:`~mavfdi.monitor.Detector` (picklable via functools.partial)."""
-    return lambda tuning: LinearESO(omega_o)
-
-
-def fixed_stw_factory(L: float):
-    return lambda tuning: FixedSTESO.levant(L)
+def levant_gains(L: float) -> tuple[float, float]:
+    """Levant's (k, l) for |g'| <= L (rad/s^3): k = 1.5 sqrt(L), l = 1.1 L."""
+    return 1.5 * math.sqrt(L), 1.1 * L

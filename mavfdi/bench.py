@@ -60,7 +60,6 @@ from multiprocessing import get_context
 
 import numpy as np
 
-from .baselines import FixedSTESO, LinearESO
 from .isolation import STATUS_CODES, Status
 from .monitor import Detector
 from .samples import SampleArrays
@@ -176,19 +175,6 @@ def simulate(sc: Scenario):
     return veh, SampleArrays(r.gyro_t, r.gyro, r.servo_t, r.servo)
 
 
-def observer_factory(method: str, params: dict):
-    """``observer_factory`` for :class:`Detector`: None (the adaptive default) or a baseline."""
-    if method == "adaptive-stw":
-        return None
-    if method == "linear-eso":
-        wo = params["linear_omega_o"]
-        return lambda tn: LinearESO(wo)
-    if method == "fixed-stw":
-        L = params["fixed_L"]
-        return lambda tn: FixedSTESO.levant(L)
-    raise ValueError(f"unknown method {method!r}")
-
-
 def flight_metrics(sc: Scenario, hist: dict) -> dict:
     """Per-flight outcome from a Detector history (see the module docstring for definitions)."""
     t, st = hist["t_s"], hist["status"]
@@ -222,24 +208,17 @@ def flight_metrics(sc: Scenario, hist: dict) -> dict:
     return out
 
 
-def run_scenario(sc: Scenario, params: dict, methods=METHODS, engine: str = "fast") -> tuple[Scenario, dict]:
+def run_scenario(sc: Scenario, params: dict, methods=METHODS) -> tuple[Scenario, dict]:
     """Simulate once, run every method on the same samples; returns (scenario, {method: metrics}).
 
-    ``engine`` "fast" runs :func:`mavfdi.fastpath.run` (the numba port of the Detector,
-    bit-identical to it, see tests/test_fastpath.py); "python" runs :class:`Detector`
-    with the baseline plugged in through ``observer_factory``.
+    Every method is the same :class:`Detector` (compiled batch loop) with its
+    observer: the adaptive one, or a baseline with its tuned ``params``.
     """
     veh, arrays = simulate(sc)
     res = {}
     for m in methods:
-        if engine == "fast":
-            from .fastpath import run as fast_run
-            hist = fast_run(veh, Tuning(), arrays, observer=m, params=params, alerts=False).history
-        else:
-            det = Detector(veh, Tuning(), observer_factory=observer_factory(m, params))
-            det.run(arrays.iter_samples())
-            hist = det.history.arrays()
-        res[m] = flight_metrics(sc, hist)
+        det = Detector(veh, Tuning(), observer=m, observer_params=params).run_arrays(arrays)
+        res[m] = flight_metrics(sc, det.history.arrays())
     return sc, res
 
 

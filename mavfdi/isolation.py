@@ -50,6 +50,10 @@ This module generalises that to any frame a vehicle file describes:
   body's torque carries the fault itself.  Either alone would hide the fault
   it contains; the smaller does not.  Manoeuvres raise the uncertainty, not an
   alarm.
+
+The steps are compiled functions over the detector's state record
+(:data:`STATE_FIELDS`), written once and called by the live and the batch
+path alike (:mod:`mavfdi.jit`).
 """
 
 from __future__ import annotations
@@ -60,8 +64,7 @@ from enum import Enum
 
 import numpy as np
 
-from .tuning import Tuning
-from .vehicle import Vehicle
+from .jit import NMAX, new_record, njit, record_dtype
 
 
 class Status(str, Enum):
@@ -84,6 +87,40 @@ class Status(str, Enum):
 
 STATUS_CODES = {s: i for i, s in enumerate(Status)}
 STATUS_BY_CODE = list(Status)
+# the codes as compile-time constants of the compiled steps
+S_HEALTHY, S_SUSPECT, S_FAULT, S_AMBIG, S_STALE, S_LEARNING, S_DISARMED, S_LOW_RATE, S_GROUND = range(9)
+assert [STATUS_CODES[s] for s in (Status.HEALTHY, Status.SUSPECT, Status.FAULT, Status.AMBIGUOUS, Status.STALE,
+                                  Status.LEARNING, Status.DISARMED, Status.LOW_RATE, Status.GROUND)] == list(range(9))
+
+_V3 = ("f8", (3,))
+_VN = ("f8", (NMAX,))
+_MN = ("f8", (NMAX, NMAX))
+_M3N = ("f8", (3, NMAX))
+
+#: Isolation state (torques N m, FRD body axes; n-vectors padded to NMAX).
+STATE_FIELDS = [
+    # baseline: trim of J w, of the actual torque and of the commanded torque, and
+    # the learned disturbance variances of the fast and slow residuals (kept across resets)
+    ("baseline_ready", "b1"), ("learned_s", "f8"), ("tau0", *_V3), ("act0", *_V3), ("cmd0", *_V3),
+    ("var_d", *_V3), ("var_s", *_V3),
+    # since the last (re)start
+    ("t_run", "f8"), ("r_f", *_V3), ("r_s", *_V3), ("has_rf", "b1"), ("over_s", "f8"), ("under_s", "f8"),
+    ("G", *_MN), ("g", *_VN), ("Gs", *_MN), ("gs", *_VN), ("dd", *_VN), ("hh", *_VN), ("dds", *_VN),
+    ("hhs", *_VN), ("has_G", "b1"), ("since_change", "f8"),
+    ("iso_state", "i8"), ("fault_rotor", "i8"), ("alt_rotor", "i8"),
+    # learning sums
+    ("nl", "i8"), ("s_sum", *_V3), ("s_sumsq", *_V3), ("s_sum_s", *_V3), ("s_sumsq_s", *_V3),
+    ("s_act", *_V3), ("s_cmd", *_V3),
+    # scratch of one step
+    ("C", *_M3N), ("CW", *_M3N), ("theta", *_VN), ("chi2", *_VN), ("theta_s", *_VN), ("chi2_s", *_VN),
+    ("th_fast", *_VN), ("th_slow", *_VN), ("inv_var", *_V3), ("inv_var_s", *_V3),
+    # the step's result: status code, rotor and alternative (0-based, -1 none),
+    # f-hat (n,), test statistic z (sigmas), per-axis |r|/sigma, 1-sigma of the rotor's f-hat
+    ("res_status", "i8"), ("res_rotor", "i8"), ("res_alt", "i8"), ("f_hat", *_VN), ("z", "f8"),
+    ("z_axis", *_V3), ("f_sigma", "f8"),
+]
+#: Isolation constants: motors n, B (3, n) N m/(rad/s)^2, sigma floor (3,) N m.
+CONFIG_FIELDS = [("n", "i8"), ("B", *_M3N), ("sigma_floor", *_V3)]
 
 
 @dataclass
@@ -104,280 +141,383 @@ class IsolationResult:
 def pair_estimate(B: np.ndarray, u: np.ndarray, Jw: np.ndarray, pair: tuple[int, int]) -> np.ndarray:
     """The paper's eqs (25)/(28): f-bar of a rotor pair by unweighted least squares.
 
-    ``B`` (3, n) N m/(rad/s)^2, ``u`` (n,) (rad/s)^2, ``Jw`` (3,) N m, ``pair``
-    0-based indices.  Returns (2,): ``1 + diag(u_p)^-1 (B_p^T B_p)^-1 B_p^T J w``.
+    For comparison with the paper only (``mavfdi paper``); the detector uses the
+    weighted single-rotor fit below.  ``B`` (3, n) N m/(rad/s)^2, ``u`` (n,)
+    (rad/s)^2, ``Jw`` (3,) N m, ``pair`` 0-based indices.  Returns (2,):
+    ``1 + diag(u_p)^-1 (B_p^T B_p)^-1 B_p^T J w``.
     """
     Bp = B[:, list(pair)]
     sol = np.linalg.solve(Bp.T @ Bp, Bp.T @ Jw)  # (B^T B)^-1 B^T J w
     return 1.0 + sol / u[list(pair)]              # eq (25) / (28)
 
 
-def single_rotor_fit(C: np.ndarray, r: np.ndarray, inv_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted single-column least squares for every rotor.
+# ----------------------------------------------------------------- compiled steps
+@njit
+def single_rotor_fit_into(C, r, inv_var, n, theta, chi2):
+    """Weighted single-column least squares for every rotor (generalised eqs 25/28).
 
-    ``C`` (3, n): column i is ``B[:, i] * u_i`` (N m per unit loss);
-    ``r`` (3,) residual torque N m; ``inv_var`` (3,) 1/N^2 m^2.
-    Returns ``theta`` (n,) (loss, unclipped) and ``chi2`` (n,) (0 where theta <= 0).
+    ``C`` (3, >=n): column i is ``B[:, i] * u_i`` (N m per unit loss); ``r`` (3,)
+    residual torque N m; ``inv_var`` (3,) 1/N^2 m^2.  Writes ``theta`` (loss,
+    unclipped) and ``chi2`` (0 where theta <= 0) for rotors 0..n-1.
     """
-    cw = C * inv_var[:, None]                    # W c_i
-    num = -(cw * r[:, None]).sum(axis=0)         # -c_i^T W r
-    den = (cw * C).sum(axis=0)                   # c_i^T W c_i
-    den = np.where(den > 0, den, np.inf)
-    theta = num / den
-    chi2 = np.where(theta > 0, num * num / den, 0.0)
-    return theta, chi2
+    for i in range(n):
+        num = 0.0
+        den = 0.0
+        for j in range(3):
+            cw = C[j, i] * inv_var[j]                # W c_i
+            num += cw * r[j]
+            den += cw * C[j, i]                      # c_i^T W c_i
+        num = -num                                   # -c_i^T W r
+        if not den > 0:
+            den = np.inf
+        theta[i] = num / den
+        chi2[i] = num * num / den if theta[i] > 0 else 0.0
 
 
-def conditional_losses(G: np.ndarray, g: np.ndarray, best: int) -> np.ndarray:
+@njit
+def conditional_losses_into(G, g, best, n, out):
     """Loss of every rotor given that ``best`` carries the fault (eqs 25/28 generalised).
 
-    ``G`` (n, n) and ``g`` (n,) are the weighted normal equations
-    ``G = sum C^T W C``, ``g = -sum C^T W r`` (one step, or accumulated over a
-    window).  The best rotor gets its single-rotor estimate ``g_b / G_bb``; each
-    other rotor i gets the least-squares fit over the pair (best, i), as the
-    paper solves its pairs (1, 3) and (2, 4), so theta_i ~ 0 when ``best``
-    alone explains the residual.  Parallel columns (no data can separate them)
-    fall back to the single fit.  Returns theta (n,).
+    ``G`` (n, n) and ``g`` (n,) are the weighted normal equations ``G = sum C^T W C``,
+    ``g = -sum C^T W r`` (one step, or accumulated over a window).  The best rotor
+    gets its single-rotor estimate ``g_b / G_bb``; each other rotor i the fit over
+    the pair (best, i), as the paper solves its pairs (1, 3) and (2, 4), so
+    theta_i ~ 0 when ``best`` alone explains the residual.  Parallel columns (no
+    data can separate them) fall back to the single fit.
     """
-    d = np.diag(G).copy()
-    d_safe = np.where(d > 0, d, np.inf)
-    single = g / d_safe
-    aa, ga = G[best, best], g[best]
-    ab = G[best]
-    det = aa * d - ab * ab
-    ok = det > 1e-9 * aa * d
-    pair = np.where(ok, (aa * g - ab * ga) / np.where(ok, det, 1.0), single)
-    pair[best] = single[best]
-    return pair
+    aa = G[best, best]
+    ga = g[best]
+    for i in range(n):
+        di = G[i, i]
+        single = g[i] / (di if di > 0 else np.inf)
+        ab = G[best, i]
+        det = aa * di - ab * ab
+        if i == best:
+            out[i] = single
+        elif det > 1e-9 * aa * di:
+            out[i] = (aa * g[i] - ab * ga) / det
+        else:
+            out[i] = single
 
 
-def _argmax_last(x: np.ndarray, exclude: int = -1) -> int:
-    """Index of the largest entry, the highest index on ties (``argsort(x)[::-1][0]``)."""
+@njit
+def argmax_last(x, n, exclude):
+    """Index of the largest of x[0..n-1] (not ``exclude``), the highest index on ties."""
     best = -1
-    for i in range(len(x)):
+    for i in range(n):
         if i != exclude and (best < 0 or x[i] >= x[best]):
             best = i
     return best
 
 
+@njit
+def isolation_init(st, cf):
+    """A new detector: no baseline, disturbance variances at their floor."""
+    st.baseline_ready = False
+    st.learned_s = 0.0
+    for j in range(3):
+        st.tau0[j] = 0.0
+        st.act0[j] = 0.0
+        st.cmd0[j] = 0.0
+        st.var_d[j] = cf.sigma_floor[j] ** 2
+        st.var_s[j] = cf.sigma_floor[j] ** 2
+    isolation_reset(st)
+
+
+@njit
+def isolation_reset(st):
+    """After a gap or reboot: settle again; a learned baseline is kept."""
+    st.t_run = 0.0
+    st.has_rf = False
+    st.over_s = 0.0
+    st.under_s = 0.0
+    st.has_G = False
+    st.since_change = 0.0
+    st.iso_state = S_LEARNING
+    st.fault_rotor = -1
+    st.alt_rotor = -1
+    st.nl = 0
+    for j in range(3):
+        st.s_sum[j] = 0.0
+        st.s_sumsq[j] = 0.0
+        st.s_sum_s[j] = 0.0
+        st.s_sumsq_s[j] = 0.0
+        st.s_act[j] = 0.0
+        st.s_cmd[j] = 0.0
+
+
+@njit
+def _ew(dt, tau):
+    """Exponential-weight step 1 - exp(-dt/tau); 1 (no memory) for tau <= 0."""
+    return 1.0 - math.exp(-dt / tau) if tau > 0 else 1.0
+
+
+@njit
+def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
+    """One step.  ``Jw`` (3,) N m (eq 21's left side), ``u`` (n,) (rad/s)^2 as the
+    observer used it, ``tau_cmd`` (3,) = B u and ``tau_act`` (3,) = J omega' +
+    omega x J omega (the body's actual torque), N m.  Writes the ``res_*``,
+    ``f_hat``, ``z``, ``z_axis``, ``f_sigma`` fields."""
+    n = cf.n
+    st.t_run += dt
+    a = _ew(dt, tn.residual_tau_s)
+    a_s = _ew(dt, tn.slow_tau_s)
+    for j in range(3):
+        r_raw = Jw[j] - st.tau0[j]
+        if not st.has_rf:
+            st.r_f[j] = r_raw
+            st.r_s[j] = r_raw
+        else:
+            st.r_f[j] += a * (r_raw - st.r_f[j])
+            st.r_s[j] += a_s * (r_raw - st.r_s[j])
+    st.has_rf = True
+    r, rs = st.r_f, st.r_s
+    # Per-axis variance: learned disturbance + model error in manoeuvres + floor.
+    for j in range(3):
+        tau_dev = min(abs(tau_act[j] - st.act0[j]), abs(tau_cmd[j] - st.cmd0[j]))
+        var_w = (tn.model_error_frac * tau_dev) ** 2 + cf.sigma_floor[j] ** 2
+        var = st.var_d[j] + var_w
+        st.inv_var[j] = 1.0 / var
+        st.inv_var_s[j] = 1.0 / (st.var_s[j] + var_w)
+        st.z_axis[j] = abs(r[j]) / math.sqrt(var)
+    C, CW = st.C, st.CW
+    for i in range(n):
+        for j in range(3):
+            C[j, i] = cf.B[j, i] * u[i]
+            CW[j, i] = C[j, i] * st.inv_var[j]
+    # Two tests of the generalised eq (23): fast (residual_tau_s) for large
+    # losses, slow (slow_tau_s, against the slow residual's own learned level)
+    # for small ones, which band-limited gusts would otherwise hide.
+    single_rotor_fit_into(C, r, st.inv_var, n, st.theta, st.chi2)
+    single_rotor_fit_into(C, rs, st.inv_var_s, n, st.theta_s, st.chi2_s)
+    best_f = argmax_last(st.chi2, n, -1)
+    best_s = argmax_last(st.chi2_s, n, -1)
+    z_f = math.sqrt(st.chi2[best_f])
+    z_s = math.sqrt(st.chi2_s[best_s])
+    # f-hat: exponentially weighted normal equations, fast and slow; the slow one
+    # is reported, and restarts from the fast one when they disagree (a change),
+    # so steps are followed quickly and steady losses averaged.  The named
+    # rotor's own loss is sized from the roll and pitch rows only (d, h): yaw is
+    # the least well modelled axis (rotor drag, yaw-rate damping are not in eq 5).
+    af = _ew(dt, tn.f_tau_s)
+    afs = _ew(dt, tn.f_slow_tau_s)
+    if st.has_G:
+        # the slow average is a running mean since its last restart, up to f_slow_tau_s
+        st.since_change += dt
+        afs = max(afs, dt / (tn.f_tau_s + st.since_change))
+    for i in range(n):
+        gci = -(CW[0, i] * r[0] + CW[1, i] * r[1] + CW[2, i] * r[2])
+        dci = CW[0, i] * C[0, i] + CW[1, i] * C[1, i]
+        hci = -(CW[0, i] * r[0] + CW[1, i] * r[1])
+        if not st.has_G:
+            st.g[i] = st.gs[i] = gci
+            st.dd[i] = st.dds[i] = dci
+            st.hh[i] = st.hhs[i] = hci
+        else:
+            st.g[i] += af * (gci - st.g[i])
+            st.dd[i] += af * (dci - st.dd[i])
+            st.hh[i] += af * (hci - st.hh[i])
+            st.gs[i] += afs * (gci - st.gs[i])
+            st.dds[i] += afs * (dci - st.dds[i])
+            st.hhs[i] += afs * (hci - st.hhs[i])
+        for m in range(n):
+            gcm = CW[0, i] * C[0, m] + CW[1, i] * C[1, m] + CW[2, i] * C[2, m]
+            if not st.has_G:
+                st.G[i, m] = st.Gs[i, m] = gcm
+            else:
+                st.G[i, m] += af * (gcm - st.G[i, m])
+                st.Gs[i, m] += afs * (gcm - st.Gs[i, m])
+    st.has_G = True
+    named = st.fault_rotor if st.fault_rotor >= 0 else best_f
+    conditional_losses_into(st.G, st.g, named, n, st.th_fast)
+    conditional_losses_into(st.Gs, st.gs, named, n, st.th_slow)
+    if st.dd[named] > 0 and st.dds[named] > 0:
+        st.th_fast[named] = st.hh[named] / st.dd[named]
+        st.th_slow[named] = st.hhs[named] / st.dds[named]
+    # A change: the estimates part by f_change, or, within 4 f_tau_s of the last
+    # restart (the fast one may still be converging), by half of it.
+    lim = tn.f_change if st.since_change > 4.0 * tn.f_tau_s else 0.5 * tn.f_change
+    if abs(st.th_fast[named] - st.th_slow[named]) > lim:
+        for i in range(n):
+            st.gs[i] = st.g[i]
+            st.dds[i] = st.dd[i]
+            st.hhs[i] = st.hh[i]
+            st.th_slow[i] = st.th_fast[i]
+            for m in range(n):
+                st.Gs[i, m] = st.G[i, m]
+        st.since_change = 0.0
+    # f-hat in [0, 1.5]: clipping at 1 would bias the mean of a noisy healthy
+    # estimate downwards; a value above 1 reads "stronger than the model".
+    for i in range(n):
+        st.f_hat[i] = 1.0 - min(max(st.th_slow[i], -0.5), 1.0)
+    st.z = max(z_f, z_s)
+    den_best = 0.0
+    for j in range(3):
+        den_best += C[j, best_f] ** 2 * st.inv_var[j]
+    st.f_sigma = 1.0 / math.sqrt(den_best) if den_best > 0 else np.inf
+    st.res_status = S_LEARNING
+    st.res_rotor = -1
+    st.res_alt = -1
+
+    # --- settle, then learn the baseline (a fault is a change)
+    if st.t_run < tn.settle_s:
+        st.iso_state = S_LEARNING
+        return
+    if not st.baseline_ready:
+        # tau0 is still 0 here, so r and rs are the filtered J w itself.
+        st.nl += 1
+        for j in range(3):
+            st.s_sum[j] += r[j]
+            st.s_sumsq[j] += r[j] * r[j]
+            st.s_sum_s[j] += rs[j]
+            st.s_sumsq_s[j] += rs[j] * rs[j]
+            st.s_act[j] += tau_act[j]
+            st.s_cmd[j] += tau_cmd[j]
+        if st.t_run >= tn.settle_s + tn.learn_s and st.nl >= tn.learn_min_samples:
+            nl = st.nl
+            for j in range(3):
+                mean = st.s_sum[j] / nl
+                mean_s = st.s_sum_s[j] / nl
+                st.tau0[j] = mean
+                st.act0[j] = st.s_act[j] / nl
+                st.cmd0[j] = st.s_cmd[j] / nl
+                st.var_d[j] = max(st.s_sumsq[j] / nl - mean ** 2, 0.0)
+                st.var_s[j] = max(st.s_sumsq_s[j] / nl - mean_s ** 2, 0.0)
+                st.r_f[j] = r[j] - st.tau0[j]
+                st.r_s[j] = rs[j] - st.tau0[j]
+            st.baseline_ready = True
+            st.learned_s = 0.0
+        return
+
+    # --- generalised eq (23) with persistence.  Until the baseline has seen warm_s
+    # of healthy flight its disturbance level is a rough estimate, so the
+    # threshold starts higher (x sqrt(warm_s / learned)) and relaxes.
+    learned = tn.learn_s + st.learned_s
+    warm = max(1.0, math.sqrt(tn.warm_s / learned))
+    over_f = z_f > tn.z_threshold * warm and st.theta[best_f] > tn.min_loss
+    # The slow residual restarts with a (re)start; its test waits until it has
+    # averaged over two of its time constants, as its learned level assumes.
+    slow_ready = st.t_run >= tn.settle_s + 2.0 * tn.slow_tau_s
+    over_sl = slow_ready and z_s > tn.z_slow_threshold * warm and st.theta_s[best_s] > tn.min_loss
+    over = over_f or over_sl
+    if over_f or not over_sl:
+        best, th_b, ch = best_f, st.theta, st.chi2
+    else:
+        best, th_b, ch = best_s, st.theta_s, st.chi2_s
+    second = argmax_last(ch, n, best) if n > 1 else -1
+    if over:
+        st.over_s += dt
+        st.under_s = 0.0
+    else:
+        st.under_s += dt
+        st.over_s = 0.0
+    ambiguous = (second >= 0 and ch[second] >= tn.ambiguity_ratio * ch[best]
+                 and th_b[second] > tn.min_loss)
+    prev = st.iso_state
+    held = prev == S_FAULT or prev == S_AMBIG
+    if over:
+        if held:
+            pass  # a declared fault keeps its rotor until it clears
+        elif st.over_s >= tn.persist_s:
+            st.iso_state = S_AMBIG if ambiguous else S_FAULT
+            st.fault_rotor = best
+            st.alt_rotor = second if ambiguous else -1
+        else:
+            st.iso_state = S_SUSPECT
+    elif not (held and st.under_s < tn.clear_s):   # a fault holds until clear for clear_s
+        st.iso_state = S_HEALTHY
+        st.fault_rotor = -1
+        st.alt_rotor = -1
+
+    # Baseline and disturbance levels keep tracking while healthy and the residual
+    # is unremarkable (both tests under learn_gate of their thresholds): a loss too
+    # small to trip the test must not be learned into the baseline.  The trims
+    # follow slowly (baseline_tau_s); the levels are a running mean until warm.
+    if (st.iso_state == S_HEALTHY and z_f < tn.learn_gate * tn.z_threshold
+            and z_s < tn.learn_gate * tn.z_slow_threshold):
+        st.learned_s += dt
+        bm = 1.0 - math.exp(-dt / tn.baseline_tau_s)
+        bv = max(bm, dt / (tn.learn_s + st.learned_s))
+        for j in range(3):
+            st.tau0[j] += bm * r[j]
+            st.act0[j] += bm * (tau_act[j] - st.act0[j])
+            st.cmd0[j] += bm * (tau_cmd[j] - st.cmd0[j])
+            st.var_d[j] += bv * (r[j] * r[j] - st.var_d[j])
+            st.var_s[j] += bv * (rs[j] * rs[j] - st.var_s[j])
+
+    s = st.iso_state
+    st.res_status = s
+    if s == S_FAULT or s == S_AMBIG:
+        st.res_rotor = st.fault_rotor
+    elif s == S_SUSPECT:
+        st.res_rotor = best
+    if s == S_AMBIG:
+        st.res_alt = st.alt_rotor
+
+
+@njit
+def _update_one(S, C, T, dt, Jw, u, tau_cmd, tau_act):
+    isolation_update(S[0], C[0], T[0], dt, Jw, u, tau_cmd, tau_act)
+
+
+@njit
+def _init_one(S, C):
+    isolation_init(S[0], C[0])
+
+
+# ----------------------------------------------------------------- Python faces
+def single_rotor_fit(C: np.ndarray, r: np.ndarray, inv_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`single_rotor_fit_into` for arrays: ``C`` (3, n), ``r`` (3,), ``inv_var`` (3,);
+    returns ``theta`` (n,) and ``chi2`` (n,)."""
+    n = C.shape[1]
+    theta, chi2 = np.zeros(n), np.zeros(n)
+    single_rotor_fit_into(np.ascontiguousarray(C, dtype=float), np.asarray(r, dtype=float),
+                          np.asarray(inv_var, dtype=float), n, theta, chi2)
+    return theta, chi2
+
+
+def conditional_losses(G: np.ndarray, g: np.ndarray, best: int) -> np.ndarray:
+    """:func:`conditional_losses_into` for arrays: returns theta (n,)."""
+    out = np.zeros(len(g))
+    conditional_losses_into(np.ascontiguousarray(G, dtype=float), np.asarray(g, dtype=float), best, len(g), out)
+    return out
+
+
+STATE_DTYPE = record_dtype(STATE_FIELDS)
+CONFIG_DTYPE = record_dtype(CONFIG_FIELDS)
+
+
+def isolation_config(vehicle, tuning) -> dict:
+    """:data:`CONFIG_FIELDS` values for a vehicle: B padded to NMAX, and the sigma
+    floor, ``sigma_floor_frac`` of one rotor's torque authority at hover per axis."""
+    n = vehicle.n_motors
+    if n > NMAX:
+        raise ValueError(f"{n} motors: at most {NMAX} are supported")
+    B = np.zeros((3, NMAX))
+    B[:, :n] = vehicle.B
+    authority = np.abs(vehicle.B).max(axis=1) * vehicle.hover_omega2()
+    return {"n": n, "B": B, "sigma_floor": tuning.sigma_floor_frac * authority}
+
+
 class Isolator:
-    """Baseline learning, weighted single-rotor isolation, threshold + persistence."""
+    """The isolation stage alone (for tests and studies), over its own state record."""
 
-    def __init__(self, vehicle: Vehicle, tuning: Tuning):
-        self.vehicle = vehicle
-        self.tuning = tuning
-        self.B = vehicle.B
+    def __init__(self, vehicle, tuning):
+        from .tuning import tuning_record
         self.n = vehicle.n_motors
-        # Torque authority of one rotor at hover per axis, N m: sigma floor.
-        authority = np.abs(self.B).max(axis=1) * vehicle.hover_omega2()
-        self.sigma_floor = tuning.sigma_floor_frac * authority
-        self.baseline_ready = False
-        self._learned_s = 0.0
-        self.tau0 = np.zeros(3)       # trim of J w, N m
-        self.act0 = np.zeros(3)       # trim of the actual torque B u + J w, N m
-        self.cmd0 = np.zeros(3)       # trim of the commanded torque B u, N m
-        self.var_d = self.sigma_floor**2
-        self.var_s = self.sigma_floor**2
-        self.reset()
-
-    def set_vehicle(self, vehicle: Vehicle) -> None:
-        """New ESC values (MOT_* params); geometry and baseline stay."""
-        self.vehicle = vehicle
-
-    def reset(self) -> None:
-        """After a gap or reboot: settle again; a learned baseline is kept."""
-        self.t_run = 0.0          # valid time since reset, s
-        self.r_f = None           # fast-filtered residual (3,), N m
-        self.r_s = None           # slow-filtered residual (3,), N m
-        self.over_s = 0.0         # time the test has been over threshold
-        self.under_s = 0.0
-        self.G = None             # (n, n) EW normal equations of the f-hat fit, f_tau_s
-        self.g = None             # (n,)
-        self.Gs = None            # the same over f_slow_tau_s
-        self.gs = None
-        self.d = self.h = None    # (n,) roll/pitch-only single-rotor normal equations, fast
-        self.ds = self.hs = None  # and slow
-        self.since_change = 0.0   # s since the slow f-hat average restarted
-        self.state = Status.LEARNING
-        self.fault_rotor = -1
-        self.alt_rotor = -1       # the other candidate of an ambiguous fault, held with it
-        # learning accumulators: sums of r_f, r_f^2, r_s^2, tau_act, tau_cmd
-        self._n = 0
-        self._sum = np.zeros(3)
-        self._sumsq = np.zeros(3)
-        self._sum_s = np.zeros(3)
-        self._sumsq_s = np.zeros(3)
-        self._sum_act = np.zeros(3)
-        self._sum_cmd = np.zeros(3)
+        self._c = new_record(CONFIG_DTYPE, isolation_config(vehicle, tuning))
+        self._t = tuning_record(tuning)
+        self._s = new_record(STATE_DTYPE)
+        _init_one(self._s, self._c)
 
     def update(self, dt: float, Jw: np.ndarray, u: np.ndarray, tau_cmd: np.ndarray,
                tau_act: np.ndarray) -> IsolationResult:
-        """One step. ``Jw`` (3,) N m (eq 21's left side), ``u`` (n,) (rad/s)^2 as
-        the observer used it, ``tau_cmd`` (3,) = B u and ``tau_act`` (3,) =
-        J omega' + omega x J omega (the body's actual torque), N m."""
-        tn = self.tuning
-        self.t_run += dt
-        r_raw = Jw - self.tau0
-        a = 1.0 - math.exp(-dt / tn.residual_tau_s) if tn.residual_tau_s > 0 else 1.0
-        a_s = 1.0 - math.exp(-dt / tn.slow_tau_s) if tn.slow_tau_s > 0 else 1.0
-        self.r_f = r_raw.copy() if self.r_f is None else self.r_f + a * (r_raw - self.r_f)
-        self.r_s = r_raw.copy() if self.r_s is None else self.r_s + a_s * (r_raw - self.r_s)
-        r, rs = self.r_f, self.r_s
-        # Per-axis variance: learned disturbance + model error in manoeuvres + floor.
-        tau_dev = np.minimum(np.abs(tau_act - self.act0), np.abs(tau_cmd - self.cmd0))
-        var_w = (tn.model_error_frac * tau_dev) ** 2 + self.sigma_floor**2
-        var = self.var_d + var_w
-        inv_var = 1.0 / var
-        inv_var_s = 1.0 / (self.var_s + var_w)
-        z_axis = np.abs(r) / np.sqrt(var)
-        C = self.B * u[None, :]
-        # Two tests of the generalised eq (23): fast (residual_tau_s) for large
-        # losses, slow (slow_tau_s, against the slow residual's own learned
-        # level) for small ones, which band-limited gusts would otherwise hide.
-        theta, chi2 = single_rotor_fit(C, r, inv_var)
-        theta_s, chi2_s = single_rotor_fit(C, rs, inv_var_s)
-        best_f = _argmax_last(chi2)
-        best_s = _argmax_last(chi2_s)
-        z_f = math.sqrt(chi2[best_f])
-        z_s = math.sqrt(chi2_s[best_s])
-        # f-hat: exponentially weighted normal equations, fast and slow; the slow
-        # one is reported, and restarts from the fast one when they disagree
-        # (a change), so steps are followed quickly and steady losses averaged.
-        CW = C * inv_var[:, None]
-        GC, gC = CW.T @ C, -(CW.T @ r)
-        # The named rotor's own loss is sized from the roll and pitch rows only:
-        # yaw is the least well modelled axis (rotor drag, yaw-rate damping are
-        # not in eq 5), and a spinning vehicle after a large loss makes it worse.
-        dC = (CW[:2] * C[:2]).sum(axis=0)
-        hC = -(CW[:2] * r[:2, None]).sum(axis=0)
-        af = 1.0 - math.exp(-dt / tn.f_tau_s) if tn.f_tau_s > 0 else 1.0
-        afs = 1.0 - math.exp(-dt / tn.f_slow_tau_s) if tn.f_slow_tau_s > 0 else 1.0
-        if self.G is None:
-            self.G, self.g, self.d, self.h = GC.copy(), gC.copy(), dC.copy(), hC.copy()
-            self.Gs, self.gs, self.ds, self.hs = GC.copy(), gC.copy(), dC.copy(), hC.copy()
-        else:
-            self.G += af * (GC - self.G)
-            self.g += af * (gC - self.g)
-            self.d += af * (dC - self.d)
-            self.h += af * (hC - self.h)
-            # The slow average is a running mean since its last restart, up to
-            # f_slow_tau_s: right after a change it follows like the fast one.
-            self.since_change += dt
-            afs = max(afs, dt / (tn.f_tau_s + self.since_change))
-            self.Gs += afs * (GC - self.Gs)
-            self.gs += afs * (gC - self.gs)
-            self.ds += afs * (dC - self.ds)
-            self.hs += afs * (hC - self.hs)
-        named = self.fault_rotor if self.fault_rotor >= 0 else best_f
-        th_fast = conditional_losses(self.G, self.g, named)
-        th_slow = conditional_losses(self.Gs, self.gs, named)
-        if self.d[named] > 0 and self.ds[named] > 0:
-            th_fast[named] = self.h[named] / self.d[named]
-            th_slow[named] = self.hs[named] / self.ds[named]
-        # A change: the estimates part by f_change, or, within f_tau_s * 4 of the
-        # last restart (the fast one may still be converging), by half of it.
-        lim = tn.f_change if self.since_change > 4.0 * tn.f_tau_s else 0.5 * tn.f_change
-        if abs(th_fast[named] - th_slow[named]) > lim:
-            self.Gs, self.gs = self.G.copy(), self.g.copy()
-            self.ds, self.hs = self.d.copy(), self.h.copy()
-            self.since_change = 0.0
-            th_slow = th_fast
-        # f-hat in [0, 1.5]: clipping at 1 would bias the mean of a noisy healthy
-        # estimate downwards; a value above 1 reads "stronger than the model".
-        f_hat = 1.0 - np.clip(th_slow, -0.5, 1.0)
-        z = max(z_f, z_s)
-        den_best = float((C[:, best_f] ** 2 * inv_var).sum())
-        f_sigma = 1.0 / math.sqrt(den_best) if den_best > 0 else float("inf")
-
-        # --- settle, then learn the baseline (a fault is a change)
-        if self.t_run < tn.settle_s:
-            self.state = Status.LEARNING
-            return IsolationResult(Status.LEARNING, -1, f_hat, z, z_axis, f_sigma)
-        if not self.baseline_ready:
-            # tau0 is still 0 here, so r and rs are the filtered J w itself.
-            self._n += 1
-            self._sum += r
-            self._sumsq += r * r
-            self._sum_s += rs
-            self._sumsq_s += rs * rs
-            self._sum_act += tau_act
-            self._sum_cmd += tau_cmd
-            if self.t_run >= tn.settle_s + tn.learn_s and self._n >= 5:
-                mean = self._sum / self._n
-                mean_s = self._sum_s / self._n
-                self.tau0 = mean
-                self.act0 = self._sum_act / self._n
-                self.cmd0 = self._sum_cmd / self._n
-                self.var_d = np.maximum(self._sumsq / self._n - mean**2, 0.0)
-                self.var_s = np.maximum(self._sumsq_s / self._n - mean_s**2, 0.0)
-                self.baseline_ready = True
-                self._learned_s = 0.0
-                self.r_f = r - self.tau0
-                self.r_s = rs - self.tau0
-            return IsolationResult(Status.LEARNING, -1, f_hat, z, z_axis, f_sigma)
-
-        # --- generalised eq (23) with persistence.  Until the baseline has seen
-        # warm_s of healthy flight its disturbance level is a rough estimate, so
-        # the threshold starts higher (x sqrt(warm_s / learned)) and relaxes.
-        learned = tn.learn_s + self._learned_s
-        warm = max(1.0, math.sqrt(tn.warm_s / learned))
-        over_f = z_f > tn.z_threshold * warm and theta[best_f] > tn.min_loss
-        # The slow residual restarts with a (re)start; its test waits until it has
-        # averaged over two of its time constants, as its learned level assumes.
-        slow_ready = self.t_run >= tn.settle_s + 2.0 * tn.slow_tau_s
-        over_sl = slow_ready and z_s > tn.z_slow_threshold * warm and theta_s[best_s] > tn.min_loss
-        over = over_f or over_sl
-        if over_f or not over_sl:
-            best, th_b, ch = best_f, theta, chi2
-        else:
-            best, th_b, ch = best_s, theta_s, chi2_s
-        second = _argmax_last(ch, exclude=best) if self.n > 1 else -1
-        if over:
-            self.over_s += dt
-            self.under_s = 0.0
-        else:
-            self.under_s += dt
-            self.over_s = 0.0
-
-        ambiguous = (second >= 0 and ch[second] >= tn.ambiguity_ratio * ch[best]
-                     and th_b[second] > tn.min_loss)
-        prev = self.state
-        if over:
-            if prev in (Status.FAULT, Status.AMBIGUOUS):
-                pass  # a declared fault keeps its rotor until it clears
-            elif self.over_s >= tn.persist_s:
-                self.state = Status.AMBIGUOUS if ambiguous else Status.FAULT
-                self.fault_rotor = best
-                self.alt_rotor = second if ambiguous else -1
-            else:
-                self.state = Status.SUSPECT
-        else:
-            if prev in (Status.FAULT, Status.AMBIGUOUS) and self.under_s < tn.clear_s:
-                pass  # hold the fault until it has been clear for clear_s
-            else:
-                self.state = Status.HEALTHY
-                self.fault_rotor = -1
-                self.alt_rotor = -1
-
-        # Baseline and disturbance levels keep tracking while healthy and the
-        # residual is unremarkable (both tests under 0.8 of their thresholds): a loss too
-        # small to trip the test must not be learned into the baseline, and a
-        # gate at 4 sigma barely truncates the variance.
-        if (self.state == Status.HEALTHY and z_f < tn.learn_gate * tn.z_threshold
-                and z_s < tn.learn_gate * tn.z_slow_threshold):
-            self._learned_s += dt
-            # The trims follow slowly (baseline_tau_s), so a loss under the test's
-            # threshold is not absorbed within a flight's minute; the levels are a
-            # running mean until warm, then follow at the same pace.
-            bm = 1.0 - math.exp(-dt / tn.baseline_tau_s)
-            bv = max(bm, dt / (tn.learn_s + self._learned_s))
-            self.tau0 = self.tau0 + bm * r
-            self.act0 = self.act0 + bm * (tau_act - self.act0)
-            self.cmd0 = self.cmd0 + bm * (tau_cmd - self.cmd0)
-            self.var_d = self.var_d + bv * (r * r - self.var_d)
-            self.var_s = self.var_s + bv * (rs * rs - self.var_s)
-
-        rotor = self.fault_rotor if self.state in (Status.FAULT, Status.AMBIGUOUS) else (
-            best if self.state == Status.SUSPECT else -1)
-        return IsolationResult(self.state, rotor, f_hat, z, z_axis, f_sigma,
-                               alt_rotor=self.alt_rotor if self.state == Status.AMBIGUOUS else -1)
+        """One step (see :func:`isolation_update`)."""
+        uu = np.zeros(NMAX)
+        uu[:self.n] = u
+        f = lambda a: np.asarray(a, dtype=float)  # noqa: E731
+        _update_one(self._s, self._c, self._t, float(dt), f(Jw), uu, f(tau_cmd), f(tau_act))
+        s = self._s[0]
+        return IsolationResult(STATUS_BY_CODE[int(s["res_status"])], int(s["res_rotor"]),
+                               s["f_hat"][:self.n].copy(), float(s["z"]), s["z_axis"].copy(),
+                               float(s["f_sigma"]), int(s["res_alt"]))

@@ -3,20 +3,32 @@
 :class:`Detector` follows one vehicle.  It holds the last rotor command, runs
 the motor-lag model on the input side (so lag is never mistaken for a fault),
 checks that the data are fresh, armed and fast enough, steps the observer on
-every gyro sample, and hands the extended state to the isolation stage.
+every gyro sample, hands the extended state to the isolation stage and the
+result to the alert policy.
+
+Every per-sample step is written once, as a compiled function over explicit
+state (:mod:`mavfdi.jit`): :func:`on_servo`, :func:`on_gyro` (validity gates,
+motor lag, :func:`~mavfdi.observer.observer_update`,
+:func:`~mavfdi.isolation.isolation_update`, :func:`~mavfdi.alerts.alert_update`),
+:func:`on_armed`, :func:`on_clock_reset` and :func:`on_param`.  The live
+Detector calls them sample by sample (:meth:`Detector.feed`); the batch runner
+:func:`run_batch` loops over the same functions in compiled code
+(:meth:`Detector.run_arrays`).  Agreement between live and batch therefore
+holds by construction.
 
 Input validity (each gives a status, never a fault):
 
 * gyro NaN/inf: the sample is dropped and counted;
 * a gap in gyro or servo data longer than ``stale_s``, a clock reset (reboot,
   time going backwards): ``stale``, the observer resets;
-* PWM of 0, >= 2500 (65535) or at/below ``pwm_min`` on any motor, or
-  HEARTBEAT disarmed: ``disarmed``, the observer resets;
+* PWM of 0, >= ``pwm_invalid_us`` (65535) or at/below ``pwm_min`` on any
+  motor, or HEARTBEAT disarmed: ``disarmed``, the observer resets;
 * gyro or servo rate below ``min_gyro_hz`` / ``min_servo_hz``: ``low_rate``;
 * mean commanded thrust below ``airborne_frac`` of the hover thrust the
   vehicle file implies, until it first exceeds it, and again once it stays
-  below half of that for ``ground_hold_s``: ``on_ground`` (armed, idling or taking off: the ground
-  holds the vehicle, so nothing is learned or tested), the observer resets.
+  below ``landed_frac`` of that for ``ground_hold_s``: ``on_ground`` (armed,
+  idling or taking off: the ground holds the vehicle, so nothing is learned or
+  tested), the observer resets.
 """
 
 from __future__ import annotations
@@ -26,14 +38,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .alerts import Alert, AlertPolicy
-from .isolation import STATUS_CODES, IsolationResult, Isolator, Status
-from .observer import AdaptiveSTESO
-from .samples import ArmedSample, ClockReset, GyroSample, ParamSample, Sample, ServoSample
-from .tuning import Tuning
+from . import alerts as _al
+from . import isolation as _iso
+from . import observer as _obs
+from .alerts import Alert, alert_init, alert_update, make_alert
+from .isolation import (S_DISARMED, S_GROUND, S_LEARNING, S_LOW_RATE, S_STALE, STATUS_BY_CODE, STATUS_CODES,
+                        Status, isolation_config, isolation_init, isolation_reset, isolation_update)
+from .jit import NMAX, new_record, njit, record_dtype, warm_up
+from .observer import (OBSERVER_KINDS, ObserverGains, fixed_config, linear_config, observer_clear,
+                       observer_gain_k, observer_gain_l, observer_start, observer_update)
+from .samples import ArmedSample, ClockReset, GyroSample, ParamSample, Sample, SampleArrays, ServoSample
+from .tuning import Tuning, tuning_record
 from .vehicle import Vehicle
 
-#: MOT_* parameter -> EscMap field
+#: MOT_* parameter -> EscMap field, in the order of the state's ``esc`` vector
 ESC_PARAMS = {
     "MOT_PWM_MIN": "pwm_min",
     "MOT_PWM_MAX": "pwm_max",
@@ -41,8 +59,468 @@ ESC_PARAMS = {
     "MOT_SPIN_MAX": "spin_max",
     "MOT_THST_EXPO": "thrust_expo",
 }
+_ESC_KEYS = tuple(ESC_PARAMS.values())
+ESC_INDEX = {name: i for i, name in enumerate(ESC_PARAMS)}
+
+#: history row: t status rotor z f_sigma | f_hat (n) | w k l eps z_axis (3 each) | alt
+ROW_FIXED = 5 + 16
 
 
+def row_width(n: int) -> int:
+    return ROW_FIXED + n
+
+
+# ------------------------------------------------------------------- records
+_V3 = ("f8", (3,))
+_VN = ("f8", (NMAX,))
+#: The orchestrator's own state; the record also holds the observer's,
+#: isolation's and alert policy's fields.
+STATE_FIELDS = [
+    ("u_cmd", *_VN), ("has_ucmd", "b1"), ("u_lag", *_VN), ("has_ulag", "b1"), ("pwm_valid", "b1"),
+    ("armed", "b1"), ("t_gyro", "f8"), ("has_tg", "b1"), ("t_servo", "f8"), ("has_ts", "b1"),
+    # rate meters: last time, has last, mean interval, has mean
+    ("g_meter", "f8", (4,)), ("s_meter", "f8", (4,)),
+    ("gyro_prev", *_V3), ("has_gprev", "b1"), ("acc_f", *_V3), ("has_accf", "b1"),
+    ("airborne", "b1"), ("low_s", "f8"),
+    ("esc", "f8", (5,)),     # pwm_min, pwm_max, spin_min, spin_max, thrust_expo (MOT_* may change them)
+    # counters: gyro steps, servo samples, gyro dropped non-finite / out of order, observer resets
+    ("n_gyro", "i8"), ("n_servo", "i8"), ("n_nonfinite", "i8"), ("n_order", "i8"), ("n_resets", "i8"),
+    ("status", "i8"),
+    # scratch of one step
+    ("omega", *_V3), ("f0", *_V3), ("gyro_now", *_V3), ("tau_cmd", *_V3), ("tau_act", *_V3), ("jw", *_V3),
+    # the last step, as a history row (row_width(n) of it used)
+    ("row", "f8", (ROW_FIXED + NMAX,)),
+]
+#: The orchestrator's constants: output index of each motor, Omega_max^2
+#: (rad/s)^2, motor time constant s, inertia (3,) kg m^2, airborne gate (mean
+#: Omega^2), the ESC map at start.  The record also holds the observer's and
+#: isolation's constants.
+CONFIG_FIELDS = [("servo_idx", "i8", (NMAX,)), ("om2", "f8"), ("tau_m", "f8"), ("J", *_V3), ("ground_u", "f8"),
+                 ("esc0", "f8", (5,))]
+
+STATE_DTYPE = record_dtype(STATE_FIELDS, _obs.STATE_FIELDS, _iso.STATE_FIELDS, _al.STATE_FIELDS)
+CONFIG_DTYPE = record_dtype(CONFIG_FIELDS, _obs.CONFIG_FIELDS, _iso.CONFIG_FIELDS)
+
+
+def observer_config(tuning: Tuning, observer: str = "adaptive-stw", params: dict | None = None) -> dict:
+    """Observer constants for ``observer``: "adaptive-stw" (the paper's, from the
+    tuning), "linear-eso" (params ``linear_omega_o``) or "fixed-stw" (params
+    ``fixed_L`` for Levant's gains, or ``k`` and ``l``)."""
+    params = params or {}
+    if observer == "adaptive-stw":
+        return tuning.observer_gains().config()
+    if observer == "linear-eso":
+        return linear_config(params["linear_omega_o"])
+    if observer == "fixed-stw":
+        from .baselines import levant_gains
+        k, l = (params["k"], params["l"]) if "k" in params else levant_gains(params["fixed_L"])  # noqa: E741
+        return fixed_config(k, l)
+    raise ValueError(f"unknown observer {observer!r} (one of {', '.join(OBSERVER_KINDS)})")
+
+
+def detector_config(vehicle: Vehicle, tuning: Tuning, observer: str = "adaptive-stw",
+                    params: dict | None = None) -> np.ndarray:
+    """The constant record of a detector of ``vehicle`` (see :data:`CONFIG_FIELDS`)."""
+    n = vehicle.n_motors
+    idx = np.zeros(NMAX, dtype=np.int64)
+    idx[:n] = vehicle.servo_channels
+    e = vehicle.esc
+    vals = {"servo_idx": idx, "om2": vehicle.omega_max_rad_s ** 2, "tau_m": vehicle.time_constant_s,
+            "J": vehicle.J, "ground_u": tuning.airborne_frac * vehicle.hover_omega2(),
+            "esc0": [getattr(e, k) for k in _ESC_KEYS]}
+    vals.update(isolation_config(vehicle, tuning))
+    vals.update(observer_config(tuning, observer, params))
+    return new_record(CONFIG_DTYPE, vals)
+
+
+# ------------------------------------------------------------- compiled steps
+@njit
+def thrust_omega2(pwm, esc, om2):
+    """ESC map (ArduPilot's MOT_THST_EXPO, inverted): PWM us -> Omega^2 (rad/s)^2.
+
+    a = (pwm - pwm_min) / (pwm_max - pwm_min); r = clip((a - spin_min) /
+    (spin_max - spin_min), 0, 1); Omega^2 = om2 ((1 - expo) r + expo r^2)."""
+    a = (pwm - esc[0]) / (esc[1] - esc[0])
+    r = min(max((a - esc[2]) / (esc[3] - esc[2]), 0.0), 1.0)
+    e = esc[4]
+    return om2 * ((1.0 - e) * r + e * r * r)
+
+
+@njit
+def _meter_reset(m):
+    m[1] = 0.0
+    m[3] = 0.0
+
+
+@njit
+def _meter_tick(m, t, max_gap_s, tau_s):
+    """Sample rate over the recent past: EWMA of the interval (time constant tau_s).
+    An interval longer than ``max_gap_s`` is a gap (stale), not a rate: start again."""
+    if m[1] != 0.0:
+        dt = t - m[0]
+        if dt > max_gap_s:
+            m[3] = 0.0
+        elif dt > 0:
+            if m[3] == 0.0:
+                m[2] = dt
+                m[3] = 1.0
+            else:
+                m[2] += min(1.0, dt / tau_s) * (dt - m[2])
+    m[0] = t
+    m[1] = 1.0
+
+
+@njit
+def _meter_low(m, min_hz):
+    """True when the meter has a rate and it is below ``min_hz``."""
+    return m[3] != 0.0 and (m[2] <= 0.0 or 1.0 / m[2] < min_hz)
+
+
+@njit
+def detector_init(st, cf):
+    """A new detector (armed until a HEARTBEAT says otherwise)."""
+    observer_clear(st)
+    isolation_init(st, cf)
+    alert_init(st)
+    for i in range(5):
+        st.esc[i] = cf.esc0[i]
+    st.armed = True
+    st.has_ucmd = st.has_ulag = st.pwm_valid = False
+    st.has_tg = st.has_ts = st.has_gprev = st.has_accf = st.airborne = False
+    _meter_reset(st.g_meter)
+    _meter_reset(st.s_meter)
+    st.low_s = 0.0
+    st.status = S_LEARNING
+
+
+@njit
+def detector_reset(st):
+    """After a gap, disarm, reboot or landing: the observer and isolation start
+    again (a learned baseline is kept)."""
+    st.n_resets += 1
+    observer_clear(st)
+    isolation_reset(st)
+    st.has_ulag = False
+    st.has_gprev = False
+    st.has_accf = False
+
+
+@njit
+def on_servo(st, cf, tn, t, pwm_all):
+    """A SERVO_OUTPUT_RAW (or RCOU) sample: ``pwm_all`` outputs 1..16 in us."""
+    n = cf.n
+    st.n_servo += 1
+    _meter_tick(st.s_meter, t, tn.stale_s, tn.rate_tau_s)
+    # Motors stopped (disarmed, or MOT_SAFE_DISARM's 0): any output at or below
+    # pwm_min, or an impossible value (65535, NaN).  Armed ArduPilot idles at
+    # pwm_min + spin_arm * range, above pwm_min.
+    valid = True
+    for i in range(n):
+        p = float(pwm_all[cf.servo_idx[i]])
+        if not (math.isfinite(p) and p > st.esc[0] and p < tn.pwm_invalid_us):
+            valid = False
+    st.pwm_valid = valid
+    st.t_servo = t
+    st.has_ts = True
+    if valid:
+        for i in range(n):
+            st.u_cmd[i] = thrust_omega2(float(pwm_all[cf.servo_idx[i]]), st.esc, cf.om2)
+        st.has_ucmd = True
+
+
+@njit
+def on_armed(st, armed):
+    if st.armed and not armed:
+        detector_reset(st)
+    st.armed = armed
+
+
+@njit
+def on_clock_reset(st):
+    detector_reset(st)
+    st.has_tg = False
+    st.has_ts = False
+    _meter_reset(st.g_meter)
+    _meter_reset(st.s_meter)
+
+
+@njit
+def on_param(st, key, value):
+    """A MOT_* parameter (``key`` its ESC_INDEX) changes the ESC map; True if applied.
+    0 for MOT_PWM_MIN/MAX means "use RC3_MIN/MAX" (the reader resolves that)."""
+    if not math.isfinite(value) or ((key == 0 or key == 1) and value <= 0.0) or st.esc[key] == value:
+        return False
+    old = st.esc[key]
+    st.esc[key] = value
+    if st.esc[1] <= st.esc[0] or st.esc[3] <= st.esc[2]:
+        st.esc[key] = old
+        return False
+    return True
+
+
+@njit
+def _gate(st, cf, tn, t, dt):
+    """Validity gates: the status code that stops this step, or -1 to run it."""
+    if dt > tn.stale_s:
+        _meter_reset(st.g_meter)
+        _meter_tick(st.g_meter, t, tn.stale_s, tn.rate_tau_s)
+        return S_STALE
+    if not st.has_ts or t - st.t_servo > tn.stale_s:
+        return S_STALE
+    if not st.armed or not st.pwm_valid or not st.has_ucmd:
+        return S_DISARMED
+    if _meter_low(st.g_meter, tn.min_gyro_hz) or _meter_low(st.s_meter, tn.min_servo_hz):
+        return S_LOW_RATE
+    # Hysteresis: airborne from airborne_frac of hover thrust up, back on the
+    # ground only after ground_hold_s below landed_frac of that: an aggressive
+    # manoeuvre idles every motor for a moment.
+    n = cf.n
+    um = 0.0
+    for i in range(n):
+        um += st.u_cmd[i]
+    um /= n
+    if um >= cf.ground_u:
+        st.airborne = True
+        st.low_s = 0.0
+    elif um < tn.landed_frac * cf.ground_u:
+        st.low_s += dt
+        if st.low_s >= tn.ground_hold_s:
+            st.airborne = False
+    else:
+        st.low_s = 0.0
+    return -1 if st.airborne else S_GROUND
+
+
+@njit
+def _write_row(st, cf, status, running):
+    """The step as a history row (layout of :func:`history_columns`)."""
+    n = cf.n
+    row = st.row
+    o = 5 + n
+    row[0] = st.t_gyro
+    row[1] = status
+    if running:
+        row[2] = st.res_rotor + 1 if st.res_rotor >= 0 else 0
+        row[3] = st.z
+        row[4] = st.f_sigma
+        for i in range(n):
+            row[5 + i] = st.f_hat[i]
+        for j in range(3):
+            row[o + 12 + j] = st.z_axis[j]
+        row[o + 15] = st.res_alt + 1 if st.res_alt >= 0 else 0
+    else:
+        row[2] = 0
+        row[3] = 0.0
+        row[4] = np.nan
+        for i in range(n):
+            row[5 + i] = 1.0
+        for j in range(3):
+            row[o + 12 + j] = 0.0
+        row[o + 15] = 0
+    for j in range(3):
+        row[o + j] = st.w[j]
+        row[o + 3 + j] = observer_gain_k(st, cf, j)
+        row[o + 6 + j] = observer_gain_l(st, cf, j)
+        row[o + 9 + j] = st.eps[j]
+
+
+@njit
+def on_gyro(st, cf, tn, t, wx, wy, wz):
+    """A gyro sample at ``t`` s, body rates FRD rad/s.  Runs one detector step and
+    writes it to ``st.row``; returns the alert code of the step (0: none), or -1
+    when the sample was dropped (non-finite, out of order: no step)."""
+    if not (math.isfinite(wx) and math.isfinite(wy) and math.isfinite(wz)):
+        st.n_nonfinite += 1
+        return -1
+    if st.has_tg and t <= st.t_gyro:
+        st.n_order += 1
+        return -1
+    st.n_gyro += 1
+    _meter_tick(st.g_meter, t, tn.stale_s, tn.rate_tau_s)
+    dt = t - st.t_gyro if st.has_tg else 0.0
+    st.t_gyro = t
+    st.has_tg = True
+    omega = st.omega
+    omega[0] = wx
+    omega[1] = wy
+    omega[2] = wz
+
+    status = _gate(st, cf, tn, t, dt)
+    running = False
+    if status >= 0:
+        if st.obs_init or st.has_ulag:
+            detector_reset(st)
+    else:
+        n = cf.n
+        # Motor lag on the input side: exact first-order step over dt (ZOH input).
+        if not st.has_ulag or dt <= 0.0 or not cf.tau_m > 0:
+            for i in range(n):
+                st.u_lag[i] = st.u_cmd[i]
+            st.has_ulag = True
+        else:
+            cm = 1.0 - math.exp(-dt / cf.tau_m)
+            for i in range(n):
+                st.u_lag[i] += cm * (st.u_cmd[i] - st.u_lag[i])
+        J = cf.J
+        for j in range(3):
+            tc = 0.0
+            for i in range(n):
+                tc += cf.B[j, i] * st.u_lag[i]
+            st.tau_cmd[j] = tc                                      # B u, N m
+        gn = st.gyro_now                                            # omega x J omega
+        gn[0] = omega[1] * J[2] * omega[2] - omega[2] * J[1] * omega[1]
+        gn[1] = omega[2] * J[0] * omega[0] - omega[0] * J[2] * omega[2]
+        gn[2] = omega[0] * J[1] * omega[1] - omega[1] * J[0] * omega[0]
+        # eq (10)'s model part over the step, trapezoidal in the gyroscopic term
+        # (second order; matters when rates are large and samples sparse).
+        for j in range(3):
+            gm = 0.5 * (gn[j] + st.gyro_prev[j]) if st.has_gprev else gn[j]
+            st.f0[j] = (-gm + st.tau_cmd[j]) / J[j]
+            st.gyro_prev[j] = gn[j]
+        st.has_gprev = True
+        if not st.obs_init or dt <= 0.0:
+            observer_start(st, omega, False)
+            status = S_LEARNING
+        else:
+            oh0, oh1, oh2 = st.oh[0], st.oh[1], st.oh[2]
+            observer_update(st, cf, dt, omega, st.f0)
+            # The body's actual torque J omega' + omega x J omega, from the rate
+            # estimate's derivative, low-passed like the residual (see isolation).
+            a = 1.0 - math.exp(-dt / max(tn.residual_tau_s, 1e-6))
+            for j in range(3):
+                acc = (st.oh[j] - (oh0 if j == 0 else (oh1 if j == 1 else oh2))) / dt
+                st.acc_f[j] = st.acc_f[j] + a * (acc - st.acc_f[j]) if st.has_accf else acc
+                st.tau_act[j] = J[j] * st.acc_f[j] + gn[j]
+                st.jw[j] = J[j] * st.w[j]                           # eq (21): J w
+            st.has_accf = True
+            isolation_update(st, cf, tn, dt, st.jw, st.u_lag, st.tau_cmd, st.tau_act)
+            status = st.res_status
+            running = True
+    st.status = status
+    _write_row(st, cf, status, running)
+    rotor = int(st.row[2])
+    f = st.row[4 + rotor] if rotor > 0 else 1.0
+    return alert_update(st, tn, t, status, rotor, int(st.row[5 + cf.n + 15]), f)
+
+
+@njit
+def run_batch(S, C, T, gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val, out, alerts_out):
+    """Feed a whole log through the same steps, in the order of
+    :meth:`SampleArrays.iter_samples` (events first on ties, then gyro before
+    servo).  Events: kind 0 armed (value 0/1), 1 clock reset, 2 ESC parameter
+    (key, value).  Writes one history row per step into ``out`` and one
+    (t, alert code, status, rotor, alt, f) row per alert into ``alerts_out``;
+    returns (rows, alerts) counts (alerts may exceed ``alerts_out``'s length:
+    then the caller runs again with a larger buffer)."""
+    st, cf, tn = S[0], C[0], T[0]
+    width = ROW_FIXED + cf.n
+    ng, ns, ne = gyro_t.shape[0], servo_t.shape[0], ev_t.shape[0]
+    gi = si = ei = 0
+    rows = 0
+    nal = 0
+    inf = np.inf
+    while gi < ng or si < ns or ei < ne:
+        tg = gyro_t[gi] if gi < ng else inf
+        ts = servo_t[si] if si < ns else inf
+        te = ev_t[ei] if ei < ne else inf
+        if te <= tg and te <= ts:
+            k = ev_kind[ei]
+            if k == 0:
+                on_armed(st, ev_val[ei, 0] != 0.0)
+            elif k == 1:
+                on_clock_reset(st)
+            else:
+                on_param(st, int(ev_val[ei, 0]), ev_val[ei, 1])
+            ei += 1
+        elif ts < tg:
+            on_servo(st, cf, tn, ts, servo[si])
+            si += 1
+        else:
+            code = on_gyro(st, cf, tn, tg, gyro[gi, 0], gyro[gi, 1], gyro[gi, 2])
+            gi += 1
+            if code < 0:
+                continue
+            for c in range(width):
+                out[rows, c] = st.row[c]
+            rows += 1
+            if code > 0:
+                if nal < alerts_out.shape[0]:
+                    rotor = st.al_rotor
+                    alerts_out[nal, 0] = tg
+                    alerts_out[nal, 1] = code
+                    alerts_out[nal, 2] = st.status
+                    alerts_out[nal, 3] = rotor
+                    alerts_out[nal, 4] = st.al_alt
+                    alerts_out[nal, 5] = st.al_f
+                nal += 1
+    return rows, nal
+
+
+@njit
+def _init(S, C):
+    detector_init(S[0], C[0])
+
+
+@njit
+def _gyro(S, C, T, t, wx, wy, wz):
+    return on_gyro(S[0], C[0], T[0], t, wx, wy, wz)
+
+
+@njit
+def _servo(S, C, T, t, pwm):
+    on_servo(S[0], C[0], T[0], t, pwm)
+
+
+@njit
+def _armed(S, armed):
+    on_armed(S[0], armed)
+
+
+@njit
+def _clock_reset(S):
+    on_clock_reset(S[0])
+
+
+@njit
+def _param(S, key, value):
+    return on_param(S[0], key, value)
+
+
+def compile_steps(S: np.ndarray, C: np.ndarray, T: np.ndarray) -> None:
+    """Call every compiled entry point once on a copy of ``S`` (with the argument
+    types of real use), so that compilation, or loading it from the cache,
+    happens here and not in the middle of a flight."""
+    s = S.copy()
+    _init(s, C)
+    _servo(s, C, T, 0.0, np.zeros(16))
+    _gyro(s, C, T, 0.01, 0.0, 0.0, 0.0)
+    _armed(s, True)
+    _param(s, 0, 1000.0)
+    _clock_reset(s)
+    run_batch(s, C, T, np.zeros(1), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 16)), np.zeros(0),
+              np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((1, ROW_FIXED + NMAX)), np.zeros((1, 6)))
+
+
+_compiled = False
+
+
+def warm() -> float:
+    """Compile (or load from the cache) every detector step now; returns the seconds
+    it took.  A fresh install compiles once (~15-30 s), later runs load in ~0.4 s."""
+    from .vehicle import load_vehicle
+    tn = Tuning()
+    S = new_record(STATE_DTYPE)
+    return warm_up(lambda: compile_steps(S, detector_config(load_vehicle("quad-x-450"), tn), tuning_record(tn)))
+
+
+def _ensure_compiled(S, C, T) -> None:
+    global _compiled
+    if not _compiled:
+        warm_up(lambda: compile_steps(S, C, T))
+        _compiled = True
+
+
+# --------------------------------------------------------------- Python face
 @dataclass
 class Step:
     """What one gyro sample produced (arrays are copies; safe to keep)."""
@@ -60,50 +538,52 @@ class Step:
     f_sigma: float        # 1-sigma uncertainty of the faulty rotor's f-hat
     alt_rotor: int = 0    # 1-based second candidate when ambiguous
 
+    @staticmethod
+    def from_row(row: np.ndarray, n: int) -> "Step":
+        o = 5 + n
+        return Step(float(row[0]), STATUS_BY_CODE[int(row[1])], int(row[2]), row[5:o].copy(),
+                    row[o:o + 3].copy(), row[o + 3:o + 6].copy(), row[o + 6:o + 9].copy(),
+                    row[o + 9:o + 12].copy(), float(row[3]), row[o + 12:o + 15].copy(), float(row[4]),
+                    int(row[o + 15]))
+
 
 class History:
-    """Per-step arrays of a whole run, grown in chunks (for reports and plots)."""
+    """Per-step rows of a whole run, grown in chunks (for reports and plots)."""
 
     def __init__(self, n_motors: int):
         self.n = n_motors
+        self.width = row_width(n_motors)
         self._rows: list[np.ndarray] = []
         self._buf = np.empty((4096, self.width))
         self._i = 0
 
-    @property
-    def width(self) -> int:
-        return 5 + self.n + 3 * 5 + 1  # t status rotor z f_sigma | f | w k l eps z_axis | alt
-
-    def append(self, s: Step) -> None:
+    def append_row(self, row: np.ndarray) -> None:
         if self._i == len(self._buf):
             self._rows.append(self._buf)
             self._buf = np.empty_like(self._buf)
             self._i = 0
-        row = self._buf[self._i]
-        row[0] = s.t_s
-        row[1] = STATUS_CODES[s.status]
-        row[2] = s.rotor
-        row[3] = s.z
-        row[4] = s.f_sigma
-        n = self.n
-        row[5:5 + n] = s.f_hat
-        o = 5 + n
-        row[o:o + 3] = s.w
-        row[o + 3:o + 6] = s.k
-        row[o + 6:o + 9] = s.l
-        row[o + 9:o + 12] = s.eps
-        row[o + 12:o + 15] = s.z_axis
-        row[o + 15] = s.alt_rotor
+        self._buf[self._i] = row[:self.width]
         self._i += 1
+
+    def extend(self, rows: np.ndarray) -> None:
+        if self._i:
+            self._rows.append(self._buf[:self._i])
+            self._buf = np.empty_like(self._buf)
+            self._i = 0
+        self._rows.append(rows)
+
+    def __len__(self) -> int:
+        return sum(len(r) for r in self._rows) + self._i
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Column arrays: t_s, status (codes), rotor, z, f_sigma, f_hat (N,n), w, k, l, eps, z_axis (N,3)."""
-        a = np.concatenate(self._rows + [self._buf[: self._i]]) if (self._rows or self._i) else np.empty((0, self.width))
+        parts = self._rows + ([self._buf[: self._i]] if self._i else [])
+        a = np.concatenate(parts) if parts else np.empty((0, self.width))
         return history_columns(a, self.n)
 
 
 def history_columns(a: np.ndarray, n: int) -> dict[str, np.ndarray]:
-    """Split history rows (N, 5 + n + 16), the layout :meth:`History.append` writes, into columns."""
+    """Split history rows (N, 5 + n + 16), the layout the steps write, into columns."""
     o = 5 + n
     return {
         "t_s": a[:, 0], "status": a[:, 1].astype(int), "rotor": a[:, 2].astype(int),
@@ -111,9 +591,6 @@ def history_columns(a: np.ndarray, n: int) -> dict[str, np.ndarray]:
         "w": a[:, o:o + 3], "k": a[:, o + 3:o + 6], "l": a[:, o + 6:o + 9],
         "eps": a[:, o + 9:o + 12], "z_axis": a[:, o + 12:o + 15], "alt_rotor": a[:, o + 15].astype(int),
     }
-
-    def __len__(self) -> int:
-        return sum(len(r) for r in self._rows) + self._i
 
 
 @dataclass
@@ -125,240 +602,164 @@ class Counters:
     resets: int = 0
     params_applied: dict = field(default_factory=dict)
 
+    def as_dict(self) -> dict:
+        return {"gyro": self.gyro, "servo": self.servo, "gyro_dropped_nonfinite": self.gyro_dropped_nonfinite,
+                "gyro_dropped_order": self.gyro_dropped_order, "resets": self.resets}
 
-class _RateMeter:
-    """Sample rate over the recent past: EWMA of the interval, time constant ~1 s.
 
-    An interval longer than ``max_gap_s`` is a gap (stale), not a rate: the
-    meter starts again instead of averaging it in.
-    """
-
-    def __init__(self, max_gap_s: float = 0.5):
-        self.max_gap_s = max_gap_s
-        self.t_last: float | None = None
-        self.mean_dt: float | None = None
-
-    def tick(self, t: float) -> None:
-        if self.t_last is not None:
-            dt = t - self.t_last
-            if dt > self.max_gap_s:
-                self.mean_dt = None
-            elif dt > 0:
-                if self.mean_dt is None:
-                    self.mean_dt = dt
-                else:
-                    a = min(1.0, dt / 1.0)
-                    self.mean_dt += a * (dt - self.mean_dt)
-        self.t_last = t
-
-    def reset(self) -> None:
-        self.t_last = None
-        self.mean_dt = None
-
-    @property
-    def hz(self) -> float:
-        return 1.0 / self.mean_dt if self.mean_dt else 0.0
+def _events(events: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Event samples -> (t, kind, values) arrays for :func:`run_batch`."""
+    t, k, v = [], [], []
+    for ev in events:
+        if isinstance(ev, ArmedSample):
+            t.append(ev.t_s), k.append(0), v.append((1.0 if ev.armed else 0.0, 0.0))
+        elif isinstance(ev, ClockReset):
+            t.append(ev.t_s), k.append(1), v.append((0.0, 0.0))
+        elif isinstance(ev, ParamSample):
+            key = ESC_INDEX.get(ev.name)
+            if key is None:
+                continue  # not a parameter the detector uses
+            t.append(ev.t_s), k.append(2), v.append((float(key), float(ev.value)))
+        else:
+            raise TypeError(f"unsupported event {type(ev).__name__}")
+    return (np.array(t, dtype=float), np.array(k, dtype=np.int64), np.array(v, dtype=float).reshape(-1, 2))
 
 
 class Detector:
     """Follow one vehicle: feed it :data:`~mavfdi.samples.Sample` objects in time order.
 
     ``feed`` returns a :class:`Step` for each gyro sample (None otherwise);
-    ``alerts`` collects :class:`~mavfdi.alerts.Alert` on status changes;
-    ``history`` (when ``keep_history``) keeps every step for reports.
+    ``feed_gyro`` / ``feed_servo`` are the allocation-free forms the live
+    monitor uses.  ``alerts`` collects :class:`~mavfdi.alerts.Alert` on status
+    changes; ``history`` (when ``keep_history``) keeps every step for reports.
+    ``run_arrays`` runs a whole log in compiled code, with the same steps.
+
+    ``observer``: "adaptive-stw" (the paper's, default), or a baseline of
+    :mod:`mavfdi.baselines`: "linear-eso" (``observer_params``
+    ``linear_omega_o``) or "fixed-stw" (``fixed_L``, or ``k`` and ``l``).
     """
 
     def __init__(self, vehicle: Vehicle, tuning: Tuning | None = None, *, keep_history: bool = True,
-                 observer_factory=None, alert_policy: AlertPolicy | None = None):
+                 observer: str = "adaptive-stw", observer_params: dict | None = None):
         self.vehicle = vehicle
         self.tuning = tuning or Tuning()
-        self.observer = (observer_factory or (lambda tn: AdaptiveSTESO(tn.observer_gains())))(self.tuning)
-        self.isolator = Isolator(vehicle, self.tuning)
-        self.alerts_policy = alert_policy or AlertPolicy()
+        self.n = vehicle.n_motors
+        self._c = detector_config(vehicle, self.tuning, observer, observer_params)
+        self._t = tuning_record(self.tuning)
+        self._s = new_record(STATE_DTYPE)
+        _ensure_compiled(self._s, self._c, self._t)
+        _init(self._s, self._c)
+        self._row = self._s["row"][0]          # a view: the last step's row
         self.alerts: list[Alert] = []
-        self.history = History(vehicle.n_motors) if keep_history else None
-        self.counters = Counters()
-        self._J = vehicle.J
-        self._B = vehicle.B
-        self._servo_idx = vehicle.servo_channels
-        self._tau = vehicle.time_constant_s
-        # Below this mean Omega^2 the vehicle cannot be flying (see module docstring).
-        self._ground_u = self.tuning.airborne_frac * vehicle.hover_omega2()
-        self.airborne = False
-        self._low_s = 0.0                      # s of low throttle while airborne
-        self.u_cmd: np.ndarray | None = None   # (n,) (rad/s)^2 from the last PWM
-        self.u_lag: np.ndarray | None = None   # (n,) after the motor-lag model
-        self.pwm_valid = False
-        self.armed = True                      # until a HEARTBEAT says otherwise
-        self.t_gyro: float | None = None
-        self.t_servo: float | None = None
-        self.gyro_rate = _RateMeter(self.tuning.stale_s)
-        self.servo_rate = _RateMeter(self.tuning.stale_s)
-        self.status = Status.LEARNING
-        self.last: Step | None = None
-        self._gyro_prev: np.ndarray | None = None
-        self._acc_f: np.ndarray | None = None
+        self.history = History(self.n) if keep_history else None
+        self.params_applied: dict[str, float] = {}
+        self.n_steps = 0
+
+    # ------------------------------------------------------------ state
+    @property
+    def status(self) -> Status:
+        return STATUS_BY_CODE[int(self._s["status"][0])]
+
+    @property
+    def status_code(self) -> int:
+        return int(self._s["status"][0])
+
+    @property
+    def last(self) -> Step | None:
+        """The last step (None before the first)."""
+        return Step.from_row(self._row, self.n) if self.n_steps else None
+
+    @property
+    def f_hat(self) -> np.ndarray:
+        """The last step's f-hat (n,), a view: copy to keep."""
+        return self._row[5:5 + self.n]
+
+    @property
+    def counters(self) -> Counters:
+        s = self._s[0]
+        return Counters(int(s["n_gyro"]), int(s["n_servo"]), int(s["n_nonfinite"]), int(s["n_order"]),
+                        int(s["n_resets"]), dict(self.params_applied))
+
+    def state(self, name: str):
+        """A field of the compiled state record (copy), for tests and studies."""
+        v = self._s[name][0]
+        return v.copy() if isinstance(v, np.ndarray) else v.item()
 
     # ----------------------------------------------------------- inputs
     def set_param(self, name: str, value: float) -> bool:
         """Apply a MOT_* parameter; True if it changed the ESC map."""
-        key = ESC_PARAMS.get(name)
-        if key is None or not math.isfinite(value):
+        key = ESC_INDEX.get(name)
+        if key is None or not _param(self._s, key, float(value)):
             return False
-        if key in ("pwm_min", "pwm_max") and value <= 0:
-            return False  # 0 = "use RC3_MIN/MAX": the reader resolves that
-        if getattr(self.vehicle.esc, key) == value:
-            return False
-        try:
-            v = self.vehicle.with_esc(**{key: float(value)})
-            if v.esc.pwm_max <= v.esc.pwm_min or v.esc.spin_max <= v.esc.spin_min:
-                return False
-        except (TypeError, ValueError):
-            return False
-        self.vehicle = v
-        self.isolator.set_vehicle(v)
-        self.counters.params_applied[name] = float(value)
+        self.vehicle = self.vehicle.with_esc(**{ESC_PARAMS[name]: float(value)})
+        self.params_applied[name] = float(value)
         return True
+
+    def feed_gyro(self, t_s: float, wx: float, wy: float, wz: float) -> int:
+        """One gyro sample (FRD rad/s).  Returns the step's alert code (0 none, -1
+        dropped); the alert itself is appended to ``alerts``."""
+        code = _gyro(self._s, self._c, self._t, t_s, wx, wy, wz)
+        if code < 0:
+            return code
+        self.n_steps += 1
+        if self.history is not None:
+            self.history.append_row(self._row)
+        if code > 0:
+            s = self._s[0]
+            self.alerts.append(make_alert(code, t_s, s["status"], int(s["al_rotor"]), int(s["al_alt"]),
+                                          s["al_f"]))
+        return code
+
+    def feed_servo(self, t_s: float, pwm_us: np.ndarray) -> None:
+        """One servo sample: outputs 1..16 (us), float array (16,)."""
+        _servo(self._s, self._c, self._t, t_s, pwm_us)
 
     def feed(self, sample: Sample) -> Step | None:
         if isinstance(sample, GyroSample):
-            return self._gyro(sample.t_s, sample.omega_rad_s)
+            om = sample.omega_rad_s
+            if self.feed_gyro(float(sample.t_s), float(om[0]), float(om[1]), float(om[2])) < 0:
+                return None
+            return Step.from_row(self._row, self.n)
         if isinstance(sample, ServoSample):
-            self._servo(sample.t_s, sample.pwm_us)
+            self.feed_servo(float(sample.t_s), np.asarray(sample.pwm_us, dtype=float))
         elif isinstance(sample, ArmedSample):
-            if self.armed and not sample.armed:
-                self._reset()
-            self.armed = sample.armed
+            _armed(self._s, bool(sample.armed))
         elif isinstance(sample, ParamSample):
             self.set_param(sample.name, sample.value)
         elif isinstance(sample, ClockReset):
-            self._reset()
-            self.t_gyro = self.t_servo = None
-            self.gyro_rate.reset()
-            self.servo_rate.reset()
+            _clock_reset(self._s)
         return None
 
-    def _servo(self, t: float, pwm_all: np.ndarray) -> None:
-        self.counters.servo += 1
-        self.servo_rate.tick(t)
-        pwm = np.asarray(pwm_all, dtype=float)[self._servo_idx]
-        esc = self.vehicle.esc
-        # Motors stopped (disarmed, or MOT_SAFE_DISARM's 0): any output at or below
-        # pwm_min, or an impossible value (65535, NaN).  Armed ArduPilot idles at
-        # pwm_min + spin_arm * range, above pwm_min.
-        valid = bool(np.all(np.isfinite(pwm)) and np.all(pwm > esc.pwm_min) and np.all(pwm < 2500.0))
-        self.pwm_valid = valid
-        self.t_servo = t
-        if valid:
-            self.u_cmd = self.vehicle.pwm_to_omega2(pwm)
-
-    def _reset(self) -> None:
-        self.counters.resets += 1
-        self.observer.reset(None)
-        self.isolator.reset()
-        self.u_lag = None
-        self._gyro_prev = None
-        self._acc_f = None
-
-    # -------------------------------------------------------------- step
-    def _gyro(self, t: float, omega: np.ndarray) -> Step | None:
-        tn = self.tuning
-        omega = np.asarray(omega, dtype=float)
-        if not np.all(np.isfinite(omega)):
-            self.counters.gyro_dropped_nonfinite += 1
-            return None
-        if self.t_gyro is not None and t <= self.t_gyro:
-            self.counters.gyro_dropped_order += 1
-            return None
-        self.counters.gyro += 1
-        self.gyro_rate.tick(t)
-        dt = t - self.t_gyro if self.t_gyro is not None else 0.0
-        self.t_gyro = t
-
-        status = None
-        if dt > tn.stale_s:
-            status = Status.STALE
-            self.gyro_rate.reset()
-            self.gyro_rate.tick(t)
-        elif self.t_servo is None or t - self.t_servo > tn.stale_s:
-            status = Status.STALE
-        elif not self.armed or not self.pwm_valid or self.u_cmd is None:
-            status = Status.DISARMED
-        elif (self.gyro_rate.mean_dt is not None and self.gyro_rate.hz < tn.min_gyro_hz) or (
-                self.servo_rate.mean_dt is not None and self.servo_rate.hz < tn.min_servo_hz):
-            status = Status.LOW_RATE
-        else:
-            # Hysteresis: airborne from airborne_frac of hover thrust up, back on
-            # the ground only below half of that (a descent throttles down too).
-            um = self.u_cmd.mean()
-            if um >= self._ground_u:
-                self.airborne = True
-                self._low_s = 0.0
-            elif um < 0.5 * self._ground_u:
-                # in flight, only a sustained low throttle (ground_hold_s) is a
-                # landing: an aggressive manoeuvre idles every motor briefly
-                self._low_s += dt
-                if self._low_s >= tn.ground_hold_s:
-                    self.airborne = False
-            else:
-                self._low_s = 0.0
-            if not self.airborne:
-                status = Status.GROUND
-        if status is not None:
-            if self.observer.initialised or self.u_lag is not None:
-                self._reset()
-            return self._emit(t, status, None)
-
-        # Motor lag on the input side: exact first-order step over dt (ZOH input).
-        if self.u_lag is None or dt <= 0.0:
-            self.u_lag = self.u_cmd.copy()
-        elif self._tau > 0:
-            self.u_lag += (1.0 - math.exp(-dt / self._tau)) * (self.u_cmd - self.u_lag)
-        else:
-            self.u_lag = self.u_cmd.copy()
-        J = self._J
-        tau_cmd = self._B @ self.u_lag                                  # B u, N m
-        # eq (10)'s model part over the step, trapezoidal in the gyroscopic term
-        # (second order; matters when rates are large and samples sparse).
-        gyro_now = np.cross(omega, J * omega)
-        gyro_mid = gyro_now if self._gyro_prev is None else 0.5 * (gyro_now + self._gyro_prev)
-        self._gyro_prev = gyro_now
-        f0 = (-gyro_mid + tau_cmd) / J
-        if not self.observer.initialised or dt <= 0.0:
-            self.observer.reset(omega, keep_gains=False)
-            return self._emit(t, Status.LEARNING, None)
-        omega_hat_prev = self.observer.omega_hat
-        self.observer.update(dt, omega, f0)
-        # The body's actual torque J omega' + omega x J omega, from the rate
-        # estimate's derivative (low-passed like the residual); see isolation.
-        acc = (self.observer.omega_hat - omega_hat_prev) / dt
-        a = 1.0 - math.exp(-dt / max(tn.residual_tau_s, 1e-6))
-        self._acc_f = acc if self._acc_f is None else self._acc_f + a * (acc - self._acc_f)
-        tau_act = J * self._acc_f + gyro_now
-        res = self.isolator.update(dt, J * self.observer.w, self.u_lag, tau_cmd, tau_act)   # eq (21): J w
-        return self._emit(t, res.status, res)
-
-    def _emit(self, t: float, status: Status, res: IsolationResult | None) -> Step:
-        n = self.vehicle.n_motors
-        obs = self.observer
-        if res is None:
-            step = Step(t, status, 0, np.ones(n), obs.w.copy(), obs.k.copy(), obs.l.copy(),
-                        obs.eps.copy(), 0.0, np.zeros(3), float("nan"))
-        else:
-            step = Step(t, status, res.rotor + 1 if res.rotor >= 0 else 0, res.f_hat.copy(),
-                        obs.w.copy(), obs.k.copy(), obs.l.copy(), obs.eps.copy(), res.z,
-                        res.z_axis.copy(), res.f_sigma, res.alt_rotor + 1 if res.alt_rotor >= 0 else 0)
-        self.status = status
-        self.last = step
-        if self.history is not None:
-            self.history.append(step)
-        alert = self.alerts_policy.update(step)
-        if alert is not None:
-            self.alerts.append(alert)
-        return step
-
     def run(self, samples) -> "Detector":
-        """Feed a whole iterable of samples; returns self."""
+        """Feed a whole iterable of samples, one by one; returns self."""
         for s in samples:
             self.feed(s)
+        return self
+
+    def run_arrays(self, arrays: SampleArrays) -> "Detector":
+        """Feed a whole log at once, in compiled code (the same steps as :meth:`feed`,
+        in the order of :meth:`SampleArrays.iter_samples`); returns self."""
+        if self.history is None:
+            raise ValueError("run_arrays keeps the history: make the Detector with keep_history=True")
+        ng = len(arrays.gyro_t)
+        out = np.empty((ng, row_width(self.n)))
+        ev_t, ev_k, ev_v = _events(arrays.events)
+        gyro_t = np.ascontiguousarray(arrays.gyro_t, dtype=float)
+        gyro = np.ascontiguousarray(arrays.gyro, dtype=float).reshape(ng, 3)
+        servo_t = np.ascontiguousarray(arrays.servo_t, dtype=float)
+        servo = np.ascontiguousarray(arrays.servo, dtype=float).reshape(len(servo_t), 16)
+        cap = 256
+        while True:
+            snapshot = self._s.copy()
+            al = np.empty((cap, 6))
+            rows, nal = run_batch(self._s, self._c, self._t, gyro_t, gyro, servo_t, servo, ev_t, ev_k, ev_v,
+                                  out, al)
+            if nal <= cap:
+                break
+            self._s[:] = snapshot          # more alerts than room: run again with room for all
+            cap = nal
+        self.n_steps += rows
+        self.history.extend(out[:rows])
+        self.alerts.extend(make_alert(int(a[1]), float(a[0]), int(a[2]), int(a[3]), int(a[4]), a[5])
+                           for a in al[:nal])
         return self

@@ -15,7 +15,7 @@ state :math:`w` (the estimate of :math:`g = J^{-1}(-B(I-F)u + \Delta M)`):
     k_i &= \frac{\eta_i}{2\delta_i\lambda_i} + \frac{8\delta_i^3}{\lambda_i} + 2\delta_i \qquad (13)\\
     l_i &= \frac{\eta_i}{2\lambda_i} + \frac{8\delta_i^4}{\lambda_i} + \frac{\lambda_i}{2} + 4\delta_i^2 \qquad (14)
 
-Errata applied (NOTES.md section 2): the printed eq (10) has ``k eps sign(eps)``;
+Errata applied (the printed paper is inconsistent; see docs/paper.md): the printed eq (10) has ``k eps sign(eps)``;
 the super-twisting term is ``k |eps|^(1/2) sign(eps)``.  The printed signs
 correspond to ``eps = w_hat - w``; we use ``eps = w - w_hat`` and flip them, so
 ``w -> g`` either way (eq 21).  Eq (12) compares ``|eps_i|`` (not ``eps_i``)
@@ -54,6 +54,16 @@ steps.
 
 The model term :math:`f_0 = J^{-1}(-\omega\times J\omega + B u)` is supplied by
 the caller, who owns the vehicle model and the motor-lag filter on ``u``.
+
+One source, compiled
+--------------------
+The step is written once, as numba functions over explicit state: a numpy
+record with the fields of :data:`STATE_FIELDS` (the detector's state record
+has them too) and a constant record with :data:`CONFIG_FIELDS`.  The live
+:class:`~mavfdi.monitor.Detector`, the batch runner and the classes below all
+call the same :func:`observer_update`.  The baselines of :mod:`mavfdi.baselines`
+(linear ESO, fixed-gain super-twisting) are other ``obs_kind`` values of the
+same step, so they feed the same isolation stage.
 """
 
 from __future__ import annotations
@@ -62,6 +72,23 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from .jit import new_record, njit, record_dtype
+
+#: ``obs_kind`` values: the paper's adaptive observer and the two baselines.
+OBS_ADAPTIVE, OBS_FIXED, OBS_LINEAR = 0, 1, 2
+OBSERVER_KINDS = {"adaptive-stw": OBS_ADAPTIVE, "fixed-stw": OBS_FIXED, "linear-eso": OBS_LINEAR}
+
+#: Observer state, FRD body axes: estimate (rad/s), extended state w (rad/s^2),
+#: adaptive state eta (eq 12), last error eps (rad/s), initialised flag.
+STATE_FIELDS = [("oh", "f8", (3,)), ("w", "f8", (3,)), ("eta", "f8", (3,)), ("eps", "f8", (3,)),
+                ("obs_init", "b1")]
+#: Observer constants.  Super-twisting (adaptive or fixed): k = k_eta eta + k0
+#: (eq 13), l = l_eta eta + l0 (eq 14), eta grows by h sqrt|eps| eta_rate while
+#: |eps| > eta_bar (eq 12), up to eta_max.  Linear ESO: beta1 (1/s), beta2 (1/s^2).
+CONFIG_FIELDS = [("obs_kind", "i8"), ("k_eta", "f8", (3,)), ("k0", "f8", (3,)), ("l_eta", "f8", (3,)),
+                 ("l0", "f8", (3,)), ("eta_rate", "f8", (3,)), ("eta_bar", "f8", (3,)),
+                 ("eta_max", "f8", (3,)), ("beta1", "f8", (3,)), ("beta2", "f8", (3,))]
 
 
 @dataclass(frozen=True)
@@ -95,13 +122,34 @@ class ObserverGains:
         d, lam = self.delta, self.lam
         return eta / (2 * lam) + 8 * d**4 / lam + lam / 2 + 4 * d**2
 
+    def config(self) -> dict:
+        """The :data:`CONFIG_FIELDS` values of the adaptive observer with these gains."""
+        d, lam = self.delta, self.lam
+        return {"obs_kind": OBS_ADAPTIVE,
+                "k_eta": 1.0 / (2 * d * lam), "k0": 8 * d**3 / lam + 2 * d,                   # eq (13)
+                "l_eta": 1.0 / (2 * lam), "l0": 8 * d**4 / lam + lam / 2 + 4 * d**2,          # eq (14)
+                "eta_rate": 1.0 / (2 * d), "eta_bar": self.eta_bar, "eta_max": self.eta_max}  # eq (12)
 
-def implicit_stw_step(e: float, h: float, k: float, l: float) -> tuple[float, float]:
-    """Solve ``eps + h k |eps|^(1/2) s + h^2 l s = e`` for (eps, s); see module docstring.
 
-    Scalar version, the reference for the vectorised code and for accelerated
-    ports (a test checks that they agree).
-    """
+def _axes(v) -> np.ndarray:
+    return np.broadcast_to(np.asarray(v, dtype=float), (3,)).copy()
+
+
+def fixed_config(k, l) -> dict:  # noqa: E741
+    """:data:`CONFIG_FIELDS` values of the super-twisting ESO with constant gains (eq 12 off)."""
+    return {"obs_kind": OBS_FIXED, "k0": _axes(k), "l0": _axes(l), "eta_bar": np.full(3, np.inf)}
+
+
+def linear_config(omega_o) -> dict:
+    """:data:`CONFIG_FIELDS` values of the linear ESO, bandwidth ``omega_o`` rad/s (Gao 2003)."""
+    wo = _axes(omega_o)
+    return {"obs_kind": OBS_LINEAR, "beta1": 2.0 * wo, "beta2": wo * wo}
+
+
+# ----------------------------------------------------------------- compiled steps
+@njit
+def implicit_stw_step(e, h, k, l):  # noqa: E741
+    """Solve ``eps + h k |eps|^(1/2) s + h^2 l s = e`` for (eps, s); see the module docstring."""
     hl = h * h * l
     ae = abs(e)
     if ae <= hl:
@@ -112,77 +160,151 @@ def implicit_stw_step(e: float, h: float, k: float, l: float) -> tuple[float, fl
     return s * x * x, s
 
 
-def implicit_stw_update(omega_hat: np.ndarray, w: np.ndarray, h: float, omega_rad_s: np.ndarray,
-                        f0: np.ndarray, k: np.ndarray, l: np.ndarray):  # noqa: E741
-    """One implicit-Euler step of the super-twisting ESO for all axes (module docstring).
+@njit
+def observer_gain_k(st, cf, j):
+    """Current k of axis j: eq (13) (constant for the fixed-gain kind, beta1 for the linear ESO)."""
+    if cf.obs_kind == OBS_LINEAR:
+        return cf.beta1[j]
+    return st.eta[j] * cf.k_eta[j] + cf.k0[j]
 
-    Returns the new ``(omega_hat, w, eps)``, each (3,).  Shared by the adaptive
-    observer and the fixed-gain baseline, which differ only in where k, l come from.
+
+@njit
+def observer_gain_l(st, cf, j):
+    """Current l of axis j: eq (14) (beta2 for the linear ESO)."""
+    if cf.obs_kind == OBS_LINEAR:
+        return cf.beta2[j]
+    return st.eta[j] * cf.l_eta[j] + cf.l0[j]
+
+
+@njit
+def observer_clear(st):
+    """Forget everything: uninitialised, w = eps = 0, gains back to their floor."""
+    for j in range(3):
+        st.w[j] = 0.0
+        st.eps[j] = 0.0
+        st.eta[j] = 0.0
+    st.obs_init = False
+
+
+@njit
+def observer_start(st, omega, keep_gains):
+    """Start from a measurement ``omega`` (3,) rad/s: w = eps = 0."""
+    for j in range(3):
+        st.oh[j] = omega[j]
+        st.w[j] = 0.0
+        st.eps[j] = 0.0
+        if not keep_gains:
+            st.eta[j] = 0.0
+    st.obs_init = True
+
+
+@njit
+def observer_update(st, cf, h, omega, f0):
+    """Advance by ``h`` s to the measurement ``omega`` (3,) rad/s; ``f0`` (3,) rad/s^2 is
+    eq (10)'s model part J^-1(-w x Jw + B u) over the step.  Updates oh, w, eta, eps."""
+    for j in range(3):
+        e = omega[j] - st.oh[j] - h * (f0[j] + st.w[j])       # prediction error
+        if cf.obs_kind == OBS_LINEAR:
+            b2 = cf.beta2[j]
+            ep = e / (1.0 + h * cf.beta1[j] + h * h * b2)      # implicit Euler, new error
+            st.w[j] += h * b2 * ep                             # w' = beta2 eps
+        else:
+            l = observer_gain_l(st, cf, j)  # noqa: E741
+            ep, s = implicit_stw_step(e, h, observer_gain_k(st, cf, j), l)   # eq (10), implicit Euler
+            st.w[j] += h * l * s                                # w' = l sign(eps)
+            if abs(ep) > cf.eta_bar[j]:                        # eq (12), erratum |eps_i|
+                st.eta[j] = min(st.eta[j] + h * math.sqrt(abs(ep)) * cf.eta_rate[j], cf.eta_max[j])
+        st.oh[j] = omega[j] - ep
+        st.eps[j] = ep
+
+
+@njit
+def _update_one(S, C, h, omega, f0):
+    observer_update(S[0], C[0], h, omega, f0)
+
+
+@njit
+def _start_one(S, omega, keep_gains):
+    observer_start(S[0], omega, keep_gains)
+
+
+_STATE = record_dtype(STATE_FIELDS)
+CONFIG_DTYPE = record_dtype(CONFIG_FIELDS)
+
+
+class ESO:
+    """Three independent axes of an extended state observer, stepped by :func:`observer_update`.
+
+    ``config`` is a :data:`CONFIG_FIELDS` dict (:meth:`ObserverGains.config`,
+    :func:`fixed_config`, :func:`linear_config`).  State, all shape (3,), FRD
+    body axes: ``omega_hat`` (rad/s), ``w`` (rad/s^2, the extended state),
+    ``eta`` (adaptive state of eq 12), ``eps`` (rad/s, the last error);
+    ``k`` and ``l`` are the current gains.
     """
-    # Prediction error e = w_{n+1} - w_hat_n - h (f0 + w_n)
-    e = omega_rad_s - omega_hat - h * (f0 + w)
-    hl = h * h * l
-    ae = np.abs(e)
-    inside = ae <= hl
-    s = np.where(inside, e / np.where(hl > 0, hl, 1.0), np.sign(e))
-    hk = h * k
-    x = 0.5 * (-hk + np.sqrt(hk * hk + 4.0 * np.maximum(ae - hl, 0.0)))
-    eps = np.where(inside, 0.0, np.sign(e) * x * x)
-    return omega_rad_s - eps, w + h * l * s, eps        # eq (10), implicit Euler; w' = l sign(eps)
 
+    def __init__(self, config: dict):
+        self._c = new_record(CONFIG_DTYPE, config)
+        self._s = new_record(_STATE)
 
-class AdaptiveSTESO:
-    """Three independent axes of the adaptive super-twisting ESO (eqs 10-14).
+    def _get(self, name):
+        return self._s[name][0].copy()
 
-    State, all shape (3,), FRD body axes: ``omega_hat`` (rad/s), ``w``
-    (rad/s^2, the extended state), ``eta`` (adaptive state of eq 12), and
-    ``eps`` (rad/s, the last error).  ``k`` and ``l`` are the current gains.
-    """
+    def _set(self, name, v):
+        self._s[name][0] = v
 
-    def __init__(self, gains: ObserverGains):
-        self.gains = gains
-        self.omega_hat = np.zeros(3)
-        self.w = np.zeros(3)
-        self.eta = np.zeros(3)
-        self.eps = np.zeros(3)
-        self.initialised = False
+    omega_hat = property(lambda s: s._get("oh"), lambda s, v: s._set("oh", v))
+    w = property(lambda s: s._get("w"), lambda s, v: s._set("w", v))
+    eta = property(lambda s: s._get("eta"), lambda s, v: s._set("eta", v))
+    eps = property(lambda s: s._get("eps"), lambda s, v: s._set("eps", v))
+
+    @property
+    def initialised(self) -> bool:
+        return bool(self._s["obs_init"][0])
 
     @property
     def k(self) -> np.ndarray:
-        return self.gains.k(self.eta)
+        c = self._c[0]
+        if c["obs_kind"] == OBS_LINEAR:
+            return c["beta1"].copy()
+        return self.eta * c["k_eta"] + c["k0"]
 
     @property
     def l(self) -> np.ndarray:  # noqa: E743
-        return self.gains.l(self.eta)
+        c = self._c[0]
+        if c["obs_kind"] == OBS_LINEAR:
+            return c["beta2"].copy()
+        return self.eta * c["l_eta"] + c["l0"]
 
     def reset(self, omega_rad_s: np.ndarray | None = None, keep_gains: bool = False) -> None:
         """Start again from a measurement (or uninitialised); ``w`` back to 0."""
-        self.w = np.zeros(3)
-        self.eps = np.zeros(3)
-        if not keep_gains:
-            self.eta = np.zeros(3)
         if omega_rad_s is None:
-            self.initialised = False
+            self._s[0]["w"] = 0.0
+            self._s[0]["eps"] = 0.0
+            if not keep_gains:
+                self._s[0]["eta"] = 0.0
+            self._s["obs_init"][0] = False
         else:
-            self.omega_hat = np.array(omega_rad_s, dtype=float)
-            self.initialised = True
+            _start_one(self._s, np.asarray(omega_rad_s, dtype=float), keep_gains)
 
     def update(self, h: float, omega_rad_s: np.ndarray, f0: np.ndarray) -> np.ndarray:
-        """Advance by ``h`` seconds to the new measurement; return the new error eps.
+        """Advance by ``h`` seconds to the new measurement; return the new error eps (3,).
 
         ``omega_rad_s`` (3,) is the measurement at the new time; ``f0`` (3,) is
         ``J^-1(-w x Jw + B u)`` in rad/s^2 over the step (eq 10's model part).
         """
+        om = np.asarray(omega_rad_s, dtype=float)
         if not self.initialised:
-            self.reset(omega_rad_s, keep_gains=True)
-            return self.eps
-        g = self.gains
-        k = g.k(self.eta)
-        l = g.l(self.eta)  # noqa: E741
-        self.omega_hat, self.w, eps = implicit_stw_update(self.omega_hat, self.w, h, omega_rad_s, f0, k, l)
-        # eq (12) with erratum |eps_i|; eq (13)/(14) evaluated lazily from eta
-        grow = np.abs(eps) > g.eta_bar
-        self.eta = np.minimum(self.eta + np.where(grow, h * np.sqrt(np.abs(eps)) / (2 * g.delta), 0.0),
-                              g.eta_max)
-        self.eps = eps
-        return eps
+            _start_one(self._s, om, True)
+        else:
+            _update_one(self._s, self._c, float(h), om, np.asarray(f0, dtype=float))
+        return self.eps
+
+
+class AdaptiveSTESO(ESO):
+    """The paper's adaptive super-twisting ESO (eqs 10-14) with ``gains``."""
+
+    name = "adaptive-stw"
+
+    def __init__(self, gains: ObserverGains):
+        self.gains = gains
+        super().__init__(gains.config())

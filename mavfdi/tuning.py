@@ -8,9 +8,25 @@ vehicle file defines (one rotor's torque authority at hover).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields, replace
 
+import numpy as np
+
 from .observer import ObserverGains
+
+_POS = (1e-9, math.inf)
+#: Valid range of each field (inclusive); fields not listed take [0, inf).  A
+#: value outside its range is rejected when the Tuning is made.
+RANGES = {
+    "delta": _POS, "lam": _POS, "gyro_noise_rad_s": (0.0, 1.0), "eta_bar_sigmas": (0.0, 100.0),
+    "eta_max": _POS, "baseline_tau_s": _POS, "f_tau_s": _POS, "f_slow_tau_s": _POS,
+    "slow_tau_s": _POS, "learn_gate": (0.0, 1.0), "warm_s": (0.0, 3600.0), "z_threshold": _POS,
+    "z_slow_threshold": _POS, "min_loss": (0.0, 1.0), "ambiguity_ratio": (0.0, 1.0),
+    "model_error_frac": (0.0, 10.0), "sigma_floor_frac": (1e-6, 10.0), "stale_s": _POS,
+    "airborne_frac": (0.0, 2.0), "landed_frac": (0.0, 1.0), "pwm_invalid_us": (1.0, 65536.0),
+    "rate_tau_s": _POS, "learn_min_samples": (1.0, 1e9), "learn_s": _POS,
+}
 
 
 @dataclass(frozen=True)
@@ -22,11 +38,12 @@ class Tuning:
     delta: float = 0.01
     #: lambda_i of eqs (13)-(14).  l's floor is lambda/2, and l bounds how fast
     #: w (hence f-hat) can move: rad/s^2 per second.  The paper's 10 gives
-    #: l ~ 5 and a 0.7 s delay for a 20 % loss (NOTES.md section 5).  With the
+    #: l ~ 5 and a 0.7 s delay for a 20 % loss (docs/paper.md).  With the
     #: paper's delta the adaptation (12)-(14) raises k, not l (dk/dl = 1/delta),
-    #: so l's floor is what sets the speed: 120 gives l ~ 60, closing a 40 %
-    #: loss step (~15 rad/s^2 on a 450 quad) in ~0.25 s.  Healthy f-hat stays
-    #: quiet because of the dead zone and the isolation stage's filtering.
+    #: so l's floor is what sets the speed: 1000 gives l ~ 500 rad/s^3, which
+    #: closes the ~15 rad/s^2 step of a 40 % loss on a 450 quad in ~0.03 s.
+    #: Healthy f-hat stays quiet because of the dead zone and the isolation
+    #: stage's filtering.
     lam: float = 1000.0
     #: Gyro noise standard deviation the dead zone is set against, rad/s.
     #: 0.005 rad/s is a typical ArduPilot-filtered MEMS gyro in flight.
@@ -75,6 +92,9 @@ class Tuning:
     #: The baseline and disturbance levels learn only from steps whose test
     #: statistics are under this fraction of z_threshold.
     learn_gate: float = 0.8
+    #: Fewest observer steps the first baseline is learned from (a variance
+    #: from fewer samples is meaningless), steps.
+    learn_min_samples: float = 5.0
     #: Healthy flight after which the learned disturbance level is trusted, s.
     #: Before it the threshold is raised by sqrt(warm_s / learned): a 2 s
     #: sample of band-limited gusts under- or over-states their level by ~50 %.
@@ -124,6 +144,37 @@ class Tuning:
     #: s (ArduPilot's land detector also waits 1 s): aggressive manoeuvres and
     #: hard descents idle every motor for a moment.
     ground_hold_s: float = 1.0
+    #: Once airborne, "low throttle" means a mean thrust below this fraction of
+    #: the airborne gate (hysteresis: a descent throttles down too).
+    landed_frac: float = 0.5
+    #: A PWM at or above this is no command (65535 = "not used" in MAVLink), us.
+    pwm_invalid_us: float = 2500.0
+    #: Time constant of the sample-rate meters (EWMA of the interval), s.
+    rate_tau_s: float = 1.0
+    #: Within this many f_tau_s of the last restart of the slow f-hat average the
+    #: fast one may still be converging, so half of f_change counts as a change.
+    f_settle_taus: float = 4.0
+
+    # ------------------------------------------------------------ alert policy
+    #: While a fault lasts, a new CRITICAL goes out when f-hat has moved: during
+    #: the first ``alert_converge_s`` by ``alert_converge_df`` and at most every
+    #: ``alert_refine_interval_s`` (f-hat is still converging), then by
+    #: ``alert_refine_df`` and at most every ``alert_late_interval_s``.
+    alert_converge_s: float = 3.0
+    alert_converge_df: float = 0.02
+    alert_refine_interval_s: float = 0.2
+    alert_refine_df: float = 0.05
+    alert_late_interval_s: float = 5.0
+    #: At most one "suspect" WARNING per this many seconds (a flapping status
+    #: must not flood the link), s.
+    alert_suspect_interval_s: float = 5.0
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            lo, hi = RANGES.get(f.name, (0.0, math.inf))
+            if not isinstance(v, (int, float)) or not (lo <= v <= hi) or math.isnan(v):
+                raise ValueError(f"tuning {f.name} = {v!r} is outside its valid range [{lo:g}, {hi:g}]")
 
     @property
     def eta_bar(self) -> float:
@@ -139,3 +190,15 @@ class Tuning:
         if bad:
             raise ValueError(f"unknown tuning key(s): {', '.join(sorted(bad))}")
         return replace(self, **changes)
+
+
+TUNING_DTYPE = np.dtype([(f.name, "f8") for f in fields(Tuning)], align=True)
+
+
+def tuning_record(tuning: Tuning) -> np.ndarray:
+    """The tuning as a one-element record whose fields are the dataclass's, by name
+    (what the compiled steps read as ``tn.z_threshold``)."""
+    r = np.zeros(1, TUNING_DTYPE)
+    for f in fields(tuning):
+        r[f.name][0] = float(getattr(tuning, f.name))
+    return r

@@ -424,11 +424,11 @@ def test_never_armed_log_says_so(one_input_logs, tmp_path):
     assert res["alerts"] == [] and set(res["status_counts"]) <= {"disarmed", "stale"}
 
 
-def test_fast_kernel_and_python_detector_give_the_same_result(faulty_tlog):
-    """analyze_file's compiled detector (mavfdi.fastpath) against the reference Python Detector."""
+def test_batch_and_per_sample_detector_give_the_same_result(faulty_tlog):
+    """analyze_file's compiled batch loop against the same steps fed sample by sample (the live path)."""
     fast = analyze_file(faulty_tlog)
     ref = analyze_file(faulty_tlog, fast=False)
-    assert fast.pop("detector") == "fastpath" and ref.pop("detector") == "python"
+    assert fast.pop("detector") == "batch" and ref.pop("detector") == "per-sample"
     assert fast == ref
 
 

@@ -83,10 +83,14 @@ def test_bench_cli_refuses_to_overwrite(tmp_path):
     assert out.read_text() == "{}"
 
 
-def test_fast_and_python_engines_give_the_same_flight_metrics():
+def test_scenario_metrics_are_those_of_the_live_detector():
+    """run_scenario (compiled batch loop) scores what a Detector fed sample by sample sees."""
+    from mavfdi.monitor import Detector
     sc = bench._draw(0, 4242, "quad-plus-450", 3, 0.5, (50.0, 25.0), None, 6.0)
-    _, fast = bench.run_scenario(sc, PARAMS, engine="fast")
-    _, slow = bench.run_scenario(sc, PARAMS, engine="python")
+    _, fast = bench.run_scenario(sc, PARAMS)
+    veh, arrays = bench.simulate(sc)
     for m in bench.METHODS:
-        assert fast[m]["delay_s"] == pytest.approx(slow[m]["delay_s"], abs=1e-12)
-        np.testing.assert_allclose(fast[m]["f_err"], slow[m]["f_err"], atol=1e-9)
+        det = Detector(veh, observer=m, observer_params=PARAMS).run(arrays.iter_samples())
+        slow = bench.flight_metrics(sc, det.history.arrays())
+        assert fast[m]["detected"] and fast[m]["delay_s"] == slow["delay_s"]
+        np.testing.assert_array_equal(fast[m]["f_err"], slow["f_err"])

@@ -1,0 +1,74 @@
+"""numba in one place: the decorator of every per-sample step, and the records the steps run over.
+
+Each per-sample step of the detector (validity gates, motor lag, observer,
+isolation, persistence, alert policy) is written once, as a function compiled
+by numba over explicit state.  State and constants are numpy *records*
+(structured scalars) whose fields are read by name in the compiled code, so
+a tuning value reaches the step as ``tn.z_threshold``, never by position.
+
+Why numba: the loop is sequential (each step depends on the last), so numpy
+cannot vectorise it; numba needs no compiler at install time, and
+``cache=True`` keeps the machine code on disk so that only the first run of a
+fresh install pays for compilation (see :func:`warm_up`).  Arithmetic follows
+numpy's error model (x / 0 is inf, not an exception) and no fast-math, so
+results are deterministic.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from typing import Callable, Iterable
+
+import numpy as np
+from numba import njit as _njit
+
+#: Largest number of motors a vehicle may have (ArduPilot's dodeca-hexa has 12).
+NMAX = 12
+
+
+def njit(fn):
+    """Compile ``fn`` with the project's settings (cached on disk, numpy error model)."""
+    return _njit(cache=True, error_model="numpy")(fn)
+
+
+def record_dtype(*field_lists: Iterable[tuple]) -> np.dtype:
+    """One aligned record dtype from lists of ``(name, dtype[, shape])`` fields."""
+    fields: list[tuple] = []
+    seen: set[str] = set()
+    for fl in field_lists:
+        for f in fl:
+            if f[0] in seen:
+                raise ValueError(f"record field {f[0]!r} defined twice")
+            seen.add(f[0])
+            fields.append(f)
+    return np.dtype(fields, align=True)
+
+
+def new_record(dtype: np.dtype, values: dict | None = None) -> np.ndarray:
+    """A one-element array of ``dtype``, zeroed, with ``values`` set by field name."""
+    r = np.zeros(1, dtype)
+    for k, v in (values or {}).items():
+        if k not in dtype.names:
+            raise KeyError(f"no field {k!r} in the record")
+        r[k][0] = v
+    return r
+
+
+def warm_up(compile_fn: Callable[[], None], what: str = "the detector", notice_after_s: float = 1.0,
+            stream=None) -> float:
+    """Run ``compile_fn`` (which triggers compilation); if it takes longer than
+    ``notice_after_s`` (a cold cache: the first run after an install), say so on
+    ``stream`` (stderr) while it works.  Returns the seconds it took."""
+    stream = stream or sys.stderr
+    t0 = time.perf_counter()
+    timer = threading.Timer(notice_after_s, lambda: print(
+        f"mavfdi: compiling {what} (first run after an install only, ~30 s)...", file=stream, flush=True))
+    timer.daemon = True
+    timer.start()
+    try:
+        compile_fn()
+    finally:
+        timer.cancel()
+    return time.perf_counter() - t0
