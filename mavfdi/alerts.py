@@ -1,12 +1,16 @@
 """Status changes -> operator alerts (the text that goes out as STATUSTEXT).
 
-* fault: CRITICAL ``FDI: motor 3 thrust 61% (f=0.61)``; while the fault lasts, a
+* fault: CRITICAL ``FDI: motor 3 thrust 61% (f=0.61)``, or ``FDI: motor 3 losing
+  thrust`` while its f-hat has not yet moved below ``1 - min_loss`` (a number
+  that says "healthy" must never stand in a loss alert); while the fault lasts, a
   new CRITICAL when f-hat has moved (the first alert comes while f-hat is still
   converging): by ``alert_converge_df`` and at most every
   ``alert_refine_interval_s`` during the first ``alert_converge_s`` of the
   fault, then by ``alert_refine_df`` and at most every ``alert_late_interval_s``;
-* ambiguous: WARNING ``FDI: motor 1 or 3 thrust 70% (ambiguous)``;
-* suspect: WARNING ``FDI: suspect motor 3 (f=0.85)``, at most one per
+* ambiguous: WARNING ``FDI: motor 1 or 3 thrust 70% (ambiguous)`` (or ``losing
+  thrust (ambiguous)`` before f-hat is sized);
+* suspect: WARNING ``FDI: suspect motor 3 (f=0.85)`` (no number before f-hat
+  is sized), at most one per
   ``alert_suspect_interval_s``, so a flapping status cannot flood the link;
 * cleared (an alarm back to healthy): NOTICE ``FDI: cleared, motors nominal``.
 
@@ -19,7 +23,10 @@ Times are the step's.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+
+import numpy as np
 
 from .isolation import S_AMBIG, S_FAULT, S_HEALTHY, S_SUSPECT, STATUS_BY_CODE, Status
 from .jit import njit
@@ -51,7 +58,9 @@ class Alert:
                 "f": None if self.f is None else round(self.f, 3)}
 
 
-def fault_text(rotor: int, f: float) -> str:
+def fault_text(rotor: int, f: float | None) -> str:
+    if f is None:
+        return f"FDI: motor {rotor} losing thrust"
     return f"FDI: motor {rotor} thrust {round(100 * f):d}% (f={f:.2f})"[:MAX_TEXT]
 
 
@@ -83,25 +92,29 @@ def _emit(st, kind, rotor, alt, f, t):
 def alert_update(st, tn, t, status, rotor, alt, f):
     """One detector step's status (code), rotor and alternative (1-based) and the
     rotor's f-hat at time ``t`` -> the alert code to send (A_NONE for none)."""
+    sized = f < 1.0 - tn.min_loss
     if status == S_FAULT:
         if st.al_kind == A_FAULT and st.al_rotor == rotor:
+            if not sized:
+                return A_NONE            # an unsized refinement says nothing new
             early = t - st.al_fault_t0 <= tn.alert_converge_s
             interval = tn.alert_refine_interval_s if early else tn.alert_late_interval_s
             df = tn.alert_converge_df if early else tn.alert_refine_df
-            if abs(f - st.al_f) < df or t - st.al_t < interval:
+            # the first sized value after a "losing thrust" goes out at once
+            if st.al_f == st.al_f and (abs(f - st.al_f) < df or t - st.al_t < interval):
                 return A_NONE
         else:
             st.al_fault_t0 = t
-        return _emit(st, A_FAULT, rotor, 0, f, t)
+        return _emit(st, A_FAULT, rotor, 0, f if sized else np.nan, t)
     if status == S_AMBIG:
         if st.al_kind == A_AMBIG and st.al_rotor == rotor and st.al_alt == alt:
             return A_NONE
-        return _emit(st, A_AMBIG, rotor, alt, f, t)
+        return _emit(st, A_AMBIG, rotor, alt, f if sized else np.nan, t)
     if status == S_SUSPECT:
         if st.al_in_alarm or t - st.al_suspect_t < tn.alert_suspect_interval_s:
             return A_NONE
         st.al_suspect_t = t
-        return _emit(st, A_SUSPECT, rotor, 0, f, t)
+        return _emit(st, A_SUSPECT, rotor, 0, f if sized else np.nan, t)
     if status == S_HEALTHY and st.al_kind != A_NONE and st.al_kind != A_CLEARED:
         st.al_in_alarm = False
         return _emit(st, A_CLEARED, 0, 0, 0.0, t)
@@ -111,15 +124,16 @@ def alert_update(st, tn, t, status, rotor, alt, f):
 def make_alert(code: int, t_s: float, status_code: int, rotor: int, alt: int, f: float) -> Alert:
     """The :class:`Alert` (text and severity) for an alert code of :func:`alert_update`."""
     status = STATUS_BY_CODE[int(status_code)].value
-    f = float(f)
+    f = None if math.isnan(f) else float(f)       # NaN: not sized yet
     if code == A_FAULT:
         return Alert(t_s, "CRITICAL", fault_text(rotor, f), status, rotor, f)
     if code == A_AMBIG:
         a, b = sorted((rotor, alt))
-        return Alert(t_s, "WARNING", f"FDI: motor {a} or {b} thrust {round(100 * f):d}% (ambiguous)"[:MAX_TEXT],
-                     status, rotor, f)
+        what = "losing thrust" if f is None else f"thrust {round(100 * f):d}%"
+        return Alert(t_s, "WARNING", f"FDI: motor {a} or {b} {what} (ambiguous)"[:MAX_TEXT], status, rotor, f)
     if code == A_SUSPECT:
-        return Alert(t_s, "WARNING", f"FDI: suspect motor {rotor} (f={f:.2f})"[:MAX_TEXT], status, rotor, f)
+        text = f"FDI: suspect motor {rotor}" + ("" if f is None else f" (f={f:.2f})")
+        return Alert(t_s, "WARNING", text[:MAX_TEXT], status, rotor, f)
     if code == A_CLEARED:
         return Alert(t_s, "NOTICE", "FDI: cleared, motors nominal", Status.HEALTHY.value, 0, None)
     raise ValueError(f"unknown alert code {code}")

@@ -12,17 +12,61 @@ cannot vectorise it; numba needs no compiler at install time, and
 fresh install pays for compilation (see :func:`warm_up`).  Arithmetic follows
 numpy's error model (x / 0 is inf, not an exception) and no fast-math, so
 results are deterministic.
+
+**The cache.**  numba checks a cached function against its own source file
+only, not against the functions it calls in other modules, so an edited
+``isolation.py`` would leave ``monitor.py``'s cached step stale.  The cache
+therefore lives in a directory named after a hash of every package source
+that holds compiled code (``~/.cache/mavfdi/numba-<hash>``, or
+``$XDG_CACHE_HOME``; ``NUMBA_CACHE_DIR`` set by the user wins): any change
+to them starts a fresh cache, and an unchanged version shares it.
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
+import shutil
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Callable, Iterable
 
 import numpy as np
+import numba
 from numba import njit as _njit
+
+
+def _compiled_sources_hash() -> str:
+    h = hashlib.sha1(numba.__version__.encode())
+    pkg = Path(__file__).resolve().parent
+    for p in sorted(pkg.rglob("*.py")):
+        b = p.read_bytes()
+        if b"njit" in b:
+            h.update(p.relative_to(pkg).as_posix().encode())
+            h.update(b)
+    return h.hexdigest()[:16]
+
+
+def _set_cache_dir(keep: int = 8) -> None:
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "mavfdi"
+    d = base / f"numba-{_compiled_sources_hash()}"
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        if not os.access(d, os.W_OK):
+            return
+        old = sorted((p for p in base.glob("numba-*") if p != d), key=lambda p: p.stat().st_mtime)
+        for p in old[:max(0, len(old) - (keep - 1))]:
+            shutil.rmtree(p, ignore_errors=True)
+    except OSError:
+        return          # no writable home: numba's default (beside the sources)
+    numba.config.CACHE_DIR = str(d)
+
+
+_set_cache_dir()
 
 #: Largest number of motors a vehicle may have (ArduPilot's dodeca-hexa has 12).
 NMAX = 12
