@@ -121,7 +121,7 @@ def analyze(
         "--table", help="Write the batch summary table as OUT.csv and OUT.json.")] = None,
     sysid: Annotated[int | None, typer.Option("--sysid", min=1, max=255,
                                               help="Analyse this vehicle only (multi-vehicle logs).")] = None,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite existing --json/--plot/--table files.")] = False,
+    force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite existing --json/--plot/--table files.")] = False,
 ) -> None:
     """Find which rotor lost thrust, and how much, in recorded logs.
 

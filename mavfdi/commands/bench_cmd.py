@@ -22,13 +22,13 @@ app.add_typer(bench_app, name="bench")
 
 @bench_app.command("accuracy")
 def accuracy(
-    quick: Annotated[bool, typer.Option("--quick", help="Smaller subset (< 5 min on 2 cores).")] = False,
-    long: Annotated[bool, typer.Option("--long", help="10 h of fault-free flight instead of 1 h.")] = False,
+    quick: Annotated[bool, typer.Option("--quick", metavar="", help="Smaller subset (< 5 min on 2 cores).")] = False,
+    long: Annotated[bool, typer.Option("--long", metavar="", help="10 h of fault-free flight instead of 1 h.")] = False,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the pinned JSON here.")] = None,
     markdown_out: Annotated[Path | None, typer.Option("--markdown", help="Write the README table here.")] = None,
     seed: Annotated[int, typer.Option(help="Seed of the evaluation set.")] = 0,
     jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Worker processes.")] = 2,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")] = False,
+    force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite existing outputs.")] = False,
 ) -> None:
     """Seeded Monte Carlo: adaptive STW ESO vs linear ESO vs fixed-gain STW ESO, same isolation stage."""
     from ..bench import markdown, run_accuracy

@@ -67,9 +67,9 @@ def monitor(
     signing_key: Annotated[Optional[Path], typer.Option(
         "--signing-key", help="MAVLink 2 signing key file: 32 raw bytes, or a passphrase (SHA-256, as MAVProxy).")] = None,
     require_signing: Annotated[bool, typer.Option(
-        "--require-signing", help="Drop unsigned or badly signed input (needs --signing-key).")] = False,
+        "--require-signing", metavar="", help="Drop unsigned or badly signed input (needs --signing-key).")] = False,
     json_lines: Annotated[bool, typer.Option(
-        "--json-lines", help="Print one JSON object per line (events, periodic f-hat, summary) instead of the console.")] = False,
+        "--json-lines", metavar="", help="Print one JSON object per line (events, periodic f-hat, summary) instead of the console.")] = False,
     duration: Annotated[Optional[float], typer.Option("--duration", help="Stop after this many seconds.")] = None,
 ) -> None:
     """Follow every vehicle on CONNECTION and publish thrust-loss alerts on the same link.

@@ -28,9 +28,9 @@ def paper(
     seed: Annotated[int, typer.Option(help="Seed of the random disturbance |dM_i| < 0.15 N m.")] = 1,
     rate_hz: Annotated[float, typer.Option("--rate", help="Gyro sample rate, Hz.")] = 1000.0,
     paper_gains: Annotated[bool, typer.Option(
-        "--paper-gains", help="Use the paper's own lambda = 10 (slower; NOTES.md section 5) instead of mavfdi's default.")] = False,
-    no_plots: Annotated[bool, typer.Option("--no-plots", help="Write paper.json only.")] = False,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite existing files in --out.")] = False,
+        "--paper-gains", metavar="", help="Use the paper's own lambda = 10 (slower; NOTES.md section 5) instead of mavfdi's default.")] = False,
+    no_plots: Annotated[bool, typer.Option("--no-plots", metavar="", help="Write paper.json only.")] = False,
+    force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite existing files in --out.")] = False,
 ) -> None:
     """Reproduce section 3 of Gong et al. 2020 on the Table 1 vehicle, open loop.
 

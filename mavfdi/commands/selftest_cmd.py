@@ -17,7 +17,7 @@ def selftest(
     f: Annotated[float, typer.Option("--f", help="Remaining thrust fraction of that motor.")] = 0.6,
     healthy: Annotated[float, typer.Option("--healthy", help="Healthy flight before the fault, s (>= 5).")] = 8.0,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the simulated flight.")] = 1,
-    json_out: Annotated[bool, typer.Option("--json", help="Print the result as one JSON object too.")] = False,
+    json_out: Annotated[bool, typer.Option("--json", metavar="", help="Print the result as one JSON object too.")] = False,
 ) -> None:
     """Start the simulated vehicle and the monitor as separate processes on 127.0.0.1,
     inject a motor fault over MAVLink and check the monitor's STATUSTEXT.

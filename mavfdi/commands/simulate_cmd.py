@@ -70,7 +70,7 @@ def simulate(
     manoeuvre: Annotated[str, typer.Option(
         "--manoeuvre", help="hover | moderate (~10 deg) | aggressive (~30 deg, 90 deg/s yaw).")] = "hover",
     mismatch: Annotated[bool, typer.Option(
-        "--mismatch", help="Make the plant's true kT, kQ, expo and motor lag differ from the vehicle file "
+        "--mismatch", metavar="", help="Make the plant's true kT, kQ, expo and motor lag differ from the vehicle file "
                            "(the truth file records them).")] = False,
     noise: Annotated[float, typer.Option("--noise", help="Gyro noise std, rad/s.")] = 0.005,
     disturbance: Annotated[float, typer.Option(
@@ -88,7 +88,7 @@ def simulate(
     loss: Annotated[float, typer.Option("--loss", help="Probability that a message is lost, 0..1.")] = 0.0,
     sysid: Annotated[int, typer.Option("--sysid", help="MAVLink system id of the vehicle.")] = 1,
     compid: Annotated[int, typer.Option("--compid", help="MAVLink component id of the vehicle.")] = 1,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite existing --out files.")] = False,
+    force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite existing --out files.")] = False,
     signing_key: Annotated[Optional[Path], typer.Option(
         "--signing-key", help="With --connect: sign what the vehicle sends (MAVLink 2 signing; a 32-byte key "
                               "file or a passphrase file, as 'mavfdi monitor --signing-key').")] = None,

@@ -1,0 +1,28 @@
+"""Every command's ``--help`` as a user reads it."""
+
+import os
+import re
+import subprocess
+import sys
+
+import pytest
+
+COMMANDS = ("analyze", "bench", "monitor", "paper", "selftest", "simulate")
+
+
+def _help(*args: str) -> str:
+    env = dict(os.environ, COLUMNS="120")
+    proc = subprocess.run([sys.executable, "-m", "mavfdi", *args, "--help"], capture_output=True, text=True,
+                          env=env, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
+@pytest.mark.parametrize("cmd", COMMANDS)
+def test_plain_flags_show_no_value_type(cmd):
+    # typer >= 0.29 prints "<bool>" after a bool flag unless it is declared with metavar="";
+    # a user reads that as "--force takes a value".  (--help's own row comes from typer.)
+    out = _help(cmd)
+    flags = re.findall(r"(--[a-z][a-z-]*)\s+<bool>", out)
+    assert [f for f in flags if f != "--help"] == [], out
+
