@@ -11,7 +11,7 @@ disturbance bounded by |dM_i| < 0.15 N m.  Cases (section 3):
 The disturbance here is a seeded sum of six sinusoids per axis (0.2-3 Hz,
 random phases) whose amplitudes add up to 0.149 N m, so it is band-limited and
 bounded by construction.  The plant is integrated with RK4 at 2 kHz and
-sampled at ``rate_hz`` (1 kHz by default, as the prototype in NOTES.md).
+sampled at ``rate_hz`` (1 kHz by default, as the prototype in docs/paper.md).
 """
 
 from __future__ import annotations
@@ -132,4 +132,4 @@ def run_case(case: PaperCase, *, vehicle: Vehicle | None = None, tuning: Tuning 
         "paper_pair_est": [round(float(x), 4) for x in pair_est],
         "description": case.description,
     }
-    return {"record": record, "history": h, "omega": omega, "alerts": det.alerts}
+    return {"record": record, "history": h, "omega": omega, "alerts": det.alerts, "onset_s": ONSET_S}

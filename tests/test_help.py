@@ -26,3 +26,10 @@ def test_plain_flags_show_no_value_type(cmd):
     flags = re.findall(r"(--[a-z][a-z-]*)\s+<bool>", out)
     assert [f for f in flags if f != "--help"] == [], out
 
+
+
+@pytest.mark.parametrize("cmd", COMMANDS)
+def test_help_names_no_file_users_do_not_have(cmd):
+    out = _help(cmd)
+    for s in ("NOTES.md", "STYLE.md", "shared/"):
+        assert s not in out, (s, out)

@@ -28,7 +28,9 @@ def paper(
     seed: Annotated[int, typer.Option(help="Seed of the random disturbance |dM_i| < 0.15 N m.")] = 1,
     rate_hz: Annotated[float, typer.Option("--rate", help="Gyro sample rate, Hz.")] = 1000.0,
     paper_gains: Annotated[bool, typer.Option(
-        "--paper-gains", metavar="", help="Use the paper's own lambda = 10 (slower; NOTES.md section 5) instead of mavfdi's default.")] = False,
+        "--paper-gains", metavar="", help=f"Use the paper's printed lambda = 10 instead of mavfdi's {Tuning().lam:g}. Its eq (14) then "
+        "keeps l near lambda/2 = 5 rad/s^3, the most w can move per second, so the 20 % loss of case 1 "
+        "takes ~1.5 s to detect instead of ~0.13 s.")] = False,
     no_plots: Annotated[bool, typer.Option("--no-plots", metavar="", help="Write paper.json only.")] = False,
     force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite existing files in --out.")] = False,
 ) -> None:
@@ -43,7 +45,8 @@ def paper(
     speed, no controller, and a seeded band-limited disturbance bounded by
     0.15 N m per axis.  Writes OUT/paper.json ({"cases": [{name, rotor, f_true,
     f_est, others_est, detect_delay_s}, ...]}, f_est averaged over the last 2 s)
-    and PNG figures in the paper's layout, and prints a table.
+    and PNG figures in the paper's layout (each marks the fault onset), and
+    prints a table.
     """
     if rate_hz < 10 or rate_hz > 10000:
         raise MavfdiError("--rate must be between 10 and 10000 Hz")
