@@ -288,9 +288,9 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
         if "hint" in verdict:
             result["hint"] = verdict["hint"]
     if plot is not None:
-        title = f"{result['source']}: " + verdict_line(result)
-        plot_history(hist, plot, title=title, alerts=alerts, z_threshold=tuning.z_threshold,
-                     gyro_t=arr.gyro_t, gyro=arr.gyro, force=force)
+        plot_history(hist, plot, title=result["source"], verdict=verdict_line(result),
+                     vehicle=f"{data.vehicle.name} ({veh_from})", alerts=alerts,
+                     z_threshold=tuning.z_threshold, gyro_t=arr.gyro_t, gyro=arr.gyro, force=force)
         result["plot"] = str(plot)
     if progress is not None:
         progress(1.0)
