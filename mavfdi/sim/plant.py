@@ -304,6 +304,8 @@ class Plant:
     def __init__(self, vehicle: Vehicle, cfg: SimConfig | None = None):
         cfg = cfg or SimConfig()
         cfg.validate(vehicle.n_motors)
+        if vehicle.mass_kg is None:
+            raise ValueError(f"vehicle {vehicle.name!r} has no mass_kg: the simulator needs the mass")
         self.vehicle = vehicle
         self.cfg = cfg
         self.dt = float(cfg.dt_s)
