@@ -433,12 +433,14 @@ def vehicle_from_params(params: Mapping[str, float], base: Vehicle | None = None
     hname = "MPC_THR_HOVER" if px4 else "MOT_THST_HOVER"
     if hname in p:
         h = p[hname]
-        if HOVER_RANGE[0] <= h <= HOVER_RANGE[1] or px4 and 0 < h < 1:
+        if 0 < h < 1:
             hover = h
             learn = p.get("MOT_HOVER_LEARN")
-            notes.append(f"hover: {hname}={h:g}" + (" (MOT_HOVER_LEARN=0: not learned)" if learn == 0 else ""))
+            notes.append(f"hover: {hname}={h:g}" + (" (MOT_HOVER_LEARN=0: not learned)" if learn == 0 else "")
+                         + ("" if px4 or HOVER_RANGE[0] < h < HOVER_RANGE[1] else
+                            f" (at or beyond ArduPilot's learning limits {HOVER_RANGE}: maybe clamped)"))
         else:
-            notes.append(f"hover: {hname}={h:g} is outside {HOVER_RANGE}; ignored")
+            notes.append(f"hover: {hname}={h:g} is not a thrust fraction in (0, 1); ignored")
     out = replace(base, motors=motors, preset=preset, arm_length_m=arm, frame_name=frame_name, esc=esc,
                   torque_coeff=kq, mass_kg=mass, hover_thrust=hover,
                   source="log parameters" if frame_from_params else src,
@@ -505,7 +507,8 @@ def params_for_vehicle(vehicle: Vehicle) -> dict[str, float]:
     motors' outputs, numbered as ArduPilot numbers that frame; 0 elsewhere); the
     ESC map as ``MOT_PWM_MIN/MAX``, ``MOT_SPIN_MIN/MAX``, ``MOT_THST_EXPO``,
     ``MOT_BAT_VOLT_MAX/MIN``; ``MOT_THST_HOVER`` when the hover thrust is known
-    (from the mass: ``hover_omega2 / omega_max^2``).  A layout no ArduPilot frame
+    (from the mass: ``hover_omega2 / omega_max^2``), held in ArduPilot's learning
+    limits 0.125..0.6875 as ArduPilot holds it.  A layout no ArduPilot frame
     has gets no FRAME_CLASS/FRAME_TYPE and keeps mavfdi's motor numbers.
     :func:`vehicle_from_params` of the result rebuilds the same B per output.
     """
@@ -526,7 +529,7 @@ def params_for_vehicle(vehicle: Vehicle) -> dict[str, float]:
                MOT_BAT_VOLT_MIN=e.batt_voltage_min)
     h = vehicle.hover_omega2()
     if h is not None:
-        out["MOT_THST_HOVER"] = h / vehicle.omega_max_rad_s**2
+        out["MOT_THST_HOVER"] = min(max(h / vehicle.omega_max_rad_s**2, HOVER_RANGE[0]), HOVER_RANGE[1])
     return out
 
 
