@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from mavfdi.sim import Plant, SimConfig, simulate_flight
-from mavfdi.vehicle import load_vehicle
+from mavfdi.vehicle import PRESETS, load_vehicle
 
 V = load_vehicle("quad-x-450")
 
@@ -112,3 +112,85 @@ def test_bad_config_is_a_value_error():
         Plant(V, SimConfig(fault_rotor=5, fault_f=0.5))
     with pytest.raises(ValueError, match="manoeuvre"):
         Plant(V, SimConfig(manoeuvre="loop"))
+
+
+# ------------------------------------------------------------------ hexa, octa, coaxial
+def _frame_vehicle(preset, mass, arm, ixx, izz):
+    """A realistic larger frame on the 450's rotors (kT, kQ, omega_max, lag): hover at ~570 rad/s."""
+    from mavfdi.vehicle import vehicle_from_dict
+
+    return vehicle_from_dict({
+        "name": preset, "mass_kg": mass, "frame": {"preset": preset, "arm_length_m": arm},
+        "inertia": {"ixx": ixx, "iyy": ixx, "izz": izz},
+        "rotor": {"thrust_coeff": 1.2e-5, "torque_coeff": 2.0e-7, "omega_max_rad_s": 1100, "time_constant_s": 0.02}})
+
+
+FRAMES = {
+    "hexa-x": _frame_vehicle("hexa-x-ardupilot", 2.4, 0.275, 0.03, 0.055),
+    "octa-x": _frame_vehicle("octa-x-ardupilot", 3.2, 0.33, 0.05, 0.09),
+    "octa-quad-x": _frame_vehicle("octa-quad-x-ardupilot", 3.2, 0.25, 0.04, 0.07),
+}
+
+
+@pytest.mark.parametrize("name", ["hexa-x", "octa-x"])
+def test_hexa_and_octa_hover_and_hold_attitude(name):
+    v = FRAMES[name]
+    r = simulate_flight(v, SimConfig(seed=1), duration_s=20.0)
+    assert np.degrees(np.abs(r.euler[:, :2])).max() < 3.0  # measured ~0.5 deg
+    assert np.abs(r.z_m).max() < 0.2
+    assert np.abs(np.degrees(r.euler[:, 2])).max() < 5.0
+    n = v.n_motors
+    assert r.pwm_us.shape[1] == n and np.all(r.servo[:, n:] == 0) and np.all(r.servo[:, :n] > 1000)
+
+
+@pytest.mark.parametrize("name", ["hexa-x", "octa-x"])
+def test_hexa_and_octa_manoeuvre_and_stay_stable(name):
+    r = simulate_flight(FRAMES[name], SimConfig(manoeuvre="aggressive", seed=11), 20.0)
+    tilt = np.degrees(np.abs(r.euler[:, :2])).max()
+    assert 12.0 < tilt < 45.0  # measured ~26 deg
+    assert np.abs(r.z_m).max() < 2.5 and np.all(np.isfinite(r.omega))  # altitude targets reach 1.5 m
+    r = simulate_flight(FRAMES[name], SimConfig(manoeuvre="moderate", seed=12), 20.0)
+    assert np.degrees(np.abs(r.euler[:, :2])).max() < 20.0
+
+
+@pytest.mark.parametrize("name", ["hexa-x", "octa-x", "octa-quad-x"])
+def test_partial_fault_on_one_rotor_is_compensated(name):
+    v = FRAMES[name]
+    r = simulate_flight(v, SimConfig(fault_rotor=2, fault_f=0.5, fault_onset_s=5.0, seed=3), duration_s=20.0)
+    after = r.t > 10.0
+    assert np.degrees(np.abs(r.euler[after, :2])).max() < 3.0  # recovered level (~0.5-1.8 deg)
+    assert np.abs(r.omega[after, 2]).max() < 0.3
+    assert np.abs(r.z_m).max() < 1.0
+    pwm = r.pwm_us[after].mean(axis=0)
+    others = np.delete(pwm, 1)
+    assert pwm[1] == pwm.max() and pwm[1] > others.mean() + 40, pwm  # the weak rotor works harder
+    assert r.truth["rotor"] == 2
+
+
+def test_mixer_factors_are_ardupilots_normalised_factors_for_n_motors():
+    from mavfdi.sim.controller import mix, mixer_factors
+
+    for name, v in FRAMES.items():
+        f = mixer_factors(v)
+        a = np.radians([ang for ang, _ in PRESETS[v.preset]])
+        roll, pitch = np.cos(a + np.pi / 2), np.cos(a)
+        np.testing.assert_allclose(f[0], 0.5 * roll / np.abs(roll).max(), atol=1e-12)
+        np.testing.assert_allclose(f[1], 0.5 * pitch / np.abs(pitch).max(), atol=1e-12)
+        assert set(np.abs(f[2])) == {0.5}
+        out = np.zeros(v.n_motors)
+        mix(0.4, 0.0, 0.0, 0.0, f, 0.2, out)
+        np.testing.assert_allclose(out, 0.4)  # level: every motor the collective
+        mix(0.4, 0.1, 0.0, 0.0, f, 0.2, out)
+        assert (v.B @ out)[0] > 0 and abs((v.B @ out)[1]) < 1e-12  # a roll input makes roll torque only
+        mix(0.4, 0.0, 0.1, 0.0, f, 0.2, out)
+        assert (v.B @ out)[1] > 0 and abs((v.B @ out)[0]) < 1e-12
+        mix(0.4, 0.0, 0.0, 0.1, f, 0.2, out)
+        tau = v.B @ out
+        assert tau[2] > 0 and np.abs(tau[:2]).max() < 1e-12
+
+
+def test_vehicle_without_mass_cannot_be_simulated():
+    from dataclasses import replace
+
+    with pytest.raises(ValueError, match="needs the mass"):
+        Plant(replace(V, mass_kg=None))
