@@ -350,6 +350,10 @@ class Vehicle:
     source: str = "file"
     given: frozenset[str] | None = None
 
+    def __post_init__(self):
+        if self.source not in SOURCES:
+            raise ValueError(f"Vehicle.source must be one of {SOURCES}, got {self.source!r}")
+
     # ------------------------------------------------------------------ model
     @property
     def n_motors(self) -> int:
@@ -830,3 +834,17 @@ def load_vehicle(spec: str | Path | None = None) -> Vehicle:
     except tomllib.TOMLDecodeError as exc:
         raise VehicleError(f"vehicle {spec_s!r} is not valid TOML: {exc}") from None
     return vehicle_from_dict(data, source=str(path))
+
+
+def vehicle_from_params(params, base: Vehicle | None = None, messages: Iterable[str] = ()):
+    """:func:`mavfdi.vehicle_params.vehicle_from_params`: (vehicle, notes) from autopilot parameters."""
+    from .vehicle_params import vehicle_from_params as build
+
+    return build(params, base, messages)
+
+
+def params_for_vehicle(vehicle: Vehicle) -> dict[str, float]:
+    """:func:`mavfdi.vehicle_params.params_for_vehicle`: the ArduPilot parameters of ``vehicle``."""
+    from .vehicle_params import params_for_vehicle as describe
+
+    return describe(vehicle)

@@ -215,11 +215,11 @@ def _output_map(p: dict[str, float], n: int, px4: bool, notes: list[str]) -> dic
             if len(chans) > 1:
                 notes.append(f"outputs: motor {k} is on outputs {chans} ({what}); using {chans[0]}")
             out[k] = chans[0]
-        elif funcs.get(k, 0) == 0 and k not in out.values():
+        elif not px4 and funcs.get(k, 0) == 0 and k not in out.values():
             out[k] = k  # ArduPilot gives an unassigned motor its own output when that is free
         else:
-            notes.append(f"outputs: {what} gives motor {k} no output and output {k} is taken; "
-                         f"not using {what}")
+            notes.append(f"outputs: {what} gives motor {k} no output"
+                         + ("" if px4 else f" and output {k} is taken") + f"; not using {what}")
             return None
     if len(set(out.values())) != len(out):
         notes.append(f"outputs: {what} puts two motors on one output; not using {what}")
@@ -425,8 +425,9 @@ def vehicle_from_params(params: Mapping[str, float], base: Vehicle | None = None
         notes.append(f"coefficients: kQ = |CA_ROTORi_KM| kT = {kq:.3g} N m s^2")
     mass = base.mass_kg if base.is_given("mass_kg") else None
     if mass is None:
-        notes.append("mass: unknown (not assumed)" + ("" if user else f"; the default vehicle's "
-                                                      f"{base.mass_kg:g} kg is not used for a log"))
+        notes.append("mass: unknown (not assumed)" + ("" if user or base.mass_kg is None else
+                                                      f"; the default vehicle's {base.mass_kg:g} kg is not "
+                                                      "used for a log"))
 
     # ------------------------------------------------------------ hover
     hover = base.hover_thrust

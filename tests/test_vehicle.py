@@ -513,6 +513,10 @@ def test_px4_control_allocation_params():
     # PX4's model, written out: thrust = (1 - f) s + f s^2, s linear between MIN and MAX
     s = (1500 - 1100) / 850
     assert v.pwm_to_omega2(np.array([1500.0]))[0] / v.omega_max_rad_s**2 == pytest.approx(0.7 * s + 0.3 * s * s)
+    # PX4 gives an unassigned motor no output
+    partial = {k: val for k, val in PX4_QUAD_X.items() if k != "PWM_MAIN_FUNC4"}
+    v, notes = vehicle_from_params(partial)
+    assert [m.servo for m in v.motors] == [1, 2, 3, 4] and any("motor 2 no output" in n for n in notes)
     # incomplete geometry is not used
     bad = {k: val for k, val in PX4_QUAD_X.items() if k != "CA_ROTOR2_KM"}
     v, notes = vehicle_from_params(bad)
