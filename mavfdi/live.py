@@ -43,17 +43,18 @@ the link (rates, ``t_wall``) is local wall-clock time.
 
 from __future__ import annotations
 
+import math
 import time
 from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Callable
 
 from .alerts import Alert
-from .isolation import Status
+from .isolation import STATUS_BY_CODE, Status
 from .mavlink_io import (MULTIROTOR_TYPES, Link, MavEncoder, Message, VehicleStream, encode_packet,
                          is_vehicle_heartbeat)
 from .monitor import Detector
-from .samples import GyroSample
+from .samples import GyroSample, ServoSample
 from .tuning import Tuning
 from .vehicle import Vehicle
 
@@ -105,26 +106,43 @@ class TokenBucket:
 
 
 class RateMeter:
-    """Messages per second per name over a sliding window of ``window_s`` (wall clock)."""
+    """Messages per second per name over the last ``window_s`` (wall clock).
+
+    Counts go into whole-second buckets, so a tick is a dict increment (the
+    monitor ticks twice per received message); a rate is the count of the
+    buckets inside the window over the time they cover.
+    """
 
     def __init__(self, window_s: float = 2.0) -> None:
         self.window_s = window_s
-        self._events: dict[str, deque] = {}
+        self._n = max(1, int(math.ceil(window_s)))
+        self._buckets: dict[str, list] = {}     # name -> [counts per second (ring), last second]
 
     def tick(self, name: str, now: float) -> None:
-        q = self._events.get(name)
-        if q is None:
-            q = self._events[name] = deque()
-        q.append(now)
-        while q and q[0] < now - self.window_s:
-            q.popleft()
+        sec = int(now)
+        b = self._buckets.get(name)
+        if b is None:
+            b = self._buckets[name] = [[0] * (self._n + 1), sec]
+        if sec != b[1]:
+            self._advance(b, sec)
+        b[0][sec % (self._n + 1)] += 1
+
+    def _advance(self, b: list, sec: int) -> None:
+        ring, last = b
+        for s in range(last + 1, min(sec, last + self._n + 1) + 1):
+            ring[s % (self._n + 1)] = 0
+        b[1] = sec
 
     def rates(self, now: float) -> dict[str, float]:
+        sec = int(now)
         out = {}
-        for name, q in self._events.items():
-            while q and q[0] < now - self.window_s:
-                q.popleft()
-            out[name] = len(q) / self.window_s
+        for name, b in self._buckets.items():
+            if sec > b[1]:
+                self._advance(b, sec)
+            ring = b[0]
+            # the whole seconds of the window plus the part of the current one
+            span = self._n + (now - sec)
+            out[name] = sum(ring) / span if span > 0 else 0.0
         return out
 
     def rate(self, name: str, now: float) -> float:
@@ -151,7 +169,13 @@ class FollowedVehicle:
     alerts_dropped: int = 0
     requests: Counter = field(default_factory=Counter)  # message name -> attempts
     last_request_wall: float = -1e9
-    statuses: Counter = field(default_factory=Counter)  # status -> gyro steps
+    status_code: int = -1          # the last step's status code
+    status_steps: list = field(default_factory=lambda: [0] * len(STATUS_BY_CODE))  # steps per status code
+
+    @property
+    def statuses(self) -> Counter:
+        """Gyro steps per status name."""
+        return Counter({STATUS_BY_CODE[i].value: n for i, n in enumerate(self.status_steps) if n})
 
     def summary(self, now: float) -> dict:
         d = self.detector
@@ -276,25 +300,35 @@ class LiveMonitor:
             self.ignored[key] += 1
             return
         fv.meter.tick(msg.name, now)
+        det = fv.detector
         for smp in fv.stream.feed_message(msg):
-            if isinstance(smp, GyroSample):
+            if type(smp) is GyroSample:
                 fv.last_gyro_wall = now
-            step = fv.detector.feed(smp)
-            if step is not None:
-                fv.statuses[step.status.value] += 1
-                if step.status != fv.status:
-                    fv.status = step.status
+                om = smp.omega_rad_s
+                code = det.feed_gyro(smp.t_s, float(om[0]), float(om[1]), float(om[2]))
+                if code < 0:
+                    continue
+                sc = det.status_code
+                fv.status_steps[sc] += 1
+                if sc != fv.status_code:           # events only on change
+                    fv.status_code = sc
+                    fv.status = STATUS_BY_CODE[sc]
                     self._emit({"type": "status", "t_wall": round(now, 3), "sysid": fv.sysid,
-                                "t_s": round(step.t_s, 3), "status": step.status.value,
-                                "rotor": step.rotor or None,
-                                "f_hat": [round(float(x), 4) for x in step.f_hat]})
-            alerts = fv.detector.alerts
-            while fv.alerts_seen < len(alerts):
-                self._queue_alert(fv, alerts[fv.alerts_seen], now)
-                fv.alerts_seen += 1
-            if len(alerts) > 1000:  # a long flight: keep the list short (we hold our own record)
-                del alerts[:500]
-                fv.alerts_seen -= 500
+                                "t_s": round(smp.t_s, 3), "status": fv.status.value,
+                                "rotor": int(det.last_row[2]) or None,
+                                "f_hat": [round(float(x), 4) for x in det.f_hat]})
+                if code > 0:
+                    alerts = det.alerts
+                    while fv.alerts_seen < len(alerts):
+                        self._queue_alert(fv, alerts[fv.alerts_seen], now)
+                        fv.alerts_seen += 1
+                    if len(alerts) > 1000:  # a long flight: keep the list short (we hold our own record)
+                        del alerts[:500]
+                        fv.alerts_seen -= 500
+            elif type(smp) is ServoSample:
+                det.feed_servo(smp.t_s, smp.pwm_us)
+            else:
+                det.feed(smp)
 
     @staticmethod
     def _is_vehicle(f: dict) -> bool:

@@ -670,6 +670,11 @@ class Detector:
         return Step.from_row(self._row, self.n) if self.n_steps else None
 
     @property
+    def last_row(self) -> np.ndarray:
+        """The last step's history row (a view: copy to keep)."""
+        return self._row
+
+    @property
     def f_hat(self) -> np.ndarray:
         """The last step's f-hat (n,), a view: copy to keep."""
         return self._row[5:5 + self.n]
