@@ -131,7 +131,6 @@ MODULE_NAME = "mavfdi.mavproxy"
 #: The only message types it looks at.
 WANTED = frozenset(GYRO_PRIORITY) | {SERVO_MESSAGE, "HEARTBEAT", "PARAM_VALUE"}
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_COMP_ID_ONBOARD_COMPUTER = 191
 #: ``FDI`` values (graph, status) per vehicle, Hz.
 VALUES_HZ = 10.0
 #: Blind checks, rate requests, status line: every this many seconds.
@@ -160,11 +159,14 @@ class FdiValues:
 
     It quacks like a received pymavlink message (``get_type``,
     ``get_srcSystem``, ``get_fieldnames``, ``_timestamp`` ...), so MAVProxy's
-    graph, ``status`` and tab completion take it.  It is not a MAVLink
-    message and has no wire form.
+    graph, ``status`` and tab completion take it.  It carries the vehicle's
+    own (sysid, compid): a new component id would make other modules (param,
+    for one) start tracking a component that does not exist.  It is not a
+    MAVLink message and has no wire form.
     """
 
-    def __init__(self, sysid: int, t_wall: float, status: str, rotor: int, f_hat, blind: bool) -> None:
+    def __init__(self, sysid: int, compid: int, t_wall: float, status: str, rotor: int, f_hat,
+                 blind: bool) -> None:
         f = [float(x) for x in f_hat]
         names = [f"f{i + 1}" for i in range(len(f))]
         for n, v in zip(names, f):
@@ -176,6 +178,7 @@ class FdiValues:
         self.status = status
         self._fieldnames = names + ["fmin", "rotor", "alarm", "blind", "status"]
         self._sysid = sysid
+        self._compid = compid
         self._timestamp = t_wall
         self._instance_field = None
         self._instances = None
@@ -187,7 +190,7 @@ class FdiValues:
         return self._sysid
 
     def get_srcComponent(self) -> int:  # noqa: N802
-        return MAV_COMP_ID_ONBOARD_COMPUTER
+        return self._compid
 
     def get_msgId(self) -> int:  # noqa: N802
         return -1
@@ -205,7 +208,10 @@ class FdiValues:
         return {"mavpackettype": "FDI", **{k: getattr(self, k) for k in self._fieldnames}}
 
     def __str__(self) -> str:
-        return "FDI {%s}" % ", ".join(f"{k} : {getattr(self, k)}" for k in self._fieldnames)
+        def fmt(v):
+            return f"{v:.3f}" if isinstance(v, float) else str(v)
+
+        return "FDI {%s}" % ", ".join(f"{k} : {fmt(getattr(self, k))}" for k in self._fieldnames)
 
 
 @dataclass
@@ -394,7 +400,7 @@ class FDIModule(mp_module.MPModule):
         last = fv.detector.last
         if last is None or fv.last_gyro_wall is None or now - fv.last_gyro_wall > FRESH_S:
             return
-        vals = FdiValues(fv.sysid, now, last.status.value, last.rotor, last.f_hat, fv.blind is not None)
+        vals = FdiValues(fv.sysid, fv.compid, now, last.status.value, last.rotor, last.f_hat, fv.blind is not None)
         master = self.mpstate.master(fv.sysid)
         state = getattr(master, "sysid_state", None)
         if state is not None and fv.sysid in state:
@@ -584,6 +590,9 @@ class FDIModule(mp_module.MPModule):
             if self.send_statustext or fv.texts_sent:
                 line += f", STATUSTEXT sent {fv.texts_sent}"
             out.append(line)
+        if self.delivery_errors:
+            out.append("FDI: modules that raised on the FDI values: "
+                       + ", ".join(f"{k} ({n})" for k, n in sorted(self.delivery_errors.items())))
         return out
 
     def _cmd_vehicle(self, args: list[str]) -> None:
