@@ -124,13 +124,13 @@ def _host_dialect_kept():
 with _host_dialect_kept():
     from .mavlink_io import (GYRO_PRIORITY, MULTIROTOR_TYPES, SERVO_MESSAGE, VehicleStream,
                              is_vehicle_heartbeat, message_from_pymavlink)
-    from .live import FRESH_S, MSG_ID, SEVERITY, RateMeter, TokenBucket
+    from .live import (FRESH_S, MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID, REQUEST_ATTEMPTS, REQUEST_RETRY_S,
+                       SEVERITY, RateMeter, TokenBucket)
 
 #: What the module registers as: the name MAVProxy loads it by.
 MODULE_NAME = "mavfdi.mavproxy"
 #: The only message types it looks at.
 WANTED = frozenset(GYRO_PRIORITY) | {SERVO_MESSAGE, "HEARTBEAT", "PARAM_VALUE"}
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
 #: ``FDI`` values (graph, status) per vehicle, Hz.
 VALUES_HZ = 10.0
 #: Blind checks, rate requests, status line: every this many seconds.
@@ -141,10 +141,6 @@ BLIND_HOLD_S = 1.0
 SEEING_MARGIN = 1.2
 #: A CRITICAL for the same motor is spoken again only after this many seconds.
 SPEAK_REPEAT_S = 10.0
-#: Rate requests: re-sent every this many seconds while below 70 % of the asked rate,
-#: at most this many times in a row (the same numbers as ``mavfdi monitor --request-rates``).
-REQUEST_RETRY_S = 3.0
-REQUEST_ATTEMPTS = 3
 #: GUI console status row.
 STATUS_ROW = 4
 #: Console colours per MAV_SEVERITY, as MAVProxy prints a vehicle's STATUSTEXT.
