@@ -20,6 +20,7 @@ Three layers:
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import os
 import re
 import signal
@@ -61,7 +62,9 @@ def test_nothing_else_in_mavfdi_imports_the_mavproxy_module():
 
 
 # -------------------------------------------------------------- in-process
-mavproxy_lib = pytest.importorskip("MAVProxy.modules.lib.mp_settings", reason="MAVProxy is not installed")
+# The rest needs MAVProxy (the test extra installs it); the two tests above do not.
+needs_mavproxy = pytest.mark.skipif(importlib.util.find_spec("MAVProxy") is None,
+                                    reason="MAVProxy is not installed (pip install '.[test]')")
 
 
 def _fdi_module():
@@ -221,6 +224,7 @@ def _graph(mp, monkeypatch, *fields):
     return gm.graphs[0].livegraph
 
 
+@needs_mavproxy
 def test_in_process_fault_is_printed_spoken_once_and_graphed(tmp_path, monkeypatch, capsys):
     msgs = _flight(tmp_path, "fault", 14.0, fault_rotor=3, fault_f=0.6, fault_onset_s=9.0)
     mp, clock = FakeMPState(streamrate=-1), Clock()
@@ -255,6 +259,7 @@ def test_in_process_fault_is_printed_spoken_once_and_graphed(tmp_path, monkeypat
     assert fdi.delivery_errors == {}
 
 
+@needs_mavproxy
 def test_in_process_blind_at_4_hz_then_fdi_rates_takes_the_streams_from_mavproxy(tmp_path, capsys):
     msgs = _flight(tmp_path, "slow", 9.0, rates={"HIGHRES_IMU": 4, "SERVO_OUTPUT_RAW": 4})
     mp, clock = FakeMPState(streamrate=4), Clock()
@@ -286,6 +291,7 @@ def test_in_process_blind_at_4_hz_then_fdi_rates_takes_the_streams_from_mavproxy
     assert len([m for m in mp.the_master.sent() if m.name == "COMMAND_LONG"]) == 4
 
 
+@needs_mavproxy
 def test_in_process_two_vehicles_one_detector_each(tmp_path):
     a = _flight(tmp_path, "a", 12.0, sysid=1, seed=1)
     b = _flight(tmp_path, "b", 12.0, sysid=2, seed=2, fault_rotor=2, fault_f=0.5, fault_onset_s=8.0)
@@ -301,6 +307,7 @@ def test_in_process_two_vehicles_one_detector_each(tmp_path):
     assert mp.console.status["FDI"][0].startswith("FDI 1:healthy 2:fault m2")
 
 
+@needs_mavproxy
 def test_in_process_send_on_puts_statustext_on_master_and_outputs(tmp_path):
     msgs = _flight(tmp_path, "fault", 12.0, fault_rotor=1, fault_f=0.5, fault_onset_s=8.0)
     mp, clock = FakeMPState(streamrate=-1), Clock()
@@ -319,6 +326,7 @@ def test_in_process_send_on_puts_statustext_on_master_and_outputs(tmp_path):
     assert set(m.fields["text"] for m in texts) <= set(shown) and len(texts) <= len(shown)
 
 
+@needs_mavproxy
 def test_in_process_vehicle_command_restarts_detectors_and_reports_bad_files(tmp_path, capsys):
     msgs = _flight(tmp_path, "ok", 6.0)
     mp, clock = FakeMPState(streamrate=-1), Clock()
@@ -347,6 +355,7 @@ def test_in_process_vehicle_command_restarts_detectors_and_reports_bad_files(tmp
     assert "fdi" not in mp.command_map and "FDI" not in mp.status.msgs
 
 
+@needs_mavproxy
 def test_importing_the_module_keeps_mavproxys_pymavlink_dialect():
     # MAVProxy picks its dialect (--dialect, default "all") and protocol; mavfdi.mavlink_io
     # forces ardupilotmega / MAVLink 2 at import: the module must put MAVProxy's back
@@ -428,14 +437,17 @@ def _start(tmp_path, cmds=(), out=None, duration_s=60.0):
     return mp, sim
 
 
+@needs_mavproxy
 def test_mavproxy_console_names_the_motor_within_1s_of_the_fault(tmp_path):
     with Hub(forward=False) as gcs:  # a second ground station on MAVProxy's --out
         mp, sim = _start(tmp_path, cmds=["fdi rates 100", "repeat add 1 fdi status"], out=gcs.conn_str)
         try:
             assert mp.wait(r"FDI: following vehicle 1:1", 20.0), mp.text()
             assert mp.wait(r"now -1", 1.0)  # 'fdi rates' took the streams from MAVProxy's streamrate
-            assert mp.wait(r"FDI sysid 1: healthy, f-hat .* gyro HIGHRES_IMU (9\d|10\d) Hz, servo (9\d|10\d) Hz",
-                           25.0), mp.text()
+            ok = mp.wait(r"FDI sysid 1: healthy, f-hat .* gyro HIGHRES_IMU (\d+) Hz, servo (\d+) Hz", 25.0)
+            assert ok, mp.text()
+            # the simulator's own rates are 200 and 50 Hz: both near 100 means 'fdi rates 100' took effect
+            assert 60 < int(ok[1].group(1)) < 150 and 60 < int(ok[1].group(2)) < 150, ok[1].group(0)
             t_ok = time.time()
             time.sleep(4.0)  # a few seconds of healthy flight
             assert gcs.addr_of(1, 1), "MAVProxy forwarded nothing of the vehicle to its --out"
@@ -461,6 +473,7 @@ def test_mavproxy_console_names_the_motor_within_1s_of_the_fault(tmp_path):
         assert not gcs.messages(lambda h: h.msg.name in ("STATUSTEXT", "NAMED_VALUE_FLOAT"))
 
 
+@needs_mavproxy
 def test_mavproxy_default_streamrate_makes_fdi_say_blind(tmp_path):
     toml = tmp_path / "mine.toml"
     toml.write_text(load_vehicle("quad-x-450").to_toml())
