@@ -21,7 +21,10 @@ The result's pinned keys (others may be added, none renamed)::
 Added keys: ``path``, ``kind``, ``status_counts`` (detector steps per status),
 ``skipped`` (corrupt or unusable records, by cause), ``time_source``,
 ``rates_hz`` ({"gyro", "servo"}, median), ``esc_overrides`` (MOT_* from the
-log), ``vehicle`` ({"name", "from"}), ``sysid``, ``messages`` (per type),
+log), ``vehicle`` ({"name", "from", "frame", "motors", "detail", "hover"}: ``from``
+is "file", "calibration", "log parameters" or "default", ``frame`` e.g. "quad-x" or
+"hexa-x", ``hover`` where the hover thrust came from: "mass", "MOT_THST_HOVER",
+"flight data" or "default hover throttle"), ``sysid``, ``messages`` (per type),
 ``notes``; ``verdict`` adds ``status`` ("fault", "healthy", "ambiguous" or
 "unusable") and, when the log cannot be judged, ``reason`` and ``hint``.
 
@@ -97,24 +100,50 @@ def sidecar_vehicle(path: str | os.PathLike) -> Path | None:
     return p if p.is_file() else None
 
 
-def resolve_vehicle(path: str | os.PathLike, vehicle: Vehicle | str | os.PathLike | None) -> tuple[Vehicle, str]:
-    """The vehicle to analyse ``path`` with, and where it came from (for the report).
+def resolve_vehicle(path: str | os.PathLike,
+                    vehicle: Vehicle | str | os.PathLike | None) -> tuple[Vehicle, str, str]:
+    """The vehicle to analyse ``path`` with, where it came from (the report's pinned
+    ``vehicle.from``: "file", "calibration", "log parameters" or "default") and a
+    detail line (which file, or why).
 
     An explicit ``vehicle`` (object, built-in name or TOML path) wins; else a
-    sidecar ``X.toml``; else the built-in default.
+    sidecar ``X.toml``; else the built-in default (which the log's parameters
+    then refine, see :func:`_analyze`).
     """
     if isinstance(vehicle, Vehicle):
-        return vehicle, "given"
+        return vehicle, _from(vehicle, "file"), "given"
     if vehicle is not None:
-        return load_vehicle(vehicle), f"--vehicle {vehicle}"
+        v = load_vehicle(vehicle)
+        return v, _from(v, "file"), f"--vehicle {vehicle}"
     side = sidecar_vehicle(path)
     if side is not None:
         try:
-            return load_vehicle(side), f"{side.name} beside the log"
+            v = load_vehicle(side)
         except VehicleError as exc:
             raise VehicleError(f"{exc} (found beside {Path(path).name}; pass --vehicle to override)") from None
+        return v, _from(v, "file"), f"{side.name} beside the log"
     v = load_vehicle(None)
-    return v, "built-in default"
+    return v, "default", "built-in default"
+
+
+def _from(v: Vehicle, fallback: str) -> str:
+    src = getattr(v, "source", None)
+    return src if src in ("file", "calibration", "log parameters", "default") else fallback
+
+
+def hover_from_commands(vehicle: Vehicle, arrays) -> float | None:
+    """Omega^2 per rotor in steady flight, (rad/s)^2, read from the commands of a
+    recorded flight: the 75th percentile of the mean commanded Omega^2 over the
+    servo samples with every motor above ``pwm_min`` (a flight log is mostly
+    flight; idling on the ground sits near 0).  None with too few samples."""
+    if len(arrays.servo_t) < 50:
+        return None
+    pwm = np.asarray(arrays.servo, dtype=float)[:, vehicle.servo_channels]
+    ok = np.all((pwm > vehicle.esc.pwm_min) & (pwm < 2500.0), axis=1)
+    if ok.sum() < 50:
+        return None
+    h = float(np.percentile(vehicle.pwm_to_omega2(pwm[ok]).mean(axis=1), 75))
+    return h if h > 0.05 * vehicle.omega_max_rad_s ** 2 else None
 
 
 def _unjudged(reason: str, hint: str | None = None) -> dict:
@@ -224,7 +253,9 @@ def _detect(data, tuning: Tuning, progress, batch: bool):
     at once in compiled code (``batch``) or sample by sample, as the live monitor
     feeds it (the same compiled steps; ``progress`` is reported then)."""
     arr = data.arrays
-    det = Detector(data.vehicle, tuning)
+    hover = None if data.vehicle.hover_omega2(none_if_unknown=True) is not None else \
+        hover_from_commands(data.vehicle, arr)
+    det = Detector(data.vehicle, tuning, hover_omega2=hover)
     if batch:
         det.run_arrays(arr)
     else:
@@ -234,14 +265,14 @@ def _detect(data, tuning: Tuning, progress, batch: bool):
             det.feed(s)
             if progress is not None and i % every == 0:
                 progress(0.3 + 0.7 * i / max(1, n_total))
-    return det.history.arrays(), det.alerts, det.counters.as_dict()
+    return det.history.arrays(), det.alerts, det.counters.as_dict(), det.hover_source
 
 
 def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) -> dict:
     if plot is not None:
         from .outputs import check_writable
         check_writable(plot, force)
-    veh, veh_from = resolve_vehicle(path, vehicle)
+    veh, veh_from, veh_detail = resolve_vehicle(path, vehicle)
 
     def read_prog(x: float) -> None:
         if progress is not None:
@@ -249,7 +280,7 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
 
     data = read_log(path, veh, sysid=sysid, progress=read_prog if progress else None)
     arr = data.arrays
-    hist, alerts, counters = _detect(data, tuning, progress, batch=fast)
+    hist, alerts, counters, hover_source = _detect(data, tuning, progress, batch=fast)
     detector = "batch" if fast else "per-sample"
     verdict = _verdict(hist, tuning, data)
     skipped = dict(data.skipped)
@@ -275,7 +306,8 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
         "time_source": data.time_source,
         "rates_hz": {"gyro": _r(data.gyro_rate_hz, 2), "servo": _r(data.servo_rate_hz, 2)},
         "esc_overrides": dict(data.esc_overrides),
-        "vehicle": {"name": data.vehicle.name, "from": veh_from},
+        "vehicle": {"name": data.vehicle.name, "from": veh_from, "frame": data.vehicle.frame,
+                    "motors": data.vehicle.n_motors, "detail": veh_detail, "hover": hover_source},
         "sysid": data.sysid if data.kind == "tlog" else None,  # dataflash logs carry no sysid
         "clock_resets": data.n_resets,
         "messages": dict(data.counts),
@@ -289,7 +321,7 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
             result["hint"] = verdict["hint"]
     if plot is not None:
         plot_history(hist, plot, title=result["source"], verdict=verdict_line(result),
-                     vehicle=f"{data.vehicle.name} ({veh_from})", alerts=alerts,
+                     vehicle=f"{data.vehicle.name} ({veh_detail})", alerts=alerts,
                      z_threshold=tuning.z_threshold, gyro_t=arr.gyro_t, gyro=arr.gyro, force=force)
         result["plot"] = str(plot)
     if progress is not None:

@@ -487,15 +487,16 @@ STATE_DTYPE = record_dtype(STATE_FIELDS)
 CONFIG_DTYPE = record_dtype(CONFIG_FIELDS)
 
 
-def isolation_config(vehicle, tuning) -> dict:
+def isolation_config(vehicle, tuning, hover_omega2: float) -> dict:
     """:data:`CONFIG_FIELDS` values for a vehicle: B padded to NMAX, and the sigma
-    floor, ``sigma_floor_frac`` of one rotor's torque authority at hover per axis."""
+    floor, ``sigma_floor_frac`` of one rotor's torque authority at hover
+    (``hover_omega2``, (rad/s)^2) per axis."""
     n = vehicle.n_motors
     if n > NMAX:
         raise ValueError(f"{n} motors: at most {NMAX} are supported")
     B = np.zeros((3, NMAX))
     B[:, :n] = vehicle.B
-    authority = np.abs(vehicle.B).max(axis=1) * vehicle.hover_omega2()
+    authority = np.abs(vehicle.B).max(axis=1) * hover_omega2
     return {"n": n, "B": B, "sigma_floor": tuning.sigma_floor_frac * authority}
 
 
@@ -505,7 +506,10 @@ class Isolator:
     def __init__(self, vehicle, tuning):
         from .tuning import tuning_record
         self.n = vehicle.n_motors
-        self._c = new_record(CONFIG_DTYPE, isolation_config(vehicle, tuning))
+        hover = vehicle.hover_omega2(none_if_unknown=True)
+        if hover is None:
+            hover = tuning.hover_thrust_default * vehicle.omega_max_rad_s ** 2
+        self._c = new_record(CONFIG_DTYPE, isolation_config(vehicle, tuning, hover))
         self._t = tuning_record(tuning)
         self._s = new_record(STATE_DTYPE)
         _init_one(self._s, self._c)

@@ -118,17 +118,32 @@ def observer_config(tuning: Tuning, observer: str = "adaptive-stw", params: dict
     raise ValueError(f"unknown observer {observer!r} (one of {', '.join(OBSERVER_KINDS)})")
 
 
+def hover_of(vehicle: Vehicle, tuning: Tuning, hover_omega2: float | None = None) -> tuple[float, str]:
+    """Omega^2 per rotor in hover, (rad/s)^2, and where it came from: the vehicle
+    file's mass, the log's MOT_THST_HOVER (``vehicle.hover_thrust``), the data
+    (``hover_omega2``, e.g. the commands of a recorded flight), or, failing all,
+    ArduPilot's default hover throttle (``Tuning.hover_thrust_default``)."""
+    h = vehicle.hover_omega2(none_if_unknown=True)
+    if h is not None:
+        return h, ("mass" if vehicle.mass_kg is not None else "MOT_THST_HOVER")
+    if hover_omega2 is not None and hover_omega2 > 0:
+        return float(hover_omega2), "flight data"
+    return tuning.hover_thrust_default * vehicle.omega_max_rad_s ** 2, "default hover throttle"
+
+
 def detector_config(vehicle: Vehicle, tuning: Tuning, observer: str = "adaptive-stw",
-                    params: dict | None = None) -> np.ndarray:
-    """The constant record of a detector of ``vehicle`` (see :data:`CONFIG_FIELDS`)."""
+                    params: dict | None = None, hover_omega2: float | None = None) -> np.ndarray:
+    """The constant record of a detector of ``vehicle`` (see :data:`CONFIG_FIELDS`);
+    ``hover_omega2`` is the hover Omega^2 when the vehicle gives none (see :func:`hover_of`)."""
     n = vehicle.n_motors
     idx = np.zeros(NMAX, dtype=np.int64)
     idx[:n] = vehicle.servo_channels
     e = vehicle.esc
+    hover, _ = hover_of(vehicle, tuning, hover_omega2)
     vals = {"servo_idx": idx, "om2": vehicle.omega_max_rad_s ** 2, "tau_m": vehicle.time_constant_s,
-            "J": vehicle.J, "ground_u": tuning.airborne_frac * vehicle.hover_omega2(),
+            "J": vehicle.J, "ground_u": tuning.airborne_frac * hover,
             "esc0": [getattr(e, k) for k in _ESC_KEYS]}
-    vals.update(isolation_config(vehicle, tuning))
+    vals.update(isolation_config(vehicle, tuning, hover))
     vals.update(observer_config(tuning, observer, params))
     return new_record(CONFIG_DTYPE, vals)
 
@@ -640,11 +655,14 @@ class Detector:
     """
 
     def __init__(self, vehicle: Vehicle, tuning: Tuning | None = None, *, keep_history: bool = True,
-                 observer: str = "adaptive-stw", observer_params: dict | None = None):
+                 observer: str = "adaptive-stw", observer_params: dict | None = None,
+                 hover_omega2: float | None = None):
         self.vehicle = vehicle
         self.tuning = tuning or Tuning()
         self.n = vehicle.n_motors
-        self._c = detector_config(vehicle, self.tuning, observer, observer_params)
+        self._observer = (observer, observer_params)
+        self.hover_omega2, self.hover_source = hover_of(vehicle, self.tuning, hover_omega2)
+        self._c = detector_config(vehicle, self.tuning, observer, observer_params, hover_omega2)
         self._t = tuning_record(self.tuning)
         self._s = new_record(STATE_DTYPE)
         _ensure_compiled(self._s, self._c, self._t)
@@ -692,12 +710,30 @@ class Detector:
 
     # ----------------------------------------------------------- inputs
     def set_param(self, name: str, value: float) -> bool:
-        """Apply a MOT_* parameter; True if it changed the ESC map."""
+        """Apply a MOT_* parameter; True if it changed the ESC map (or, for
+        MOT_THST_HOVER, the hover thrust of a vehicle whose file gives no mass)."""
+        if name == "MOT_THST_HOVER":
+            return self._set_hover(value)
         key = ESC_INDEX.get(name)
         if key is None or not _param(self._s, key, float(value)):
             return False
         self.vehicle = self.vehicle.with_esc(**{ESC_PARAMS[name]: float(value)})
         self.params_applied[name] = float(value)
+        return True
+
+    def _set_hover(self, value: float) -> bool:
+        """MOT_THST_HOVER: the airborne gate and sigma floor follow, unless the mass is known."""
+        if not (math.isfinite(value) and 0.0 < value < 1.0) or self.vehicle.mass_kg is not None:
+            return False
+        if self.vehicle.hover_thrust == value:
+            return False
+        from dataclasses import replace
+        self.vehicle = replace(self.vehicle, hover_thrust=float(value))
+        self.hover_omega2, self.hover_source = hover_of(self.vehicle, self.tuning)
+        fresh = detector_config(self.vehicle, self.tuning, *self._observer)
+        for k in ("ground_u", "sigma_floor"):
+            self._c[k][0] = fresh[k][0]
+        self.params_applied["MOT_THST_HOVER"] = float(value)
         return True
 
     def feed_gyro(self, t_s: float, wx: float, wy: float, wz: float) -> int:
@@ -748,6 +784,9 @@ class Detector:
             raise ValueError("run_arrays keeps the history: make the Detector with keep_history=True")
         ng = len(arrays.gyro_t)
         out = np.empty((ng, row_width(self.n)))
+        hov = [e.value for e in arrays.events if isinstance(e, ParamSample) and e.name == "MOT_THST_HOVER"]
+        if hov:
+            self._set_hover(hov[0])      # a log states it once, at its start
         ev_t, ev_k, ev_v = _events(arrays.events)
         gyro_t = np.ascontiguousarray(arrays.gyro_t, dtype=float)
         gyro = np.ascontiguousarray(arrays.gyro, dtype=float).reshape(ng, 3)

@@ -25,7 +25,7 @@ RANGES = {
     "z_slow_threshold": _POS, "min_loss": (0.0, 1.0), "ambiguity_ratio": (0.0, 1.0),
     "model_error_frac": (0.0, 10.0), "sigma_floor_frac": (1e-6, 10.0), "stale_s": _POS,
     "airborne_frac": (0.0, 2.0), "landed_frac": (0.0, 1.0), "pwm_invalid_us": (1.0, 65536.0),
-    "rate_tau_s": _POS, "learn_min_samples": (1.0, 1e9), "learn_s": _POS,
+    "rate_tau_s": _POS, "hover_thrust_default": (0.01, 1.0), "learn_min_samples": (1.0, 1e9), "learn_s": _POS,
 }
 
 
@@ -144,6 +144,11 @@ class Tuning:
     #: s (ArduPilot's land detector also waits 1 s): aggressive manoeuvres and
     #: hard descents idle every motor for a moment.
     ground_hold_s: float = 1.0
+    #: Hover thrust (fraction of full thrust, ArduPilot's linearised throttle)
+    #: assumed when neither the vehicle file's mass nor the log's MOT_THST_HOVER
+    #: nor the data give it: ArduPilot's own MOT_THST_HOVER default.  The report
+    #: says when it was used.
+    hover_thrust_default: float = 0.35
     #: Once airborne, "low throttle" means a mean thrust below this fraction of
     #: the airborne gate (hysteresis: a descent throttles down too).
     landed_frac: float = 0.5

@@ -157,7 +157,8 @@ def test_sample_logs_verdicts_match_truth(sample_dir, batch):
         v = res["verdict"]
         figures.append(f"{p.stem}: rotor {v['rotor']} f {v['f']} onset {v['onset_s']} "
                        f"(truth rotor {truth.get('rotor')} f {truth.get('f')} onset {truth.get('onset_s')})")
-        assert res["vehicle"]["from"] == f"{p.stem}.toml beside the log"
+        assert res["vehicle"]["from"] == "file"
+        assert res["vehicle"]["detail"] == f"{p.stem}.toml beside the log"
         if is_low_rate_sample(p):
             if not (v["rotor"] is None and v["f"] is None and v["onset_s"] is None
                     and v.get("reason", "").startswith("rates too low: gyro ")
@@ -228,7 +229,9 @@ def test_explicit_vehicle_wins_over_sidecar(faulty_tlog, tmp_path):
     out = tmp_path / "v.json"
     proc = run_cli(faulty_tlog, "--vehicle", "quad-x-450", "--json", out)
     assert proc.returncode == 0, proc.stderr
-    assert json.loads(out.read_text())["vehicle"] == {"name": "quad-x-450", "from": "--vehicle quad-x-450"}
+    assert json.loads(out.read_text())["vehicle"] == {"name": "quad-x-450", "from": "file", "frame": "quad-x",
+                                                      "motors": 4, "detail": "--vehicle quad-x-450",
+                                                      "hover": "mass"}
     bad = run_cli(faulty_tlog, "--vehicle", "no-such-frame")
     assert_one_line_error(bad, "no-such-frame")
 

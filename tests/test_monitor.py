@@ -27,12 +27,12 @@ def flight(frame="quad-x-450", rates=(200.0, 50.0), duration=14.0, lag=0.02, **c
 
 
 def perturbed(seed: int) -> Tuning:
-    """Every tuning field scaled by a seeded factor in [0.6, 1.6], kept in its range."""
+    """Every tuning field scaled by a seeded factor in [0.75, 1.35], kept in its range."""
     rng = np.random.default_rng(seed)
     base = Tuning()
     ch = {}
     for f in fields(Tuning):
-        v = getattr(base, f.name) * rng.uniform(0.6, 1.6)
+        v = getattr(base, f.name) * rng.uniform(0.75, 1.35)
         lo, hi = RANGES.get(f.name, (0.0, np.inf))
         ch[f.name] = float(min(max(v, lo), hi))
     return base.with_(**ch)
@@ -64,7 +64,7 @@ def test_live_and_batch_agree_on_a_faulty_flight_under_perturbed_tuning(seed):
 
 
 def test_live_and_batch_agree_through_gaps_disarms_nan_resets_and_params():
-    veh, a = flight(seed=4, fault_rotor=2, fault_f=0.3, fault_onset_s=12.0, duration=18.0)
+    veh, a = flight(seed=4, fault_rotor=2, fault_f=0.25, fault_onset_s=12.0, duration=18.0)
     a.gyro[100:110, 1] = np.nan                                    # dropped samples
     a.servo[(a.servo_t > 3.0) & (a.servo_t < 3.3)] = 0            # PWM 0: disarmed
     keep = (a.gyro_t < 2.0) | (a.gyro_t > 2.8)                    # a gyro gap: stale

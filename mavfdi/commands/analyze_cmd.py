@@ -53,7 +53,7 @@ def _print_one(res: dict) -> None:
         return
     v = res["verdict"]
     veh = res.get("vehicle") or {}
-    echo(f"{res['source']}: {res['duration_s']:.1f} s, vehicle {veh.get('name')} ({veh.get('from')})"
+    echo(f"{res['source']}: {res['duration_s']:.1f} s, vehicle {veh.get('name')} ({veh.get('detail') or veh.get('from')})"
          + (f", sysid {res['sysid']}" if res.get("sysid") is not None else ""))
     echo(f"  verdict: {verdict_line(res)}")
     if v.get("hint"):
