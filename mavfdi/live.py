@@ -73,10 +73,20 @@ MSG_ID = {"HIGHRES_IMU": 105, "SCALED_IMU": 26, "SCALED_IMU2": 116, "SCALED_IMU3
           "SERVO_OUTPUT_RAW": 36}
 #: f-hat is not published when the vehicle's gyro has been silent this long, s.
 FRESH_S = 1.0
-#: Rate requests: re-sent every this many seconds while a stream is below 70 %
-#: of the asked rate, at most ``REQUEST_ATTEMPTS`` times per message.
+#: Rate requests: re-sent while a stream is below 70 % of the asked rate, for as
+#: long as the monitor runs, first after ``REQUEST_RETRY_S`` then backing off by
+#: doubling up to ``REQUEST_BACKOFF_MAX_S``; the backoff starts again once the
+#: rate is reached.  A stream that reached its rate and fell again has been
+#: lowered by someone else (a ground station's stream-rate setting):
+#: after ``LOWERED_WARN`` such falls the monitor says so, and from then on it
+#: asks again without backing off.
 REQUEST_RETRY_S = 3.0
-REQUEST_ATTEMPTS = 3
+REQUEST_BACKOFF_MAX_S = 30.0
+LOWERED_WARN = 2
+#: Blind: the detector's inputs are too slow (below Tuning.min_gyro_hz /
+#: min_servo_hz) or silent (no gyro for ``FRESH_S``), held this long before the
+#: monitor says so, and good for as long before it says it sees again, s.
+BLIND_HOLD_S = 2.0
 
 
 class TokenBucket:
@@ -169,6 +179,12 @@ class FollowedVehicle:
     alerts_dropped: int = 0
     requests: Counter = field(default_factory=Counter)  # message name -> attempts
     last_request_wall: float = -1e9
+    request_wait_s: float = REQUEST_RETRY_S   # backoff between rate requests
+    reached: set = field(default_factory=set)  # messages that reached the asked rate
+    lowered: int = 0               # times a reached stream fell again (someone lowers the rates)
+    blind: str | None = None       # why detection is impossible now ("gyro 4 Hz"), None when it is not
+    blind_candidate: str | None = None
+    blind_since: float = 0.0
     status_code: int = -1          # the last step's status code
     status_steps: list = field(default_factory=lambda: [0] * len(STATUS_BY_CODE))  # steps per status code
 
@@ -177,14 +193,22 @@ class FollowedVehicle:
         """Gyro steps per status name."""
         return Counter({STATUS_BY_CODE[i].value: n for i, n in enumerate(self.status_steps) if n})
 
+    def shown_status(self) -> str | None:
+        """The status an operator sees: ``blind`` (with :attr:`blind`) or ``stale``
+        override the detector's last status, which would otherwise stand still."""
+        if self.blind is not None:
+            return "stale" if self.blind.startswith("no ") else "blind"
+        return None if self.status is None else self.status.value
+
     def summary(self, now: float) -> dict:
         d = self.detector
         last = d.last
+        seeing = self.blind is None
         return {
             "sysid": self.sysid, "compid": self.compid, "mav_type": self.mav_type,
-            "status": None if self.status is None else self.status.value,
-            "rotor": (last.rotor or None) if last is not None else None,
-            "f_hat": None if last is None else [round(float(x), 4) for x in last.f_hat],
+            "status": self.shown_status(), "blind": self.blind,
+            "rotor": (last.rotor or None) if last is not None and seeing else None,
+            "f_hat": None if last is None or not seeing else [round(float(x), 4) for x in last.f_hat],
             "gyro_source": self.stream.gyro_source,
             "rates_hz": {k: round(v, 1) for k, v in sorted(self.meter.rates(now).items())},
             "alerts_sent": len(self.alerts_sent), "alerts_dropped": self.alerts_dropped,
@@ -385,16 +409,65 @@ class LiveMonitor:
         if self.values_hz > 0 and now >= self._next_values:
             self._next_values = max(self._next_values + 1.0 / self.values_hz, now)
             self._publish_values(now)
-        if self.request_rates_hz is not None:
-            for fv in self.vehicles.values():
+        for fv in self.vehicles.values():
+            self._check_blind(fv, now)
+            if self.request_rates_hz is not None:
                 self._request_rates(fv, now)
+
+    def blind_reason(self, fv: FollowedVehicle, now: float) -> str | None:
+        """Why the detector cannot see this vehicle now, or None."""
+        if fv.last_gyro_wall is None:
+            if now - fv.first_seen_wall < BLIND_HOLD_S + 1.0:
+                return None                       # just heard: give the streams a moment
+            return "no gyro data"
+        if now - fv.last_gyro_wall > FRESH_S:
+            return f"no data {now - fv.last_gyro_wall:.0f} s"
+        rates = fv.meter.rates(now)
+        g = rates.get(fv.stream.gyro_source or "", 0.0)
+        sv = rates.get("SERVO_OUTPUT_RAW", 0.0)
+        low = []
+        if g < self.tuning.min_gyro_hz:
+            low.append(f"gyro {g:.0f} Hz")
+        if sv < self.tuning.min_servo_hz:
+            low.append(f"servo {sv:.0f} Hz")
+        return ", ".join(low) or None
+
+    def _check_blind(self, fv: FollowedVehicle, now: float) -> None:
+        """Say once per change, as a WARNING to the operator, when detection is impossible."""
+        why = self.blind_reason(fv, now)
+        if (why is None) != (fv.blind_candidate is None) or (why and fv.blind_candidate and
+                                                            why.split()[0] != fv.blind_candidate.split()[0]):
+            fv.blind_since = now
+        fv.blind_candidate = why
+        if now - fv.blind_since < BLIND_HOLD_S:
+            return
+        if why is not None and fv.blind is None:
+            fv.blind = why
+            text = f"FDI blind: {why}"[:50]
+            self._operator(fv, "WARNING", text, now, {"type": "blind", "blind": why,
+                                                       "need_hz": {"gyro": self.tuning.min_gyro_hz,
+                                                                   "servo": self.tuning.min_servo_hz}})
+        elif why is None and fv.blind is not None:
+            fv.blind = None
+            self._operator(fv, "NOTICE", "FDI: watching again", now, {"type": "blind", "blind": None})
+        elif why is not None:
+            fv.blind = why                       # still blind: keep the reason current, say nothing
+
+    def _operator(self, fv: FollowedVehicle, severity: str, text: str, now: float, event: dict) -> None:
+        """A monitor message for the operator: STATUSTEXT on the link (rate-limited
+        like alerts) and an event for the console / JSON lines."""
+        alert = Alert(fv.detector.last.t_s if fv.detector.last is not None else 0.0, severity, text,
+                      fv.shown_status() or "waiting", 0, None)
+        self._queue_alert(fv, alert, now)
+        self._emit({"t_wall": round(now, 3), "sysid": fv.sysid, "text": text, "severity": severity, **event})
 
     def _publish_values(self, now: float) -> None:
         boot_ms = int((now - self.t_start) * 1000) & 0xFFFFFFFF
         for fv in self.vehicles.values():
             last = fv.detector.last
-            if last is None or fv.last_gyro_wall is None or now - fv.last_gyro_wall > FRESH_S:
-                continue
+            if last is None or fv.last_gyro_wall is None or now - fv.last_gyro_wall > FRESH_S \
+                    or fv.blind is not None:
+                continue                    # never an f-hat that looks healthy while blind
             for i, f in enumerate(last.f_hat):
                 self._send(fv.identity, "NAMED_VALUE_FLOAT", time_boot_ms=boot_ms, name=f"FDI_F{i + 1}",
                            value=float(f))
@@ -413,17 +486,35 @@ class LiveMonitor:
         return gyro + ["SERVO_OUTPUT_RAW"]
 
     def _request_rates(self, fv: FollowedVehicle, now: float) -> None:
-        if now - fv.last_request_wall < REQUEST_RETRY_S:
-            return
         hz = float(self.request_rates_hz)
-        todo = [m for m in self.wanted_messages(fv)
-                if fv.requests[m] < REQUEST_ATTEMPTS and fv.meter.rate(m, now) < 0.7 * hz]
-        if not todo:
+        todo = []
+        for m in self.wanted_messages(fv):
+            r = fv.meter.rate(m, now)
+            if r >= 0.7 * hz:
+                if m not in fv.reached:
+                    fv.reached.add(m)
+                    fv.request_wait_s = REQUEST_RETRY_S       # reached: the backoff starts again
+            else:
+                if m in fv.reached:                           # it was there, and fell: lowered
+                    fv.reached.discard(m)
+                    fv.lowered += 1
+                    fv.last_request_wall = -1e9               # ask again now
+                    if fv.lowered == LOWERED_WARN:
+                        self._operator(fv, "WARNING", "FDI: rates lowered by another GCS", now,
+                                       {"type": "rates_lowered", "message": m, "times": fv.lowered,
+                                        "hint": "MAVProxy: set streamrate -1 (or higher); Mission Planner/QGC: "
+                                                "raise SRn_ rates"})
+                todo.append(m)
+        if not todo or now - fv.last_request_wall < fv.request_wait_s:
             return
         fv.last_request_wall = now
+        if fv.lowered < LOWERED_WARN:
+            fv.request_wait_s = min(2.0 * fv.request_wait_s, REQUEST_BACKOFF_MAX_S)
+        else:
+            fv.request_wait_s = 1.0                           # someone keeps lowering them: keep up
         for m in todo:
             self._send(fv.identity, "COMMAND_LONG", target_system=fv.sysid, target_component=fv.compid,
-                       command=MAV_CMD_SET_MESSAGE_INTERVAL, confirmation=fv.requests[m],
+                       command=MAV_CMD_SET_MESSAGE_INTERVAL, confirmation=min(fv.requests[m], 255),
                        param1=float(MSG_ID[m]), param2=float(round(1e6 / hz)), param3=0.0, param4=0.0,
                        param5=0.0, param6=0.0, param7=0.0)
             fv.requests[m] += 1

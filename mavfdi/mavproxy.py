@@ -124,9 +124,12 @@ def _host_dialect_kept():
 with _host_dialect_kept():
     from .mavlink_io import (GYRO_PRIORITY, MULTIROTOR_TYPES, SERVO_MESSAGE, VehicleStream,
                              is_vehicle_heartbeat, message_from_pymavlink)
-    from .live import (FRESH_S, MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID, REQUEST_ATTEMPTS, REQUEST_RETRY_S,
+    from .live import (FRESH_S, MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID, REQUEST_RETRY_S,
                        SEVERITY, RateMeter, TokenBucket)
 
+#: Rate requests per message before the module stops asking and says so (it
+#: shares MAVProxy's link: it must not fight MAVProxy's own stream-rate setting).
+REQUEST_ATTEMPTS = 3
 #: What the module registers as: the name MAVProxy loads it by.
 MODULE_NAME = "mavfdi.mavproxy"
 #: The only message types it looks at.

@@ -20,33 +20,56 @@ def _json_line(obj: dict) -> None:
     sys.stdout.flush()
 
 
+#: The console fits this many columns (a standard terminal).
+WIDTH = 80
+#: Alerts shown under the table while it runs.
+RECENT = 4
+
+
 def _table(mon):
+    """The live console: one row per vehicle, then the last few alerts; fits 80 columns."""
+    from rich.console import Group
     from rich.table import Table
+    from rich.text import Text
 
     now = time.time()
     n = mon.vehicle.n_motors
-    t = Table(title=f"mavfdi monitor  {getattr(mon.link, 'conn_str', '')}  "
-                    f"({now - mon.t_start:.0f} s, sent {sum(mon.sent.values())})", expand=False)
-    t.add_column("sysid", justify="right")
+    conn = str(getattr(mon.link, "conn_str", "") or "")
+    head = f"mavfdi {conn} {now - mon.t_start:.0f}s sent {sum(mon.sent.values())}"
+    t = Table(title=head[:WIDTH - 2], expand=False, padding=(0, 1), title_justify="left")
+    t.add_column("sys", justify="right")
     t.add_column("status")
-    t.add_column("rotor", justify="right")
-    for i in range(n):
+    t.add_column("mot", justify="right")
+    for i in range(min(n, 8)):
         t.add_column(f"f{i + 1}", justify="right")
-    t.add_column("gyro Hz", justify="right")
-    t.add_column("servo Hz", justify="right")
-    t.add_column("alerts", justify="right")
-    colour = {"fault": "bold red", "ambiguous": "yellow", "suspect": "yellow", "healthy": "green"}
+    t.add_column("gyro", justify="right")
+    t.add_column("srv", justify="right")
+    t.add_column("alrt", justify="right")
+    colour = {"fault": "bold red", "ambiguous": "yellow", "suspect": "yellow", "healthy": "green",
+              "blind": "bold magenta", "stale": "magenta"}
     for sysid, fv in sorted(mon.vehicles.items()):
         last = fv.detector.last
-        st = fv.status.value if fv.status is not None else "waiting"
-        f = [f"{x:.2f}" for x in last.f_hat] if last is not None else ["-"] * n
+        st = fv.shown_status() or "waiting"
+        seeing = fv.blind is None and last is not None
+        f = [f"{x:.2f}" for x in last.f_hat[:8]] if seeing else ["-"] * min(n, 8)
         rates = fv.meter.rates(now)
         g = rates.get(fv.stream.gyro_source or "", 0.0)
-        t.add_row(str(sysid), f"[{colour.get(st, 'white')}]{st}[/]", str(last.rotor or "-") if last else "-",
-                  *f, f"{g:.0f}", f"{rates.get('SERVO_OUTPUT_RAW', 0.0):.0f}", str(len(fv.alerts_sent)))
+        rotor = str(last.rotor or "-") if seeing else "-"
+        t.add_row(str(sysid), f"[{colour.get(st, 'white')}]{st}[/]", rotor, *f, f"{g:.0f}",
+                  f"{rates.get('SERVO_OUTPUT_RAW', 0.0):.0f}", str(len(fv.alerts_sent)))
     heard = mon.heard.rates(now)
-    t.caption = "heard: " + (", ".join(f"{k} {v:.0f}/s" for k, v in sorted(heard.items())) or "nothing yet")
-    return t
+    cap = "heard: " + (", ".join(f"{k} {v:.0f}/s" for k, v in sorted(heard.items())) or "nothing yet")
+    t.caption = cap if len(cap) <= WIDTH - 2 else cap[:WIDTH - 5] + "..."
+    lines = []
+    recent = sorted(((tw, fv.sysid, a) for fv in mon.vehicles.values() for tw, a in fv.alerts_sent[-RECENT:]),
+                    key=lambda x: x[0])[-RECENT:]
+    for tw, sysid, a in recent:
+        style = {"CRITICAL": "bold red", "WARNING": "yellow"}.get(a.severity, "")
+        line = f"{tw - mon.t_start:6.1f}s {sysid:>3} {a.severity[:4]:<4} {a.text}"
+        lines.append(Text(line[:WIDTH], style=style))
+    blind = [f"sysid {fv.sysid}: FDI blind: {fv.blind}" for fv in mon.vehicles.values() if fv.blind]
+    lines += [Text(b[:WIDTH], style="bold magenta") for b in blind]
+    return Group(t, *lines)
 
 
 @app.command("monitor")
@@ -140,16 +163,26 @@ def monitor(
         _print_summary(summary)
 
 
+def _echo_wrapped(text: str, indent: str = "") -> None:
+    """Print at most WIDTH columns a line, breaking between words (never inside one)."""
+    import textwrap
+    for line in textwrap.wrap(text, WIDTH, subsequent_indent=indent + "  ", break_long_words=False,
+                              break_on_hyphens=False, initial_indent=indent) or [""]:
+        typer.echo(line)
+
+
 def _print_summary(s: dict) -> None:
-    typer.echo(f"monitored {s['duration_s']:.1f} s; sent " + (", ".join(f"{k} {v}" for k, v in s["sent"].items()) or "nothing"))
+    _echo_wrapped(f"monitored {s['duration_s']:.1f} s; sent "
+                  + (", ".join(f"{k} {v}" for k, v in s["sent"].items()) or "nothing"))
     if not s["vehicles"]:
-        typer.echo("no vehicle heard (no multirotor HEARTBEAT)" + (
+        _echo_wrapped("no vehicle heard (no multirotor HEARTBEAT)" + (
             f"; heard {', '.join(s['heard'])}" if s["heard"] else ""))
     for v in s["vehicles"]:
         f = ", ".join(f"{x:.2f}" for x in v["f_hat"]) if v["f_hat"] else "-"
-        typer.echo(f"  sysid {v['sysid']}: {v['status']}, rotor {v['rotor'] or '-'}, f-hat [{f}], "
-                   f"{v['alerts_sent']} alerts sent, gyro {v['gyro_source']}")
+        blind = f" ({v['blind']})" if v.get("blind") else ""
+        _echo_wrapped(f"sysid {v['sysid']}: {v['status']}{blind}, rotor {v['rotor'] or '-'}, f-hat [{f}], "
+                      f"{v['alerts_sent']} alerts sent, gyro {v['gyro_source']}", "  ")
     for a in s["alerts"]:
-        typer.echo(f"  alert sysid {a['sysid']} {a['severity']}: {a['text']}")
+        _echo_wrapped(f"alert sysid {a['sysid']} {a['severity']}: {a['text']}", "  ")
     if s["rejected_signature"]:
-        typer.echo(f"  dropped {s['rejected_signature']} unsigned or badly signed packets")
+        _echo_wrapped(f"dropped {s['rejected_signature']} unsigned or badly signed packets", "  ")
