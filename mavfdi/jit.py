@@ -108,7 +108,7 @@ def warm_up(compile_fn: Callable[[], None], what: str = "the detector", notice_a
     stream = stream or sys.stderr
     t0 = time.perf_counter()
     timer = threading.Timer(notice_after_s, lambda: print(
-        f"mavfdi: compiling {what} (first run after an install only, ~30 s)...", file=stream, flush=True))
+        f"mavfdi: compiling {what} (first run after an install only, ~20 s)...", file=stream, flush=True))
     timer.daemon = True
     timer.start()
     try:
