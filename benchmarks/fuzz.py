@@ -5,7 +5,7 @@
 
 Three parts:
 
-1. ``--short`` seeded random mutations (1..3 of mavfdi.fuzz.MUTATIONS each) of
+1. ``--short`` seeded random mutations (1..3 of tests/support/fuzz.py's MUTATIONS each) of
    a short simulated log (4.5 s, 50/25 Hz, motor 2 at 70 % from 3.2 s), plus
    truncation at every record boundary of it;
 2. ``--per-log`` seeded mutations of each full log in ``logs/``;
@@ -33,9 +33,9 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from mavfdi import fuzz  # noqa: E402
 from mavfdi.analysis import resolve_vehicle  # noqa: E402
 from mavfdi.vehicle import load_vehicle  # noqa: E402
+from tests.support import fuzz  # noqa: E402
 
 
 class Tally:
@@ -85,7 +85,6 @@ def main(argv=None) -> int:
         m_path = tmp / "m.tlog"
         short = fuzz.sim_tlog(tmp / "short.tlog", veh, 4.5, gyro_hz=50, servo_hz=25, fault_rotor=2,
                               fault_f=0.7, fault_onset_s=3.2, seed=11).read_bytes()
-        fuzz.learn_crc_extras(short)
         for k, cut in fuzz.truncations(short):
             m_path.write_bytes(cut)
             tally.add(fuzz.run_analyze(m_path, veh), f"short cut@{k}", 2, ("truncate_boundary",))
@@ -99,7 +98,6 @@ def main(argv=None) -> int:
         logs = sorted(args.logs.glob("*.tlog")) if args.logs.is_dir() else []
         for log in logs:
             data = log.read_bytes()
-            fuzz.learn_crc_extras(data)
             v, _ = resolve_vehicle(log, None)
             truth = _truth(log).get("rotor")
             for seed in range(args.seed, args.seed + args.per_log):

@@ -40,12 +40,12 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from mavfdi import fuzz  # noqa: E402
 from mavfdi.live import LiveMonitor  # noqa: E402
-from mavfdi.mavlink_io import MavEncoder, open_link, parse_packets  # noqa: E402
-from mavfdi.selftest import free_udp_port  # noqa: E402
+from mavfdi.mavlink import MavEncoder, open_link, parse_packets  # noqa: E402
 from mavfdi.sim.plant import SimConfig, simulate_flight  # noqa: E402
 from mavfdi.vehicle import load_vehicle  # noqa: E402
+from tests.support import fuzz  # noqa: E402
+from tests.support.net import free_udp_port  # noqa: E402
 
 
 

@@ -32,9 +32,9 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from mavfdi.live import LiveMonitor  # noqa: E402
-from mavfdi.mavlink_io import open_link  # noqa: E402
-from mavfdi.selftest import free_udp_port  # noqa: E402
+from mavfdi.mavlink import open_link  # noqa: E402
 from mavfdi.vehicle import load_vehicle  # noqa: E402
+from tests.support.net import free_udp_port  # noqa: E402
 
 
 def rss_kb(pid: int | str = "self") -> int:

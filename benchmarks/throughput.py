@@ -65,7 +65,7 @@ def analyze_python(path: Path) -> dict:
 
 def analyze_fast(path: Path) -> int:
     from mavfdi import fastpath
-    from mavfdi.mavlink_io import read_log
+    from mavfdi.mavlink import read_log
     from mavfdi.tuning import Tuning
     from mavfdi.vehicle import load_vehicle
 
@@ -86,7 +86,7 @@ def timed(fn, *a, repeats: int) -> tuple[float, list[float], object]:
 def step_profile(path: Path) -> dict:
     """Detector step alone: gyro steps per second, Python vs fast path (reading excluded)."""
     from mavfdi import fastpath
-    from mavfdi.mavlink_io import read_log
+    from mavfdi.mavlink import read_log
     from mavfdi.monitor import Detector
     from mavfdi.samples import SampleArrays
     from mavfdi.vehicle import load_vehicle

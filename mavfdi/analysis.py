@@ -52,7 +52,7 @@ import numpy as np
 
 from .errors import LogError, MavfdiError, VehicleError
 from .isolation import STATUS_CODES, Status
-from .mavlink_io import read_log
+from .mavlink import read_log
 from .monitor import Detector
 from .report import plot_history, status_counts, verdict_window_mean
 from .tuning import Tuning

@@ -50,8 +50,11 @@ from typing import Callable
 
 from .alerts import Alert
 from .isolation import Status
-from .mavlink_io import (MULTIROTOR_TYPES, Link, MavEncoder, Message, VehicleStream, encode_packet,
-                         is_vehicle_heartbeat)
+from .mavlink import (MSG_ID as _MSG_IDS, MULTIROTOR_TYPES, Link, MavEncoder, Message, VehicleStream,
+                      encode_packet, is_vehicle_heartbeat)
+from .mavlink.enums import (MAV_AUTOPILOT_INVALID, MAV_CMD_SET_MESSAGE_INTERVAL, MAV_COMP_ID_ONBOARD_COMPUTER,
+                            MAV_STATE_ACTIVE, MAV_TYPE_ONBOARD_CONTROLLER)
+from .mavlink.enums import MAV_SEVERITY as SEVERITY
 from .monitor import Detector
 from .samples import GyroSample
 from .tuning import Tuning
@@ -60,16 +63,9 @@ from .vehicle import Vehicle
 #: The only messages the monitor ever sends.  COMMAND_LONG only as
 #: MAV_CMD_SET_MESSAGE_INTERVAL, and only with ``request_rates_hz``.
 ALLOWED_OUT = frozenset({"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT", "COMMAND_LONG"})
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_TYPE_ONBOARD_CONTROLLER = 18
-MAV_AUTOPILOT_INVALID = 8
-MAV_STATE_ACTIVE = 4
-MAV_COMP_ID_ONBOARD_COMPUTER = 191
-#: Alert severity -> MAV_SEVERITY
-SEVERITY = {"EMERGENCY": 0, "ALERT": 1, "CRITICAL": 2, "ERROR": 3, "WARNING": 4, "NOTICE": 5, "INFO": 6}
 #: Gyro / servo message ids for SET_MESSAGE_INTERVAL (common.xml).
-MSG_ID = {"HIGHRES_IMU": 105, "SCALED_IMU": 26, "SCALED_IMU2": 116, "SCALED_IMU3": 129, "RAW_IMU": 27,
-          "SERVO_OUTPUT_RAW": 36}
+MSG_ID = {m: _MSG_IDS[m] for m in ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU",
+                                   "SERVO_OUTPUT_RAW")}
 #: f-hat is not published when the vehicle's gyro has been silent this long, s.
 FRESH_S = 1.0
 #: Rate requests: re-sent every this many seconds while a stream is below 70 %

@@ -50,12 +50,13 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from .mavlink_io import MavEncoder, Message, parse_packets
+from .mavlink import MavEncoder, Message, parse_packets
+from .mavlink.enums import (FAILURE_TYPE_SLOW, FAILURE_UNIT_SYSTEM_MOTOR, MAV_CMD_INJECT_FAILURE,
+                            MAV_COMP_ID_AUTOPILOT1, MAV_COMP_ID_ONBOARD_COMPUTER, MAV_RESULT_ACCEPTED,
+                            MAV_SEVERITY)
 
-MAV_CMD_INJECT_FAILURE = 420
-FAILURE_UNIT_MOTOR = 101
-FAILURE_TYPE_SLOW = 5
-FAILURE_TYPE_OK = 0
+#: The ground station identity the selftest injects the fault as (sysid, compid).
+GCS_IDENTITY = (255, 190)
 _TEXT_RE = re.compile(r"motor (\d+)\D.*\(f=([0-9.]+)\)")
 
 
@@ -68,46 +69,27 @@ class Heard:
     msg: Message
 
 
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that was free a moment ago (for a child process to bind).
-
-    Racy by nature; where this process binds the socket itself, bind port 0 instead
-    (as :class:`Hub` does).
-    """
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-    finally:
-        s.close()
-
-
 class Hub:
-    """A minimal MAVLink UDP router on ``host`` (127.0.0.1 by default), for tests and the selftest.
+    """A minimal MAVLink UDP router on ``host`` (127.0.0.1 by default), for the selftest.
 
     Every datagram from a peer is forwarded to every other known peer; a copy
-    is parsed (:func:`mavfdi.mavlink_io.parse_packets`) and kept in
-    :attr:`heard`, and its raw bytes in :attr:`raw` per sender address.
-    Bounded: at most ``max_keep`` parsed messages are kept.
+    is parsed (:meth:`parse`) and kept in :attr:`heard`.  Bounded: at most
+    ``max_keep`` parsed messages are kept.
     """
 
-    def __init__(self, host: str = "127.0.0.1", signing_key: bytes | None = None,
-                 max_keep: int = 500_000, forward: bool = True) -> None:
+    def __init__(self, host: str = "127.0.0.1", max_keep: int = 500_000) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, 0))
         self.sock.setblocking(False)
         self.host = host
         self.port = self.sock.getsockname()[1]
-        self.signing_key = signing_key
-        self.forward = forward
         self.max_keep = max_keep
         self.peers: list[tuple] = []
         self.heard: list[Heard] = []
-        self.raw: dict[tuple, list[bytes]] = {}
         self.lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.gcs = MavEncoder(255, 190)
+        self.gcs = MavEncoder(*GCS_IDENTITY)
 
     # ------------------------------------------------------------ thread
     def start(self) -> "Hub":
@@ -129,19 +111,21 @@ class Hub:
                     break
                 self._take(data, addr, time.time())
 
+    def parse(self, data: bytes) -> list[Message]:
+        """The messages in one datagram."""
+        return parse_packets(data)
+
     def _take(self, data: bytes, addr: tuple, t: float) -> None:
         with self.lock:
             if addr not in self.peers:
                 self.peers.append(addr)
-                self.raw[addr] = []
-            self.raw[addr].append(data)
-            others = [p for p in self.peers if p != addr] if self.forward else []
+            others = [p for p in self.peers if p != addr]
         for p in others:
             try:
                 self.sock.sendto(data, p)
             except OSError:
                 pass
-        msgs = parse_packets(data, signing_key=self.signing_key)
+        msgs = self.parse(data)
         with self.lock:
             for m in msgs:
                 m.t_wall = t
@@ -199,11 +183,12 @@ class Hub:
         for p in targets:
             self.sock.sendto(data, p)
 
-    def inject_failure(self, sysid: int, rotor: int, f: float, compid: int = 1,
+    def inject_failure(self, sysid: int, rotor: int, f: float, compid: int = MAV_COMP_ID_AUTOPILOT1,
                        failure_type: int = FAILURE_TYPE_SLOW) -> float:
         """Send MAV_CMD_INJECT_FAILURE to the vehicle as a GCS; returns the send time."""
         pkt = self.gcs.encode("COMMAND_LONG", target_system=sysid, target_component=compid,
-                              command=MAV_CMD_INJECT_FAILURE, confirmation=0, param1=float(FAILURE_UNIT_MOTOR),
+                              command=MAV_CMD_INJECT_FAILURE, confirmation=0,
+                              param1=float(FAILURE_UNIT_SYSTEM_MOTOR),
                               param2=float(failure_type), param3=float(rotor), param4=float(f),
                               param5=0.0, param6=0.0, param7=0.0)
         addr = self.addr_of(sysid, compid)
@@ -218,33 +203,17 @@ def python_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "mavfdi", *args]
 
 
-def have_simulate_command() -> bool:
-    import importlib.util
-
-    return importlib.util.find_spec("mavfdi.commands.simulate_cmd") is not None
-
-
 def simulate_cmd(conn: str, sysid: int = 1, seed: int = 1, duration_s: float | None = None,
                  signing_key_file: str | None = None, extra: tuple[str, ...] = ()) -> list[str]:
-    """The command line of the built-in simulated vehicle on ``conn``.
+    """``python -m mavfdi simulate --connect CONN ...``: the built-in simulated vehicle on ``conn``.
 
-    ``python -m mavfdi simulate --connect CONN [--signing-key FILE]`` when that
-    command exists, else this module's own minimal vehicle process
-    (:func:`vehicle_main`, the same plant, emitter and :func:`run_live`).
+    ``duration_s`` defaults to 60 s (simulate's own default is 30 s), a safety net
+    so that a killed test or selftest leaves no vehicle running for long.
     """
-    if have_simulate_command():
-        cmd = python_cmd("simulate", "--connect", conn, "--sysid", str(sysid), "--seed", str(seed))
-        if signing_key_file is not None:
-            cmd += ["--signing-key", signing_key_file]
-        if duration_s is None:
-            duration_s = 60.0  # a safety net: its default is 30 s; a killed test leaves no vehicle running
-    else:
-        cmd = [sys.executable, "-m", "mavfdi.selftest", "vehicle", "--connect", conn, "--sysid", str(sysid),
-               "--seed", str(seed)]
-        if signing_key_file is not None:
-            cmd += ["--signing-key", signing_key_file]
-    if duration_s is not None:
-        cmd += ["--duration", f"{duration_s:g}"]
+    cmd = python_cmd("simulate", "--connect", conn, "--sysid", str(sysid), "--seed", str(seed))
+    if signing_key_file is not None:
+        cmd += ["--signing-key", signing_key_file]
+    cmd += ["--duration", f"{60.0 if duration_s is None else duration_s:g}"]
     return cmd + list(extra)
 
 
@@ -341,7 +310,8 @@ def judge(statustexts: list[tuple[float, int, str]], t_fault: float, rotor: int,
     Returns a dict of SelftestResult fields (passed, reason, ...).
     """
     before = [t for (ta, _s, t) in statustexts if ta < t_fault]
-    crit = [(ta - t_fault, t) for (ta, s, t) in statustexts if s <= 2 and t_fault <= ta <= t_fault + window_s]
+    crit = [(ta - t_fault, t) for (ta, s, t) in statustexts
+            if s <= MAV_SEVERITY["CRITICAL"] and t_fault <= ta <= t_fault + window_s]
     res: dict = {"alerts_before_fault": before, "criticals": crit}
     if before:
         return {**res, "passed": False, "reason": f"{len(before)} alert(s) during the healthy phase"}
@@ -362,9 +332,9 @@ def judge(statustexts: list[tuple[float, int, str]], t_fault: float, rotor: int,
             "reason": f"motor {r} f = {f:.2f} (true {f_true:.2f}) {lat:.2f} s after the fault"}
 
 
-def statustexts_from(hub: Hub, compid: int = 191) -> list[tuple[float, int, str]]:
+def statustexts_from(hub: Hub, compid: int = MAV_COMP_ID_ONBOARD_COMPUTER) -> list[tuple[float, int, str]]:
     """(arrival time, severity, text) of every STATUSTEXT the monitor component sent."""
-    return [(h.t, int(h.msg.fields.get("severity", 6)), str(h.msg.fields.get("text", "")))
+    return [(h.t, int(h.msg.fields.get("severity", MAV_SEVERITY["INFO"])), str(h.msg.fields.get("text", "")))
             for h in hub.messages(lambda h: h.msg.name == "STATUSTEXT" and h.msg.compid == compid)]
 
 
@@ -383,7 +353,8 @@ def run_selftest(rotor: int = 3, f_true: float = 0.6, healthy_s: float = 8.0, wi
         mon = Child(monitor_cmd(hub.conn_str, sysid=1, duration_s=startup_timeout_s + healthy_s + 15.0), "monitor")
         say(f"hub on udp 127.0.0.1:{hub.port}; started the simulated vehicle and the monitor")
         # the monitor publishes f-hat once it follows the vehicle
-        first = hub.wait_for(lambda h: h.msg.name == "NAMED_VALUE_FLOAT" and h.msg.compid == 191,
+        first = hub.wait_for(lambda h: h.msg.name == "NAMED_VALUE_FLOAT"
+                             and h.msg.compid == MAV_COMP_ID_ONBOARD_COMPUTER,
                              startup_timeout_s)
         if first is None:
             why = _startup_problem(hub, sim, mon)
@@ -402,7 +373,7 @@ def run_selftest(rotor: int = 3, f_true: float = 0.6, healthy_s: float = 8.0, wi
         res = SelftestResult(healthy_s=t_fault - first.t, **base, **verdict)
         if ack is None:
             res.reason += " (no COMMAND_ACK from the vehicle)"
-        elif ack.msg.fields.get("result") != 0:
+        elif ack.msg.fields.get("result") != MAV_RESULT_ACCEPTED:
             res.passed = False
             res.reason = f"the vehicle refused MAV_CMD_INJECT_FAILURE (result {ack.msg.fields.get('result')})"
         else:
@@ -422,57 +393,12 @@ def _startup_problem(hub: Hub, sim: Child | None, mon: Child | None) -> str:
             err = c.output()[1].strip().splitlines()
             return f"the {c.name} exited with code {c.proc.returncode}: {err[-1] if err else 'no output'}"
     names = {(h.msg.sysid, h.msg.compid) for h in hub.messages()}
-    if not any(c == 1 for _, c in names):
+    if not any(c == MAV_COMP_ID_AUTOPILOT1 for _, c in names):
         return "no message from the simulated vehicle reached the hub"
-    if not any(c == 191 for _, c in names):
+    if not any(c == MAV_COMP_ID_ONBOARD_COMPUTER for _, c in names):
         return "no message from the monitor reached the hub"
     return "the monitor never published f-hat (it does not follow the vehicle)"
 
 
-def main_result_code(res: SelftestResult) -> int:
-    return 0 if res.passed else 1
-
-
-def vehicle_main(argv: list[str] | None = None) -> int:
-    """A minimal real-time simulated vehicle on a link (used when ``mavfdi simulate``
-    is not available, and for signed traffic): the same plant and emitter."""
-    import argparse
-
-    from .live import load_signing_key
-    from .mavlink_io import open_link
-    from .sim.emitter import EmitterConfig, run_live
-    from .sim.plant import Plant, SimConfig
-    from .vehicle import load_vehicle
-
-    ap = argparse.ArgumentParser(prog="python -m mavfdi.selftest vehicle")
-    ap.add_argument("--connect", required=True)
-    ap.add_argument("--sysid", type=int, default=1)
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--duration", type=float, default=None)
-    ap.add_argument("--vehicle", default="quad-x-450")
-    ap.add_argument("--signing-key", default=None)
-    a = ap.parse_args(argv)
-    key = load_signing_key(a.signing_key) if a.signing_key else None
-    veh = load_vehicle(a.vehicle)
-    plant = Plant(veh, SimConfig(seed=a.seed))
-    link = open_link(a.connect, a.sysid, 1, signing_key=key)
-    stop = []
-    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
-    try:
-        run_live(plant, EmitterConfig(sysid=a.sysid, compid=1, seed=a.seed), link, duration_s=a.duration,
-                 console=lambda s: print(s, flush=True), stop=lambda: bool(stop), signing_key=key)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        link.close()
-    return 0
-
-
-if __name__ == "__main__":
-    if len(sys.argv) > 1 and sys.argv[1] == "vehicle":
-        sys.exit(vehicle_main(sys.argv[2:]))
-    sys.exit("usage: python -m mavfdi.selftest vehicle --connect CONN [--sysid N] [--signing-key FILE]")
-
-
-__all__ = ["Hub", "Child", "SelftestResult", "judge", "run_selftest", "simulate_cmd", "monitor_cmd",
-           "statustexts_from", "vehicle_main"]
+__all__ = ["Child", "Heard", "Hub", "SelftestResult", "judge", "monitor_cmd", "run_selftest", "simulate_cmd",
+           "statustexts_from"]

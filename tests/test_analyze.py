@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from mavfdi.analysis import TABLE_COLUMNS, analyze_file
-from mavfdi.mavlink_io import MavEncoder, TlogWriter
+from mavfdi.mavlink import MavEncoder, TlogWriter
 from mavfdi.sim import SimConfig, simulate_flight
 from mavfdi.vehicle import load_vehicle
 

@@ -12,10 +12,10 @@ import math
 
 import pytest
 
-from mavfdi import fuzz
 from mavfdi.analysis import analyze_file
 from mavfdi.sim.plant import SimConfig, simulate_flight
 from mavfdi.vehicle import load_vehicle
+from tests.support import fuzz
 
 VEH = load_vehicle(None)
 DUR_S = 9.0

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavfdi import fuzz
-from mavfdi.mavlink_io import read_log
+from mavfdi.mavlink import CRC_EXTRA, MSG_ID, read_log, rewrite_crc, tlog_records
 from mavfdi.vehicle import load_vehicle
+from tests.support import fuzz
 
 REPO = Path(__file__).resolve().parents[1]
 LOGS = REPO / "logs"
@@ -33,9 +33,7 @@ PREFIX_S = 1.5
 def short_log(tmp_path_factory) -> bytes:
     p = fuzz.sim_tlog(tmp_path_factory.mktemp("fz") / "short.tlog", VEH, 4.5, gyro_hz=50, servo_hz=25,
                       fault_rotor=2, fault_f=0.7, fault_onset_s=3.2, seed=11)
-    data = p.read_bytes()
-    fuzz.learn_crc_extras(data)
-    return data
+    return p.read_bytes()
 
 
 @pytest.fixture(scope="session")
@@ -50,7 +48,7 @@ def long_fault_log(tmp_path_factory) -> tuple[Path, dict]:
 
 def _prefix(data: bytes, seconds: float) -> bytes:
     """The records of a clean tlog within ``seconds`` of reception time of the first."""
-    recs = fuzz.records(data)
+    recs = tlog_records(data)
     t0 = int.from_bytes(data[:8], "big")
     end = recs[-1].end
     for r in recs:
@@ -105,7 +103,6 @@ def test_over_1000_seeded_mutations_end_in_a_report_or_one_line_error(short_log,
         n += 1
     for log in _repo_logs():
         base = _prefix(log.read_bytes(), PREFIX_S)
-        fuzz.learn_crc_extras(base)
         for seed in range(N_PER_REPO_LOG):
             m = fuzz.mutate(base, 10_000 + seed)
             p.write_bytes(m.data)
@@ -115,7 +112,7 @@ def test_over_1000_seeded_mutations_end_in_a_report_or_one_line_error(short_log,
             n += 1
     print(f"\nfuzz: {n} mutations ({n_trunc} truncations), outcomes {dict(kinds)}, ops {dict(ops)}")
     assert n >= 1000
-    assert n_trunc == len(fuzz.records(short_log)) - 1
+    assert n_trunc == len(tlog_records(short_log)) - 1
     assert set(ops) == set(fuzz.MUTATIONS)  # every kind of mutation was exercised
     assert kinds["report"] > 0.9 * n
     assert wrong_rotor == []  # no mutation makes another motor look faulty
@@ -140,7 +137,6 @@ def test_garbage_and_lying_lengths_still_find_the_fault(long_fault_log, tmp_path
     """A few records broken by framing damage, not just a bad CRC."""
     p, _ = long_fault_log
     data = p.read_bytes()
-    fuzz.learn_crc_extras(data)
     rng = np.random.default_rng(5)
     data = fuzz.insert_garbage(data, rng)
     data = fuzz.lying_length(data, rng)
@@ -198,11 +194,11 @@ def test_huge_time_usec_is_one_bad_record_not_an_unreadable_log(long_fault_log, 
     only pymavlink's reader defines (then analyze falls back to it), so both must cope."""
     p, _ = long_fault_log
     data = bytearray(p.read_bytes())
-    extra = fuzz.learn_crc_extras(bytes(data))
-    recs = [r for r in fuzz.records(bytes(data)) if r.msgid == 105]
+    imu = MSG_ID["HIGHRES_IMU"]
+    recs = [r for r in tlog_records(bytes(data)) if r.msgid == imu]
     r = recs[len(recs) // 3]
     data[r.payload_start:r.payload_start + 8] = (2**63 + 12345).to_bytes(8, "little")
-    fuzz.rewrite_crc(data, r.start, True, r.plen, extra[105])
+    rewrite_crc(data, r.packet_start, CRC_EXTRA[imu])
     q = tmp_path / "huge.tlog"
     q.write_bytes(bytes(data))
     d = read_log(q, VEH, fast=fast)

@@ -11,9 +11,9 @@ import pytest
 from mavfdi.alerts import Alert
 from mavfdi.errors import MavfdiError
 from mavfdi.live import ALLOWED_OUT, LiveMonitor, TokenBucket, load_signing_key
-from mavfdi.mavlink_io import MavEncoder, encode_packet, parse_packets
-from mavfdi.selftest import free_udp_port
+from mavfdi.mavlink import MavEncoder, encode_packet, parse_packets
 from mavfdi.vehicle import load_vehicle
+from tests.support.net import free_udp_port
 
 
 class ScriptedLink:

@@ -33,8 +33,8 @@ def test_udp_links_ask_for_a_1mib_receive_buffer():
     """A 10k msg/s flood fills the 208 kB default in ~25 ms of monitor stall (kernel drops, issue 6)."""
     import socket
 
-    from mavfdi.mavlink_io import open_link
-    from mavfdi.selftest import free_udp_port
+    from mavfdi.mavlink import open_link
+    from tests.support.net import free_udp_port
 
     try:
         rmem_max = int(Path("/proc/sys/net/core/rmem_max").read_text())

@@ -1,8 +1,9 @@
 """``mavfdi monitor`` as a real process against simulated vehicles over real UDP on 127.0.0.1.
 
-Every test routes through :class:`mavfdi.selftest.Hub` (a port-0 UDP router in
-the test process): the simulated vehicles and the monitor connect out to it,
-and it keeps everything each of them sent, with arrival times.
+Every test routes through a :class:`tests.support.net.RecordingHub` (the
+selftest's port-0 UDP router, in the test process): the simulated vehicles and
+the monitor connect out to it, and it keeps everything each of them sent, with
+arrival times and raw bytes.
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ import time
 
 import pytest
 
-from mavfdi.mavlink_io import MavEncoder, parse_packets
-from mavfdi.selftest import Child, Hub, free_udp_port, monitor_cmd, simulate_cmd
+from mavfdi.mavlink import MavEncoder, parse_packets
+from mavfdi.selftest import Child, monitor_cmd, simulate_cmd
+from tests.support.net import RecordingHub, free_udp_port
 
 ALLOWED = {"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT"}
 TEXT_RE = re.compile(r"motor (\d+)\D.*\(f=([0-9.]+)\)")
@@ -55,7 +57,7 @@ def _children(*children):
 
 
 def test_two_vehicles_own_pipelines_fault_on_one_and_capture_of_everything_sent():
-    with Hub() as hub:
+    with RecordingHub() as hub:
         v1 = Child(simulate_cmd(hub.conn_str, sysid=1, seed=1), "vehicle 1")
         v2 = Child(simulate_cmd(hub.conn_str, sysid=2, seed=2), "vehicle 2")
         mon = Child(monitor_cmd(hub.conn_str, duration_s=40), "monitor")
@@ -114,7 +116,7 @@ def test_two_vehicles_own_pipelines_fault_on_one_and_capture_of_everything_sent(
 
 
 def test_sysid_restriction_and_request_rates_send_only_set_message_interval():
-    with Hub() as hub:
+    with RecordingHub() as hub:
         v1 = Child(simulate_cmd(hub.conn_str, sysid=1, seed=3), "vehicle 1")
         v2 = Child(simulate_cmd(hub.conn_str, sysid=2, seed=4), "vehicle 2")
         mon = Child(monitor_cmd(hub.conn_str, sysid=2, duration_s=30, extra=("--request-rates", "100")), "monitor")
@@ -152,7 +154,7 @@ def test_signing_signed_input_followed_unsigned_and_wrong_key_dropped(tmp_path):
     wrong.write_bytes(bytes(range(32)))
     from mavfdi.live import load_signing_key
     key = load_signing_key(key_file)
-    with Hub(signing_key=key) as hub:
+    with RecordingHub(signing_key=key) as hub:
         v1 = Child(simulate_cmd(hub.conn_str, sysid=1, seed=5, signing_key_file=str(key_file)), "signed vehicle")
         v2 = Child(simulate_cmd(hub.conn_str, sysid=2, seed=6, signing_key_file=str(wrong)), "wrong-key vehicle")
         mon = Child(monitor_cmd(hub.conn_str, duration_s=30,

@@ -47,7 +47,7 @@ def test_judge_fails_on_a_healthy_phase_alert_wrong_motor_or_late_estimate():
 
 def test_selftest_binds_only_loopback():
     """issue 6: the selftest's router and the children's sockets are on 127.0.0.1."""
-    from mavfdi.mavlink_io import open_link
+    from mavfdi.mavlink import open_link
     from mavfdi.selftest import Hub
 
     hub = Hub()

@@ -11,7 +11,7 @@ import pytest
 
 from mavfdi.cli import _register, main
 from mavfdi.errors import OutputExists
-from mavfdi.mavlink_io import parse_packets
+from mavfdi.mavlink import parse_packets
 from mavfdi.sim import Plant, SimConfig
 from mavfdi.sim.emitter import TLOG_EPOCH_S, Emitter, EmitterConfig, split_tlog, write_simulated_log
 from mavfdi.vehicle import load_vehicle

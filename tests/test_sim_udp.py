@@ -8,11 +8,11 @@ import time
 
 import numpy as np
 
-from mavfdi.mavlink_io import open_link
-from mavfdi.selftest import free_udp_port
+from mavfdi.mavlink import open_link
 from mavfdi.sim import Plant, SimConfig
 from mavfdi.sim.emitter import EmitterConfig, run_live
 from mavfdi.vehicle import load_vehicle
+from tests.support.net import free_udp_port
 
 V = load_vehicle("quad-x-450")
 

@@ -83,7 +83,7 @@ def monitor(
     Ctrl-C stops with a summary (exit 0).
     """
     from ..live import LiveMonitor, load_signing_key
-    from ..mavlink_io import open_link
+    from ..mavlink import open_link
     from ..vehicle import load_vehicle
 
     if duration is not None and duration <= 0:

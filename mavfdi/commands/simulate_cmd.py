@@ -141,7 +141,7 @@ def simulate(
                    f"{out.with_suffix('.toml')} and {out.with_suffix('')}.truth.json")
         return
     from ..live import load_signing_key
-    from ..mavlink_io import open_link
+    from ..mavlink import open_link
 
     key = load_signing_key(signing_key) if signing_key is not None else None
     link = open_link(connect, source_system=sysid, source_component=compid, signing_key=key)

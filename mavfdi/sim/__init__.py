@@ -2,7 +2,7 @@
 
 The plant (:mod:`mavfdi.sim.plant`) is pure numpy (numba-compiled when
 available) and is the truth source for tests and benchmarks; the emitter
-(:mod:`mavfdi.sim.emitter`) turns it into MAVLink through :mod:`mavfdi.mavlink_io`.
+(:mod:`mavfdi.sim.emitter`) turns it into MAVLink through :mod:`mavfdi.mavlink`.
 """
 
 from .controller import ControllerGains

@@ -18,7 +18,7 @@ MAV_CMD_INJECT_FAILURE: param1 failure unit (101 = motor), param2 failure type
 (1-based), **param4 the remaining thrust fraction** (0..1, default 0 = off;
 MAVLink has no partial-thrust type, so it travels in this spare parameter).
 
-Only :mod:`mavfdi.mavlink_io` touches pymavlink; this module builds field
+Only :mod:`mavfdi.mavlink` touches pymavlink; this module builds field
 dicts and asks it for bytes.  :func:`run_to_tlog` runs faster than real time
 with simulated timestamps from a fixed epoch (byte-for-byte reproducible);
 :func:`run_live` runs in real time on a link.
@@ -27,7 +27,6 @@ with simulated timestamps from a fixed epoch (byte-for-byte reproducible);
 from __future__ import annotations
 
 import heapq
-import struct
 import math
 import time
 from dataclasses import dataclass, field
@@ -35,14 +34,22 @@ from typing import Callable
 
 import numpy as np
 
-from ..mavlink_io import MavEncoder, Message, TlogWriter
+from ..mavlink import MSG_ID, MavEncoder, Message, TlogWriter, tlog_records
+from ..mavlink.enums import (FAILURE_TYPE_OFF, FAILURE_TYPE_OK, FAILURE_TYPE_SLOW, FAILURE_UNIT_SYSTEM_MOTOR,
+                             MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_CMD_GET_MESSAGE_INTERVAL, MAV_CMD_INJECT_FAILURE,
+                             MAV_CMD_REQUEST_MESSAGE, MAV_CMD_SET_MESSAGE_INTERVAL,
+                             MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_MANUAL_INPUT_ENABLED,
+                             MAV_MODE_FLAG_SAFETY_ARMED, MAV_MODE_FLAG_STABILIZE_ENABLED, MAV_PARAM_TYPE_REAL32,
+                             MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, MAV_SEVERITY_NAME,
+                             MAV_STATE_ACTIVE, MAV_TYPE_QUADROTOR)
 from .plant import GRAVITY, Plant, quat_to_euler
 
 #: tlog timestamps in --out mode: simulated time from this fixed epoch (2024-01-01T00:00:00Z).
 TLOG_EPOCH_S = 1704067200.0
 
-MSG_IDS = {"HEARTBEAT": 0, "SYS_STATUS": 1, "SCALED_IMU": 26, "ATTITUDE": 30, "SERVO_OUTPUT_RAW": 36,
-           "HIGHRES_IMU": 105, "SCALED_IMU2": 116}
+#: The messages the simulator sends, by name -> id.
+MSG_IDS = {m: MSG_ID[m] for m in ("HEARTBEAT", "SYS_STATUS", "SCALED_IMU", "ATTITUDE", "SERVO_OUTPUT_RAW",
+                                  "HIGHRES_IMU", "SCALED_IMU2")}
 MSG_NAMES = {v: k for k, v in MSG_IDS.items()}
 GYRO_MSGS = {"highres": "HIGHRES_IMU", "scaled": "SCALED_IMU", "scaled2": "SCALED_IMU2"}
 DEFAULT_RATES_HZ = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "ATTITUDE": 25.0, "SERVO_OUTPUT_RAW": 50.0,
@@ -51,14 +58,8 @@ DEFAULT_RATES_HZ = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "ATTITUDE": 25.0, "SERV
 STREAMS = {1: ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2"), 2: ("SYS_STATUS",), 3: ("SERVO_OUTPUT_RAW",),
            10: ("ATTITUDE",)}
 
-MAV_CMD_INJECT_FAILURE = 420
-MAV_CMD_GET_MESSAGE_INTERVAL = 510
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_CMD_REQUEST_MESSAGE = 512
-FAILURE_UNIT_MOTOR = 101
-RESULT_ACCEPTED, RESULT_DENIED, RESULT_UNSUPPORTED, RESULT_FAILED = 0, 2, 3, 4
-MAV_PARAM_TYPE_REAL32 = 9
-SEVERITY = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
+#: ALT_HOLD in ArduCopter's custom_mode
+_COPTER_ALT_HOLD = 2
 
 
 @dataclass
@@ -191,10 +192,11 @@ class Emitter:
         tb = self._boot_s()
         ms = int(tb * 1000) & 0xFFFFFFFF
         if name == "HEARTBEAT":
-            # MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA, armed | stabilize | manual | custom;
-            # custom_mode 2 = ALT_HOLD; MAV_STATE_ACTIVE
-            return dict(type=2, autopilot=3, base_mode=128 | 64 | 16 | 1, custom_mode=2,
-                        system_status=4, mavlink_version=3)
+            # an armed ArduCopter quad in ALT_HOLD
+            return dict(type=MAV_TYPE_QUADROTOR, autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA,
+                        base_mode=(MAV_MODE_FLAG_SAFETY_ARMED | MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+                                   | MAV_MODE_FLAG_STABILIZE_ENABLED | MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+                        custom_mode=_COPTER_ALT_HOLD, system_status=MAV_STATE_ACTIVE, mavlink_version=3)
         if name == "SYS_STATUS":
             frac = min(p.t / p.cfg.battery_duration_s, 1.0)
             volts = 16.4 - 1.6 * frac - 2.0 * p.cfg.battery_sag * frac
@@ -266,7 +268,7 @@ class Emitter:
         name = msg.name
         if name == "STATUSTEXT":
             sev = int(f.get("severity", 6))
-            label = SEVERITY[sev] if 0 <= sev < len(SEVERITY) else str(sev)
+            label = MAV_SEVERITY_NAME.get(sev, str(sev))
             self.console(f"[t={self.plant.t:7.2f}s] STATUSTEXT from {msg.sysid}/{msg.compid} {label}: {f.get('text', '')}")
             return []
         if name == "PARAM_REQUEST_LIST":
@@ -314,7 +316,7 @@ class Emitter:
         if cmd == MAV_CMD_SET_MESSAGE_INTERVAL:
             mname = MSG_NAMES.get(int(p[0]))
             if mname is None:
-                return [self._ack(cmd, RESULT_DENIED, msg)]
+                return [self._ack(cmd, MAV_RESULT_DENIED, msg)]
             iv = p[1]
             if iv == 0:
                 hz = DEFAULT_RATES_HZ[mname] or (DEFAULT_RATES_HZ["HIGHRES_IMU"] if mname in GYRO_MSGS.values() else 0)
@@ -323,40 +325,41 @@ class Emitter:
             else:
                 hz = min(1e6 / iv, 1000.0)
             self.set_rate(mname, hz)
-            return [self._ack(cmd, RESULT_ACCEPTED, msg)]
+            return [self._ack(cmd, MAV_RESULT_ACCEPTED, msg)]
         if cmd == MAV_CMD_GET_MESSAGE_INTERVAL:
             mname = MSG_NAMES.get(int(p[0]))
             if mname is None:
-                return [self._ack(cmd, RESULT_DENIED, msg)]
+                return [self._ack(cmd, MAV_RESULT_DENIED, msg)]
             hz = self.rates[mname]
             iv = int(round(1e6 / hz)) if hz > 0 else -1
-            return [self._ack(cmd, RESULT_ACCEPTED, msg),
+            return [self._ack(cmd, MAV_RESULT_ACCEPTED, msg),
                     self.enc.encode("MESSAGE_INTERVAL", message_id=int(p[0]), interval_us=iv)]
         if cmd == MAV_CMD_REQUEST_MESSAGE:
             mname = MSG_NAMES.get(int(p[0]))
             if mname is None:
-                return [self._ack(cmd, RESULT_DENIED, msg)]
-            return [self._ack(cmd, RESULT_ACCEPTED, msg), self.encode_now(mname)]
+                return [self._ack(cmd, MAV_RESULT_DENIED, msg)]
+            return [self._ack(cmd, MAV_RESULT_ACCEPTED, msg), self.encode_now(mname)]
         if cmd == MAV_CMD_INJECT_FAILURE:
             return [self._ack(cmd, self._inject(p), msg)]
-        return [self._ack(cmd, RESULT_UNSUPPORTED, msg)]
+        return [self._ack(cmd, MAV_RESULT_UNSUPPORTED, msg)]
 
     def _inject(self, p: list[float]) -> int:
         unit, ftype, inst, frac = int(p[0]), int(p[1]), int(p[2]), p[3]
         n = self.plant.vehicle.n_motors
-        if unit != FAILURE_UNIT_MOTOR or ftype not in (0, 1, 5):
-            return RESULT_UNSUPPORTED
+        if unit != FAILURE_UNIT_SYSTEM_MOTOR or ftype not in (FAILURE_TYPE_OK, FAILURE_TYPE_OFF, FAILURE_TYPE_SLOW):
+            return MAV_RESULT_UNSUPPORTED
         if not 1 <= inst <= n or not (0.0 <= frac <= 1.0):
-            return RESULT_DENIED
+            return MAV_RESULT_DENIED
         t = self.plant.t
-        if ftype == 0:
+        if ftype == FAILURE_TYPE_OK:
             self.plant.set_fault(None)
             self.console(f"[t={t:7.2f}s] motor failure cleared (rotor {inst})")
         else:
             self.plant.set_fault(inst, frac, onset_s=t)
             self.console(f"[t={t:7.2f}s] injected: rotor {inst} keeps {frac:.2f} of its thrust")
-        self.injected.append({"rotor": inst if ftype else None, "f": frac if ftype else None, "t_s": t})
-        return RESULT_ACCEPTED
+        failed = ftype != FAILURE_TYPE_OK
+        self.injected.append({"rotor": inst if failed else None, "f": frac if failed else None, "t_s": t})
+        return MAV_RESULT_ACCEPTED
 
 
 # ----------------------------------------------------------------------- runs
@@ -392,7 +395,7 @@ def run_to_tlog(plant: Plant, cfg: EmitterConfig, duration_s: float, path, epoch
 def run_live(plant: Plant, cfg: EmitterConfig, link, duration_s: float | None = None,
              console: Callable[[str], None] = print, stop: Callable[[], bool] | None = None,
              max_step_s: float = 0.01, signing_key: bytes | None = None) -> Emitter:
-    """Fly in real time on ``link`` (a :class:`mavfdi.mavlink_io.Link`), answering requests.
+    """Fly in real time on ``link`` (a :class:`mavfdi.mavlink.Link`), answering requests.
 
     Runs until ``duration_s`` of simulated time (None = forever) or ``stop()``
     returns true.  Returns the emitter (``sent``, ``injected`` counters).
@@ -424,25 +427,10 @@ def run_live(plant: Plant, cfg: EmitterConfig, link, duration_s: float | None = 
 def split_tlog(data: bytes) -> list[tuple[float, bytes]]:
     """Split .tlog bytes into (unix time s, packet bytes) records (MAVLink 1 or 2 packets).
 
-    Stops at the first record that does not start with a MAVLink magic byte.
+    Stops at the first record that does not start with a MAVLink magic byte
+    (:func:`mavfdi.mavlink.tlog_records`).
     """
-    out = []
-    i, n = 0, len(data)
-    while i + 8 + 8 <= n:
-        (us,) = struct.unpack(">Q", data[i:i + 8])
-        j = i + 8
-        magic, ln = data[j], data[j + 1]
-        if magic == 0xFD:
-            size = 12 + ln + (13 if data[j + 2] & 0x01 else 0)
-        elif magic == 0xFE:
-            size = 8 + ln
-        else:
-            break
-        if j + size > n:
-            break
-        out.append((us / 1e6, data[j:j + size]))
-        i = j + size
-    return out
+    return [(r.t_us / 1e6, data[r.packet_start:r.end]) for r in tlog_records(data)]
 
 
 def write_simulated_log(path, vehicle, sim_cfg, em_cfg: EmitterConfig | None = None, duration_s: float = 30.0,

@@ -8,7 +8,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Callable, Sequence
 
-from mavfdi.mavlink_io import MavEncoder, TlogWriter
+from mavfdi.mavlink import MavEncoder, TlogWriter
 
 T_UNIX0 = 1_700_000_000.0
 

@@ -4,10 +4,10 @@ A .tlog is a sequence of records: an 8-byte big-endian uint64 reception time
 (unix microseconds) followed by one raw MAVLink packet (MAVLink 2: magic 0xFD,
 10-byte header, payload, 2-byte CRC, optional 13-byte signature; MAVLink 1:
 magic 0xFE, 6-byte header, payload, CRC).  Every mutation here works on the
-bytes and the record framing only; nothing is decoded through pymavlink (the
-only pymavlink user is :mod:`mavfdi.mavlink_io`, used here through
-:class:`~mavfdi.mavlink_io.MavEncoder` to build logs and to learn each
-message's CRC_EXTRA).
+bytes and the record framing only (:mod:`mavfdi.mavlink.framing`, the framer
+every reader uses); nothing is decoded.  Logs are built with
+:class:`~mavfdi.mavlink.MavEncoder`, and the valid-CRC mutations take each
+message's CRC_EXTRA from the dialect (:data:`mavfdi.mavlink.CRC_EXTRA`).
 
 Mutations (``MUTATIONS``; each ``f(data, rng) -> bytes``):
 
@@ -44,115 +44,28 @@ from typing import Any
 
 import numpy as np
 
-from .mavlink_io import MavEncoder, TlogWriter
+from mavfdi.mavlink import CRC_EXTRA, MSG_ID, MavEncoder, TlogWriter, framing, rewrite_crc, tlog_records
+from mavfdi.mavlink.enums import (MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                  MAV_MODE_FLAG_SAFETY_ARMED, MAV_STATE_ACTIVE, MAV_TYPE_QUADROTOR)
+from mavfdi.mavlink.framing import MAGIC_V1, MAGIC_V2, V2_HEADER_LEN
 
-MAGIC_V2 = 0xFD
-MAGIC_V1 = 0xFE
-HEADER_LEN = 8  # tlog reception time, uint64 big-endian, us
 MAX_BACK_US = 86_400_000_000  # header time moved by up to a day
 
-#: message id -> (name, offset and struct format of its time field in the payload)
+#: message id -> struct format of its time field, the first field of its payload
 TIME_FIELDS = {
-    105: ("HIGHRES_IMU", "<Q"),   # time_usec
-    36: ("SERVO_OUTPUT_RAW", "<I"),  # time_usec (uint32)
-    26: ("SCALED_IMU", "<I"),     # time_boot_ms
-    116: ("SCALED_IMU2", "<I"),
-    129: ("SCALED_IMU3", "<I"),
-    27: ("RAW_IMU", "<Q"),
-    30: ("ATTITUDE", "<I"),
+    MSG_ID["HIGHRES_IMU"]: "<Q",       # time_usec
+    MSG_ID["SERVO_OUTPUT_RAW"]: "<I",  # time_usec (uint32)
+    MSG_ID["SCALED_IMU"]: "<I",        # time_boot_ms
+    MSG_ID["SCALED_IMU2"]: "<I",
+    MSG_ID["SCALED_IMU3"]: "<I",
+    MSG_ID["RAW_IMU"]: "<Q",
+    MSG_ID["ATTITUDE"]: "<I",
 }
 
 
-# ------------------------------------------------------------------ framing
-@dataclass(frozen=True)
-class Record:
-    """One tlog record: ``data[start:end]``; ``msgid`` and payload ``plen`` of its packet."""
-
-    start: int
-    end: int
-    msgid: int
-    plen: int
-    v2: bool
-
-    @property
-    def payload_start(self) -> int:
-        return self.start + HEADER_LEN + (10 if self.v2 else 6)
-
-
-def records(data: bytes) -> list[Record]:
-    """Split a *clean* tlog into records (stops at the first byte that is not a packet)."""
-    out: list[Record] = []
-    i, n = 0, len(data)
-    while i + HEADER_LEN + 2 <= n:
-        magic = data[i + HEADER_LEN]
-        plen = data[i + HEADER_LEN + 1]
-        if magic == MAGIC_V2:
-            if i + HEADER_LEN + 10 > n:
-                break
-            signed = data[i + HEADER_LEN + 2] & 1
-            size = 10 + plen + 2 + (13 if signed else 0)
-            mid = int.from_bytes(data[i + HEADER_LEN + 7:i + HEADER_LEN + 10], "little")
-            v2 = True
-        elif magic == MAGIC_V1:
-            if i + HEADER_LEN + 6 > n:
-                break
-            size = 6 + plen + 2
-            mid = data[i + HEADER_LEN + 5]
-            v2 = False
-        else:
-            break
-        end = i + HEADER_LEN + size
-        if end > n:
-            break
-        out.append(Record(i, end, mid, plen, v2))
-        i = end
-    return out
-
-
-def x25(buf: bytes, extra: int | None = None) -> int:
-    """MAVLink's CRC-16/MCRF4XX (X.25) over ``buf``, then ``extra`` (CRC_EXTRA)."""
-    crc = 0xFFFF
-    for b in (bytes(buf) + (b"" if extra is None else bytes((extra,)))):
-        tmp = (b ^ (crc & 0xFF)) & 0xFF
-        tmp = (tmp ^ (tmp << 4)) & 0xFF
-        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
-    return crc
-
-
-_CRC_EXTRA: dict[int, int] = {}
-
-
-def learn_crc_extra(packet: bytes) -> int:
-    """CRC_EXTRA of a valid unsigned packet's message, found by trying all 256 values."""
-    v2 = packet[0] == MAGIC_V2
-    hl = 10 if v2 else 6
-    plen = packet[1]
-    mid = int.from_bytes(packet[7:10], "little") if v2 else packet[5]
-    if mid in _CRC_EXTRA:
-        return _CRC_EXTRA[mid]
-    body = packet[1:hl + plen]
-    want = packet[hl + plen] | (packet[hl + plen + 1] << 8)
-    base = x25(body)
-    for e in range(256):
-        tmp = (e ^ (base & 0xFF)) & 0xFF
-        tmp = (tmp ^ (tmp << 4)) & 0xFF
-        if ((base >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF == want:
-            _CRC_EXTRA[mid] = e
-            return e
-    raise ValueError(f"packet of message {mid} has a bad CRC")
-
-
-def rewrite_crc(b: bytearray, rec_start: int, v2: bool, plen: int, extra: int) -> None:
-    """Rewrite the CRC of the packet at ``rec_start`` (its length byte already = plen)."""
-    p = rec_start + HEADER_LEN
-    hl = 10 if v2 else 6
-    crc = x25(b[p + 1:p + hl + plen], extra)
-    b[p + hl + plen:p + hl + plen + 2] = struct.pack("<H", crc)
-
-
 # ---------------------------------------------------------------- mutations
-def _recs(data: bytes) -> list[Record]:
-    r = records(data)
+def _recs(data: bytes) -> list[framing.TlogRecord]:
+    r = tlog_records(data)
     if len(r) < 2:
         raise ValueError("the log has fewer than 2 records to mutate")
     return r
@@ -233,13 +146,13 @@ def header_time_back(data: bytes, rng: np.random.Generator) -> bytes:
 
 def message_time_back(data: bytes, rng: np.random.Generator) -> bytes:
     """A message's time field set back (or to a random value), with a valid CRC."""
-    r = [x for x in _recs(data) if x.msgid in TIME_FIELDS and x.msgid in _CRC_EXTRA]
+    r = [x for x in _recs(data) if x.msgid in TIME_FIELDS]
     if not r:
         return bit_flips(data, rng)
     b = bytearray(data)
     for _ in range(int(rng.integers(1, 6))):
         x = r[int(rng.integers(0, len(r)))]
-        fmt = TIME_FIELDS[x.msgid][1]
+        fmt = TIME_FIELDS[x.msgid]
         size = struct.calcsize(fmt)
         if x.plen < size:
             continue
@@ -254,7 +167,7 @@ def message_time_back(data: bytes, rng: np.random.Generator) -> bytes:
         else:
             t = int(rng.integers(0, top, dtype=np.uint64)) if size == 8 else int(rng.integers(0, top))
         b[p:p + size] = struct.pack(fmt, t)
-        rewrite_crc(b, x.start, x.v2, x.plen, _CRC_EXTRA[x.msgid])
+        rewrite_crc(b, x.packet_start, CRC_EXTRA[x.msgid])
     return bytes(b)
 
 
@@ -263,25 +176,24 @@ def lying_length(data: bytes, rng: np.random.Generator) -> bytes:
     b = bytearray(data)
     for _ in range(int(rng.integers(1, 4))):
         x = r[int(rng.integers(0, len(r)))]
-        b[x.start + HEADER_LEN + 1] = int(rng.integers(0, 256))
+        b[x.packet_start + 1] = int(rng.integers(0, 256))
     return bytes(b)
 
 
 def lying_length_valid(data: bytes, rng: np.random.Generator) -> bytes:
     """Length byte changed and the CRC written for the new length: a 'valid' lying packet."""
-    r = [x for x in _recs(data) if x.msgid in _CRC_EXTRA and x.v2]
+    r = [x for x in _recs(data) if x.msgid in CRC_EXTRA and x.v2]
     if not r:
         return lying_length(data, rng)
     b = bytearray(data)
     x = r[int(rng.integers(0, len(r)))]
-    hl = 10
-    room = len(b) - (x.start + HEADER_LEN + hl) - 2
+    room = len(b) - (x.packet_start + V2_HEADER_LEN) - 2
     new = int(rng.integers(0, max(1, min(255, room)) + 1))
     new = min(new, room)
     if new < 0:
         return bytes(b)
-    b[x.start + HEADER_LEN + 1] = new
-    rewrite_crc(b, x.start, True, new, _CRC_EXTRA[x.msgid])
+    b[x.packet_start + 1] = new
+    rewrite_crc(b, x.packet_start, CRC_EXTRA[x.msgid])
     return bytes(b)
 
 
@@ -306,52 +218,34 @@ class Mutant:
 
 
 def mutate(data: bytes, seed: int, ops: Sequence[str] | None = None, max_ops: int = 3) -> Mutant:
-    """Apply 1..``max_ops`` mutations (from ``ops``, default all) chosen by ``seed``.
-
-    Call :func:`learn_crc_extras` on the clean log first so that the
-    valid-CRC mutations know the messages' CRC_EXTRA.
-    """
+    """Apply 1..``max_ops`` mutations (from ``ops``, default all) chosen by ``seed``."""
     rng = np.random.default_rng(seed)
     names = list(ops or MUTATIONS)
     chosen = [names[int(i)] for i in rng.integers(0, len(names), int(rng.integers(1, max_ops + 1)))]
     out = data
     for name in chosen:
-        if len(records(out)) < 2:
+        if len(tlog_records(out)) < 2:
             break  # earlier mutations left no framing to work on
         out = MUTATIONS[name](out, rng)
     return Mutant(seed, tuple(chosen), out)
 
 
-def learn_crc_extras(data: bytes) -> dict[int, int]:
-    """Learn CRC_EXTRA of every unsigned message type in a clean tlog (for the valid-CRC mutations)."""
-    for x in records(data):
-        if x.msgid in _CRC_EXTRA:
-            continue
-        pkt = data[x.start + HEADER_LEN:x.end]
-        if x.v2 and pkt[2] & 1:
-            continue
-        try:
-            learn_crc_extra(pkt)
-        except ValueError:
-            pass
-    return dict(_CRC_EXTRA)
-
-
 def truncations(data: bytes) -> Iterator[tuple[int, bytes]]:
     """(k, the log cut after its first k records) for every record boundary k = 1..n-1."""
-    r = records(data)
+    r = tlog_records(data)
     for k in range(1, len(r)):
         yield k, data[:r[k].start]
 
 
 def corrupt_records(data: bytes, n: int, rng: np.random.Generator,
-                    msgids: Sequence[int] = (105, 36)) -> tuple[bytes, list[int]]:
+                    msgids: Sequence[int] = (MSG_ID["HIGHRES_IMU"], MSG_ID["SERVO_OUTPUT_RAW"]),
+                    ) -> tuple[bytes, list[int]]:
     """Flip one payload bit in ``n`` records of the given message ids (their CRC then fails).
 
     Framing (magic, length) is untouched, so exactly those ``n`` packets are
     bad.  Returns (data, the record indices corrupted).
     """
-    r = records(data)
+    r = tlog_records(data)
     cand = [i for i, x in enumerate(r) if x.msgid in msgids and x.plen > 0]
     picks = sorted(int(i) for i in rng.choice(cand, size=n, replace=False))
     b = bytearray(data)
@@ -388,8 +282,10 @@ T_UNIX0 = 1_704_067_200.0  # 2024-01-01T00:00:00Z, reception time of the first r
 RX_DELAY_S = 0.002  # the ground station receives each message 2 ms after the vehicle sampled it
 
 
-def heartbeat_fields(armed: bool = True, mav_type: int = 2) -> dict:
-    return dict(type=mav_type, autopilot=3, base_mode=(128 | 1) if armed else 1, custom_mode=0, system_status=4)
+def heartbeat_fields(armed: bool = True, mav_type: int = MAV_TYPE_QUADROTOR) -> dict:
+    base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    return dict(type=mav_type, autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA, base_mode=base, custom_mode=0,
+                system_status=MAV_STATE_ACTIVE)
 
 
 def highres_fields(boot_us: int, g: Sequence[float]) -> dict:
@@ -441,7 +337,7 @@ def sim_tlog(path: str | Path, vehicle: Any, duration_s: float, *, fault_rotor: 
              fault_f: float = 1.0, fault_onset_s: float = 0.0, seed: int = 0, gyro_hz: float = 200.0,
              servo_hz: float = 50.0, manoeuvre: str = "hover") -> Path:
     """Simulate a flight and write it as a .tlog (a convenience for tests and benchmarks)."""
-    from .sim.plant import SimConfig, simulate_flight
+    from mavfdi.sim.plant import SimConfig, simulate_flight
 
     cfg = SimConfig(fault_rotor=fault_rotor, fault_f=fault_f, fault_onset_s=fault_onset_s, seed=seed,
                     manoeuvre=manoeuvre)
@@ -481,8 +377,8 @@ def run_analyze(path: str | Path, vehicle: Any) -> Outcome:
     import json
     import re
 
-    from .analysis import analyze_file
-    from .errors import MavfdiError
+    from mavfdi.analysis import analyze_file
+    from mavfdi.errors import MavfdiError
 
     try:
         res = analyze_file(path, vehicle)

@@ -1,203 +1,20 @@
-"""Tests of mavfdi.mavlink_io on real packets, real files and real sockets (no mocks)."""
+"""The .tlog reader (mavfdi.mavlink.tlog through read_log) on real files: units, time, vehicles,
+damaged input, and the fast scanner against pymavlink's own reader."""
 
 from __future__ import annotations
 
 from pathlib import Path
-import struct
 
 import numpy as np
 import pytest
 
-from mavfdi.errors import ConnectionFailed, LogError
-from mavfdi.mavlink_io import MavEncoder, TlogWriter, open_link, parse_packets
-from mavfdi.selftest import free_udp_port
-
-KEY = bytes(range(32))
-
-
-
-def heartbeat(enc: MavEncoder, mav_type: int = 2, armed: bool = False) -> bytes:
-    return enc.encode("HEARTBEAT", type=mav_type, autopilot=3, base_mode=128 if armed else 0,
-                      custom_mode=0, system_status=4)
-
-
-# ------------------------------------------------------------------- writing
-def test_encoder_makes_mavlink2_packets_with_increasing_seq():
-    enc = MavEncoder(7, 1)
-    a, b = heartbeat(enc), heartbeat(enc)
-    assert a[0] == 0xFD and b[0] == 0xFD  # MAVLink 2 magic
-    assert a[4] == 0 and b[4] == 1  # sequence numbers
-    (m1, m2) = parse_packets(a + b)
-    assert (m1.name, m1.sysid, m1.compid, m1.fields["type"]) == ("HEARTBEAT", 7, 1, 2)
-    assert not m1.signed
-
-
-def test_encoder_accepts_str_for_char_fields():
-    (m,) = parse_packets(MavEncoder(1, 191).encode("STATUSTEXT", severity=2, text="FDI: motor 3"))
-    assert m.fields["text"] == "FDI: motor 3"
-    assert m.fields["severity"] == 2
-
-
-def test_encoder_unknown_message_is_value_error():
-    with pytest.raises(ValueError, match="unknown MAVLink message"):
-        MavEncoder(1, 1).encode("NO_SUCH_MESSAGE")
-
-
-def test_signed_encoder_round_trip_and_unsigned_rejected():
-    signed = heartbeat(MavEncoder(3, 1, signing_key=KEY, link_id=2))
-    assert signed[2] & 0x01  # incompat flag: signed
-    unsigned = heartbeat(MavEncoder(4, 1))
-    got = parse_packets(signed + unsigned, signing_key=KEY, require_signing=True)
-    assert [(m.sysid, m.signed) for m in got] == [(3, True)]
-    wrong = parse_packets(signed, signing_key=bytes(32), require_signing=True)
-    assert wrong == []
-
-
-def test_tlog_writer_record_format(tmp_path):
-    pkt = heartbeat(MavEncoder(1, 1))
-    p = tmp_path / "a.tlog"
-    with TlogWriter(p) as w:
-        w.write(1700000000.123456, pkt)
-        w.write(1700000000.2, pkt)
-    data = p.read_bytes()
-    assert len(data) == 2 * (8 + len(pkt))
-    assert struct.unpack(">Q", data[:8])[0] == 1700000000123456
-    assert data[8:8 + len(pkt)] == pkt
-
-
-# --------------------------------------------------------------------- links
-def test_udp_loopback_send_recv_and_timeout():
-    port = free_udp_port()
-    with open_link(f"udpin:127.0.0.1:{port}", source_system=1, source_component=191) as rx, \
-            open_link(f"udpout:127.0.0.1:{port}", source_system=7, source_component=1) as tx:
-        tx.send("HEARTBEAT", type=2, autopilot=3, base_mode=128, custom_mode=0, system_status=4)
-        tx.send_bytes(MavEncoder(7, 1).encode("STATUSTEXT", severity=4, text="hi"))
-        m1 = rx.recv(2.0)
-        m2 = rx.recv(2.0)
-        assert (m1.name, m1.sysid, m1.compid) == ("HEARTBEAT", 7, 1)
-        assert m1.fields["base_mode"] == 128 and m1.t_wall > 0
-        assert (m2.name, m2.fields["text"]) == ("STATUSTEXT", "hi")
-        assert rx.recv(0.1) is None  # None means timeout only
-        # the listener answers the address it heard from
-        rx.send("STATUSTEXT", severity=2, text="back")
-        back = tx.recv(2.0)
-        assert (back.name, back.sysid, back.compid, back.fields["text"]) == ("STATUSTEXT", 1, 191, "back")
-
-
-def test_udp_signing_require_drops_unsigned():
-    port = free_udp_port()
-    with open_link(f"udpin:127.0.0.1:{port}", signing_key=KEY, require_signing=True) as rx, \
-            open_link(f"udpout:127.0.0.1:{port}", source_system=9, source_component=1) as tx:
-        tx.send_bytes(heartbeat(MavEncoder(9, 1)))  # unsigned: dropped
-        tx.send_bytes(heartbeat(MavEncoder(9, 1, signing_key=bytes(32))))  # wrong key: dropped
-        tx.send_bytes(heartbeat(MavEncoder(9, 1, signing_key=KEY)))  # accepted
-        m = rx.recv(2.0)
-        assert m is not None and m.signed and m.sysid == 9
-        assert rx.rejected == 2
-        assert rx.recv(0.05) is None
-
-
-def test_signing_link_signs_what_it_sends():
-    port = free_udp_port()
-    with open_link(f"udpin:127.0.0.1:{port}", signing_key=KEY, require_signing=True) as rx, \
-            open_link(f"udpout:127.0.0.1:{port}", source_system=9, source_component=1,
-                      signing_key=KEY) as tx:
-        tx.send("HEARTBEAT", type=2, autopilot=3, base_mode=0, custom_mode=0, system_status=4)
-        m = rx.recv(2.0)
-        assert m is not None and m.signed
-
-
-@pytest.mark.parametrize("conn", ["", "udpin:127.0.0.1", "udpin:127.0.0.1:notaport", "udpout:host:0",
-                                  "bogus:1.2.3.4:5", "/dev/no-such-tty-mavfdi,57600",
-                                  "/dev/no-such-tty-mavfdi,fast", "tcp:127.0.0.1:1"])
-def test_bad_connection_strings_fail_in_one_line(conn):
-    with pytest.raises(ConnectionFailed) as ei:
-        open_link(conn).close()
-    assert "\n" not in str(ei.value) and str(ei.value)
-
-
-def test_require_signing_without_key_fails():
-    with pytest.raises(ConnectionFailed, match="signing key"):
-        open_link(f"udpin:127.0.0.1:{free_udp_port()}", require_signing=True)
-
-
-# =================================================================== reading
-from mavfdi.mavlink_io import (ClockReset, LiveSource, VehicleStream,  # noqa: E402
-                               message_to_samples, read_log)
-from mavfdi.samples import ArmedSample, ParamSample  # noqa: E402
-from mavfdi.vehicle import load_vehicle  # noqa: E402
+from mavfdi.errors import LogError
+from mavfdi.mavlink import MavEncoder, read_log
+from mavfdi.samples import ArmedSample, ClockReset, ParamSample
+from mavfdi.vehicle import load_vehicle
+from tests.support.flights import T_UNIX0, flight, hb, write_tlog
 
 VEH = load_vehicle()
-T_UNIX0 = 1_700_000_000.0
-
-
-def hb(enc, mav_type=2, armed=True, autopilot=3):
-    return enc.encode("HEARTBEAT", type=mav_type, autopilot=autopilot, base_mode=128 if armed else 0,
-                      custom_mode=0, system_status=4)
-
-
-def flight(duration_s=2.0, gyro="HIGHRES_IMU", gyro_hz=200, servo_hz=50, sysid=1, compid=1,
-           boot0_s=10.0, t_unix0=T_UNIX0, reboot_at_s=None, params=None, servo=True, hb_hz=1.0,
-           rate=(0.1, -0.2, 0.3)):
-    """(t_unix, packet) records of a simple flight: constant body rates, PWM 1500 + channel."""
-    enc = MavEncoder(sysid, compid)
-    recs = [(t_unix0, hb(enc))]
-    for i, (n, v) in enumerate((params or {}).items()):
-        recs.append((t_unix0 + 0.001 * (i + 1), enc.encode(
-            "PARAM_VALUE", param_id=n, param_value=v, param_type=9, param_count=len(params), param_index=i)))
-    events = []
-    k = 1
-    while k / gyro_hz <= duration_s:
-        events.append((k / gyro_hz, "g"))
-        k += 1
-    if servo:
-        k = 1
-        while k / servo_hz <= duration_s:
-            events.append((k / servo_hz + 0.0005, "s"))
-            k += 1
-    k = 1
-    while k / hb_hz <= duration_s:
-        events.append((k / hb_hz + 0.0007, "h"))
-        k += 1
-    events.sort()
-    for t, kind in events:
-        boot = boot0_s + t
-        if reboot_at_s is not None and t >= reboot_at_s:
-            boot = t - reboot_at_s + 3.0  # rebooted: boot clock restarts near 3 s
-        us = int(round(boot * 1e6))
-        ms = int(round(boot * 1e3))
-        if kind == "g":
-            x, y, z = rate
-            if gyro == "HIGHRES_IMU":
-                pkt = enc.encode("HIGHRES_IMU", time_usec=us, xacc=0, yacc=0, zacc=-9.8, xgyro=x, ygyro=y,
-                                 zgyro=z, xmag=0, ymag=0, zmag=0, abs_pressure=0, diff_pressure=0,
-                                 pressure_alt=0, temperature=20, fields_updated=0x3F, id=0)
-            elif gyro in ("SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3"):
-                pkt = enc.encode(gyro, time_boot_ms=ms, xacc=0, yacc=0, zacc=-1000,
-                                 xgyro=round(x * 1000), ygyro=round(y * 1000), zgyro=round(z * 1000),
-                                 xmag=0, ymag=0, zmag=0, temperature=2000)
-            elif gyro == "RAW_IMU":
-                pkt = enc.encode("RAW_IMU", time_usec=us, xacc=0, yacc=0, zacc=-1000,
-                                 xgyro=round(x * 1000), ygyro=round(y * 1000), zgyro=round(z * 1000),
-                                 xmag=0, ymag=0, zmag=0, id=0, temperature=2000)
-            else:
-                pkt = enc.encode("ATTITUDE", time_boot_ms=ms, roll=0, pitch=0, yaw=0,
-                                 rollspeed=x, pitchspeed=y, yawspeed=z)
-        elif kind == "s":
-            pwm = {f"servo{i}_raw": 1500 + i for i in range(1, 17)}
-            pkt = enc.encode("SERVO_OUTPUT_RAW", time_usec=us % (1 << 32), port=0, **pwm)
-        else:
-            pkt = hb(enc)
-        recs.append((t_unix0 + t + 0.003, pkt))  # received 3 ms after the vehicle's sample
-    return recs
-
-
-def write_tlog(path, *record_lists):
-    recs = sorted((r for rl in record_lists for r in rl), key=lambda r: r[0])
-    with TlogWriter(path) as w:
-        for t, pkt in recs:
-            w.write(t, pkt)
-    return path
 
 
 def test_highres_imu_read_with_units_times_and_metadata(tmp_path):
@@ -384,8 +201,7 @@ def test_tlog_without_gyro_or_without_servo_says_what_is_missing(tmp_path, fast)
     assert d.missing == ["servo"] and len(d.arrays.gyro_t) == 200
     assert any("SERVO_OUTPUT_RAW" in n for n in d.notes)
     enc = MavEncoder(1, 1)
-    recs = [r for r in flight(3.0) if MavEncoder is not None]
-    recs = [(t, b) for t, b in recs if b[7] != 105]  # drop HIGHRES_IMU (msgid 105)
+    recs = [(t, b) for t, b in flight(3.0) if b[7] != 105]  # drop HIGHRES_IMU (msgid 105)
     d = read_log(write_tlog(tmp_path / "ng.tlog", recs), VEH, fast=fast)
     assert d.missing == ["gyro"] and d.gyro_source is None
     assert len(d.arrays.servo_t) > 40  # servo alone after waiting 2 s for a gyro clock
@@ -394,45 +210,6 @@ def test_tlog_without_gyro_or_without_servo_says_what_is_missing(tmp_path, fast)
     with pytest.raises(LogError, match="nothing to analyse") as ei:
         read_log(write_tlog(tmp_path / "hb.tlog", only_hb), VEH, fast=fast)
     one_line(ei)
-
-
-# ------------------------------------------------------------- live
-def test_live_stream_and_file_give_the_same_samples(tmp_path):
-    recs = flight(1.0, gyro="SCALED_IMU", gyro_hz=100, boot0_s=30.0)
-    p = write_tlog(tmp_path / "l.tlog", recs)
-    d = read_log(p, VEH)
-    st = VehicleStream(1, 1)
-    gyro_t, servo_t = [], []
-    from mavfdi.mavlink_io import parse_packets
-    for t, pkt in recs:
-        (msg,) = parse_packets(pkt)
-        msg.t_wall = t
-        for s in message_to_samples(msg, st):
-            if type(s).__name__ == "GyroSample":
-                gyro_t.append(s.t_s)
-            elif type(s).__name__ == "ServoSample":
-                servo_t.append(s.t_s)
-    np.testing.assert_array_equal(gyro_t, d.arrays.gyro_t)
-    np.testing.assert_array_equal(servo_t, d.arrays.servo_t)
-
-
-def test_live_source_follows_only_vehicles():
-    port = free_udp_port()
-    with open_link(f"udpin:127.0.0.1:{port}") as rx, open_link(f"udpout:127.0.0.1:{port}") as tx:
-        src = LiveSource(rx)
-        gcs, veh = MavEncoder(255, 190), MavEncoder(3, 1)
-        tx.send_bytes(hb(gcs, mav_type=6, autopilot=8))
-        tx.send_bytes(hb(veh))
-        for i in range(5):
-            tx.send_bytes(veh.encode("ATTITUDE", time_boot_ms=1000 + 10 * i, roll=0, pitch=0, yaw=0,
-                                     rollspeed=0.5, pitchspeed=0, yawspeed=0))
-        got = []
-        for _ in range(7):
-            got += src.recv(1.0)
-        assert list(src.vehicles) == [(3, 1)]
-        gy = [s for sid, s in got if type(s).__name__ == "GyroSample"]
-        assert len(gy) == 5 and all(sid == 3 for sid, _ in got)
-        assert gy[0].omega_rad_s[0] == pytest.approx(0.5)
 
 
 # ------------------------------------------------------------- fast path
@@ -493,17 +270,6 @@ def test_fast_path_identical_to_pymavlink(tmp_path):
         assert_same_samples(ref, fast)
     assert n_fast >= len(logs) - 2  # the fast decoder declined at most rarely
     assert read_log(logs["corrupt0"], VEH).skipped.get("bad_crc", 0) > 0
-
-
-def test_vector_clock_equals_record_loop(tmp_path):
-    """The array version of the clock and the per-record loop agree exactly."""
-    from mavfdi.mavlink_io import _check_path, _decode_tlog_fast, _finish
-    p = write_tlog(tmp_path / "v.tlog", flight(3.0, params={"MOT_SPIN_MIN": 0.1}))
-    path, kind = _check_path(p)
-    a = _finish(path, kind, _decode_tlog_fast(path, None), VEH, None, True, vector=True, t_unix0=None)
-    b = _finish(path, kind, _decode_tlog_fast(path, None), VEH, None, True, vector=False, t_unix0=None)
-    assert_same_samples(a, b)
-    assert len(a.arrays.gyro_t) == 600 and a.arrays.events == b.arrays.events
 
 
 SHIPPED = sorted((Path(__file__).resolve().parent.parent / "logs").glob("*.tlog"))

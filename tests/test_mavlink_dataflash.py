@@ -4,40 +4,17 @@ The log is written here in the dataflash format (FMT records, then IMU / RCOU /
 PARM records) from a simulated flight, so the test needs no third-party file.
 """
 
-import struct
-
 import pytest
 
 from mavfdi.analysis import analyze_file
-from mavfdi.mavlink_io import read_log
+from mavfdi.mavlink import read_log
 from mavfdi.sim.plant import SimConfig, simulate_flight
 from mavfdi.vehicle import load_vehicle
-
-_CH = {"Q": "Q", "f": "f", "H": "H", "N": "16s", "B": "B", "n": "4s", "Z": "64s"}
-
-
-def _fmt(typ: int, name: str, fmt: str, cols: str) -> bytes:
-    length = 3 + struct.calcsize("<" + "".join(_CH[c] for c in fmt))
-    return b"\xa3\x95\x80" + struct.pack("<BB4s16s64s", typ, length, name.encode(), fmt.encode(), cols.encode())
+from tests.support import flights
 
 
-def write_bin(path, res, params, boot0_s=5.0):
-    out = bytearray()
-    out += _fmt(128, "FMT", "BBnNZ", "Type,Length,Name,Format,Columns")
-    out += _fmt(129, "PARM", "QNf", "TimeUS,Name,Value")
-    out += _fmt(130, "IMU", "Qfff", "TimeUS,GyrX,GyrY,GyrZ")
-    out += _fmt(131, "RCOU", "QHHHH", "TimeUS,C1,C2,C3,C4")
-    for k, v in params.items():
-        out += b"\xa3\x95\x81" + struct.pack("<Q16sf", 1000, k.encode(), v)
-    ev = sorted([(t, 0, i) for i, t in enumerate(res.gyro_t)] + [(t, 1, i) for i, t in enumerate(res.servo_t)])
-    for t, kind, i in ev:
-        us = int(round((t + boot0_s) * 1e6))
-        if kind == 0:
-            out += b"\xa3\x95\x82" + struct.pack("<Qfff", us, *res.gyro[i])
-        else:
-            out += b"\xa3\x95\x83" + struct.pack("<QHHHH", us, *[int(x) for x in res.servo[i, :4]])
-    path.write_bytes(bytes(out))
-    return path
+def write_bin(path, res, params):
+    return flights.write_bin(path, res.gyro_t, res.gyro, res.servo_t, res.servo, params)
 
 
 @pytest.fixture(scope="module")

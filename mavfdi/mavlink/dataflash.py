@@ -1,0 +1,110 @@
+"""The dataflash reader: ArduPilot's on-board logs (.bin, and text .log) through pymavlink's DFReader."""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+from ..errors import LogError
+from .decoded import GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, Decoded, to_table
+from .dialect import DFReader
+from .enums import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_MODE_FLAG_SAFETY_ARMED, MAV_TYPE_QUADROTOR
+from .stream import PARAMS_KEPT
+
+#: dataflash EV ids
+EV_ARMED, EV_DISARMED = 10, 11
+
+
+def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
+    """Dataflash .bin / text .log via pymavlink's DFReader.
+
+    IMU GyrX/Y/Z (rad/s, first instance only: ``I == 0`` or the plain ``IMU``
+    message of old logs), RCOU C1..C14 (or old Ch1..), PARM Name/Value,
+    armed from EV (Id 10 armed, 11 disarmed) or ARM.ArmState.  Time: TimeUS
+    (or old TimeMS), the boot clock; no wrap.
+    """
+    dec = Decoded()
+    dec.gyro_priority = ("IMU",)
+    dec.single_key = (0, 0)
+    dec.servo_wraps = False
+    try:
+        r = DFReader.DFReader_binary(str(path)) if kind == "bin" else DFReader.DFReader_text(str(path))
+    except Exception as exc:  # noqa: BLE001
+        raise LogError(f"{path}: not a readable dataflash log ({type(exc).__name__}: {exc})".splitlines()[0]) from None
+    g_rows, s_rows, h_rows, p_rows = [], [], [], []
+    counts: Counter = Counter()
+    clock_name = None
+    n = 0
+    last_boot = 0
+    # armed / disarmed as a HEARTBEAT row: an ArduPilot quad, base_mode armed or not
+    armed_hb = (MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_MODE_FLAG_SAFETY_ARMED)
+    disarmed_hb = (MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA, 0)
+    while True:
+        boot_ev = None
+        try:
+            m = r.recv_match(type=["IMU", "RCOU", "PARM", "EV", "ARM"])
+        except Exception as exc:  # noqa: BLE001
+            dec.notes.append(f"dataflash reader stopped: {type(exc).__name__}: {exc}".splitlines()[0])
+            break
+        if m is None:
+            break
+        n += 1
+        name = m.get_type()
+        counts[name] += 1
+        if progress is not None and n % 5000 == 0:
+            progress(min(0.99, getattr(r, "percent", 0.0) / 100.0))
+        tus = getattr(m, "TimeUS", None)
+        if tus is not None:
+            boot, clock_name = int(tus), clock_name or "TimeUS"
+        else:
+            tms = getattr(m, "TimeMS", None)
+            if tms is None:
+                boot = None
+            else:
+                boot, clock_name = int(tms) * 1000, clock_name or "TimeMS"
+        if boot is not None:
+            last_boot = boot
+        else:
+            boot_ev = last_boot
+        if boot is not None and dec.t0 is None:
+            dec.t0 = boot / 1e6
+            ts = getattr(m, "_timestamp", None)
+            if ts is not None and ts > 1e9:
+                dec.t0_unix = float(ts)
+        if name == "IMU":
+            if getattr(m, "I", 0) != 0 or boot is None:
+                continue
+            g_rows.append((n, boot / 1e6, 0, 0, boot, float(m.GyrX), float(m.GyrY), float(m.GyrZ)))
+        elif name == "RCOU":
+            if boot is None:
+                continue
+            pwm = [0] * 16
+            for i in range(16):
+                v = getattr(m, f"C{i + 1}", None)
+                if v is None:
+                    v = getattr(m, f"Ch{i + 1}", None)
+                if v is not None:
+                    pwm[i] = int(v)
+            s_rows.append((n, boot / 1e6, 0, 0, boot, tuple(pwm)))
+        elif name == "PARM":
+            pname = str(m.Name)
+            if pname in PARAMS_KEPT:
+                p_rows.append((n, (boot if boot is not None else boot_ev) / 1e6, 0, 0, pname, float(m.Value)))
+        elif name == "EV":
+            if m.Id in (EV_ARMED, EV_DISARMED):
+                h_rows.append((n, (boot if boot is not None else boot_ev) / 1e6, 0, 0)
+                              + (armed_hb if m.Id == EV_ARMED else disarmed_hb))
+        elif name == "ARM":
+            h_rows.append((n, (boot if boot is not None else boot_ev) / 1e6, 0, 0)
+                          + (armed_hb if m.ArmState else disarmed_hb))
+    if n == 0:
+        raise LogError(f"{path}: no IMU, RCOU or PARM messages in the dataflash log")
+    dec.counts = dict(counts)
+    dec.gyro = {"IMU": to_table(g_rows, *GYRO_COLS)} if g_rows else {}
+    dec.servo = to_table(s_rows, *SERVO_COLS)
+    dec.heartbeat = to_table(h_rows, *HB_COLS)
+    dec.param = to_table(p_rows, *PARAM_COLS)
+    dec.time_source = f"dataflash {clock_name or 'TimeUS'} (vehicle boot clock)"
+    if dec.t0 is None:
+        dec.t0 = 0.0
+    return dec

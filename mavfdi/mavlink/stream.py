@@ -1,0 +1,286 @@
+"""Messages to samples: what each gyro / servo message means, and one conversion state per vehicle.
+
+Every path (live link, .tlog through pymavlink, .tlog fast scanner) turns a
+message into the same small record first (:func:`gyro_record` /
+:func:`servo_record`: plain ints and floats), and every record goes through the
+same clock rules (:mod:`mavfdi.mavlink.clock`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from typing import Any, Iterable
+
+import numpy as np
+
+from ..samples import ArmedSample, ClockReset, GyroSample, ParamSample, ServoSample
+from ..vehicle import Vehicle
+from .clock import BootClock
+from .enums import MAV_AUTOPILOT_INVALID, MAV_MODE_FLAG_SAFETY_ARMED, MULTIROTOR_TYPES, NOT_VEHICLE_TYPES
+from .links import Link, Message
+
+#: Gyro sources in priority order (first present wins).
+GYRO_PRIORITY: tuple[str, ...] = ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3",
+                                  "RAW_IMU", "ATTITUDE")
+SERVO_MESSAGE = "SERVO_OUTPUT_RAW"
+#: The only message types the readers decode.
+WANTED: tuple[str, ...] = GYRO_PRIORITY + (SERVO_MESSAGE, "HEARTBEAT", "PARAM_VALUE")
+
+#: ArduPilot MOT_* parameter -> EscMap field.
+MOT_PARAMS = {
+    "MOT_PWM_MIN": "pwm_min",
+    "MOT_PWM_MAX": "pwm_max",
+    "MOT_SPIN_MIN": "spin_min",
+    "MOT_SPIN_MAX": "spin_max",
+    "MOT_THST_EXPO": "thrust_expo",
+}
+PARAMS_KEPT = frozenset(MOT_PARAMS) | {"RC3_MIN", "RC3_MAX"}
+SERVO_FIELDS = tuple(f"servo{i}_raw" for i in range(1, 17))
+
+
+def _i64(x: int) -> int:
+    """A uint64 field as int64, wrapping as numpy's ``astype(np.int64)`` does (the
+    fast path's cast), so an absurd ``time_usec`` is one bad record, not an overflow."""
+    return x - (1 << 64) if x >= (1 << 63) else x
+
+
+def gyro_record(name: str, m: Any) -> tuple[int, float, float, float] | None:
+    """(boot_us, x, y, z rad/s FRD) of one gyro message, or None if it carries no gyro.
+
+    Units and scaling:
+
+    * HIGHRES_IMU x/y/zgyro: rad/s (float).  Only ``id`` 0; skipped when
+      ``fields_updated`` is non-zero but has none of the gyro bits (0x38).
+    * SCALED_IMU, SCALED_IMU2, SCALED_IMU3 x/y/zgyro: mrad/s (int16) / 1000.
+    * RAW_IMU x/y/zgyro: the spec says "raw sensor units"; we assume what
+      ArduPilot sends (``gyro * 1000``, i.e. mrad/s) and divide by 1000.
+      Only ``id`` 0.
+    * ATTITUDE roll/pitch/yawspeed: rad/s (the autopilot's filtered rates).
+
+    Time is the vehicle boot clock in microseconds (``time_usec`` or
+    ``time_boot_ms * 1000``).
+    """
+    if name == "HIGHRES_IMU":
+        if m.id != 0:
+            return None
+        fu = m.fields_updated
+        if fu != 0 and not fu & 0x38:
+            return None
+        return _i64(int(m.time_usec)), float(m.xgyro), float(m.ygyro), float(m.zgyro)
+    if name == "ATTITUDE":
+        return int(m.time_boot_ms) * 1000, float(m.rollspeed), float(m.pitchspeed), float(m.yawspeed)
+    if name == "RAW_IMU":
+        if m.id != 0:
+            return None
+        return _i64(int(m.time_usec)), m.xgyro / 1000.0, m.ygyro / 1000.0, m.zgyro / 1000.0
+    # SCALED_IMU, SCALED_IMU2, SCALED_IMU3
+    return int(m.time_boot_ms) * 1000, m.xgyro / 1000.0, m.ygyro / 1000.0, m.zgyro / 1000.0
+
+
+def servo_record(m: Any) -> tuple[int, tuple[int, ...]] | None:
+    """(time_usec as sent: uint32 us, 16 PWM values in us) or None for port != 0.
+
+    Only port 0 (outputs 1..16 in MAVLink 2) is used; ArduPilot and PX4 put the
+    main outputs there.
+    """
+    if m.port != 0:
+        return None
+    return int(m.time_usec), tuple(int(getattr(m, f)) for f in SERVO_FIELDS)
+
+
+def is_vehicle_heartbeat(mav_type: int, autopilot: int) -> bool:
+    """A HEARTBEAT that may come from a vehicle (not a GCS, companion, gimbal...)."""
+    return mav_type not in NOT_VEHICLE_TYPES and autopilot != MAV_AUTOPILOT_INVALID
+
+
+def esc_overrides_from_params(params: dict[str, float]) -> tuple[dict[str, float], list[str]]:
+    """EscMap field overrides from MOT_* parameters, as ArduPilot applies them.
+
+    MOT_PWM_MIN / MOT_PWM_MAX of 0 mean "use RC3_MIN / RC3_MAX".  Returns
+    ``(overrides, notes)``; an inconsistent set (max <= min) is not applied
+    and a note says why.
+    """
+    out: dict[str, float] = {}
+    notes: list[str] = []
+    for pname, fname in MOT_PARAMS.items():
+        if pname not in params:
+            continue
+        v = float(params[pname])
+        if not math.isfinite(v):
+            notes.append(f"{pname}={v} ignored (not finite)")
+            continue
+        if pname in ("MOT_PWM_MIN", "MOT_PWM_MAX") and v == 0:
+            rc = "RC3_MIN" if pname == "MOT_PWM_MIN" else "RC3_MAX"
+            if rc in params and math.isfinite(params[rc]) and params[rc] > 0:
+                v = float(params[rc])
+                notes.append(f"{pname}=0: using {rc}={v:g}")
+            else:
+                notes.append(f"{pname}=0 and no {rc}: kept the vehicle file's value")
+                continue
+        out[fname] = v
+    return out, notes
+
+
+def apply_esc(vehicle: Vehicle, overrides: dict[str, float]) -> tuple[Vehicle, dict[str, float], list[str]]:
+    """``vehicle`` with the ESC overrides applied, unless they are inconsistent."""
+    notes: list[str] = []
+    if not overrides:
+        return vehicle, {}, notes
+    cand = vehicle.with_esc(**overrides)
+    e = cand.esc
+    if e.pwm_max <= e.pwm_min or e.spin_max <= e.spin_min or not -1 <= e.thrust_expo <= 1:
+        notes.append(f"MOT_* parameters {overrides} are inconsistent; kept the vehicle file's ESC values")
+        return vehicle, {}, notes
+    return cand, dict(overrides), notes
+
+
+class VehicleStream:
+    """Conversion state of one vehicle (sysid, compid): clock, gyro source, armed, params.
+
+    :meth:`feed_message` turns a live :class:`Message` into samples; the
+    per-record methods :meth:`feed_gyro` / :meth:`feed_servo` /
+    :meth:`feed_heartbeat` / :meth:`feed_param` take the same records, so every
+    path shares one conversion.  ``gyro_source`` fixes the gyro message; when
+    None (live) the best source heard so far is used and a better one takes
+    over when it appears.
+    """
+
+    def __init__(self, sysid: int, compid: int, gyro_source: str | None = None,
+                 servo_wraps: bool = True, t0: float | None = None) -> None:
+        self.sysid = sysid
+        self.compid = compid
+        self.gyro_source = gyro_source
+        self._lock_source = gyro_source is not None
+        self.clock = BootClock(servo_wraps=servo_wraps)
+        self.t0 = t0  # reception time of the first record (s); times are relative to it
+        self.armed: bool | None = None
+        self.params: dict[str, float] = {}
+        self.counts: Counter = Counter()
+        self._last_event_t = 0.0  # events before the first sample sit at t = 0
+
+    @property
+    def skipped(self) -> Counter:
+        return self.clock.skipped
+
+    def _ev_t(self, hdr_s: float) -> float:
+        t = max(self._last_event_t, self.clock.event_time(hdr_s))
+        self._last_event_t = t
+        return t
+
+    def note_events(self, out: list) -> None:
+        """Keep later events after any :class:`ClockReset` in ``out``."""
+        for s in out:
+            if isinstance(s, ClockReset):
+                self._last_event_t = max(self._last_event_t, s.t_s)
+
+    def feed_gyro(self, hdr_s: float, boot_us: int, x: float, y: float, z: float) -> list:
+        out: list = []
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            self.clock.skipped["non_finite_gyro"] += 1
+            return out
+        t = self.clock.gyro(hdr_s, boot_us, out)
+        self.note_events(out)
+        if t is not None:
+            out.append(GyroSample(t, np.array((x, y, z))))
+        return out
+
+    def feed_servo(self, hdr_s: float, raw_us: int, pwm: Iterable[int]) -> list:
+        out: list = []
+        t = self.clock.servo(hdr_s, raw_us, out)
+        self.note_events(out)
+        if t is not None:
+            out.append(ServoSample(t, np.array(pwm, dtype=float)))
+        return out
+
+    def feed_heartbeat(self, hdr_s: float, base_mode: int) -> list:
+        armed = bool(base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+        if armed == self.armed:
+            return []
+        self.armed = armed
+        return [ArmedSample(self._ev_t(hdr_s), armed)]
+
+    def feed_param(self, hdr_s: float, name: str, value: float) -> list:
+        if name not in PARAMS_KEPT or self.params.get(name) == value:
+            return []
+        self.params[name] = value
+        return [ParamSample(self._ev_t(hdr_s), name, value)]
+
+    def feed_message(self, msg: Message) -> list:
+        """Samples from one live message of this vehicle (empty if not relevant)."""
+        if self.t0 is None:
+            self.t0 = msg.t_wall
+        hdr = msg.t_wall - self.t0
+        name = msg.name
+        m = msg.raw if msg.raw is not None else _FieldsView(msg.fields)
+        self.counts[name] += 1
+        if name in GYRO_PRIORITY:
+            if not self._lock_source:
+                cur = self.gyro_source
+                if cur is None or GYRO_PRIORITY.index(name) < GYRO_PRIORITY.index(cur):
+                    self.gyro_source = name
+            if name != self.gyro_source:
+                return []
+            rec = gyro_record(name, m)
+            return [] if rec is None else self.feed_gyro(hdr, *rec)
+        if name == SERVO_MESSAGE:
+            rec = servo_record(m)
+            return [] if rec is None else self.feed_servo(hdr, *rec)
+        if name == "HEARTBEAT":
+            return self.feed_heartbeat(hdr, int(m.base_mode))
+        if name == "PARAM_VALUE":
+            return self.feed_param(hdr, str(m.param_id), float(m.param_value))
+        return []
+
+    def esc_overrides(self) -> tuple[dict[str, float], list[str]]:
+        return esc_overrides_from_params(self.params)
+
+
+class _FieldsView:
+    """Attribute access over a Message.fields dict (for Messages built without .raw)."""
+
+    def __init__(self, fields: dict) -> None:
+        self.__dict__.update(fields)
+
+
+def message_to_samples(msg: Message, state: VehicleStream) -> list:
+    """Samples from one received message, using ``state`` (one per vehicle)."""
+    return state.feed_message(msg)
+
+
+class LiveSource:
+    """Demultiplex a live link into per-vehicle sample streams.
+
+    Only components whose HEARTBEAT is a multirotor MAV_TYPE are vehicles
+    (ground stations, companions, gimbals... are ignored); their gyro/servo
+    messages before that first HEARTBEAT are ignored too.  ``sysid``
+    restricts it to one vehicle.  :meth:`recv` returns ``[(sysid, sample), ...]``
+    (possibly empty on timeout).
+    """
+
+    def __init__(self, link: Link, sysid: int | None = None) -> None:
+        self.link = link
+        self.sysid = sysid
+        self.vehicles: dict[tuple[int, int], VehicleStream] = {}
+        self.ignored: Counter = Counter()  # (sysid, compid) -> messages ignored
+        self.t0: float | None = None
+
+    def process(self, msg: Message) -> list[tuple[int, Any]]:
+        if self.t0 is None:
+            self.t0 = msg.t_wall
+        key = (msg.sysid, msg.compid)
+        if self.sysid is not None and msg.sysid != self.sysid:
+            self.ignored[key] += 1
+            return []
+        st = self.vehicles.get(key)
+        if st is None:
+            if msg.name == "HEARTBEAT" and msg.fields.get("type") in MULTIROTOR_TYPES:
+                st = self.vehicles[key] = VehicleStream(msg.sysid, msg.compid, t0=self.t0)
+            else:
+                self.ignored[key] += 1
+                return []
+        return [(msg.sysid, s) for s in st.feed_message(msg)]
+
+    def recv(self, timeout_s: float) -> list[tuple[int, Any]]:
+        msg = self.link.recv(timeout_s)
+        return [] if msg is None else self.process(msg)
