@@ -8,6 +8,7 @@ an unexpected exception is a bug, reported in one line with exit code 3 (set
 
 from __future__ import annotations
 
+import importlib
 import os
 import sys
 
@@ -35,13 +36,9 @@ def _root() -> None:
 
 
 def _register() -> None:
-    # Each module adds its commands to ``app`` on import.
+    # Each module adds its commands to ``app`` on import (in this order in --help).
     for mod in ("paper_cmd", "simulate_cmd", "analyze_cmd", "monitor_cmd", "selftest_cmd", "bench_cmd"):
-        try:
-            __import__(f"mavfdi.commands.{mod}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"mavfdi.commands.{mod}":
-                raise
+        importlib.import_module(f"mavfdi.commands.{mod}")
 
 
 def main(argv: list[str] | None = None) -> None:
