@@ -1,6 +1,7 @@
-"""``mavfdi bench``: the accuracy benchmark against the baselines (and a pointer to throughput).
+"""``mavfdi bench``: the accuracy benchmark against the baselines, and the throughput measurement.
 
-Thin: the work is :func:`mavfdi.bench.run_accuracy` and :func:`mavfdi.bench.markdown`.
+Thin: the work is :func:`mavfdi.bench.run_accuracy` / :func:`mavfdi.bench.markdown` and
+:func:`mavfdi.throughput.run_throughput`.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from ..cli import app
 from ..errors import MavfdiError
 from ..outputs import check_writable, write_json, write_text
 
-bench_app = typer.Typer(help="Benchmarks: accuracy against baselines (Monte Carlo over the simulator).",
+bench_app = typer.Typer(help="Benchmarks: accuracy against baselines (Monte Carlo over the simulator), throughput.",
                         no_args_is_help=True)
 app.add_typer(bench_app, name="bench")
 
@@ -58,14 +59,12 @@ def accuracy(
 def throughput(
     minutes: Annotated[float, typer.Option(help="Length of the synthetic log, min.")] = 10.0,
     repeats: Annotated[int, typer.Option(help="Repetitions (medians are reported).")] = 3,
+    cache_dir: Annotated[Path | None, typer.Option(
+        "--cache-dir", help="Where the synthetic log is kept (default ~/.cache/mavfdi).")] = None,
 ) -> None:
-    """Time analysis against a plain pymavlink read of the same log (benchmarks/throughput.py)."""
-    import importlib.util
+    """Time analysis against a plain pymavlink read of the same log (prints JSON)."""
+    from ..throughput import run_throughput
 
-    script = Path(__file__).resolve().parents[2] / "benchmarks" / "throughput.py"
-    if not script.exists():
-        raise MavfdiError("benchmarks/throughput.py is not available (installed without the source tree)")
-    spec = importlib.util.spec_from_file_location("mavfdi_throughput", script)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    typer.echo(json.dumps(mod.main(minutes=minutes, repeats=repeats), indent=2))
+    if not minutes > 0 or repeats < 1:
+        raise MavfdiError("--minutes must be > 0 and --repeats >= 1")
+    typer.echo(json.dumps(run_throughput(minutes=minutes, repeats=repeats, cache_dir=cache_dir), indent=2))
