@@ -1,0 +1,53 @@
+"""The benchmarks as pytest items: ``python -m pytest -m benchmark`` runs each script with its
+defaults (the figures the README quotes) and prints what it measured.
+
+Marked ``benchmark``, so the normal suite (``addopts = -m 'not benchmark'``) deselects them.
+Each item fails only when its script does: a crash, or the script's own verdict (the fuzz
+benchmark exits 1 on a crash of the analysis, the soak on an alert or no detector steps).
+Together they take about 20 minutes on 2 cores.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.benchmark
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def run(*args: str, timeout_s: float) -> str:
+    r = subprocess.run([sys.executable, *args], cwd=REPO, capture_output=True, text=True, timeout=timeout_s)
+    print(r.stdout)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    return r.stdout
+
+
+def test_throughput():
+    out = run("benchmarks/throughput.py", timeout_s=1800)
+    res = json.loads(out[: out.rindex("}") + 1])
+    assert res["log"]["minutes"] == 10.0 and res["pymavlink_read_s"] > 0 and res["analyze_file_s"] > 0
+
+
+def test_accuracy_quick():
+    out = run("-m", "mavfdi", "bench", "accuracy", "--quick", timeout_s=1800)
+    assert "adaptive" in out.lower()
+
+
+def test_fuzz():
+    out = run("benchmarks/fuzz.py", timeout_s=3600)
+    assert "crashes (uncaught exceptions, bad reports or multi-line errors): 0" in out
+
+
+def test_live_load():
+    out = run("benchmarks/live_load.py", timeout_s=600)
+    assert "vehicles followed: [1, 2, 3, 4, 5]" in out
+
+
+def test_soak():
+    run("benchmarks/soak.py", timeout_s=1200)
