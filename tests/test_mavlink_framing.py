@@ -107,7 +107,8 @@ def test_a_datagram_yields_only_its_good_packets():
     assert got[0].offset == 2 and data[got[1].offset] == 0xFE
     assert got[1].payload == payload("ATTITUDE", time_boot_ms=1000, rollspeed=0.5)
     sc = scan_frames(data, CRC_EXTRA)
-    assert list(sc.msgid) == [0, 30, 0] and sc.bad >= 4
+    assert list(sc.msgid) == [0, 30, 0] and list(sc.sysid) == [3, 4, 5] and list(sc.compid) == [1, 9, 1]
+    assert sc.bad >= 4 and sc.garbage >= 1
     assert [(m.sysid, m.msgid) for m in parse_packets(good1 + v1 + signed)] == [(3, 0), (4, 30), (5, 0)]
 
 

@@ -129,6 +129,8 @@ def _scan(buf, table, hl):  # pragma: no cover - compiled
     out_ofs = np.empty(cap, np.int64)
     out_pkt = np.empty(cap, np.int64)
     out_id = np.empty(cap, np.int64)
+    out_sys = np.empty(cap, np.int64)
+    out_comp = np.empty(cap, np.int64)
     k = 0
     bad = 0
     garbage = 0
@@ -153,9 +155,11 @@ def _scan(buf, table, hl):  # pragma: no cover - compiled
         out_ofs[k] = i
         out_pkt[k] = m
         out_id[k] = mid
+        out_sys[k] = packet_sysid(buf, m)
+        out_comp[k] = packet_compid(buf, m)
         k += 1
         i = m + length
-    return out_ofs[:k], out_pkt[:k], out_id[:k], bad, garbage
+    return out_ofs[:k], out_pkt[:k], out_id[:k], out_sys[:k], out_comp[:k], bad, garbage
 
 
 # ------------------------------------------------------------------ Python API
@@ -194,6 +198,8 @@ class FrameScan(NamedTuple):
     offset: np.ndarray      # (K,) int64: start of each frame (tlog: of its record)
     packet: np.ndarray      # (K,) int64: index of each packet's magic byte
     msgid: np.ndarray       # (K,) int64
+    sysid: np.ndarray       # (K,) int64
+    compid: np.ndarray      # (K,) int64
     bad: int
     garbage: int
 
@@ -214,8 +220,8 @@ def scan_frames(data, crc_extra: Mapping[int, int] | np.ndarray, *, tlog: bool =
     it.  MAVLink 2 signatures are skipped over, not checked.
     """
     buf = _as_array(data)
-    ofs, pkt, mid, bad, garbage = _scan(buf, crc_table(crc_extra), TLOG_HEADER_LEN if tlog else 0)
-    return FrameScan(ofs, pkt, mid, int(bad), int(garbage))
+    ofs, pkt, mid, sysid, compid, bad, garbage = _scan(buf, crc_table(crc_extra), TLOG_HEADER_LEN if tlog else 0)
+    return FrameScan(ofs, pkt, mid, sysid, compid, int(bad), int(garbage))
 
 
 def iter_frames(data, crc_extra: Mapping[int, int] | np.ndarray, *, tlog: bool = False) -> Iterator[Frame]:
@@ -224,10 +230,9 @@ def iter_frames(data, crc_extra: Mapping[int, int] | np.ndarray, *, tlog: bool =
     buf = _as_array(data)
     raw = buf.tobytes() if isinstance(data, np.ndarray) else bytes(data)
     sc = scan_frames(buf, crc_extra, tlog=tlog)
-    for o, p, m in zip(sc.offset.tolist(), sc.packet.tolist(), sc.msgid.tolist()):
-        v2 = raw[p] == MAGIC_V2
-        hl = V2_HEADER_LEN if v2 else V1_HEADER_LEN
-        sysid, compid = (raw[p + 5], raw[p + 6]) if v2 else (raw[p + 3], raw[p + 4])
+    for o, p, m, sysid, compid in zip(sc.offset.tolist(), sc.packet.tolist(), sc.msgid.tolist(),
+                                      sc.sysid.tolist(), sc.compid.tolist()):
+        hl = V2_HEADER_LEN if raw[p] == MAGIC_V2 else V1_HEADER_LEN
         yield Frame(o, sysid, compid, m, raw[p + hl:p + hl + raw[p + 1]])
 
 
@@ -312,7 +317,7 @@ def tlog_records(data: bytes) -> list[TlogRecord]:
             break
         v2 = magic == MAGIC_V2
         mid = int.from_bytes(data[p + 7:p + 10], "little") if v2 else data[p + 5]
-        out.append(TlogRecord(i, end, int.from_bytes(data[i:p], "big"), mid, plen, v2))
+        out.append(TlogRecord(i, end, tlog_time_us(data, i), mid, plen, v2))
         i = end
     return out
 

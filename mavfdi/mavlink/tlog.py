@@ -26,7 +26,6 @@ clean, corrupted, truncated, rebooting and multi-vehicle logs.
 from __future__ import annotations
 
 import os
-import struct
 from collections import Counter
 from pathlib import Path
 from typing import Callable
@@ -69,8 +68,7 @@ def decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None) 
             if first is not None:
                 with open(path, "rb") as f:
                     f.seek(first)
-                    (tusec,) = struct.unpack(">Q", f.read(fr.TLOG_HEADER_LEN))
-                dec.t0 = tusec * 1.0e-6
+                    dec.t0 = fr.tlog_time_us(f.read(fr.TLOG_HEADER_LEN), 0) * 1.0e-6
         stream_counts: Counter = Counter()
         g_rows: dict[str, list] = {n: [] for n in GYRO_PRIORITY}
         s_rows, h_rows, p_rows = [], [], []
