@@ -135,6 +135,8 @@ def pymavlink_count(path: str | os.PathLike, types: list[str]) -> int:
 
 
 # ------------------------------------------------------------ the fast scanner
+# numba's on-disk cache of _scan_tlog is keyed on this file alone: after changing a
+# framing primitive it calls, touch this file (or delete __pycache__) to recompile.
 @fr._njit(cache=True)
 def _scan_tlog(data, kind, crc_extra, wanted):  # pragma: no cover - compiled
     """Index a tlog like pymavlink's mavmmaplog.init_arrays.
