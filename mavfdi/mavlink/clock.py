@@ -286,21 +286,21 @@ def _epoch(is_s: np.ndarray, hdr: np.ndarray, val: np.ndarray, forced, wraps: bo
     return _Epoch(end, placed[:end], vs, accepted, counts, back, forced_next)
 
 
-def assemble(g_ofs, g_hdr, g_boot, s_ofs, s_hdr, s_raw, *, servo_wraps: bool = True,
-             window: int = 4096) -> ClockTrace:
+def assemble(g_ofs, g_hdr, g_boot, s_ofs, s_hdr, s_raw, *, servo_wraps: bool = True) -> ClockTrace:
     """:class:`BootClock` applied to a log's gyro and servo records as arrays.
 
     Inputs, one row per record: ``*_ofs`` the record's position in the file
     (int, gives the order), ``*_hdr`` its reception time (s, relative to the
     log's first record), ``g_boot`` the gyro boot time (us) and ``s_raw`` the
     servo time_usec as sent.  The log is cut into clock epochs: each epoch is
-    computed with array operations over a window of records that grows (x4)
-    until it holds the epoch's end, so a log with a reboot costs about two
-    passes over its records.  The next window starts at four times the last
-    epoch's length (32 .. ``window`` records), which keeps a clock that resets
-    every few records (two autopilots on one sysid/compid) from computing
-    large windows for tiny epochs.  Identical results to feeding the records
-    one by one, in file order, to a :class:`BootClock`.
+    computed with array operations over a window of records that holds its
+    end.  The first window is the whole log (a clean log is one pass); after
+    an epoch the next window is four times its length (at least 32 records)
+    and grows x4 until it holds the next reset.  So a log with a reboot costs
+    about two passes, and a clock that resets every few records (two
+    autopilots on one sysid/compid) computes small windows, though at some
+    50 us of numpy overhead per epoch.  Identical results to feeding the
+    records one by one, in file order, to a :class:`BootClock`.
     """
     ng = len(g_ofs)
     ofs = np.concatenate((np.asarray(g_ofs, np.int64), np.asarray(s_ofs, np.int64)))
@@ -320,7 +320,7 @@ def assemble(g_ofs, g_hdr, g_boot, s_ofs, s_hdr, s_raw, *, servo_wraps: bool = T
     pending: str | None = None
     n_resets = 0
     e, forced = 0, None
-    w = window
+    w = max(n, 1)
     while e < n:
         while True:
             stop = min(n, e + w)
@@ -349,7 +349,7 @@ def assemble(g_ofs, g_hdr, g_boot, s_ofs, s_hdr, s_raw, *, servo_wraps: bool = T
             n_resets += 1
             pending = reset_reason(ep.back_us)
         e, forced = e + ep.end, ep.forced_next
-        w = min(max(32, 4 * ep.end), window)  # short epochs (a clock that keeps resetting): small windows
+        w = max(32, 4 * ep.end)
     inv = np.empty(n, np.int64)
     inv[order] = np.arange(n)
     g_keep, s_keep = kept[inv[:ng]], kept[inv[ng:]]
