@@ -97,7 +97,7 @@ from .vehicle import DEFAULT_VEHICLE, Vehicle, load_vehicle
 def _host_dialect_kept():
     """Import mavfdi's MAVLink layer without changing MAVProxy's pymavlink dialect.
 
-    ``mavfdi.mavlink_io`` forces MAVLink 2 and the ardupilotmega dialect at
+    ``mavfdi.mavlink`` forces MAVLink 2 and the ardupilotmega dialect at
     import (environment and ``mavutil.set_dialect``); inside MAVProxy that
     would replace MAVProxy's own choice (``--dialect``, default ``all``;
     ``--mavversion``) for every module that uses ``mavutil.mavlink`` later.
@@ -119,10 +119,10 @@ def _host_dialect_kept():
                 os.environ[k] = v
 
 
-# The one place that names mavfdi's MAVLink layer (mavfdi.mavlink_io, and live.py
+# The one place that names mavfdi's MAVLink layer (mavfdi.mavlink, and live.py
 # which is built on it): re-point these two imports if that layer moves.
 with _host_dialect_kept():
-    from .mavlink_io import (GYRO_PRIORITY, MULTIROTOR_TYPES, SERVO_MESSAGE, VehicleStream,
+    from .mavlink import (GYRO_PRIORITY, MULTIROTOR_TYPES, SERVO_MESSAGE, VehicleStream,
                              is_vehicle_heartbeat, message_from_pymavlink)
     from .live import (FRESH_S, MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID, REQUEST_RETRY_S,
                        SEVERITY, RateMeter, TokenBucket)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from mavfdi import report
-from mavfdi.mavlink_io import read_log
+from mavfdi.mavlink import read_log
 from mavfdi.monitor import Detector
 from mavfdi.paper import CASES, ONSET_S, run_case
 from mavfdi.tuning import Tuning

@@ -33,8 +33,9 @@ from types import SimpleNamespace
 
 import pytest
 
-from mavfdi.mavlink_io import parse_packets
-from mavfdi.selftest import Child, Hub, free_udp_port, simulate_cmd
+from mavfdi.mavlink import parse_packets
+from mavfdi.selftest import Child, Hub, simulate_cmd
+from tests.support.net import free_udp_port
 from mavfdi.sim import SimConfig
 from mavfdi.sim.emitter import EmitterConfig, split_tlog, write_simulated_log
 from mavfdi.vehicle import load_vehicle
@@ -357,7 +358,7 @@ def test_in_process_vehicle_command_restarts_detectors_and_reports_bad_files(tmp
 
 @needs_mavproxy
 def test_importing_the_module_keeps_mavproxys_pymavlink_dialect():
-    # MAVProxy picks its dialect (--dialect, default "all") and protocol; mavfdi.mavlink_io
+    # MAVProxy picks its dialect (--dialect, default "all") and protocol; mavfdi.mavlink
     # forces ardupilotmega / MAVLink 2 at import: the module must put MAVProxy's back
     code = ("import os; os.environ['MAVLINK09'] = '1'\n"
             "from pymavlink import mavutil; mavutil.set_dialect('all')\n"

@@ -13,20 +13,15 @@ import os
 import pty
 import re
 import select
-import socket
 import subprocess
 import sys
 import time
 
 import pytest
 
+from tests.support.net import free_udp_port as free_port
+
 ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]|\x1b[()][A-Za-z0-9]|\x1b[=>]")
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def simulate(port: int, *extra: str, duration: float = 14.0) -> subprocess.Popen:
