@@ -13,8 +13,26 @@ import os
 import sys
 
 import typer
+from typer.core import TyperCommand, TyperGroup
 
 from .errors import MavfdiError
+
+
+def _plain_help(opt):
+    if opt is not None:
+        opt.metavar = ""      # --help is a flag: no "<bool>" beside it
+    return opt
+
+
+class _Command(TyperCommand):
+    def get_help_option(self, ctx):
+        return _plain_help(super().get_help_option(ctx))
+
+
+class _Group(TyperGroup):
+    def get_help_option(self, ctx):
+        return _plain_help(super().get_help_option(ctx))
+
 
 app = typer.Typer(
     name="mavfdi",
@@ -22,6 +40,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    cls=_Group,
 )
 
 
@@ -39,6 +58,15 @@ def _register() -> None:
     # Each module adds its commands to ``app`` on import (in this order in --help).
     for mod in ("paper_cmd", "simulate_cmd", "analyze_cmd", "monitor_cmd", "selftest_cmd", "bench_cmd"):
         importlib.import_module(f"mavfdi.commands.{mod}")
+    _plain_help_everywhere(app)
+
+
+def _plain_help_everywhere(t: typer.Typer) -> None:
+    for c in t.registered_commands:
+        c.cls = _Command
+    for g in t.registered_groups:
+        g.typer_instance.info.cls = _Group
+        _plain_help_everywhere(g.typer_instance)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -115,11 +115,15 @@ class Hub:
         """The messages in one datagram."""
         return parse_packets(data)
 
+    def forward_to(self, addr: tuple) -> list[tuple]:
+        """The peers a datagram from ``addr`` goes to (every other one); call with the lock held."""
+        return [p for p in self.peers if p != addr]
+
     def _take(self, data: bytes, addr: tuple, t: float) -> None:
         with self.lock:
             if addr not in self.peers:
                 self.peers.append(addr)
-            others = [p for p in self.peers if p != addr]
+            others = self.forward_to(addr)
         for p in others:
             try:
                 self.sock.sendto(data, p)

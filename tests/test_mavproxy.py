@@ -35,7 +35,7 @@ import pytest
 
 from mavfdi.mavlink import parse_packets
 from mavfdi.selftest import Child, Hub, simulate_cmd
-from tests.support.net import free_udp_port
+from tests.support.net import EndpointHub, free_udp_port
 from mavfdi.sim import SimConfig
 from mavfdi.sim.emitter import EmitterConfig, split_tlog, write_simulated_log
 from mavfdi.vehicle import load_vehicle
@@ -440,7 +440,7 @@ def _start(tmp_path, cmds=(), out=None, duration_s=60.0):
 
 @needs_mavproxy
 def test_mavproxy_console_names_the_motor_within_1s_of_the_fault(tmp_path):
-    with Hub(forward=False) as gcs:  # a second ground station on MAVProxy's --out
+    with EndpointHub() as gcs:  # a second ground station on MAVProxy's --out
         mp, sim = _start(tmp_path, cmds=["fdi rates 100", "repeat add 1 fdi status"], out=gcs.conn_str)
         try:
             assert mp.wait(r"FDI: following vehicle 1:1", 20.0), mp.text()

@@ -39,3 +39,11 @@ class RecordingHub(Hub):
         with self.lock:
             self.raw.setdefault(addr, []).append(data)
         super()._take(data, addr, t)
+
+
+class EndpointHub(Hub):
+    """A :class:`~mavfdi.selftest.Hub` that forwards nothing: one endpoint (a ground
+    station on someone's output) that records what it hears and sends what it is told."""
+
+    def forward_to(self, addr: tuple) -> list[tuple]:
+        return []
