@@ -46,17 +46,23 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter, deque
+
+import numpy as np
 from dataclasses import dataclass, field
 from typing import Callable
 
 from .alerts import Alert
 from .isolation import STATUS_BY_CODE, Status
-from .mavlink import (MSG_ID as _MSG_IDS, MULTIROTOR_TYPES, Link, MavEncoder, Message, VehicleStream,
-                      encode_packet, is_vehicle_heartbeat)
+from .mavlink import (CRC_TABLE, GYRO_PRIORITY, MSG_ID as _MSG_IDS, MSG_NAME, MULTIROTOR_TYPES, SERVO_MESSAGE,
+                      Link, MavEncoder, Message, VehicleStream, encode_packet, is_vehicle_heartbeat, parse_packets)
+from .mavlink.dialect import payload_decoder
+from .mavlink.framing import (CRC_LEN, INCOMPAT_SIGNED, MAGIC_V2, SIGNATURE_LEN, V1_HEADER_LEN, V2_HEADER_LEN,
+                              next_frame)
 from .mavlink.enums import (MAV_AUTOPILOT_INVALID, MAV_CMD_SET_MESSAGE_INTERVAL, MAV_COMP_ID_ONBOARD_COMPUTER,
                             MAV_STATE_ACTIVE, MAV_TYPE_ONBOARD_CONTROLLER)
 from .mavlink.enums import MAV_SEVERITY as SEVERITY
 from .monitor import Detector
+from .monitor import warm as warm_detector
 from .samples import GyroSample, ServoSample
 from .tuning import Tuning
 from .vehicle import Vehicle
@@ -83,6 +89,24 @@ LOWERED_WARN = 2
 #: min_servo_hz) or silent (no gyro for ``FRESH_S``), held this long before the
 #: monitor says so, and good for as long before it says it sees again, s.
 BLIND_HOLD_S = 2.0
+
+
+#: Live datagram path: messages decoded straight from their payload (the detector's
+#: inputs), and those that go through pymavlink (rare, and they need its checks).
+_DECODERS = {_MSG_IDS[n]: payload_decoder(n) for n in GYRO_PRIORITY + (SERVO_MESSAGE,)}
+_VIA_PYMAVLINK = frozenset({_MSG_IDS["HEARTBEAT"], _MSG_IDS["PARAM_VALUE"]})
+
+
+def _payload(data: bytes, p: int) -> bytes:
+    hl = V2_HEADER_LEN if data[p] == MAGIC_V2 else V1_HEADER_LEN
+    return data[p + hl:p + hl + data[p + 1]]
+
+
+def _frame_bytes(data: bytes, p: int) -> bytes:
+    if data[p] == MAGIC_V2:
+        sig = SIGNATURE_LEN if data[p + 2] & INCOMPAT_SIGNED else 0
+        return data[p:p + V2_HEADER_LEN + data[p + 1] + CRC_LEN + sig]
+    return data[p:p + V1_HEADER_LEN + data[p + 1] + CRC_LEN]
 
 
 class TokenBucket:
@@ -267,6 +291,9 @@ class LiveMonitor:
         self._next_hb = now
         self._next_values = now
         self._stopped = False
+        # compile (or load) the detector and the framer now, not when the first packet arrives
+        warm_detector()
+        next_frame(np.zeros(1, np.uint8), 0, CRC_TABLE, 0)
 
     # ------------------------------------------------------------ identity
     def _identity_for(self, sysid: int) -> tuple[int, int]:
@@ -320,8 +347,12 @@ class LiveMonitor:
             self.ignored[key] += 1
             return
         fv.meter.tick(msg.name, now)
+        self._feed(fv, fv.stream.feed_message(msg), now)
+
+    def _feed(self, fv: FollowedVehicle, samples: list, now: float) -> None:
+        """Samples of one message into the vehicle's detector; status events only on change."""
         det = fv.detector
-        for smp in fv.stream.feed_message(msg):
+        for smp in samples:
             if type(smp) is GyroSample:
                 fv.last_gyro_wall = now
                 om = smp.omega_rad_s
@@ -349,6 +380,48 @@ class LiveMonitor:
                 det.feed_servo(smp.t_s, smp.pwm_us)
             else:
                 det.feed(smp)
+
+    def process_datagram(self, data: bytes, now: float | None = None) -> int:
+        """Handle one UDP datagram of one or more packets; returns how many were good.
+
+        The datagram is framed and CRC-checked first (:func:`~mavfdi.mavlink.scan_frames`),
+        and what no detector needs is dropped before any decoding: other systems,
+        components and message types are only counted.  A followed vehicle's gyro
+        and servo messages are decoded straight from their payload bytes; HEARTBEAT
+        and PARAM_VALUE (rare) go through pymavlink as :class:`Message`.
+        """
+        now = self.clock() if now is None else now
+        buf = np.frombuffer(data, np.uint8)
+        i, n, good, bad, garbage = 0, len(data), 0, 0, 0
+        while i < n:
+            _, p, mid, sysid, compid, i, b, g = next_frame(buf, i, CRC_TABLE, 0)
+            bad += b
+            garbage += g
+            if p < 0:
+                break
+            good += 1
+            if mid in _VIA_PYMAVLINK:
+                for msg in parse_packets(_frame_bytes(data, p)):
+                    msg.t_wall = now
+                    self.process(msg)
+                continue
+            name = MSG_NAME.get(mid) or str(mid)
+            self.heard.tick(name, now)
+            self.heard_total[name] += 1
+            if self.sysid is not None and sysid != self.sysid:
+                self.ignored[(sysid, compid)] += 1
+                continue
+            fv = self.vehicles.get(sysid)
+            if fv is None or compid != fv.compid:
+                self.ignored[(sysid, compid)] += 1
+                continue
+            fv.meter.tick(name, now)
+            decode = _DECODERS.get(mid)
+            if decode is not None:
+                self._feed(fv, fv.stream.feed_record(name, decode(_payload(data, p)), now), now)
+        if bad or (garbage and not good):
+            self.link.bad += bad or 1
+        return good
 
     @staticmethod
     def _is_vehicle(f: dict) -> bool:
@@ -526,13 +599,23 @@ class LiveMonitor:
         """
         n = 0
         deadline = time.monotonic() + max(0.0, timeout_s)
+        raw = getattr(self.link, "raw_datagrams", False)
+        last_tick = 0
         while n < 2000:
             remaining = deadline - time.monotonic()
-            msg = self.link.recv(max(0.0, min(remaining, 0.02)))
-            if msg is not None:
-                self.process(msg)
-                n += 1
-            if msg is None or n % 50 == 0:
+            if raw:
+                data = self.link.recv_raw(max(0.0, min(remaining, 0.02)))
+                got = data is not None
+                if got:
+                    n += self.process_datagram(data)
+            else:
+                msg = self.link.recv(max(0.0, min(remaining, 0.02)))
+                got = msg is not None
+                if got:
+                    self.process(msg)
+                    n += 1
+            if not got or n - last_tick >= 50:
+                last_tick = n
                 self.tick()
             if remaining <= 0:
                 break

@@ -112,3 +112,24 @@ def payload_dtype(name: str) -> np.dtype:
     if dt.itemsize != cls.unpacker.size:
         raise RuntimeError(f"payload dtype of {name} does not match pymavlink's struct format")
     return dt
+
+
+def payload_decoder(name: str):
+    """A decoder of message ``name``'s payload bytes (as on the wire: MAVLink 2 may
+    drop trailing zero bytes) into a named tuple of its fields, for the live path's
+    few message types (plain numeric fields); what pymavlink's own decode yields,
+    without building a message object."""
+    from collections import namedtuple
+    cls = getattr(mavlink2, f"MAVLink_{name.lower()}_message")
+    st = cls.unpacker
+    size = st.size
+    rec = namedtuple(name, cls.ordered_fieldnames)
+    make, unpack = rec._make, st.unpack
+    pad = bytes(size)
+
+    def decode(payload: bytes):
+        if len(payload) < size:
+            payload = payload + pad[len(payload):]
+        return make(unpack(payload[:size]))
+
+    return decode

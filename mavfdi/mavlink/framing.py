@@ -122,20 +122,16 @@ def crc_ok(buf, i, extra):  # pragma: no cover - compiled
 
 
 @_njit(cache=True)
-def _scan(buf, table, hl):  # pragma: no cover - compiled
-    """Good packets in ``buf`` (each after ``hl`` bytes of tlog header): see :func:`scan_frames`."""
+def next_frame(buf, i, table, hl):  # pragma: no cover - compiled
+    """The first good packet at or after ``i`` (each after ``hl`` bytes of tlog
+    header): ``(start, packet, msgid, sysid, compid, next, bad, garbage)``, with
+    ``packet = -1`` when there is none before the end; ``bad`` and ``garbage``
+    count the candidates rejected and the bytes skipped on the way (see
+    :func:`scan_frames`).  One call per packet, no allocation: the live path."""
     n = buf.shape[0]
-    cap = n // (hl + V1_HEADER_LEN + CRC_LEN) + 1
-    out_ofs = np.empty(cap, np.int64)
-    out_pkt = np.empty(cap, np.int64)
-    out_id = np.empty(cap, np.int64)
-    out_sys = np.empty(cap, np.int64)
-    out_comp = np.empty(cap, np.int64)
-    k = 0
+    nt = table.shape[0]
     bad = 0
     garbage = 0
-    i = 0
-    nt = table.shape[0]
     while i + hl < n:
         m = i + hl
         length = packet_len(buf, m, n)
@@ -152,13 +148,36 @@ def _scan(buf, table, hl):  # pragma: no cover - compiled
             i += 1  # unknown message (cannot be checked) or a bad CRC: resynchronise
             bad += 1
             continue
-        out_ofs[k] = i
+        return i, m, mid, packet_sysid(buf, m), packet_compid(buf, m), m + length, bad, garbage
+    return i, -1, -1, -1, -1, n, bad, garbage
+
+
+@_njit(cache=True)
+def _scan(buf, table, hl):  # pragma: no cover - compiled
+    """Good packets in ``buf`` (each after ``hl`` bytes of tlog header): see :func:`scan_frames`."""
+    n = buf.shape[0]
+    cap = n // (hl + V1_HEADER_LEN + CRC_LEN) + 1
+    out_ofs = np.empty(cap, np.int64)
+    out_pkt = np.empty(cap, np.int64)
+    out_id = np.empty(cap, np.int64)
+    out_sys = np.empty(cap, np.int64)
+    out_comp = np.empty(cap, np.int64)
+    k = 0
+    bad = 0
+    garbage = 0
+    i = 0
+    while i + hl < n:
+        start, m, mid, sysid, compid, i, b, g = next_frame(buf, i, table, hl)
+        bad += b
+        garbage += g
+        if m < 0:
+            break
+        out_ofs[k] = start
         out_pkt[k] = m
         out_id[k] = mid
-        out_sys[k] = packet_sysid(buf, m)
-        out_comp[k] = packet_compid(buf, m)
+        out_sys[k] = sysid
+        out_comp[k] = compid
         k += 1
-        i = m + length
     return out_ofs[:k], out_pkt[:k], out_id[:k], out_sys[:k], out_comp[:k], bad, garbage
 
 

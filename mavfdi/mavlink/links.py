@@ -186,6 +186,29 @@ class Link:
         if signing_key is not None:
             _setup_signing(mav, signing_key, link_id, allow_unsigned=not require_signing)
         self._require = require_signing
+        self._signed = signing_key is not None
+
+    @property
+    def raw_datagrams(self) -> bool:
+        """True for an unsigned UDP link: :meth:`recv_raw` hands out whole datagrams, so a
+        receiver can frame them (:func:`~mavfdi.mavlink.framing.scan_frames`) and drop what it
+        does not need before decoding anything.  A signed link checks every packet in pymavlink."""
+        return self._datagram and not self._signed
+
+    def recv_raw(self, timeout_s: float) -> bytes | None:
+        """One received UDP datagram, as bytes; None when ``timeout_s`` passes without one."""
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        while True:
+            try:
+                data = self._conn.recv()
+            except (OSError, ConnectionError):
+                data = b""
+            if data:
+                return bytes(data)
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            self._conn.select(min(remaining, 0.05))
 
     @property
     def source_system(self) -> int:

@@ -9,6 +9,7 @@ same clock rules (:mod:`mavfdi.mavlink.clock`).
 from __future__ import annotations
 
 import math
+import operator
 from collections import Counter
 from typing import Any, Iterable
 
@@ -37,6 +38,7 @@ MOT_PARAMS = {
 }
 PARAMS_KEPT = frozenset(MOT_PARAMS) | {"RC3_MIN", "RC3_MAX"}
 SERVO_FIELDS = tuple(f"servo{i}_raw" for i in range(1, 17))
+_servo_values = operator.attrgetter(*SERVO_FIELDS)   # the 16 PWM values (ints) of a message
 
 
 def _i64(x: int) -> int:
@@ -86,7 +88,7 @@ def servo_record(m: Any) -> tuple[int, tuple[int, ...]] | None:
     """
     if m.port != 0:
         return None
-    return int(m.time_usec), tuple(int(getattr(m, f)) for f in SERVO_FIELDS)
+    return int(m.time_usec), _servo_values(m)
 
 
 def is_vehicle_heartbeat(mav_type: int, autopilot: int) -> bool:
@@ -208,11 +210,15 @@ class VehicleStream:
 
     def feed_message(self, msg: Message) -> list:
         """Samples from one live message of this vehicle (empty if not relevant)."""
+        return self.feed_record(msg.name, msg.raw if msg.raw is not None else _FieldsView(msg.fields), msg.t_wall)
+
+    def feed_record(self, name: str, m: Any, t_wall: float) -> list:
+        """Samples from one live message ``name`` whose fields are attributes of ``m``
+        (a pymavlink message, or the named tuple of :func:`~mavfdi.mavlink.dialect.payload_decoder`),
+        received at ``t_wall``."""
         if self.t0 is None:
-            self.t0 = msg.t_wall
-        hdr = msg.t_wall - self.t0
-        name = msg.name
-        m = msg.raw if msg.raw is not None else _FieldsView(msg.fields)
+            self.t0 = t_wall
+        hdr = t_wall - self.t0
         self.counts[name] += 1
         if name in GYRO_PRIORITY:
             if not self._lock_source:
