@@ -70,13 +70,14 @@ def build_logs(with_60: bool) -> dict[str, Path]:
             a, b = cache / "reboot-a.tmp", cache / "reboot-b.tmp"
             _fly(5.0, 21, a)
             _fly(5.0, 22, b)
-            ra, rb = tlog_records(a.read_bytes()), tlog_records(b.read_bytes())
+            da, db = a.read_bytes(), b.read_bytes()
+            ra, rb = tlog_records(da), tlog_records(db)
             shift = ra[-1].t_us - rb[0].t_us + 2_000_000        # the second flight 2 s after the first ends
             with TlogWriter(tmp) as w:
                 for r in ra:
-                    w.write(r.t_us / 1e6, r.packet)
+                    w.write(r.t_us / 1e6, da[r.packet_start:r.end])
                 for r in rb:
-                    w.write((r.t_us + shift) / 1e6, r.packet)
+                    w.write((r.t_us + shift) / 1e6, db[r.packet_start:r.end])
             a.unlink()
             b.unlink()
         else:

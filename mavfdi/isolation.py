@@ -80,10 +80,6 @@ class Status(str, Enum):
     LOW_RATE = "low_rate"
     GROUND = "on_ground"
 
-    @property
-    def is_alarm(self) -> bool:
-        return self in (Status.SUSPECT, Status.FAULT, Status.AMBIGUOUS)
-
 
 STATUS_CODES = {s: i for i, s in enumerate(Status)}
 STATUS_BY_CODE = list(Status)
