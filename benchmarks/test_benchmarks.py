@@ -28,10 +28,14 @@ def run(*args: str, timeout_s: float) -> str:
     return r.stdout
 
 
-def test_throughput():
-    out = run("benchmarks/throughput.py", timeout_s=1800)
-    res = json.loads(out[: out.rindex("}") + 1])
-    assert res["log"]["minutes"] == 10.0 and res["pymavlink_read_s"] > 0 and res["analyze_file_s"] > 0
+def test_throughput(tmp_path):
+    js = tmp_path / "t.json"
+    run("benchmarks/throughput.py", "--json", str(js), timeout_s=3600)
+    res = json.loads(js.read_text())
+    assert set(res["logs"]) == {"10min", "60min", "10min-reboot"}
+    assert res["logs"]["10min"]["ratio_process"] <= res["targets"]["process_10min"]
+    assert res["logs"]["60min"]["ratio_process"] <= res["targets"]["process_60min"]
+    assert all(x["ratio_analyze_file"] <= res["targets"]["analyze_file"] for x in res["logs"].values())
 
 
 def test_accuracy_quick():

@@ -1,9 +1,11 @@
-"""Throughput of ``mavfdi analyze`` against a plain pymavlink read of the same log (issue 5, part 3).
+"""``mavfdi analyze`` end to end against a bare pymavlink read of the same logs.
 
 The measurement is :func:`mavfdi.throughput.run_throughput` (also ``mavfdi bench
-throughput``); this script keeps the synthetic log under ``benchmarks/.cache/``
-and prints / writes the JSON.  The target ratio is <= 0.1.
-Usage: ``python benchmarks/throughput.py [--minutes 10] [--repeats 5] [--json FILE]``.
+throughput``): a continuous 10-minute and 60-minute log and a 10-minute log with a
+mid-flight reboot, each timed as (a) a bare pymavlink read, (b) ``mavfdi analyze`` as
+a fresh process, (c) ``analyze_file`` in-process, side by side; the logs are kept
+under ``benchmarks/.cache/``.
+Usage: ``python benchmarks/throughput.py [--minutes 10 60] [--repeats 3] [--json FILE]``.
 """
 
 from __future__ import annotations
@@ -16,24 +18,21 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from mavfdi.throughput import run_throughput  # noqa: E402
+from mavfdi.throughput import run_throughput, summary_lines  # noqa: E402
 
 
-def main(minutes: float = 10.0, repeats: int = 5) -> dict:
-    r = run_throughput(minutes, repeats, cache_dir=HERE / ".cache")
-    r["log"]["path"] = str(Path(r["log"]["path"]).relative_to(HERE.parent))
-    return r
+def main(minutes=(10.0, 60.0), repeats: int = 3) -> dict:
+    return run_throughput(list(minutes), repeats, cache_dir=HERE / ".cache",
+                          progress=lambda s: print(s, file=sys.stderr, flush=True))
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--minutes", type=float, default=10.0)
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--minutes", type=float, nargs="+", default=[10.0, 60.0])
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--json", help="also write the result here")
     args = ap.parse_args()
     r = main(args.minutes, args.repeats)
-    print(json.dumps(r, indent=2))
-    print(f"ratio analyze_file / pymavlink read = {r['ratio_analyze_file']:.3f}; "
-          f"with the fast path = {r['ratio_with_fastpath']:.3f} (target <= 0.1)")
+    print("\n".join(summary_lines(r)))
     if args.json:
         Path(args.json).write_text(json.dumps(r, indent=2) + "\n")

@@ -253,7 +253,7 @@ def _detect(data, tuning: Tuning, progress, batch: bool):
     at once in compiled code (``batch``) or sample by sample, as the live monitor
     feeds it (the same compiled steps; ``progress`` is reported then)."""
     arr = data.arrays
-    hover = None if data.vehicle.hover_omega2(none_if_unknown=True) is not None else \
+    hover = None if data.vehicle.hover_omega2() is not None else \
         hover_from_commands(data.vehicle, arr)
     det = Detector(data.vehicle, tuning, hover_omega2=hover)
     if batch:

@@ -502,7 +502,7 @@ class Isolator:
     def __init__(self, vehicle, tuning):
         from .tuning import tuning_record
         self.n = vehicle.n_motors
-        hover = vehicle.hover_omega2(none_if_unknown=True)
+        hover = vehicle.hover_omega2()
         if hover is None:
             hover = tuning.hover_thrust_default * vehicle.omega_max_rad_s ** 2
         self._c = new_record(CONFIG_DTYPE, isolation_config(vehicle, tuning, hover))

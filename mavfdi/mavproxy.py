@@ -70,9 +70,7 @@ ImportError saying so.
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
 import time
 from collections import Counter, deque
 from dataclasses import dataclass, field
@@ -93,39 +91,13 @@ from .tuning import Tuning
 from .vehicle import DEFAULT_VEHICLE, Vehicle, load_vehicle
 
 
-@contextlib.contextmanager
-def _host_dialect_kept():
-    """Import mavfdi's MAVLink layer without changing MAVProxy's pymavlink dialect.
-
-    ``mavfdi.mavlink`` forces MAVLink 2 and the ardupilotmega dialect at
-    import (environment and ``mavutil.set_dialect``); inside MAVProxy that
-    would replace MAVProxy's own choice (``--dialect``, default ``all``;
-    ``--mavversion``) for every module that uses ``mavutil.mavlink`` later.
-    mavfdi keeps its own dialect module, so the host's is put back.
-    """
-    from pymavlink import mavutil
-
-    keys = ("MAVLINK20", "MAVLINK09", "MAVLINK_DIALECT")
-    env = {k: os.environ.get(k) for k in keys}
-    saved = (mavutil.mavlink, mavutil.current_dialect)
-    try:
-        yield
-    finally:
-        mavutil.mavlink, mavutil.current_dialect = saved
-        for k, v in env.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
 # The one place that names mavfdi's MAVLink layer (mavfdi.mavlink, and live.py
 # which is built on it): re-point these two imports if that layer moves.
-with _host_dialect_kept():
-    from .mavlink import (GYRO_PRIORITY, MULTIROTOR_TYPES, SERVO_MESSAGE, VehicleStream,
-                             is_vehicle_heartbeat, message_from_pymavlink)
-    from .live import (FRESH_S, MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID, REQUEST_RETRY_S,
-                       SEVERITY, RateMeter, TokenBucket)
+# mavfdi.mavlink leaves MAVProxy's pymavlink dialect alone (MAVProxy imported pymavlink first).
+from .mavlink import (GYRO_PRIORITY, MULTIROTOR_TYPES, SERVO_MESSAGE, VehicleStream,  # noqa: E402
+                      is_vehicle_heartbeat, message_from_pymavlink)
+from .live import (FRESH_S, MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID, REQUEST_RETRY_S,  # noqa: E402
+                   SEVERITY, RateMeter, TokenBucket)
 
 #: Rate requests per message before the module stops asking and says so (it
 #: shares MAVProxy's link: it must not fight MAVProxy's own stream-rate setting).

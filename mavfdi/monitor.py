@@ -123,7 +123,7 @@ def hover_of(vehicle: Vehicle, tuning: Tuning, hover_omega2: float | None = None
     file's mass, the log's MOT_THST_HOVER (``vehicle.hover_thrust``), the data
     (``hover_omega2``, e.g. the commands of a recorded flight), or, failing all,
     ArduPilot's default hover throttle (``Tuning.hover_thrust_default``)."""
-    h = vehicle.hover_omega2(none_if_unknown=True)
+    h = vehicle.hover_omega2()
     if h is not None:
         return h, ("mass" if vehicle.mass_kg is not None else "MOT_THST_HOVER")
     if hover_omega2 is not None and hover_omega2 > 0:

@@ -56,7 +56,6 @@ from __future__ import annotations
 import difflib
 import math
 import tomllib
-import warnings
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -308,10 +307,6 @@ class EscMap:
         return self.pwm_min + (self.pwm_max - self.pwm_min) * a
 
 
-#: The mass a vehicle file without ``mass_kg`` used to get silently.  Only
-#: :meth:`Vehicle.hover_omega2` still uses it, loudly, until the detector can take
-#: an unknown hover (``none_if_unknown=True``); nothing else assumes a mass.
-LEGACY_ASSUMED_MASS_KG = 1.6
 
 #: Where a vehicle's description came from (``Vehicle.source``, the report's "from").
 SOURCES = ("file", "default", "log parameters", "calibration")
@@ -400,35 +395,23 @@ class Vehicle:
         """Inverse of :meth:`pwm_to_omega2` (ArduPilot's forward map)."""
         return self.esc.thrust_fraction_to_pwm(np.asarray(omega2) / self.omega_max_rad_s**2)
 
-    def hover_omega2(self, g: float = 9.80665, voltage: float | None = None, *,
-                     none_if_unknown: bool = False) -> float | None:
-        """Omega^2 per rotor in hover, (rad/s)^2; None when unknown (see ``none_if_unknown``).
+    def hover_omega2(self, g: float = 9.80665, voltage: float | None = None) -> float | None:
+        """Omega^2 per rotor in hover, (rad/s)^2; None when unknown (never assumed).
 
-        * mass given: ``m g / (n kT)`` (what it has always been);
+        * mass given: ``m g / (n kT)``;
         * else MOT_THST_HOVER known: ``omega_max^2 * hover_thrust * lift_max(voltage)``
           (hover_thrust is in ArduPilot's linearised thrust domain, relative to the
           thrust available at the present voltage; without a voltage the battery
           is taken as full);
-        * else unknown: None with ``none_if_unknown=True`` ("decide airborne from
-          the data").
-
-        Transitional: the detector (monitor, isolation, fastpath) multiplies by the
-        result and cannot take None yet, so the default ``none_if_unknown=False``
-        still answers an unknown hover with the old assumption,
-        :data:`LEGACY_ASSUMED_MASS_KG`, and a :class:`UserWarning` that says so.
-        Callers that handle None pass ``none_if_unknown=True``; the default flips
-        once the detector does.
+        * else None: the detector then takes the hover from the flight's own
+          commands or, failing that, ArduPilot's default hover throttle, and says
+          so (:func:`mavfdi.monitor.hover_of`).
         """
         if self.mass_kg is not None:
             return self.mass_kg * g / (self.n_motors * self.thrust_coeff)
         if self.hover_thrust is not None:
             return self.omega_max_rad_s**2 * self.hover_thrust * self.esc.lift_max(voltage)
-        if none_if_unknown:
-            return None
-        warnings.warn(f"vehicle {self.name!r}: mass and hover thrust unknown; the detector assumes "
-                      f"{LEGACY_ASSUMED_MASS_KG} kg (give mass_kg, or a log with MOT_THST_HOVER)",
-                      UserWarning, stacklevel=2)
-        return LEGACY_ASSUMED_MASS_KG * g / (self.n_motors * self.thrust_coeff)
+        return None
 
     @property
     def hover_source(self) -> str | None:

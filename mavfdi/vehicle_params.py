@@ -449,7 +449,7 @@ def vehicle_from_params(params: Mapping[str, float], base: Vehicle | None = None
     if not user:
         out = replace(out, name=f"log-{out.frame}" if frame_from_params else base.name)
     if mass is not None and hover is not None:
-        implied = out.hover_omega2(none_if_unknown=True) / out.omega_max_rad_s**2
+        implied = out.hover_omega2() / out.omega_max_rad_s**2
         if abs(implied - hover) > 0.25 * hover:
             notes.append(f"hover: the model's hover thrust {implied:.3f} (mass, kT, omega_max) and "
                          f"{hname}={hover:g} disagree by more than 25 %: the vehicle file may be wrong")
@@ -528,7 +528,7 @@ def params_for_vehicle(vehicle: Vehicle) -> dict[str, float]:
     out.update(MOT_PWM_MIN=e.pwm_min, MOT_PWM_MAX=e.pwm_max, MOT_SPIN_MIN=e.spin_min, MOT_SPIN_MAX=e.spin_max,
                MOT_THST_EXPO=e.thrust_expo, MOT_BAT_VOLT_MAX=e.batt_voltage_max,
                MOT_BAT_VOLT_MIN=e.batt_voltage_min)
-    h = vehicle.hover_omega2(none_if_unknown=True)
+    h = vehicle.hover_omega2()
     if h is not None:
         out["MOT_THST_HOVER"] = min(max(h / vehicle.omega_max_rad_s**2, HOVER_RANGE[0]), HOVER_RANGE[1])
     return out

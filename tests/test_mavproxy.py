@@ -376,6 +376,10 @@ def test_importing_the_module_keeps_mavproxys_pymavlink_dialect():
 
 
 # ------------------------------------------------------- a real MAVProxy
+def _user_cache() -> str:
+    return os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+
+
 class MAVProxy:
     """``python -m MAVProxy.mavproxy`` headless, with mavfdi.mavproxy loaded; stdout read line by line
     with the arrival time of each line."""
@@ -388,7 +392,8 @@ class MAVProxy:
             cmd += ["--cmd", c]
         if out is not None:
             cmd += ["--out", out]
-        env = dict(os.environ, PYTHONUNBUFFERED="1", HOME=str(tmp_path),  # no ~/.mavinit.scr of the user
+        # HOME: no ~/.mavinit.scr of the user; the compiled-detector cache stays the user's
+        env = dict(os.environ, PYTHONUNBUFFERED="1", HOME=str(tmp_path), XDG_CACHE_HOME=_user_cache(),
                    PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
         self.lines: list[tuple[float, str]] = []
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,

@@ -105,7 +105,8 @@ def test_behind_mavproxy_default_streamrate_the_fault_is_named_or_blindness_was_
     with --request-rates 50.  A fault at 45 s is named within 1 s, or a WARNING (blind, or rates
     lowered by another GCS) reached the operator before it."""
     p_master, p_out = free_port(), free_port()
-    env = dict(os.environ, HOME=str(tmp_path), PYTHONUNBUFFERED="1")
+    env = dict(os.environ, HOME=str(tmp_path), PYTHONUNBUFFERED="1",   # no ~/.mavinit.scr of the user
+               XDG_CACHE_HOME=os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"))
     mp = subprocess.Popen([sys.executable, "-m", "MAVProxy.mavproxy", "--master", f"udpin:127.0.0.1:{p_master}",
                            "--out", f"udpout:127.0.0.1:{p_out}", "--daemon", "--non-interactive",
                            "--state-basedir", str(tmp_path)], stdout=subprocess.DEVNULL,

@@ -420,16 +420,13 @@ def test_mass_none_hover_from_mot_thst_hover_else_unknown(tmp_path):
     p = tmp_path / "nomass.toml"
     p.write_text(GOOD)  # GOOD gives no mass_kg
     v = load_vehicle(p)
-    assert v.mass_kg is None and v.hover_omega2(none_if_unknown=True) is None and v.hover_source is None
-    # transitional: the detector's call without the flag still gets the old 1.6 kg, with a warning
-    with pytest.warns(UserWarning, match="assumes 1.6 kg"):
-        assert v.hover_omega2() == pytest.approx(1.6 * 9.80665 / (4 * 1.2e-5))
+    assert v.mass_kg is None and v.hover_omega2() is None and v.hover_source is None
     w, notes = vehicle_from_params({"MOT_THST_HOVER": 0.25}, base=v)
     assert w.hover_source == "hover thrust"
     assert w.hover_omega2() == pytest.approx(0.25 * 1100.0**2)
     # from the log alone: the default vehicle's 1.6 kg is never carried over
     w, notes = vehicle_from_params({"FRAME_CLASS": 2, "FRAME_TYPE": 1})
-    assert w.mass_kg is None and w.hover_omega2(none_if_unknown=True) is None
+    assert w.mass_kg is None and w.hover_omega2() is None
     assert any("not assumed" in n for n in notes) and any("judged from the data" in n for n in notes)
     # files that give mass: unchanged
     q = load_vehicle("quad-x-450")
@@ -543,7 +540,7 @@ def test_params_for_vehicle_round_trips(preset):
     assert col.keys() == col_w.keys()
     for ch in col:
         np.testing.assert_allclose(col_w[ch], col[ch], atol=1e-9, err_msg=f"{preset} output {ch}")
-    assert w.hover_omega2(none_if_unknown=True) == pytest.approx(v.hover_omega2())
+    assert w.hover_omega2() == pytest.approx(v.hover_omega2())
 
 
 def test_params_for_a_custom_layout_has_no_frame_class():
@@ -561,15 +558,20 @@ def test_params_for_a_custom_layout_has_no_frame_class():
     assert "MOT_THST_HOVER" not in p  # no mass, no hover thrust
 
 
-def test_a_vehicle_without_mass_still_runs_the_detector(tmp_path):
-    """Backward compatibility until the detector takes an unknown hover: a file without
-    mass_kg still gives a working Detector (the old 1.6 kg assumption, now with a warning)."""
+def test_a_vehicle_without_mass_runs_the_detector_and_says_where_its_hover_came_from(tmp_path):
+    """No mass is assumed: the detector takes the hover from MOT_THST_HOVER, the data, or
+    ArduPilot's default hover throttle, and says which."""
+    from dataclasses import replace
+
     from mavfdi.monitor import Detector
 
     v = vehicle_from_dict(tomllib.loads(GOOD))
-    with pytest.warns(UserWarning, match="mass and hover thrust unknown"):
-        det = Detector(v)
-    assert det.vehicle.mass_kg is None
+    det = Detector(v)
+    assert det.vehicle.mass_kg is None and det.hover_source == "default hover throttle"
+    assert det.hover_omega2 == pytest.approx(0.35 * v.omega_max_rad_s ** 2)
+    assert Detector(v, hover_omega2=1.0e5).hover_source == "flight data"
+    d = Detector(replace(v, hover_thrust=0.3))
+    assert d.hover_source == "MOT_THST_HOVER" and d.hover_omega2 == pytest.approx(0.3 * v.omega_max_rad_s ** 2)
 
 
 # ------------------------------------------------------------------ file keys, source, frame name

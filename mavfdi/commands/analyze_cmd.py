@@ -7,6 +7,7 @@ Thin: argument checks and printing here; the work is
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -105,6 +106,28 @@ def _print_table(results: list[dict]) -> None:
     Console(width=max(100, int(os.environ.get("COLUMNS", "0") or 0))).print(t)
 
 
+def _with_progress(paths, jobs, vehicle, sysid, plots, force) -> list[dict]:
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    err = Console(stderr=True)
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f}"),
+                  TimeElapsedColumn(), TimeRemainingColumn(), console=err, transient=True) as prog:
+        if len(paths) == 1:
+            task = prog.add_task(f"analysing {paths[0].name}", total=100)
+
+            def fprog(x: float) -> None:
+                prog.update(task, completed=100 * x)
+
+            return analyze_many(paths, 1, vehicle, sysid=sysid, plots=plots, force=force, file_progress=fprog)
+        task = prog.add_task(f"analysing {len(paths)} logs ({jobs} jobs)", total=len(paths))
+
+        def bprog(done: int, total: int, res: dict) -> None:
+            prog.update(task, completed=done)
+
+        return analyze_many(paths, jobs, vehicle, sysid=sysid, plots=plots, force=force, progress=bprog)
+
+
 @app.command("analyze")
 def analyze(
     files: Annotated[list[str], typer.Argument(
@@ -152,29 +175,13 @@ def analyze(
     batch = len(files) > 1 or len(paths) + len(bad_inputs) > 1 or any(_is_pattern(f) for f in files)
     results: list[dict] = []
     if paths:
-        from rich.console import Console
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
-        err = Console(stderr=True)
         long_file = any(p.is_file() and p.stat().st_size > LONG_FILE_BYTES for p in paths)
-        show = err.is_terminal and (batch or long_file)
-        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f}"),
-                      TimeElapsedColumn(), TimeRemainingColumn(), console=err, transient=True,
-                      disable=not show) as prog:
-            if len(paths) == 1:
-                task = prog.add_task(f"analysing {paths[0].name}", total=100)
-
-                def fprog(x: float) -> None:
-                    prog.update(task, completed=100 * x)
-
-                results = analyze_many(paths, 1, vehicle, sysid=sysid, plots=plots, force=force, file_progress=fprog)
-            else:
-                task = prog.add_task(f"analysing {len(paths)} logs ({jobs} jobs)", total=len(paths))
-
-                def bprog(done: int, total: int, res: dict) -> None:
-                    prog.update(task, completed=done)
-
-                results = analyze_many(paths, jobs, vehicle, sysid=sysid, plots=plots, force=force, progress=bprog)
+        # a progress bar only on a terminal (rich is imported only then: start-up counts)
+        if sys.stderr.isatty() and (batch or long_file):
+            results = _with_progress(paths, jobs, vehicle, sysid, plots, force)
+        else:
+            results = analyze_many(paths, jobs if len(paths) > 1 else 1, vehicle, sysid=sysid, plots=plots,
+                                   force=force)
     results = bad_inputs + results  # inputs that named no log (empty dir, unmatched glob) first
 
     usable = [r for r in results if not r.get("error")]

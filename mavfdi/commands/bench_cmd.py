@@ -57,14 +57,28 @@ def accuracy(
 
 @bench_app.command("throughput")
 def throughput(
-    minutes: Annotated[float, typer.Option(help="Length of the synthetic log, min.")] = 10.0,
+    minutes: Annotated[list[float] | None, typer.Option(
+        "--minutes", help="Length of a synthetic log, min (repeat for several, e.g. --minutes 10 --minutes 60).")] = None,
     repeats: Annotated[int, typer.Option(help="Repetitions (medians are reported).")] = 3,
+    reboot: Annotated[bool, typer.Option("--reboot/--no-reboot",
+                                         help="Also time a log of the first length with a mid-flight reboot.")] = True,
     cache_dir: Annotated[Path | None, typer.Option(
-        "--cache-dir", help="Where the synthetic log is kept (default ~/.cache/mavfdi).")] = None,
+        "--cache-dir", help="Where the synthetic logs are kept (default ~/.cache/mavfdi).")] = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the figures here.")] = None,
+    force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite an existing --json.")] = False,
 ) -> None:
-    """Time analysis against a plain pymavlink read of the same log (prints JSON)."""
-    from ..throughput import run_throughput
+    """Time `mavfdi analyze` (as a process, and in-process) against a bare pymavlink read of the same logs."""
+    from ..throughput import run_throughput, summary_lines
 
-    if not minutes > 0 or repeats < 1:
+    minutes = minutes or [10.0]
+    if not all(m > 0 for m in minutes) or repeats < 1:
         raise MavfdiError("--minutes must be > 0 and --repeats >= 1")
-    typer.echo(json.dumps(run_throughput(minutes=minutes, repeats=repeats, cache_dir=cache_dir), indent=2))
+    if json_out is not None:
+        check_writable(json_out, force)
+    r = run_throughput(minutes=minutes, repeats=repeats, cache_dir=cache_dir, reboot=reboot,
+                       progress=lambda s: typer.echo(s, err=True))
+    for line in summary_lines(r):
+        typer.echo(line)
+    if json_out is not None:
+        write_json(json_out, r, force=force)
+        typer.echo(f"wrote {json_out}")

@@ -1,10 +1,13 @@
 """pymavlink, imported once, speaking MAVLink 2 in the ``ardupilotmega`` dialect.
 
 pymavlink picks its dialect and protocol version from environment variables at
-import time (``MAVLINK_DIALECT``, ``MAVLINK20``).  We force MAVLink 2 and the
-``ardupilotmega`` dialect before the first import and call
-``mavutil.set_dialect`` in case someone imported it earlier, so the user's
-environment cannot change what we speak.
+import time (``MAVLINK_DIALECT``, ``MAVLINK20``).  When mavfdi is the first to
+import pymavlink (its own commands), we force MAVLink 2 and the
+``ardupilotmega`` dialect before that import and set ``mavutil``'s dialect, so
+the user's environment cannot change what we speak.  When a host program has
+imported pymavlink already (MAVProxy loading the ``mavfdi.mavproxy`` module),
+its global dialect is the host's to choose and is left alone: mavfdi's own
+encoders and parsers use the dialect module below directly.
 
 Besides the dialect module itself this holds what the rest of the package
 needs from pymavlink's message classes as plain data: message ids and names,
@@ -15,16 +18,21 @@ from __future__ import annotations
 
 import os
 import re
+import sys
 
 import numpy as np
 
-os.environ["MAVLINK20"] = "1"
-os.environ["MAVLINK_DIALECT"] = "ardupilotmega"
+#: pymavlink was imported before mavfdi (a host program owns its global dialect)
+HOSTED = "pymavlink.mavutil" in sys.modules
+if not HOSTED:
+    os.environ["MAVLINK20"] = "1"
+    os.environ["MAVLINK_DIALECT"] = "ardupilotmega"
 
 from pymavlink import DFReader, mavutil  # noqa: E402,F401 - DFReader: the dataflash reader's
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
-mavutil.set_dialect("ardupilotmega")
+if not HOSTED:
+    mavutil.set_dialect("ardupilotmega")
 
 #: The dialect module every encoder and parser in mavfdi uses.
 DIALECT = mavlink2
