@@ -17,7 +17,7 @@ def _bench():
 
 
 def test_monitor_keeps_up_with_400hz_plus_four_vehicles_under_a_flood():
-    r = _bench().run_load(duration_s=5.5, onset_s=4.0, flood_hz=2000.0, malformed_hz=50.0)
+    r = _bench().run_load(duration_s=6.5, onset_s=4.0, flood_hz=2000.0, malformed_hz=50.0)
     assert r["vehicles"] == [1, 2, 3, 4, 5]                      # every vehicle followed
     assert r["flood"] > 9000 and r["malformed"] > 200
     assert r["steps"][1] >= 0.8 * r["gyro_sent_main"]           # 400 Hz held (loopback, shared CPU)

@@ -450,10 +450,18 @@ def test_mavproxy_console_names_the_motor_within_1s_of_the_fault(tmp_path):
         try:
             assert mp.wait(r"FDI: following vehicle 1:1", 20.0), mp.text()
             assert mp.wait(r"now -1", 1.0)  # 'fdi rates' took the streams from MAVProxy's streamrate
-            ok = mp.wait(r"FDI sysid 1: healthy, f-hat .* gyro HIGHRES_IMU (\d+) Hz, servo (\d+) Hz", 25.0)
-            assert ok, mp.text()
-            # the simulator's own rates are 200 and 50 Hz: both near 100 means 'fdi rates 100' took effect
-            assert 60 < int(ok[1].group(1)) < 150 and 60 < int(ok[1].group(2)) < 150, ok[1].group(0)
+            # the simulator's own rates are 200 and 50 Hz: both near 100 means 'fdi rates 100' took
+            # effect (the status line once a second; the rate meter needs its window to settle)
+            pat = r"FDI sysid 1: healthy, f-hat .* gyro HIGHRES_IMU (\d+) Hz, servo (\d+) Hz"
+            after, ok, deadline = 0.0, None, time.monotonic() + 25.0
+            while time.monotonic() < deadline:
+                ok = mp.wait(pat, max(0.1, deadline - time.monotonic()), after=after)
+                assert ok, mp.text()
+                if 60 < int(ok[1].group(1)) < 150 and 60 < int(ok[1].group(2)) < 150:
+                    break
+                after = ok[0] + 1e-3
+            else:
+                pytest.fail(f"the rates never settled near 100 Hz: {ok[1].group(0)}")
             t_ok = time.time()
             time.sleep(4.0)  # a few seconds of healthy flight
             assert gcs.addr_of(1, 1), "MAVProxy forwarded nothing of the vehicle to its --out"
