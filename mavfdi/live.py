@@ -85,6 +85,9 @@ FRESH_S = 1.0
 REQUEST_RETRY_S = 3.0
 REQUEST_BACKOFF_MAX_S = 30.0
 LOWERED_WARN = 2
+#: Live UDP: after the socket runs dry, wait this long before reading again, so that
+#: datagrams are handled in batches (adds at most this much latency), s.
+BATCH_S = 0.01
 #: Blind: the detector's inputs are too slow (below Tuning.min_gyro_hz /
 #: min_servo_hz) or silent (no gyro for ``FRESH_S``), held this long before the
 #: monitor says so, and good for as long before it says it sees again, s.
@@ -601,12 +604,24 @@ class LiveMonitor:
         deadline = time.monotonic() + max(0.0, timeout_s)
         raw = getattr(self.link, "raw_datagrams", False)
         last_tick = 0
+        batch = 0
         while n < 2000:
             remaining = deadline - time.monotonic()
             if raw:
-                data = self.link.recv_raw(max(0.0, min(remaining, 0.02)))
+                data = self.link.recv_raw(0.0)                  # what is queued, without waiting
+                if data is None and batch and remaining > BATCH_S:
+                    # Woken per datagram, a monitor at 800 messages/s spends most of its CPU
+                    # waking up: after a batch, let the next datagrams gather for BATCH_S
+                    # and handle them in one warm pass (at most BATCH_S of latency).
+                    batch = 0
+                    time.sleep(BATCH_S)
+                    continue
+                if data is None:
+                    batch = 0
+                    data = self.link.recv_raw(max(0.0, min(remaining, 0.02)))   # wait for the next
                 got = data is not None
                 if got:
+                    batch += 1
                     n += self.process_datagram(data)
             else:
                 msg = self.link.recv(max(0.0, min(remaining, 0.02)))
