@@ -158,6 +158,23 @@ def mix(thr, roll, pitch, yaw, fac, yaw_headroom, out):
 
 
 @njit(cache=True)
+def mix_saturating(thr, roll, pitch, yaw, fac, out):
+    """A plain mixer that saturates: each motor ``thr + roll r_i + pitch p_i + yaw y_i``
+    clipped to [0, 1], no yaw headroom, no scaling, no throttle moved (what a simple
+    controller does; after a total loss it drives rotors to their limits).  Returns
+    the limit code of :func:`mix` (bit 0 when any motor clipped, so that the rate
+    integrators stop winding up, as they would with any anti-windup)."""
+    n = out.shape[0]
+    limit = 0
+    for i in range(n):
+        v = thr + roll * fac[0, i] + pitch * fac[1, i] + yaw * fac[2, i]
+        if v < 0.0 or v > 1.0:
+            limit = 1 | 2
+        out[i] = min(max(v, 0.0), 1.0)
+    return limit
+
+
+@njit(cache=True)
 def thrust_to_pwm(t, pwm_min, pwm_max, spin_min, spin_max, expo):
     """ArduPilot ``thrust_to_actuator`` then PWM, scalar (same as ``EscMap.thrust_fraction_to_pwm``)."""
     t = min(max(t, 0.0), 1.0)

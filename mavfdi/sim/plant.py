@@ -18,6 +18,23 @@ geometry with a CG offset (which gives a constant trim torque) and, with
 ``mismatch``, from true thrust/torque coefficients that differ from the file.
 ``dM`` is band-limited noise, clipped so that ``|dM_i| <= disturbance_nm``.
 
+Output faults (``fault_kind``) act on the command instead of the thrust: the
+PWM of one output, which is what the ESC gets *and* what SERVO_OUTPUT_RAW
+reports, is no longer the mixer's.
+
+* ``"output_removed"``: as ArduPilot does when ``SERVOn_FUNCTION`` is set from
+  a motor function (33+k) to another (1, RC passthrough) in flight: the output
+  goes to ``removal_mid_us`` (1500 us) for ``removal_hold_s``, then to
+  ``MOT_PWM_MIN`` (1000 us); the motor stops and the vehicle loses control.
+* ``"output_stuck"``: the output holds ``stuck_us`` (e.g. 1000 or 2000 us), or,
+  with ``stuck_us`` None, the value it had at onset (a frozen output).
+
+The controller does not know (it keeps mixing for all motors), as on a real
+autopilot.  ``mixer="saturating"`` replaces ArduPilot's mixer (yaw headroom,
+roll/pitch scaled to fit, attitude before throttle) by a plain sum clipped per
+motor to [0, 1], with no yaw limit: after a total loss it drives motors to
+their limits the way a simple controller does.
+
 The PWM that the controller (:mod:`mavfdi.sim.controller`) writes is rounded to
 integer microseconds, as on a real autopilot, and that is what the ESC sees.
 """
@@ -35,12 +52,16 @@ from .controller import (
     G_ANG_P_RP, G_ANG_P_YAW, G_DTERM_HZ, G_GYRO_HZ, G_IMAX_RP, G_IMAX_YAW, G_POSZ_P,
     G_RATE_D_RP, G_RATE_I_RP, G_RATE_I_YAW, G_RATE_P_RP, G_RATE_P_YAW, G_RMAX_RP,
     G_RMAX_YAW, G_VELZ_I, G_VELZ_MAX, G_VELZ_P, G_YAW_HEADROOM, ControllerGains,
-    mix, mixer_factors, njit, pwm_to_thrust, thrust_to_pwm,
+    mix, mix_saturating, mixer_factors, njit, pwm_to_thrust, thrust_to_pwm,
 )
 from .manoeuvres import Manoeuvre
 
 GRAVITY = 9.80665
 N_SERVO = 16
+#: ``SimConfig.fault_kind`` values; the output kinds' codes in the kernel are 1 and 2.
+FAULT_KINDS = ("thrust", "output_removed", "output_stuck")
+#: ``SimConfig.mixer`` values (0, 1 in the kernel).
+MIXERS = ("ardupilot", "saturating")
 
 
 @dataclass(frozen=True)
@@ -54,6 +75,11 @@ class SimConfig:
     fault_f: float = 1.0               # remaining thrust fraction of that rotor (0 = total loss)
     fault_onset_s: float = 0.0         # s of simulated time
     fault_ramp_s: float = 0.0          # s; > 0 ramps from 1 to f over this time
+    fault_kind: str = "thrust"         # thrust | output_removed | output_stuck (see the module docstring)
+    stuck_us: float | None = None      # output_stuck: the PWM it holds (None: its value at onset)
+    removal_hold_s: float = 0.2        # output_removed: time at removal_mid_us before MOT_PWM_MIN
+    removal_mid_us: float = 1500.0     # output_removed: the PWM right after the reassignment
+    mixer: str = "ardupilot"           # ardupilot | saturating
     gyro_noise_rad_s: float = 0.005    # white noise std on each reported gyro sample
     gyro_bias_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     disturbance_nm: float = 0.05       # bound on each axis of dM (band-limited gusts)
@@ -76,6 +102,14 @@ class SimConfig:
             raise ValueError(f"fault fraction must be in [0, 1], got {self.fault_f}")
         if self.fault_onset_s < 0 or self.fault_ramp_s < 0:
             raise ValueError("fault onset and ramp must be >= 0")
+        if self.fault_kind not in FAULT_KINDS:
+            raise ValueError(f"fault kind must be one of {', '.join(FAULT_KINDS)}, got {self.fault_kind!r}")
+        if self.mixer not in MIXERS:
+            raise ValueError(f"mixer must be one of {', '.join(MIXERS)}, got {self.mixer!r}")
+        if self.removal_hold_s < 0 or not 0.0 <= self.removal_mid_us < 2500.0:
+            raise ValueError("removal hold must be >= 0 and the removal PWM in [0, 2500) us")
+        if self.stuck_us is not None and not 0.0 <= self.stuck_us < 2500.0:
+            raise ValueError(f"stuck PWM must be in [0, 2500) us, got {self.stuck_us}")
         if self.gyro_noise_rad_s < 0 or self.disturbance_nm < 0:
             raise ValueError("noise and disturbance must be >= 0")
         if not 0.0 <= self.battery_sag < 1.0:
@@ -127,8 +161,12 @@ _CS_LEN = 16
 @njit(cache=True)
 def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_norm,
             esc_file, esc_true, om2max_true, a_motor, fault, sag, bias,
-            sp, dist, noise, out_w, out_q, out_u, out_pwm, out_z):
+            sp, dist, noise, out_w, out_q, out_u, out_pwm, out_z, ofault, mixer):
     """Advance ``n`` internal steps in place; write per-step outputs.
+
+    ofault (7,): output fault rotor (0-based, -1 none), kind (1 removed, 2 stuck),
+    onset s, removal hold s, removal PWM us, stuck PWM us (NaN: hold the value at
+    onset), the held value (written here at onset); mixer 0 ArduPilot, 1 saturating.
 
     q (4,) body->NED quaternion [w, x, y, z]; w (3,) rad/s FRD; u (nm,) Omega^2;
     xz (2,) z down (m), vz down (m/s); sp (n, 4) roll, pitch, yaw-rate, z targets;
@@ -201,7 +239,10 @@ def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_
         a_down = gains[G_VELZ_P] * ev + cs[_CS_IVZ]
         thr = mass * (g - a_down) / max(rzz, 0.5) / hover_norm
         thr = min(max(thr, 0.0), 1.0)
-        limit = mix(thr, outs[0], outs[1], outs[2], fac, gains[G_YAW_HEADROOM], thr_out)
+        if mixer == 1:
+            limit = mix_saturating(thr, outs[0], outs[1], outs[2], fac, thr_out)
+        else:
+            limit = mix(thr, outs[0], outs[1], outs[2], fac, gains[G_YAW_HEADROOM], thr_out)
         cs[_CS_LIMIT] = limit
         # ---------------- fault and battery multipliers
         sagm = 1.0 - sag[0] * min(t / sag[1], 1.0)
@@ -217,6 +258,8 @@ def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_
         for i in range(nm):
             pwm = math.floor(thrust_to_pwm(thr_out[i], esc_file[0], esc_file[1], esc_file[2],
                                            esc_file[3], esc_file[4]) + 0.5)
+            if i == int(ofault[0]) and t >= ofault[2]:
+                pwm = _output_fault_pwm(ofault, t, pwm, esc_file[0])
             out_pwm[k, i] = pwm
             ucmd = om2max_true * sagm * pwm_to_thrust(pwm, esc_true[0], esc_true[1], esc_true[2],
                                                       esc_true[3], esc_true[4])
@@ -265,6 +308,16 @@ def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_
         for i in range(nm):
             out_u[k, i] = u[i]
         out_z[k] = xz[0]
+
+
+@njit(cache=True)
+def _output_fault_pwm(ofault, t, pwm, pwm_min):
+    """The PWM an output carries under its output fault (see :func:`_kernel`)."""
+    if ofault[1] == 1.0:                          # removed: the passthrough value, then MOT_PWM_MIN
+        return ofault[4] if t < ofault[2] + ofault[3] else pwm_min
+    if ofault[6] != ofault[6]:                    # stuck: latch the value at onset once
+        ofault[6] = pwm if ofault[5] != ofault[5] else ofault[5]
+    return ofault[6]
 
 
 def quat_to_euler(q: np.ndarray) -> np.ndarray:
@@ -325,7 +378,14 @@ class Plant:
         self._hover_norm = vehicle.n_motors * vehicle.thrust_coeff * vehicle.omega_max_rad_s ** 2
         self._sag = np.array([cfg.battery_sag, max(cfg.battery_duration_s, 1e-9)])
         self._bias = np.array(cfg.gyro_bias_rad_s, dtype=float)
-        self.set_fault(cfg.fault_rotor, cfg.fault_f, cfg.fault_onset_s, cfg.fault_ramp_s)
+        self._mixer = MIXERS.index(cfg.mixer)
+        self.set_output_fault(None)
+        if cfg.fault_kind == "thrust":
+            self.set_fault(cfg.fault_rotor, cfg.fault_f, cfg.fault_onset_s, cfg.fault_ramp_s)
+        else:
+            self.set_fault(None, onset_s=0.0)
+            self.set_output_fault(cfg.fault_rotor, cfg.fault_kind, cfg.fault_onset_s, stuck_us=cfg.stuck_us,
+                                  hold_s=cfg.removal_hold_s, mid_us=cfg.removal_mid_us)
         self.manoeuvre = Manoeuvre(cfg.manoeuvre, cfg.seed)
         # state
         n = vehicle.n_motors
@@ -367,6 +427,26 @@ class Plant:
         self.fault_onset_s = None if self.fault_rotor is None else float(onset_s)
         self.fault_ramp_s = float(ramp_s)
 
+    def set_output_fault(self, rotor: int | None, kind: str = "output_removed", onset_s: float | None = None,
+                         stuck_us: float | None = None, hold_s: float = 0.2, mid_us: float = 1500.0) -> None:
+        """Output ``rotor`` (1-based, None = healthy) stops carrying the mixer's command from
+        ``onset_s`` (default: now): ``kind`` "output_removed" (``mid_us`` for ``hold_s``, then
+        MOT_PWM_MIN, as a SERVOn_FUNCTION reassignment) or "output_stuck" (``stuck_us``, or
+        the value at onset when None).  The thrust fault (:meth:`set_fault`) is separate."""
+        if rotor is not None and not 1 <= rotor <= self.vehicle.n_motors:
+            raise ValueError(f"output fault rotor must be 1..{self.vehicle.n_motors}, got {rotor}")
+        if kind not in FAULT_KINDS[1:]:
+            raise ValueError(f"output fault kind must be one of {', '.join(FAULT_KINDS[1:])}, got {kind!r}")
+        if onset_s is None:
+            onset_s = self.t if hasattr(self, "k") else 0.0
+        code = FAULT_KINDS.index(kind)
+        self._ofault = np.array([-1.0 if rotor is None else rotor - 1.0, float(code), float(onset_s), float(hold_s),
+                                 float(mid_us), np.nan if stuck_us is None else float(stuck_us), np.nan])
+        self.output_fault = None if rotor is None else {
+            "rotor": int(rotor), "kind": kind, "onset_s": float(onset_s),
+            **({"stuck_us": None if stuck_us is None else float(stuck_us)} if code == 2 else
+               {"hold_s": float(hold_s), "mid_us": float(mid_us)})}
+
     # ------------------------------------------------------------------ state
     @property
     def t(self) -> float:
@@ -405,7 +485,7 @@ class Plant:
                 self._fac, self.B_true, self.vehicle.J, self.true.thrust_coeff, self.vehicle.mass_kg,
                 self._hover_norm, self._esc_file, self._esc_true, self._om2max, self._a_motor,
                 self._fault, self._sag, self._bias, sp, dist, noise,
-                rec.omega, rec.quat, rec.u_omega2, rec.pwm_us, rec.z_m)
+                rec.omega, rec.quat, rec.u_omega2, rec.pwm_us, rec.z_m, self._ofault, self._mixer)
         self.k += n
         self.pwm_us = rec.pwm_us[-1].copy()
         return rec
@@ -436,7 +516,16 @@ class Plant:
 
     def truth(self) -> dict:
         """The pinned truth dict: rotor (1-based | None), f, onset_s (plant time), plus extras."""
+        if self.output_fault is not None:
+            # an output fault: f is not a thrust fraction (None); "kind" says what happened
+            d = {"rotor": self.output_fault["rotor"], "f": None, "onset_s": self.output_fault["onset_s"],
+                 **{k: v for k, v in self.output_fault.items() if k not in ("rotor", "onset_s")}}
+            if self.cfg.mixer != "ardupilot":
+                d["mixer"] = self.cfg.mixer
+            return d
         d = {"rotor": self.fault_rotor, "f": self.fault_f, "onset_s": self.fault_onset_s}
+        if self.cfg.mixer != "ardupilot":
+            d["mixer"] = self.cfg.mixer
         if self.fault_rotor is not None and self.fault_ramp_s > 0:
             d["ramp_s"] = self.fault_ramp_s
         if self.cfg.mismatch:
