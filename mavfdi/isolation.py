@@ -38,7 +38,20 @@ This module generalises that to any frame a vehicle file describes:
   ``z_slow_threshold``; raised while the baseline is young, ``warm_s``) *and*
   a loss above ``min_loss`` is "suspect"; held for ``persist_s`` it is a
   "fault".  When the second-best rotor explains nearly as much
-  (``ambiguity_ratio``) the status is "ambiguous", and the pair is held.
+  (``ambiguity_ratio``) *and* the data do not tell the two apart (the best
+  fit beats the second by less than ``ambiguity_margin_z`` sigmas) the status
+  is "ambiguous", and the pair is held until the data name one of them.  The
+  margin matters after a total loss: the controller saturates, the manoeuvre
+  inflates one axis's variance, and the ratio alone would call a 50-sigma
+  fault ambiguous although the residual's sign on the other axes, and the
+  yaw row, tell the rotor.
+* **Total losses are sized without the observer's lag.**  The ESO's w moves at
+  most l rad/s^3, so a total loss under saturation takes w ~0.3 s to reach
+  and then limit-cycles about it.  The residual taken straight from the gyro,
+  :math:`J(\dot\omega - f_0)` low-passed like J w (:func:`direct_residual_update`),
+  has no slew limit; its roll/pitch fit for the named rotor (regressor through
+  the same low-pass, weighted by the learned disturbance level only) sizes the
+  loss when it is at least ``total_loss_theta``.
 * **Model error is not a fault.**  Coefficient, expo and lag errors scale
   with the torque the vehicle spends on manoeuvres, so the per-axis sigma is
   widened by ``model_error_frac`` times that torque about its learned trim.
@@ -108,6 +121,11 @@ STATE_FIELDS = [
     ("G", *_MN), ("g", *_VN), ("Gs", *_MN), ("gs", *_VN), ("dd", *_VN), ("hh", *_VN), ("dds", *_VN),
     ("hhs", *_VN), ("has_G", "b1"), ("since_change", "f8"),
     ("iso_state", "i8"), ("fault_rotor", "i8"), ("alt_rotor", "i8"),
+    # a held ambiguity the data now resolve: how long, s
+    ("amb_res_s", "f8"),
+    # the direct residual J (omega' - f0) from the gyro's own derivative (no slew limit):
+    # last gyro, low-passed residual, its roll/pitch normal equation per rotor, has-last
+    ("dr_om", *_V3), ("dr_f", *_V3), ("dr_u", *_VN), ("has_dr", "b1"), ("hd", *_VN), ("dd_d", *_VN),
     # learning sums
     ("nl", "i8"), ("s_sum", *_V3), ("s_sumsq", *_V3), ("s_sum_s", *_V3), ("s_sumsq_s", *_V3),
     ("s_act", *_V3), ("s_cmd", *_V3),
@@ -236,6 +254,8 @@ def isolation_reset(st):
     st.iso_state = S_LEARNING
     st.fault_rotor = -1
     st.alt_rotor = -1
+    st.amb_res_s = 0.0
+    st.has_dr = False
     st.nl = 0
     for j in range(3):
         st.s_sum[j] = 0.0
@@ -250,6 +270,34 @@ def isolation_reset(st):
 def _ew(dt, tau):
     """Exponential-weight step 1 - exp(-dt/tau); 1 (no memory) for tau <= 0."""
     return 1.0 - math.exp(-dt / tau) if tau > 0 else 1.0
+
+
+@njit
+def direct_residual_update(st, cf, tn, dt, J, omega, f0, u):
+    """The torque residual straight from the gyro: ``J ((omega - omega_prev) / dt - f0)``,
+    N m, low-passed over ``residual_tau_s`` like J w, and the rotor inputs ``u`` through
+    the same low-pass (the regressor of its fit, so that a loss proportional to a
+    changing command is fitted without the filter's lag).  ``f0`` is eq (10)'s model
+    part over the step (the observer's), so this is what the ESO's w estimates,
+    without its slew limit l (w moves at most l h per step): it sizes large losses
+    (``total_loss_theta``) while w is still on its way.  Call before
+    :func:`isolation_update` on every step it runs."""
+    n = cf.n
+    if st.has_dr and dt > 0.0:
+        a = _ew(dt, tn.residual_tau_s)
+        for j in range(3):
+            raw = J[j] * ((omega[j] - st.dr_om[j]) / dt - f0[j])
+            st.dr_f[j] += a * (raw - st.dr_f[j])
+        for i in range(n):
+            st.dr_u[i] += a * (u[i] - st.dr_u[i])
+    elif not st.has_dr:
+        for j in range(3):
+            st.dr_f[j] = 0.0
+        for i in range(n):
+            st.dr_u[i] = u[i]
+    for j in range(3):
+        st.dr_om[j] = omega[j]
+    st.has_dr = True
 
 
 @njit
@@ -309,14 +357,28 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         gci = -(CW[0, i] * r[0] + CW[1, i] * r[1] + CW[2, i] * r[2])
         dci = CW[0, i] * C[0, i] + CW[1, i] * C[1, i]
         hci = -(CW[0, i] * r[0] + CW[1, i] * r[1])
+        # The same roll/pitch normal equation on the direct residual (total_loss_theta),
+        # weighted by the learned disturbance level only: the manoeuvre term of the
+        # weights falls as a total loss spins the vehicle up, and would let the first
+        # moments of the loss outweigh the rest.
+        w0 = 1.0 / (st.var_d[0] + cf.sigma_floor[0] ** 2)
+        w1 = 1.0 / (st.var_d[1] + cf.sigma_floor[1] ** 2)
+        cd0 = cf.B[0, i] * st.dr_u[i]
+        cd1 = cf.B[1, i] * st.dr_u[i]
+        hdi = -(w0 * cd0 * (st.dr_f[0] - st.tau0[0]) + w1 * cd1 * (st.dr_f[1] - st.tau0[1]))
+        ddi = w0 * cd0 * cd0 + w1 * cd1 * cd1
         if not st.has_G:
             st.g[i] = st.gs[i] = gci
             st.dd[i] = st.dds[i] = dci
             st.hh[i] = st.hhs[i] = hci
+            st.hd[i] = hdi
+            st.dd_d[i] = ddi
         else:
             st.g[i] += af * (gci - st.g[i])
             st.dd[i] += af * (dci - st.dd[i])
             st.hh[i] += af * (hci - st.hh[i])
+            st.hd[i] += af * (hdi - st.hd[i])
+            st.dd_d[i] += af * (ddi - st.dd_d[i])
             st.gs[i] += afs * (gci - st.gs[i])
             st.dds[i] += afs * (dci - st.dds[i])
             st.hhs[i] += afs * (hci - st.hhs[i])
@@ -411,13 +473,28 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     else:
         st.under_s += dt
         st.over_s = 0.0
+    # Ambiguous: the second rotor explains nearly as much (ratio) *and* the data do not
+    # tell them apart (the best fit beats the second's by less than
+    # ambiguity_margin_z sigmas).  A strong fault is named even when an axis
+    # inflated by the manoeuvre makes the ratio high: the residual's sign on the
+    # other axes still tells.
     ambiguous = (second >= 0 and ch[second] >= tn.ambiguity_ratio * ch[best]
-                 and th_b[second] > tn.min_loss)
+                 and th_b[second] > tn.min_loss
+                 and ch[best] - ch[second] < tn.ambiguity_margin_z * tn.ambiguity_margin_z)
     prev = st.iso_state
     held = prev == S_FAULT or prev == S_AMBIG
     if over:
         if held:
-            pass  # a declared fault keeps its rotor until it clears
+            # a declared fault keeps its rotor until it clears; a held ambiguity is
+            # resolved once the data name one of the pair for persist_s
+            if prev == S_AMBIG and not ambiguous and (best == st.fault_rotor or best == st.alt_rotor):
+                st.amb_res_s += dt
+                if st.amb_res_s >= tn.persist_s:
+                    st.iso_state = S_FAULT
+                    st.fault_rotor = best
+                    st.alt_rotor = -1
+            else:
+                st.amb_res_s = 0.0
         elif st.over_s >= tn.persist_s:
             st.iso_state = S_AMBIG if ambiguous else S_FAULT
             st.fault_rotor = best
@@ -428,6 +505,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         st.iso_state = S_HEALTHY
         st.fault_rotor = -1
         st.alt_rotor = -1
+        st.amb_res_s = 0.0
 
     # Baseline and disturbance levels keep tracking while healthy and the residual
     # is unremarkable (both tests under learn_gate of their thresholds): a loss too
@@ -453,6 +531,13 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         st.res_rotor = best
     if s == S_AMBIG:
         st.res_alt = st.alt_rotor
+    # A large loss is sized from the direct residual (total_loss_theta): the ESO's w
+    # is still slewing towards it, and then limit-cycles about it.
+    sz = st.res_rotor
+    if sz >= 0 and st.dd_d[sz] > 0:
+        thd = st.hd[sz] / st.dd_d[sz]
+        if thd >= tn.total_loss_theta:
+            st.f_hat[sz] = 1.0 - min(max(thd, -0.5), 1.0)
 
 
 @njit

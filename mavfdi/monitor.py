@@ -43,7 +43,8 @@ from . import isolation as _iso
 from . import observer as _obs
 from .alerts import Alert, alert_init, alert_update, make_alert
 from .isolation import (S_DISARMED, S_GROUND, S_LEARNING, S_LOW_RATE, S_STALE, STATUS_BY_CODE, STATUS_CODES,
-                        Status, isolation_config, isolation_init, isolation_reset, isolation_update)
+                        Status, direct_residual_update, isolation_config, isolation_init, isolation_reset,
+                        isolation_update)
 from .jit import NMAX, new_record, njit, record_dtype, warm_up
 from .observer import (OBSERVER_KINDS, ObserverGains, fixed_config, linear_config, observer_clear,
                        observer_gain_k, observer_gain_l, observer_start, observer_update)
@@ -393,6 +394,7 @@ def on_gyro(st, cf, tn, t, wx, wy, wz):
                 st.tau_act[j] = J[j] * st.acc_f[j] + gn[j]
                 st.jw[j] = J[j] * st.w[j]                           # eq (21): J w
             st.has_accf = True
+            direct_residual_update(st, cf, tn, dt, J, omega, st.f0, st.u_lag)
             isolation_update(st, cf, tn, dt, st.jw, st.u_lag, st.tau_cmd, st.tau_act)
             status = st.res_status
             running = True

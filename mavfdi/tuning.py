@@ -26,6 +26,8 @@ RANGES = {
     "model_error_frac": (0.0, 10.0), "sigma_floor_frac": (1e-6, 10.0), "stale_s": _POS,
     "airborne_frac": (0.0, 2.0), "landed_frac": (0.0, 1.0), "pwm_invalid_us": (1.0, 65536.0),
     "rate_tau_s": _POS, "learn_min_samples": (1.0, 1e9), "learn_s": _POS,
+    # total losses (issue 11)
+    "total_loss_theta": (0.0, 1.0), "ambiguity_margin_z": (0.0, 1000.0),
 }
 
 
@@ -168,6 +170,26 @@ class Tuning:
     #: At most one "suspect" WARNING per this many seconds (a flapping status
     #: must not flood the link), s.
     alert_suspect_interval_s: float = 5.0
+
+    # ------------------------------------------------------------ total losses
+    #: A named rotor whose loss, fitted to the torque residual taken straight from
+    #: the gyro's derivative (J (omega' - f0), no observer), is at least this
+    #: (1 - f) is sized from that fit instead of the ESO's w.  w moves at most l
+    #: rad/s^3 (``lam`` / 2 = 500): a total loss under saturation, up to ~140
+    #: rad/s^2 on a 450 quad, takes w ~0.3 s to reach, and it then limit-cycles
+    #: about it by ~0.2 in f; the derivative sees the loss at once, and a loss
+    #: this large drowns its noise (~0.005 N m at 200 Hz).  0.8: only near-total
+    #: losses (f <= 0.2) change estimator; smaller ones keep the ESO's, quieter, fit.
+    total_loss_theta: float = 0.8
+    #: Two candidate rotors are "ambiguous" only when the second explains at least
+    #: ``ambiguity_ratio`` of the best one's chi^2 *and* the best fit beats the
+    #: second by less than this many sigmas (sqrt of the chi^2 difference).  The
+    #: ratio alone calls a strong fault (z ~ 50) ambiguous when a manoeuvre (a
+    #: total loss is one) inflates one axis's variance and hides the residual's
+    #: sign on it; 5 sigmas is the detection threshold ``z_threshold``: the data
+    #: tell the two rotors apart as surely as they tell a fault from none.  A held
+    #: ambiguity is resolved when this holds for ``persist_s``.
+    ambiguity_margin_z: float = 5.0
 
     def __post_init__(self):
         for f in fields(self):
