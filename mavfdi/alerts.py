@@ -12,7 +12,15 @@
 * suspect: WARNING ``FDI: suspect motor 3 (f=0.85)`` (no number before f-hat
   is sized), at most one per
   ``alert_suspect_interval_s``, so a flapping status cannot flood the link;
-* cleared (an alarm back to healthy): NOTICE ``FDI: cleared, motors nominal``.
+* cleared (an alarm back to healthy): NOTICE ``FDI: cleared, motors nominal``;
+* a command fault (:mod:`mavfdi.command_checks`), CRITICAL, once per motor and
+  kind: ``FDI: motor 2 output removed`` (its SERVOn_FUNCTION is no longer a
+  motor), ``FDI: motor 2 output stuck at 1000 us`` (pinned at a limit; "output
+  removed (no pulse)" for 0 us), ``FDI: motor 2 output frozen at 1523 us``
+  (not moving while all others do).  "us", not "µs": STATUSTEXT is a char
+  array with no declared encoding, and ground stations (and mavfdi's own
+  reader) show a UTF-8 "µ" as two replacement characters.  The alert's ``f``
+  is None (not a thrust fraction); its ``pwm_us`` holds the PWM.
 
 The decision is a compiled step (:func:`alert_update`) over the detector's
 state record, called once per detector step by the live and the batch path;
@@ -33,8 +41,10 @@ from .jit import njit
 
 MAX_TEXT = 50
 
-#: alert codes of :func:`alert_update` (0: no alert)
+#: alert codes of :func:`alert_update` (0: no alert) and :func:`command_alert_update`
 A_NONE, A_FAULT, A_AMBIG, A_SUSPECT, A_CLEARED = range(5)
+A_OUTPUT_FROZEN, A_OUTPUT_STUCK, A_OUTPUT_REMOVED = 5, 6, 7
+_COMMAND_ALERTS = (A_OUTPUT_FROZEN, A_OUTPUT_STUCK, A_OUTPUT_REMOVED)
 
 #: Alert-policy state: the last alert's kind (an A_* code), rotor and alternative
 #: (1-based), f-hat and time; when the current fault began; the last suspect
@@ -51,11 +61,15 @@ class Alert:
     status: str
     rotor: int         # 1-based, 0 = none
     f: float | None
+    pwm_us: float | None = None   # a command fault's PWM (stuck, frozen), else None
 
     def to_json(self) -> dict:
-        return {"t_s": round(self.t_s, 3), "severity": self.severity, "text": self.text,
-                "status": self.status, "rotor": self.rotor or None,
-                "f": None if self.f is None else round(self.f, 3)}
+        d = {"t_s": round(self.t_s, 3), "severity": self.severity, "text": self.text,
+             "status": self.status, "rotor": self.rotor or None,
+             "f": None if self.f is None else round(self.f, 3)}
+        if self.pwm_us is not None:
+            d["pwm_us"] = round(self.pwm_us, 1)
+        return d
 
 
 def fault_text(rotor: int, f: float | None) -> str:
@@ -83,9 +97,23 @@ def _emit(st, kind, rotor, alt, f, t):
     st.al_alt = alt
     st.al_f = f
     st.al_t = t
-    if kind == A_FAULT or kind == A_AMBIG:
+    if kind == A_FAULT or kind == A_AMBIG or kind >= A_OUTPUT_FROZEN:
         st.al_in_alarm = True
     return kind
+
+
+@njit
+def command_alert_update(st, t, kind, rotor, value):
+    """A standing command fault (``kind`` a :mod:`mavfdi.command_checks` CC_* code,
+    ``rotor`` 1-based, ``value`` the PWM, us) -> the alert code to send: one
+    CRITICAL per motor and kind (a frozen output that then drops to its limit is
+    news; the same state again is not).  While it stands, the thrust-fault policy
+    is silent; when it ends, :func:`alert_update` clears it as any alarm."""
+    code = A_OUTPUT_FROZEN + kind - 1         # CC_FROZEN 1, CC_STUCK 2, CC_REMOVED 3
+    if st.al_kind == code and st.al_rotor == rotor:
+        return A_NONE
+    st.al_fault_t0 = t
+    return _emit(st, code, rotor, 0, value, t)
 
 
 @njit
@@ -136,4 +164,15 @@ def make_alert(code: int, t_s: float, status_code: int, rotor: int, alt: int, f:
         return Alert(t_s, "WARNING", text[:MAX_TEXT], status, rotor, f)
     if code == A_CLEARED:
         return Alert(t_s, "NOTICE", "FDI: cleared, motors nominal", Status.HEALTHY.value, 0, None)
+    if code in _COMMAND_ALERTS:
+        return Alert(t_s, "CRITICAL", command_text(code, rotor, f), status, rotor, None,
+                     None if f is None or code == A_OUTPUT_REMOVED else f)
     raise ValueError(f"unknown alert code {code}")
+
+
+def command_text(code: int, rotor: int, pwm_us: float | None) -> str:
+    """The text of a command-fault alert (``pwm_us`` the output's PWM, us)."""
+    if code == A_OUTPUT_REMOVED or (code == A_OUTPUT_STUCK and pwm_us is not None and pwm_us <= 0):
+        return f"FDI: motor {rotor} output removed" + ("" if code == A_OUTPUT_REMOVED else " (no pulse)")
+    what = "stuck" if code == A_OUTPUT_STUCK else "frozen"
+    return f"FDI: motor {rotor} output {what} at {round(pwm_us):d} us"[:MAX_TEXT]

@@ -21,14 +21,23 @@ Input validity (each gives a status, never a fault):
 * gyro NaN/inf: the sample is dropped and counted;
 * a gap in gyro or servo data longer than ``stale_s``, a clock reset (reboot,
   time going backwards): ``stale``, the observer resets;
-* PWM of 0, >= ``pwm_invalid_us`` (65535) or at/below ``pwm_min`` on any
-  motor, or HEARTBEAT disarmed: ``disarmed``, the observer resets;
+* PWM non-finite or >= ``pwm_invalid_us`` (65535) on any motor, every motor
+  at/below ``pwm_min`` (0 included), or HEARTBEAT disarmed: ``disarmed``, the
+  observer resets.  *Some* motors at/below ``pwm_min`` (or 0) while others
+  fly is not a disarm (ArduPilot stops all motors together): those motors are
+  commanded nothing (Omega^2 = 0), and the command checks look at them;
 * gyro or servo rate below ``min_gyro_hz`` / ``min_servo_hz``: ``low_rate``;
 * mean commanded thrust below ``airborne_frac`` of the hover thrust the
   vehicle file implies, until it first exceeds it, and again once it stays
   below ``landed_frac`` of that for ``ground_hold_s``: ``on_ground`` (armed,
   idling or taking off: the ground holds the vehicle, so nothing is learned or
   tested), the observer resets.
+
+Command-level checks (:mod:`mavfdi.command_checks`): a motor output reassigned
+away from a motor function (a ``SERVOn_FUNCTION`` parameter, event kind
+:data:`EV_OUTPUT_FUNCTION`), pinned at its limit or frozen while the others
+move.  Measured on every servo sample, decided on every step; a standing one
+makes the step's status ``fault`` naming the motor, with its own alert.
 """
 
 from __future__ import annotations
@@ -39,10 +48,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import alerts as _al
+from . import command_checks as _cc
 from . import isolation as _iso
 from . import observer as _obs
-from .alerts import Alert, alert_init, alert_update, make_alert
-from .isolation import (S_DISARMED, S_GROUND, S_LEARNING, S_LOW_RATE, S_STALE, STATUS_BY_CODE, STATUS_CODES,
+from .alerts import Alert, alert_init, alert_update, command_alert_update, make_alert
+from .command_checks import (command_forget, command_function, command_init, command_pending, command_reset,
+                             command_servo, command_update, output_of_param)
+from .isolation import (S_AMBIG, S_DISARMED, S_FAULT, S_GROUND, S_LEARNING, S_LOW_RATE, S_STALE, S_SUSPECT, STATUS_BY_CODE, STATUS_CODES,
                         Status, direct_residual_update, isolation_config, isolation_init, isolation_reset,
                         isolation_update)
 from .jit import NMAX, new_record, njit, record_dtype, warm_up
@@ -62,6 +74,25 @@ ESC_PARAMS = {
 }
 _ESC_KEYS = tuple(ESC_PARAMS.values())
 ESC_INDEX = {name: i for i, name in enumerate(ESC_PARAMS)}
+
+#: Event kinds of :func:`run_batch`: HEARTBEAT armed (value 0/1), clock reset, an
+#: ESC parameter (key = ESC_INDEX, value), an output's function (key = output
+#: 0-based, value = SERVOn_FUNCTION).
+EV_ARMED, EV_CLOCK_RESET, EV_ESC_PARAM, EV_OUTPUT_FUNCTION = 0, 1, 2, 3
+
+
+def param_event(name: str) -> tuple[int, int] | None:
+    """(event kind, key) of a parameter the compiled steps use, None for any other:
+    MOT_* -> (EV_ESC_PARAM, its ESC_INDEX), SERVOn_FUNCTION (n = 1..16) ->
+    (EV_OUTPUT_FUNCTION, n - 1).  The one place both the live Detector and the
+    batch runner read parameter names."""
+    key = ESC_INDEX.get(name)
+    if key is not None:
+        return EV_ESC_PARAM, key
+    out = output_of_param(name)
+    if out is not None:
+        return EV_OUTPUT_FUNCTION, out
+    return None
 
 #: history row: t status rotor z f_sigma | f_hat (n) | w k l eps z_axis (3 each) | alt
 ROW_FIXED = 5 + 16
@@ -99,7 +130,7 @@ STATE_FIELDS = [
 CONFIG_FIELDS = [("servo_idx", "i8", (NMAX,)), ("om2", "f8"), ("tau_m", "f8"), ("J", *_V3), ("ground_u", "f8"),
                  ("esc0", "f8", (5,))]
 
-STATE_DTYPE = record_dtype(STATE_FIELDS, _obs.STATE_FIELDS, _iso.STATE_FIELDS, _al.STATE_FIELDS)
+STATE_DTYPE = record_dtype(STATE_FIELDS, _obs.STATE_FIELDS, _iso.STATE_FIELDS, _al.STATE_FIELDS, _cc.STATE_FIELDS)
 CONFIG_DTYPE = record_dtype(CONFIG_FIELDS, _obs.CONFIG_FIELDS, _iso.CONFIG_FIELDS)
 
 
@@ -183,6 +214,7 @@ def detector_init(st, cf):
     observer_clear(st)
     isolation_init(st, cf)
     alert_init(st)
+    command_init(st)
     for i in range(5):
         st.esc[i] = cf.esc0[i]
     st.armed = True
@@ -212,14 +244,20 @@ def on_servo(st, cf, tn, t, pwm_all):
     n = cf.n
     st.n_servo += 1
     _meter_tick(st.s_meter, t, tn.stale_s, tn.rate_tau_s)
-    # Motors stopped (disarmed, or MOT_SAFE_DISARM's 0): any output at or below
-    # pwm_min, or an impossible value (65535, NaN).  Armed ArduPilot idles at
-    # pwm_min + spin_arm * range, above pwm_min.
+    # Motors stopped (disarmed, or MOT_SAFE_DISARM's 0): every output at or below
+    # pwm_min (0 included); no command at all: an impossible value (65535, NaN) on
+    # any.  Armed ArduPilot idles at pwm_min + spin_arm * range, above pwm_min, and
+    # stops all motors together: one output at pwm_min (or 0) while others fly is a
+    # motor commanded nothing (Omega^2 = 0), for the command checks to judge.
     valid = True
+    flying = False
     for i in range(n):
         p = float(pwm_all[cf.servo_idx[i]])
-        if not (math.isfinite(p) and p > st.esc[0] and p < tn.pwm_invalid_us):
+        if not (math.isfinite(p) and p < tn.pwm_invalid_us):
             valid = False
+        elif p > st.esc[0]:
+            flying = True
+    valid = valid and flying
     st.pwm_valid = valid
     st.t_servo = t
     st.has_ts = True
@@ -227,18 +265,28 @@ def on_servo(st, cf, tn, t, pwm_all):
         for i in range(n):
             st.u_cmd[i] = thrust_omega2(float(pwm_all[cf.servo_idx[i]]), st.esc, cf.om2)
         st.has_ucmd = True
+    command_servo(st, cf, tn, t, pwm_all)
 
 
 @njit
 def on_armed(st, armed):
     if st.armed and not armed:
         detector_reset(st)
+        command_reset(st)
     st.armed = armed
+
+
+@njit
+def on_output_function(st, cf, output, value):
+    """A SERVOn_FUNCTION parameter (``output`` 0-based, ``value`` the function); True
+    if it changed whether one of the vehicle's motors has a motor function."""
+    return command_function(st, cf, output, value)
 
 
 @njit
 def on_clock_reset(st):
     detector_reset(st)
+    command_reset(st)
     st.has_tg = False
     st.has_ts = False
     _meter_reset(st.g_meter)
@@ -398,6 +446,27 @@ def on_gyro(st, cf, tn, t, wx, wy, wz):
             isolation_update(st, cf, tn, dt, st.jw, st.u_lag, st.tau_cmd, st.tau_act)
             status = st.res_status
             running = True
+    if status == S_STALE:
+        command_forget(st)
+    # A standing command fault (command_checks) is the step's verdict: fault, its motor.
+    if command_update(st, cf, tn, t) and status != S_STALE and status != S_DISARMED:
+        status = S_FAULT
+        st.status = status
+        _write_row(st, cf, status, running)
+        st.row[1] = S_FAULT
+        st.row[2] = st.cc_rotor + 1
+        st.row[5 + cf.n + 15] = 0
+        return command_alert_update(st, t, st.cc_kind, st.cc_rotor + 1, st.cc_value)
+    if status == S_FAULT or status == S_AMBIG:
+        pend = command_pending(st, cf, tn, t)
+        if pend >= 0:        # an output just seen pinned: its check decides, not the stale model
+            status = S_SUSPECT
+            st.status = status
+            _write_row(st, cf, status, running)
+            st.row[1] = S_SUSPECT
+            st.row[2] = pend + 1
+            st.row[5 + cf.n + 15] = 0
+            return alert_update(st, tn, t, status, pend + 1, 0, st.row[5 + pend])
     st.status = status
     _write_row(st, cf, status, running)
     rotor = int(st.row[2])
@@ -409,8 +478,8 @@ def on_gyro(st, cf, tn, t, wx, wy, wz):
 def run_batch(S, C, T, gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val, out, alerts_out):
     """Feed a whole log through the same steps, in the order of
     :meth:`SampleArrays.iter_samples` (events first on ties, then gyro before
-    servo).  Events: kind 0 armed (value 0/1), 1 clock reset, 2 ESC parameter
-    (key, value).  Writes one history row per step into ``out`` and one
+    servo).  Events (EV_*): kind 0 armed (value 0/1), 1 clock reset, 2 ESC parameter
+    (key, value), 3 output function (output 0-based, SERVOn_FUNCTION).  Writes one history row per step into ``out`` and one
     (t, alert code, status, rotor, alt, f) row per alert into ``alerts_out``;
     returns (rows, alerts) counts (alerts may exceed ``alerts_out``'s length:
     then the caller runs again with a larger buffer)."""
@@ -427,12 +496,14 @@ def run_batch(S, C, T, gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val, out,
         te = ev_t[ei] if ei < ne else inf
         if te <= tg and te <= ts:
             k = ev_kind[ei]
-            if k == 0:
+            if k == EV_ARMED:
                 on_armed(st, ev_val[ei, 0] != 0.0)
-            elif k == 1:
+            elif k == EV_CLOCK_RESET:
                 on_clock_reset(st)
-            else:
+            elif k == EV_ESC_PARAM:
                 on_param(st, int(ev_val[ei, 0]), ev_val[ei, 1])
+            else:
+                on_output_function(st, cf, int(ev_val[ei, 0]), ev_val[ei, 1])
             ei += 1
         elif ts < tg:
             on_servo(st, cf, tn, ts, servo[si])
@@ -488,6 +559,11 @@ def _param(S, key, value):
     return on_param(S[0], key, value)
 
 
+@njit
+def _output_function(S, C, output, value):
+    return on_output_function(S[0], C[0], output, value)
+
+
 def compile_steps(S: np.ndarray, C: np.ndarray, T: np.ndarray) -> None:
     """Call every compiled entry point once on a copy of ``S`` (with the argument
     types of real use), so that compilation, or loading it from the cache,
@@ -498,6 +574,7 @@ def compile_steps(S: np.ndarray, C: np.ndarray, T: np.ndarray) -> None:
     _gyro(s, C, T, 0.01, 0.0, 0.0, 0.0)
     _armed(s, True)
     _param(s, 0, 1000.0)
+    _output_function(s, C, 0, 33.0)
     _clock_reset(s)
     run_batch(s, C, T, np.zeros(1), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 16)), np.zeros(0),
               np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((1, ROW_FIXED + NMAX)), np.zeros((1, 6)))
@@ -614,14 +691,14 @@ def _events(events: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     t, k, v = [], [], []
     for ev in events:
         if isinstance(ev, ArmedSample):
-            t.append(ev.t_s), k.append(0), v.append((1.0 if ev.armed else 0.0, 0.0))
+            t.append(ev.t_s), k.append(EV_ARMED), v.append((1.0 if ev.armed else 0.0, 0.0))
         elif isinstance(ev, ClockReset):
-            t.append(ev.t_s), k.append(1), v.append((0.0, 0.0))
+            t.append(ev.t_s), k.append(EV_CLOCK_RESET), v.append((0.0, 0.0))
         elif isinstance(ev, ParamSample):
-            key = ESC_INDEX.get(ev.name)
-            if key is None:
+            kk = param_event(ev.name)
+            if kk is None:
                 continue  # not a parameter the detector uses
-            t.append(ev.t_s), k.append(2), v.append((float(key), float(ev.value)))
+            t.append(ev.t_s), k.append(kk[0]), v.append((float(kk[1]), float(ev.value)))
         else:
             raise TypeError(f"unsupported event {type(ev).__name__}")
     return (np.array(t, dtype=float), np.array(k, dtype=np.int64), np.array(v, dtype=float).reshape(-1, 2))
@@ -694,11 +771,20 @@ class Detector:
 
     # ----------------------------------------------------------- inputs
     def set_param(self, name: str, value: float) -> bool:
-        """Apply a MOT_* parameter; True if it changed the ESC map."""
-        key = ESC_INDEX.get(name)
-        if key is None or not _param(self._s, key, float(value)):
+        """Apply a parameter the steps use: MOT_* (True if it changed the ESC map) or
+        SERVOn_FUNCTION (True if it moved one of the vehicle's motor outputs away
+        from, or back to, a motor function)."""
+        kk = param_event(name)
+        if kk is None:
             return False
-        self.vehicle = self.vehicle.with_esc(**{ESC_PARAMS[name]: float(value)})
+        kind, key = kk
+        if kind == EV_OUTPUT_FUNCTION:
+            if not _output_function(self._s, self._c, key, float(value)):
+                return False
+        else:
+            if not _param(self._s, key, float(value)):
+                return False
+            self.vehicle = self.vehicle.with_esc(**{ESC_PARAMS[name]: float(value)})
         self.params_applied[name] = float(value)
         return True
 

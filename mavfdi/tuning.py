@@ -28,6 +28,10 @@ RANGES = {
     "rate_tau_s": _POS, "learn_min_samples": (1.0, 1e9), "learn_s": _POS,
     # total losses (issue 11)
     "total_loss_theta": (0.0, 1.0), "ambiguity_margin_z": (0.0, 1000.0),
+    # command-level checks (issue 11, mavfdi.command_checks)
+    "cmd_pin_s": (0.0, 10.0), "cmd_min_samples": (1.0, 1000.0), "cmd_pin_frac": (0.01, 1.0),
+    "cmd_pin_gap_us": (0.0, 500.0), "cmd_frozen_s": (0.01, 60.0), "cmd_frozen_tol_us": (0.0, 100.0),
+    "cmd_frozen_move_us": (1.0, 1000.0), "cmd_clear_s": (0.0, 60.0),
 }
 
 
@@ -190,6 +194,44 @@ class Tuning:
     #: tell the two rotors apart as surely as they tell a fault from none.  A held
     #: ambiguity is resolved when this holds for ``persist_s``.
     ambiguity_margin_z: float = 5.0
+
+    # -------------------------------------------- command-level checks (outputs)
+    #: An output pinned at its limit (``cmd_pin_frac``) this long, and for
+    #: ``cmd_min_samples`` servo samples in a row, while the vehicle is airborne
+    #: and most other motors are not pinned, is a stuck output, s.  ArduPilot's
+    #: mixer keeps every flying motor in [MOT_SPIN_MIN, MOT_SPIN_MAX], so only a
+    #: corrupt sample could show it otherwise; 0.1 s is two samples at 20 Hz.
+    cmd_pin_s: float = 0.1
+    #: Fewest servo samples in a row a pinned or frozen output must show (one
+    #: sample is not a fault, whatever the rate), samples.
+    cmd_min_samples: float = 2.0
+    #: "Pinned" is beyond this fraction of the way from the mixer's limit
+    #: (MOT_SPIN_MIN / MOT_SPIN_MAX) to the output's (MOT_PWM_MIN / MAX): with
+    #: ArduPilot's defaults at or below 1075 us, at or above 1975 us.  Half way:
+    #: an idling motor in a flip sits at 1150 us, a saturated one in a climb at 1950 us.
+    cmd_pin_frac: float = 0.5
+    #: The pinned check on a side runs only when the mixer's limit sits at least
+    #: this far inside the output's range, us: with MOT_SPIN_MIN = 0 a flying
+    #: mixer reaches MOT_PWM_MIN itself, and pinned cannot be told from saturated.
+    cmd_pin_gap_us: float = 20.0
+    #: An output that has not moved (``cmd_frozen_tol_us``) for this long, inside
+    #: the mixer's range, while *every* other motor moved by ``cmd_frozen_move_us``,
+    #: is frozen, s.  "Every": in a pure roll or pitch the two motors on the
+    #: axis stay still together; 0.4 s: the mixer's outputs are sums of four
+    #: inputs, and one of them holding still for 0.4 s while all others move
+    #: means its command no longer reaches it.
+    cmd_frozen_s: float = 0.4
+    #: "Has not moved": within this of the value it stopped at, us (integer PWM
+    #: rounding, one count of log quantisation).
+    cmd_frozen_tol_us: float = 2.0
+    #: Each other motor's range (max - min) since the frozen one stopped must be
+    #: at least this, us: a calm hover moves every output by only a few us, and
+    #: then a still output says nothing.
+    cmd_frozen_move_us: float = 30.0
+    #: A stuck or frozen output's alarm clears after its condition has been absent
+    #: this long while airborne, s (a reassigned output's alarm clears when its
+    #: SERVOn_FUNCTION is a motor function again, or on disarm).
+    cmd_clear_s: float = 1.0
 
     def __post_init__(self):
         for f in fields(self):
