@@ -121,8 +121,9 @@ STATE_FIELDS = [
     ("G", *_MN), ("g", *_VN), ("Gs", *_MN), ("gs", *_VN), ("dd", *_VN), ("hh", *_VN), ("dds", *_VN),
     ("hhs", *_VN), ("has_G", "b1"), ("since_change", "f8"),
     ("iso_state", "i8"), ("fault_rotor", "i8"), ("alt_rotor", "i8"),
-    # a held ambiguity the data now resolve: how long, s
-    ("amb_res_s", "f8"),
+    # a held ambiguity the data now resolve: how long, s; another check (a command
+    # fault) owns the verdict this step: nothing declared, held or learned
+    ("amb_res_s", "f8"), ("iso_defer", "b1"),
     # the direct residual J (omega' - f0) from the gyro's own derivative (no slew limit):
     # last gyro, low-passed residual, its roll/pitch normal equation per rotor, has-last
     ("dr_om", *_V3), ("dr_f", *_V3), ("dr_u", *_VN), ("has_dr", "b1"), ("hd", *_VN), ("dd_d", *_VN),
@@ -255,6 +256,7 @@ def isolation_reset(st):
     st.fault_rotor = -1
     st.alt_rotor = -1
     st.amb_res_s = 0.0
+    st.iso_defer = False
     st.has_dr = False
     st.nl = 0
     for j in range(3):
@@ -467,6 +469,20 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     else:
         best, th_b, ch = best_s, st.theta_s, st.chi2_s
     second = argmax_last(ch, n, best) if n > 1 else -1
+    if st.iso_defer:
+        # A command fault (mavfdi.command_checks) owns the verdict: its motor's command,
+        # not its thrust, is what changed, and the residual it makes is no thrust loss.
+        # Nothing is declared, held or learned; when it ends, a thrust fault needs its
+        # full persistence again.
+        st.over_s = 0.0
+        st.under_s = 0.0
+        st.amb_res_s = 0.0
+        st.iso_state = S_SUSPECT if over else S_HEALTHY
+        st.fault_rotor = -1
+        st.alt_rotor = -1
+        st.res_status = st.iso_state
+        st.res_rotor = best if over else -1
+        return
     if over:
         st.over_s += dt
         st.under_s = 0.0

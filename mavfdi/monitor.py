@@ -52,7 +52,7 @@ from . import command_checks as _cc
 from . import isolation as _iso
 from . import observer as _obs
 from .alerts import Alert, alert_init, alert_update, command_alert_update, make_alert
-from .command_checks import (command_forget, command_function, command_init, command_pending, command_reset,
+from .command_checks import (CC_NONE, command_forget, command_function, command_init, command_pending, command_reset,
                              command_servo, command_update, output_of_param)
 from .isolation import (S_AMBIG, S_DISARMED, S_FAULT, S_GROUND, S_LEARNING, S_LOW_RATE, S_STALE, S_SUSPECT, STATUS_BY_CODE, STATUS_CODES,
                         Status, direct_residual_update, isolation_config, isolation_init, isolation_reset,
@@ -443,6 +443,7 @@ def on_gyro(st, cf, tn, t, wx, wy, wz):
                 st.jw[j] = J[j] * st.w[j]                           # eq (21): J w
             st.has_accf = True
             direct_residual_update(st, cf, tn, dt, J, omega, st.f0, st.u_lag)
+            st.iso_defer = st.armed and st.cc_kind != CC_NONE     # a standing command fault decides
             isolation_update(st, cf, tn, dt, st.jw, st.u_lag, st.tau_cmd, st.tau_act)
             status = st.res_status
             running = True
