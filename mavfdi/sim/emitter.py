@@ -13,6 +13,10 @@ per-message rates (with jitter and loss), and answers a ground station:
 * STATUSTEXT -> printed on the console; everything else (other heartbeats,
   FTP, PARAM_SET ...) is ignored, as are messages for another target system.
 
+An output removed in flight (the plant's ``output_removed`` fault, as
+``SERVOn_FUNCTION`` set from a motor function to 1) is announced as ArduPilot
+announces a parameter set: one PARAM_VALUE ``SERVOn_FUNCTION`` = 1 at its onset.
+
 MAV_CMD_INJECT_FAILURE: param1 failure unit (101 = motor), param2 failure type
 (0 OK clears the fault, 1 OFF and 5 SLOW fail it), param3 instance = rotor
 (1-based), **param4 the remaining thrust fraction** (0..1, default 0 = off;
@@ -132,6 +136,7 @@ class Emitter:
         for name, hz in self.rates.items():
             self._schedule(name, plant.t)
         self._pending: list[bytes] = []
+        self._removal_announced = False
         if self.cfg.send_params_at_start:
             self._pending += [self._param_value(i) for i in range(len(self.params))]
 
@@ -174,9 +179,21 @@ class Emitter:
                 out.append(pkt)
                 self.sent[name] += 1
             self._schedule(name, grid_t + 1.0 / self.rates[name])
+        self._announce_removal()
         out += self._pending  # parameters after the first HEARTBEAT
         self._pending = []
         return out
+
+    def _announce_removal(self) -> None:
+        """PARAM_VALUE SERVOn_FUNCTION = 1 once an output removal has begun."""
+        of = getattr(self.plant, "output_fault", None)
+        if self._removal_announced or of is None or of["kind"] != "output_removed" or self.plant.t < of["onset_s"]:
+            return
+        self._removal_announced = True
+        ch = self.plant.vehicle.motors[of["rotor"] - 1].servo
+        self._pending.append(self.enc.encode("PARAM_VALUE", param_id=f"SERVO{ch}_FUNCTION", param_value=1.0,
+                                             param_type=MAV_PARAM_TYPE_REAL32, param_count=len(self.params),
+                                             param_index=65535))
 
     # -------------------------------------------------------------- messages
     def _gyro(self) -> np.ndarray:
