@@ -38,6 +38,20 @@ Metrics (per method)
   over the "healthy" steps of the fault-free flights: the noise half of the
   noise/speed trade.
 
+Total losses and output faults (issue 11)
+-----------------------------------------
+:func:`run_command_faults` (the report's ``command_faults``) flies every rotor of
+a QUAD X, a QUAD +, a hexa-x and an octa-x (:mod:`mavfdi.sim.frames`) through
+each of :data:`CMD_KINDS` at each rate pair, conditions drawn as above: a
+total loss under ArduPilot's mixer and under a saturating one; an output
+removed the way ``SERVOn_FUNCTION`` does it (1500 us, then MOT_PWM_MIN), seen
+in the PWM only or with the parameter in the stream; an output stuck at 1000
+or 2000 us; an output frozen at its value.  Then 1 h fault-free over the same
+frames, both mixers, hover, moderate and aggressive.  Scored with the detector
+as shipped (adaptive STW ESO): detection, exact motor (the first alarm after
+onset is "fault" on it), delay, named within 1 s, and for total losses f-hat
+<= 0.05 within 0.5 s; false alarms in the fault-free hour and before onsets.
+
 Baseline tuning (honest)
 ------------------------
 :func:`tune_baselines` runs *tuning* flights (healthy, seeds disjoint from the
@@ -367,7 +381,9 @@ def run_accuracy(quick: bool = False, long: bool = False, seed: int = 0, jobs: i
                                          "l": _r(1.1 * tuned["fixed_L"], 2)}
     tn = Tuning()
     methods["adaptive-stw"]["parameter"] = {"delta": tn.delta, "lambda": tn.lam, "eta_bar": tn.eta_bar}
+    command_faults = run_command_faults(seed, quick, jobs, progress)
     return {
+        "command_faults": command_faults,
         "methods": methods,
         "verdict": verdict(methods),
         "tuning": {k: (_r(v, 6) if isinstance(v, float) else v) for k, v in tuned.items()},
@@ -424,4 +440,202 @@ def markdown(report: dict) -> str:
     lines.append("**Noise/speed verdict:** the adaptive observer "
                  + "; ".join(f"{res} the {b}" for b, res in v.items())
                  + " (beats = no more healthy f̂ noise and no longer median delay, one of them strictly).")
+    if "command_faults" in report:
+        lines += ["", command_markdown(report["command_faults"]).rstrip("\n")]
+    return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------- total losses and output faults (issue 11)
+#: Frames of the command-fault set (quads are built-in vehicles, the others :mod:`mavfdi.sim.frames`).
+CMD_FRAMES = ("quad-x-450", "quad-plus-450", "hexa-x", "octa-x")
+#: Scenario kinds: a total loss (f = 0) flown by ArduPilot's mixer and by a saturating one; an
+#: output removed as SERVOn_FUNCTION does it, seen in the PWM only or with the parameter in the
+#: stream; an output stuck at 1000 or 2000 us; an output frozen at its value.
+CMD_KINDS = ("total_loss", "total_loss_saturating", "output_removed", "output_removed_param",
+             "output_stuck", "output_frozen")
+#: What issue 11 asks of total losses and output removals.
+CMD_TARGETS = {"detection_rate": 0.99, "isolation_rate": 0.98, "false_alarms_fault_free": 0}
+CMD_NAMED_WITHIN_S = 1.0       # output faults: named within this
+CMD_SIZED_WITHIN_S = 0.5       # total losses: f-hat <= CMD_SIZED_F within this
+CMD_SIZED_F = 0.05
+CMD_HEALTHY_FLIGHTS = 30       # x 120 s = 1 h fault-free, every frame, both mixers, all manoeuvres
+
+
+@dataclass(frozen=True)
+class CommandScenario:
+    """One flight of the command-fault set: the drawn conditions of :class:`Scenario`
+    (``base``; its ``rotor`` None when fault-free), the kind, the mixer and, for a
+    stuck output, its PWM."""
+
+    base: Scenario
+    kind: str | None          # one of CMD_KINDS, None = fault-free
+    mixer: str = "ardupilot"
+    stuck_us: float | None = None
+
+
+def make_command_scenarios(seed: int = 0, quick: bool = False) -> list[CommandScenario]:
+    """Every rotor of every frame of :data:`CMD_FRAMES` x every kind x rate pair (quick: one
+    drawn rate pair per flight, fewer fault-free flights), then the fault-free hour:
+    frames, mixers and manoeuvres in turn.  Seeds disjoint from :func:`make_scenarios`'s."""
+    from .sim.frames import frame_vehicle
+    out: list[CommandScenario] = []
+    k = 0
+    base_seed = 2_000_000_000 + seed * 1_000_003
+    rate_sets = (None,) if quick else RATE_PAIRS
+    for frame in CMD_FRAMES:
+        n = frame_vehicle(frame).n_motors
+        for rates in rate_sets:
+            for kind in CMD_KINDS:
+                for rotor in range(1, n + 1):
+                    b = _draw(len(out), base_seed + k, frame, rotor, 0.0, rates, None, None)
+                    stuck = (1000.0 if rotor % 2 else 2000.0) if kind == "output_stuck" else None
+                    mixer = "saturating" if kind == "total_loss_saturating" else "ardupilot"
+                    out.append(CommandScenario(b, kind, mixer, stuck))
+                    k += 1
+    n_healthy = 8 if quick else CMD_HEALTHY_FLIGHTS
+    for i in range(n_healthy):
+        b = _draw(len(out), base_seed + k, CMD_FRAMES[i % len(CMD_FRAMES)], None, 1.0, None,
+                  HEALTHY_FLIGHT_S, 0.0)
+        b = replace(b, manoeuvre=MANOEUVRES[i % 3])
+        out.append(CommandScenario(b, None, "saturating" if (i // 3) % 2 else "ardupilot"))
+        k += 1
+    return out
+
+
+def simulate_command(sc: CommandScenario):
+    """Vehicle (as the detector knows it), SampleArrays and truth of one command-fault flight."""
+    from .samples import ParamSample
+    from .sim.frames import frame_vehicle
+    b = sc.base
+    veh = replace(frame_vehicle(b.frame), time_constant_s=b.lag_s)
+    kind = sc.kind or "thrust"
+    plant_kind = {"total_loss": "thrust", "total_loss_saturating": "thrust", "output_removed": "output_removed",
+                  "output_removed_param": "output_removed", "output_stuck": "output_stuck",
+                  "output_frozen": "output_stuck", "thrust": "thrust"}[kind]
+    cfg = SimConfig(fault_rotor=b.rotor, fault_f=0.0 if b.rotor else 1.0, fault_onset_s=b.onset_s,
+                    fault_kind=plant_kind, stuck_us=sc.stuck_us, mixer=sc.mixer,
+                    gyro_noise_rad_s=b.gyro_noise, disturbance_nm=b.disturbance_nm, cg_offset_m=b.cg_offset_m,
+                    battery_sag=b.battery_sag, battery_duration_s=b.duration_s, mismatch=b.mismatch,
+                    manoeuvre=b.manoeuvre, seed=b.seed)
+    r = simulate_flight(veh, cfg, duration_s=b.duration_s, gyro_rate_hz=b.gyro_hz, servo_rate_hz=b.servo_hz,
+                        jitter_s=b.jitter_s, loss=b.loss)
+    arrays = SampleArrays(r.gyro_t, r.gyro, r.servo_t, r.servo)
+    if kind == "output_removed_param":     # the parameter stream shows the reassignment
+        arrays.events = [ParamSample(b.onset_s, f"SERVO{veh.motors[b.rotor - 1].servo}_FUNCTION", 1.0)]
+    return veh, arrays, r.truth
+
+
+def command_flight_metrics(sc: CommandScenario, hist: dict) -> dict:
+    """Per-flight outcome: false alarms before onset (or in the whole fault-free flight);
+    detected (any fault/ambiguous at or after onset), named (the first is "fault" on the
+    true rotor), delay; for total losses whether f-hat of the named rotor reached
+    CMD_SIZED_F within CMD_SIZED_WITHIN_S, and f-hat at that time."""
+    b = sc.base
+    t, st = hist["t_s"], hist["status"]
+    alarm = (st == _FAULT) | (st == _AMBIG)
+    rising = alarm & ~np.r_[False, alarm[:-1]]
+    faulty = sc.kind is not None
+    pre = t < b.onset_s if faulty else np.ones(t.shape, bool)
+    out = {"false_alarms": int(np.count_nonzero(rising & pre)),
+           "clean_s": float(b.onset_s if faulty else b.duration_s)}
+    if not faulty:
+        return out
+    post = np.flatnonzero(alarm & (t >= b.onset_s))
+    out["detected"] = bool(post.size)
+    out["delay_s"] = float(t[post[0]] - b.onset_s) if post.size else None
+    out["isolated"] = bool(post.size and st[post[0]] == _FAULT and hist["rotor"][post[0]] == b.rotor)
+    if sc.kind.startswith("total_loss"):
+        named = (st == _FAULT) & (hist["rotor"] == b.rotor)
+        fh = hist["f_hat"][:, b.rotor - 1]
+        win = (t >= b.onset_s) & (t <= b.onset_s + CMD_SIZED_WITHIN_S)
+        ok = np.flatnonzero(win & named & (fh <= CMD_SIZED_F))
+        out["sized"] = bool(ok.size)
+        out["sized_s"] = float(t[ok[0]] - b.onset_s) if ok.size else None
+        at = np.flatnonzero((t >= b.onset_s + CMD_SIZED_WITHIN_S) & named)
+        out["f_at_window"] = float(fh[at[0]]) if at.size else None
+    return out
+
+
+def run_command_scenario(sc: CommandScenario) -> tuple[CommandScenario, dict]:
+    """Simulate and run the detector as shipped (adaptive STW ESO, default tuning)."""
+    veh, arrays, _ = simulate_command(sc)
+    det = Detector(veh, Tuning()).run_arrays(arrays)
+    return sc, command_flight_metrics(sc, det.history.arrays())
+
+
+def summarise_command(pairs: list[tuple[CommandScenario, dict]]) -> dict:
+    """Per kind (and per kind x frame): detection, exact motor, delays, named within
+    CMD_NAMED_WITHIN_S, total losses sized; false alarms over the fault-free hour and
+    before onsets; the targets and whether each is met (total losses and removals)."""
+    def block(sel):
+        d = [m["delay_s"] for _, m in sel if m["detected"]]
+        o = {"n": len(sel), "detection_rate": _r(np.mean([m["detected"] for _, m in sel])),
+             "isolation_rate": _r(np.mean([m["isolated"] for _, m in sel])),
+             "delay_median_s": _r(_q(d, 50)), "delay_p95_s": _r(_q(d, 95)), "delay_max_s": _r(max(d) if d else None),
+             "named_within_1s_rate": _r(np.mean([m["isolated"] and m["delay_s"] <= CMD_NAMED_WITHIN_S
+                                                 for _, m in sel]))}
+        if sel and all("sized" in m for _, m in sel):
+            s = [m["sized_s"] for _, m in sel if m["sized"]]
+            fw = [m["f_at_window"] for _, m in sel if m["f_at_window"] is not None]
+            o.update({"sized_rate": _r(np.mean([m["sized"] for _, m in sel])), "sized_median_s": _r(_q(s, 50)),
+                      "sized_p95_s": _r(_q(s, 95)), "f_at_0_5s_median": _r(_q(fw, 50)),
+                      "f_at_0_5s_p95": _r(_q(fw, 95))})
+        return o
+    faulty = [(s, m) for s, m in pairs if s.kind is not None]
+    healthy = [(s, m) for s, m in pairs if s.kind is None]
+    kinds = {}
+    for kind in CMD_KINDS:
+        sel = [(s, m) for s, m in faulty if s.kind == kind]
+        if sel:
+            kinds[kind] = block(sel)
+            kinds[kind]["per_frame"] = {f: block([(s, m) for s, m in sel if s.base.frame == f])
+                                        for f in CMD_FRAMES if any(s.base.frame == f for s, _ in sel)}
+    core = [(s, m) for s, m in faulty if s.kind.startswith("total_loss") or s.kind.startswith("output_removed")]
+    fa_free = sum(m["false_alarms"] for _, m in healthy)
+    fa_pre = sum(m["false_alarms"] for _, m in faulty)
+    out = {"kinds": kinds, "total_losses_and_removals": block(core) if core else {},
+           "false_alarms_fault_free": fa_free, "false_alarms_before_onset": fa_pre,
+           "fault_free_hours": _r(sum(m["clean_s"] for _, m in healthy) / 3600.0, 3),
+           "fault_free_manoeuvres": sorted({s.base.manoeuvre for s, _ in healthy}),
+           "fault_free_frames": sorted({s.base.frame for s, _ in healthy}),
+           "n_faulty": len(faulty), "n_fault_free": len(healthy), "targets": dict(CMD_TARGETS)}
+    c = out["total_losses_and_removals"]
+    out["targets_met"] = bool(c and c["detection_rate"] >= CMD_TARGETS["detection_rate"]
+                              and c["isolation_rate"] >= CMD_TARGETS["isolation_rate"]
+                              and fa_free <= CMD_TARGETS["false_alarms_fault_free"])
+    return out
+
+
+def run_command_faults(seed: int = 0, quick: bool = False, jobs: int = 2, progress=None) -> dict:
+    """The command-fault set (issue 11) through the detector as shipped; the report's
+    ``command_faults`` section."""
+    t0 = time.perf_counter()
+    scs = make_command_scenarios(seed, quick)
+    pairs = _map(run_command_scenario, scs, jobs, progress)
+    pairs.sort(key=lambda p: p[0].base.index)
+    out = summarise_command(pairs)
+    out["config"] = {"frames": list(CMD_FRAMES), "kinds": list(CMD_KINDS), "flights": len(scs),
+                     "named_within_s": CMD_NAMED_WITHIN_S, "sized": f"f-hat <= {CMD_SIZED_F} within "
+                     f"{CMD_SIZED_WITHIN_S} s, named", "method": "adaptive-stw, default tuning",
+                     "wall_s": round(time.perf_counter() - t0, 1)}
+    return out
+
+
+def command_markdown(section: dict) -> str:
+    """The command-fault table of the report."""
+    lines = [f"### Total losses and output faults ({section['n_faulty']} flights, "
+             f"{section['fault_free_hours']} h fault-free on {', '.join(section['fault_free_frames'])})", "",
+             "| kind | n | detected | exact motor | delay median / p95 / max (s) | named ≤ 1 s | f̂ ≤ 0.05 ≤ 0.5 s |",
+             "|---|---|---|---|---|---|---|"]
+    for kind, m in section["kinds"].items():
+        sized = _fmt(m.get("sized_rate"), pct=True) if "sized_rate" in m else "—"
+        lines.append(f"| {kind} | {m['n']} | {_fmt(m['detection_rate'], pct=True)} | "
+                     f"{_fmt(m['isolation_rate'], pct=True)} | {_fmt(m['delay_median_s'])} / {_fmt(m['delay_p95_s'])} "
+                     f"/ {_fmt(m['delay_max_s'])} | {_fmt(m['named_within_1s_rate'], pct=True)} | {sized} |")
+    c = section["total_losses_and_removals"]
+    lines += ["", f"Total losses and removals: detected {_fmt(c.get('detection_rate'), pct=True)}, exact motor "
+              f"{_fmt(c.get('isolation_rate'), pct=True)}; false alarms {section['false_alarms_fault_free']} in the "
+              f"fault-free flights ({', '.join(section['fault_free_manoeuvres'])}), "
+              f"{section['false_alarms_before_onset']} before onsets; targets "
+              f"{'met' if section['targets_met'] else 'NOT met'}."]
     return "\n".join(lines) + "\n"
