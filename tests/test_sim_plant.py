@@ -194,3 +194,56 @@ def test_vehicle_without_mass_cannot_be_simulated():
 
     with pytest.raises(ValueError, match="needs the mass"):
         Plant(replace(V, mass_kg=None))
+
+
+# ------------------------------------------------------------------ output faults, saturating mixer
+def test_output_removed_goes_to_1500_then_pwm_min_and_the_motor_stops():
+    r = simulate_flight(V, SimConfig(fault_rotor=2, fault_kind="output_removed", fault_onset_s=5.0,
+                                     removal_hold_s=0.2, seed=1), 7.0)
+    t = r.t - r.config.dt_s                       # the time each step's PWM was computed at
+    hold = (t >= 5.0) & (t < 5.2 - 1e-9)
+    assert np.all(r.pwm_us[hold, 1] == 1500.0) and r.pwm_us[t < 5.0 - 1e-9, 1][-1] != 1500.0
+    assert np.all(r.pwm_us[t >= 5.2 - 1e-9, 1] == V.esc.pwm_min)
+    assert r.u_omega2[r.t > 5.5, 1].max() < 1e3                  # stopped (lag 20 ms)
+    assert np.degrees(np.abs(r.euler[r.t > 6.5, :2])).max() > 45  # out of control
+    assert r.truth == {"rotor": 2, "f": None, "onset_s": 5.0, "kind": "output_removed", "hold_s": 0.2,
+                       "mid_us": 1500.0}
+    s = r.servo[r.servo_t >= 5.25]
+    assert np.all(s[:, V.motors[1].servo - 1] == 1000)           # SERVO_OUTPUT_RAW reports it
+
+
+def test_output_stuck_at_a_value_or_frozen():
+    r = simulate_flight(V, SimConfig(fault_rotor=3, fault_kind="output_stuck", stuck_us=2000.0, fault_onset_s=5.0,
+                                     seed=1), 6.0)
+    assert np.all(r.pwm_us[r.t > 5.0005, 2] == 2000.0) and r.truth["stuck_us"] == 2000.0
+    r = simulate_flight(V, SimConfig(fault_rotor=3, fault_kind="output_stuck", fault_onset_s=5.0,
+                                     manoeuvre="moderate", seed=1), 8.0)
+    frozen = r.pwm_us[r.t > 5.0005, 2]
+    assert np.all(frozen == frozen[0]) and r.truth["stuck_us"] is None
+    assert np.ptp(r.pwm_us[r.t > 5.0005, 0]) > 30                 # the others keep moving
+    # in chunks, the same flight (the frozen value is latched once)
+    p = Plant(V, SimConfig(fault_rotor=3, fault_kind="output_stuck", fault_onset_s=5.0, manoeuvre="moderate", seed=1))
+    a = np.vstack([p.step(3000).pwm_us, p.step(5000).pwm_us])
+    np.testing.assert_array_equal(a, r.pwm_us[1:])
+
+
+def test_saturating_mixer_clips_each_motor():
+    from mavfdi.sim.controller import mix_saturating, mixer_factors
+    f = mixer_factors(V)
+    out = np.zeros(4)
+    assert mix_saturating(0.5, 0.0, 0.0, 0.0, f, out) == 0 and np.allclose(out, 0.5)
+    assert mix_saturating(0.5, 0.0, 0.0, 2.0, f, out) != 0        # a big yaw demand saturates
+    assert set(np.round(out, 6)) == {0.0, 1.0}
+    r = simulate_flight(V, SimConfig(fault_rotor=4, fault_f=0.0, fault_onset_s=5.0, mixer="saturating", seed=1), 7.0)
+    after = r.pwm_us[r.t > 5.5]
+    assert after[:, 3].max() == 1950.0 and after.min() == 1150.0  # at the mixer's limits
+    assert r.truth["mixer"] == "saturating"
+
+
+def test_bad_output_fault_config_is_a_value_error():
+    with pytest.raises(ValueError, match="fault kind"):
+        Plant(V, SimConfig(fault_rotor=1, fault_kind="melted"))
+    with pytest.raises(ValueError, match="mixer"):
+        Plant(V, SimConfig(mixer="px4"))
+    with pytest.raises(ValueError, match="stuck PWM"):
+        Plant(V, SimConfig(fault_rotor=1, fault_kind="output_stuck", stuck_us=-5.0))
