@@ -548,11 +548,13 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     if s == S_AMBIG:
         st.res_alt = st.alt_rotor
     # A large loss is sized from the direct residual (total_loss_theta): the ESO's w
-    # is still slewing towards it, and then limit-cycles about it.
+    # is still slewing towards it, and then limit-cycles about it.  So is a loss the
+    # direct fit sees f_change larger than the ESO's does (w still on its way: the
+    # first alert of a total loss would otherwise read a healthy-looking 87 %).
     sz = st.res_rotor
     if sz >= 0 and st.dd_d[sz] > 0:
         thd = st.hd[sz] / st.dd_d[sz]
-        if thd >= tn.total_loss_theta:
+        if thd >= tn.total_loss_theta or thd - (1.0 - st.f_hat[sz]) > tn.f_change:
             st.f_hat[sz] = 1.0 - min(max(thd, -0.5), 1.0)
 
 

@@ -183,7 +183,9 @@ class Tuning:
     #: rad/s^2 on a 450 quad, takes w ~0.3 s to reach, and it then limit-cycles
     #: about it by ~0.2 in f; the derivative sees the loss at once, and a loss
     #: this large drowns its noise (~0.005 N m at 200 Hz).  0.8: only near-total
-    #: losses (f <= 0.2) change estimator; smaller ones keep the ESO's, quieter, fit.
+    #: losses (f <= 0.2) change estimator; smaller ones keep the ESO's, quieter, fit,
+    #: unless the direct fit sees ``f_change`` more loss than it (w still slewing:
+    #: the first alert of a total loss would read "thrust 87 %").
     total_loss_theta: float = 0.8
     #: Two candidate rotors are "ambiguous" only when the second explains at least
     #: ``ambiguity_ratio`` of the best one's chi^2 *and* the best fit beats the
