@@ -32,11 +32,17 @@ and each raises a CRITICAL naming the motor:
   saturated at the mixer's limit is not frozen (that is the climb, or a loss).
 
 A standing command fault overrides the detector's status (``fault``, the
-motor) and has its own alert (:data:`~mavfdi.alerts.A_OUTPUT_REMOVED`,
+motor), makes the thrust isolation defer (nothing declared, held or learned
+meanwhile), and has its own alert (:data:`~mavfdi.alerts.A_OUTPUT_REMOVED`,
 ``A_OUTPUT_STUCK``, ``A_OUTPUT_FROZEN``).  It holds until disarm or a clock
 reset; a stuck or frozen one also clears after its condition has been absent
 for ``cmd_clear_s`` while airborne, a removed one when its output's
 SERVOn_FUNCTION is a motor function again.
+
+An output seen pinned but not yet confirmed (:func:`command_pending`) holds a
+thrust-fault verdict of the isolation as ``suspect`` on that motor: until the
+servo sample showing the pinned output arrives, the model runs on the old
+command, and the residual that makes would otherwise name a neighbour.
 
 Measurement happens on every servo sample (:func:`command_servo`), the
 decision on every detector step (:func:`command_update`), both compiled,
@@ -56,7 +62,6 @@ from .jit import NMAX, njit
 
 #: kinds of a command fault (``cc_kind``), in rising priority
 CC_NONE, CC_FROZEN, CC_STUCK, CC_REMOVED = 0, 1, 2, 3
-CC_NAMES = {CC_NONE: "none", CC_FROZEN: "frozen", CC_STUCK: "stuck", CC_REMOVED: "removed"}
 
 _SERVO_FUNCTION = re.compile(r"^SERVO(\d+)_FUNCTION$")
 N_OUTPUTS = 16

@@ -37,7 +37,9 @@ Command-level checks (:mod:`mavfdi.command_checks`): a motor output reassigned
 away from a motor function (a ``SERVOn_FUNCTION`` parameter, event kind
 :data:`EV_OUTPUT_FUNCTION`), pinned at its limit or frozen while the others
 move.  Measured on every servo sample, decided on every step; a standing one
-makes the step's status ``fault`` naming the motor, with its own alert.
+makes the step's status ``fault`` naming the motor, with its own alert, and
+the isolation defers to it; an output just seen pinned holds an isolation
+fault as ``suspect`` on its motor until its check decides.
 """
 
 from __future__ import annotations
