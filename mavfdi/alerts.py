@@ -15,8 +15,7 @@
 * cleared (an alarm back to healthy): NOTICE ``FDI: cleared, motors nominal``;
 * a command fault (:mod:`mavfdi.command_checks`), CRITICAL, once per motor and
   kind: ``FDI: motor 2 output removed`` (its SERVOn_FUNCTION is no longer a
-  motor), ``FDI: motor 2 output stuck at 1000 us`` (pinned at a limit; "output
-  removed (no pulse)" for 0 us), ``FDI: motor 2 output frozen at 1523 us``
+  motor), ``FDI: motor 2 output stuck at 1000 us`` (pinned at a limit), ``FDI: motor 2 output frozen at 1523 us``
   (not moving while all others do).  "us", not "µs": STATUSTEXT is a char
   array with no declared encoding, and ground stations (and mavfdi's own
   reader) show a UTF-8 "µ" as two replacement characters.  The alert's ``f``
@@ -172,7 +171,7 @@ def make_alert(code: int, t_s: float, status_code: int, rotor: int, alt: int, f:
 
 def command_text(code: int, rotor: int, pwm_us: float | None) -> str:
     """The text of a command-fault alert (``pwm_us`` the output's PWM, us)."""
-    if code == A_OUTPUT_REMOVED or (code == A_OUTPUT_STUCK and pwm_us is not None and pwm_us <= 0):
-        return f"FDI: motor {rotor} output removed" + ("" if code == A_OUTPUT_REMOVED else " (no pulse)")
+    if code == A_OUTPUT_REMOVED:
+        return f"FDI: motor {rotor} output removed"
     what = "stuck" if code == A_OUTPUT_STUCK else "frozen"
     return f"FDI: motor {rotor} output {what} at {round(pwm_us):d} us"[:MAX_TEXT]

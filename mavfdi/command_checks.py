@@ -47,9 +47,10 @@ command, and the residual that makes would otherwise name a neighbour.
 Measurement happens on every servo sample (:func:`command_servo`), the
 decision on every detector step (:func:`command_update`), both compiled,
 over the fields of :data:`STATE_FIELDS` in the detector's state record.  An
-output that reports 0 (no pulse) while the others fly is a motor with no
-command (Omega^2 = 0), and pinned; only all motors at or below MOT_PWM_MIN (or
-an impossible value) mean "disarmed".
+output at MOT_PWM_MIN (within ``cmd_stopped_band_us``) while the others fly is
+a motor commanded nothing (Omega^2 = 0), and pinned; all motors at or below
+MOT_PWM_MIN, or an impossible value on any (0 = no pulse, 900 us, 65535),
+mean "disarmed" as before: a corrupt value never raises a fault.
 """
 
 from __future__ import annotations
@@ -171,13 +172,9 @@ def command_servo(st, cf, tn, t, pwm_all):
     """Measure one servo sample (outputs 1..16, us) for the pinned and frozen checks.
     Called by ``on_servo`` after its validity test; measures only while armed and
     airborne (the gate's hysteresis), with a usable sample (finite, below
-    pwm_invalid_us)."""
+    pwm_invalid_us, not far below MOT_PWM_MIN: see ``on_servo``)."""
     n = cf.n
-    ok = st.armed and st.airborne
-    for i in range(n):
-        p = float(pwm_all[cf.servo_idx[i]])
-        if not (p == p and p < tn.pwm_invalid_us):
-            ok = False
+    ok = st.armed and st.airborne and st.pwm_valid       # on_servo's validity: a command on every motor
     if not ok:
         command_forget(st)
         st.cc_has_pwm = False

@@ -21,11 +21,13 @@ Input validity (each gives a status, never a fault):
 * gyro NaN/inf: the sample is dropped and counted;
 * a gap in gyro or servo data longer than ``stale_s``, a clock reset (reboot,
   time going backwards): ``stale``, the observer resets;
-* PWM non-finite or >= ``pwm_invalid_us`` (65535) on any motor, every motor
-  at/below ``pwm_min`` (0 included), or HEARTBEAT disarmed: ``disarmed``, the
-  observer resets.  *Some* motors at/below ``pwm_min`` (or 0) while others
-  fly is not a disarm (ArduPilot stops all motors together): those motors are
-  commanded nothing (Omega^2 = 0), and the command checks look at them;
+* PWM non-finite, >= ``pwm_invalid_us`` (65535) or more than
+  ``cmd_stopped_band_us`` below ``pwm_min`` (0, 900 us: no command) on any
+  motor, every motor at/below ``pwm_min``, or HEARTBEAT disarmed:
+  ``disarmed``, the observer resets.  *Some* motors at ``pwm_min`` while
+  others fly is not a disarm (ArduPilot stops all motors together): those
+  motors are commanded nothing (Omega^2 = 0), and the command checks look at
+  them;
 * gyro or servo rate below ``min_gyro_hz`` / ``min_servo_hz``: ``low_rate``;
 * mean commanded thrust below ``airborne_frac`` of the hover thrust the
   vehicle file implies, until it first exceeds it, and again once it stays
@@ -246,16 +248,17 @@ def on_servo(st, cf, tn, t, pwm_all):
     n = cf.n
     st.n_servo += 1
     _meter_tick(st.s_meter, t, tn.stale_s, tn.rate_tau_s)
-    # Motors stopped (disarmed, or MOT_SAFE_DISARM's 0): every output at or below
-    # pwm_min (0 included); no command at all: an impossible value (65535, NaN) on
-    # any.  Armed ArduPilot idles at pwm_min + spin_arm * range, above pwm_min, and
-    # stops all motors together: one output at pwm_min (or 0) while others fly is a
-    # motor commanded nothing (Omega^2 = 0), for the command checks to judge.
+    # Motors stopped (disarmed): every output at or below pwm_min; no command at
+    # all: an impossible value (65535, NaN, 0 or anything well below pwm_min: MOT_SAFE_DISARM's
+    # 0, a corrupt value) on any.  Armed ArduPilot idles at pwm_min + spin_arm *
+    # range, above pwm_min, and stops all motors together: one output at pwm_min
+    # while others fly is a motor commanded nothing (Omega^2 = 0), for the command
+    # checks to judge.
     valid = True
     flying = False
     for i in range(n):
         p = float(pwm_all[cf.servo_idx[i]])
-        if not (math.isfinite(p) and p < tn.pwm_invalid_us):
+        if not (math.isfinite(p) and p < tn.pwm_invalid_us and p >= st.esc[0] - tn.cmd_stopped_band_us):
             valid = False
         elif p > st.esc[0]:
             flying = True

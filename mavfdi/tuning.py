@@ -31,7 +31,7 @@ RANGES = {
     # command-level checks (issue 11, mavfdi.command_checks)
     "cmd_pin_s": (0.0, 10.0), "cmd_min_samples": (1.0, 1000.0), "cmd_pin_frac": (0.01, 1.0),
     "cmd_pin_gap_us": (0.0, 500.0), "cmd_frozen_s": (0.01, 60.0), "cmd_frozen_tol_us": (0.0, 100.0),
-    "cmd_frozen_move_us": (1.0, 1000.0), "cmd_clear_s": (0.0, 60.0),
+    "cmd_frozen_move_us": (1.0, 1000.0), "cmd_clear_s": (0.0, 60.0), "cmd_stopped_band_us": (0.0, 500.0),
 }
 
 
@@ -230,6 +230,13 @@ class Tuning:
     #: at least this, us: a calm hover moves every output by only a few us, and
     #: then a still output says nothing.
     cmd_frozen_move_us: float = 30.0
+    #: An output at MOT_PWM_MIN, or at most this below it, while other motors fly
+    #: is a stopped motor (Omega^2 = 0, for the pinned check to judge), us:
+    #: ArduPilot stops a motor at MOT_PWM_MIN (a reassigned output goes to 1000
+    #: us).  Further below (900 us, 0 = no pulse) is no command at all, a bad
+    #: value, and reads "disarmed" as any impossible PWM does (issue 6: a
+    #: corrupt value never raises a fault).  25 us: ESC and log jitter.
+    cmd_stopped_band_us: float = 25.0
     #: A stuck or frozen output's alarm clears after its condition has been absent
     #: this long while airborne, s (a reassigned output's alarm clears when its
     #: SERVOn_FUNCTION is a motor function again, or on disarm).

@@ -189,6 +189,8 @@ def test_idle_motors_of_a_flip_and_saturation_of_a_climb_are_not_stuck():
 
 
 def test_one_output_at_pwm_min_is_a_stopped_motor_not_a_disarm():
+    """At MOT_PWM_MIN: stopped, and pinned.  (Far below it, 0 or 900 us, is a bad value and reads
+    'disarmed': tests/test_bad_values.py.)"""
     res = simulate_flight(QUAD, SimConfig(seed=4), 10.0, 200.0, 50.0)
     a = arrays(res)
     a.servo[a.servo_t > 6.0, 1] = 1000
@@ -243,14 +245,13 @@ def test_command_alert_texts():
         al = make_alert(code, 1.0, STATUS_CODES[Status.FAULT], 12, 0, 1000.0 if code != A_OUTPUT_FROZEN else 1523.4)
         assert al.text == want and len(al.text) <= MAX_TEXT and al.severity == "CRITICAL" and al.f is None
         assert al.to_json()["rotor"] == 12
-    assert make_alert(A_OUTPUT_STUCK, 1.0, 2, 2, 0, 0.0).text == "FDI: motor 2 output removed (no pulse)"
     assert make_alert(A_OUTPUT_STUCK, 1.0, 2, 2, 0, 1000.0).to_json()["pwm_us"] == 1000.0
     assert "pwm_us" not in make_alert(A_OUTPUT_REMOVED, 1.0, 2, 2, 0, 1500.0).to_json()
 
 
 def test_every_new_tuning_field_has_a_range():
     new = [f.name for f in fields(Tuning) if f.name.startswith("cmd_")] + ["total_loss_theta", "ambiguity_margin_z"]
-    assert len(new) == 10
+    assert len(new) == 11
     for name in new:
         assert name in RANGES, name
         lo, hi = RANGES[name]
