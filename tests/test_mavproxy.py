@@ -388,10 +388,7 @@ class MAVProxy:
         if out is not None:
             cmd += ["--out", out]
         env = dict(os.environ, PYTHONUNBUFFERED="1", HOME=str(tmp_path),  # no ~/.mavinit.scr of the user
-                   PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
-                   # ... but the compiled detector the session warmed (mavfdi.jit keys its cache
-                   # under XDG_CACHE_HOME or ~/.cache): a cold compile does not fit the waits below
-                   XDG_CACHE_HOME=os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache"))
+                   PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
         self.lines: list[tuple[float, str]] = []
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, cwd=tmp_path, env=env)
