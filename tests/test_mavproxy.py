@@ -388,7 +388,10 @@ class MAVProxy:
         if out is not None:
             cmd += ["--out", out]
         env = dict(os.environ, PYTHONUNBUFFERED="1", HOME=str(tmp_path),  # no ~/.mavinit.scr of the user
-                   PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+                   PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
+                   # ... but the compiled detector the session warmed (mavfdi.jit keys its cache
+                   # under XDG_CACHE_HOME or ~/.cache): a cold compile does not fit the waits below
+                   XDG_CACHE_HOME=os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache"))
         self.lines: list[tuple[float, str]] = []
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, cwd=tmp_path, env=env)
@@ -444,10 +447,18 @@ def test_mavproxy_console_names_the_motor_within_1s_of_the_fault(tmp_path):
         try:
             assert mp.wait(r"FDI: following vehicle 1:1", 20.0), mp.text()
             assert mp.wait(r"now -1", 1.0)  # 'fdi rates' took the streams from MAVProxy's streamrate
-            ok = mp.wait(r"FDI sysid 1: healthy, f-hat .* gyro HIGHRES_IMU (\d+) Hz, servo (\d+) Hz", 25.0)
+            # the simulator's own rates are 200 and 50 Hz: both near 100 means 'fdi rates 100' took
+            # effect (the rate meter still averages in the first seconds at 200 Hz for a while)
+            ok, after, deadline = None, 0.0, time.monotonic() + 25.0
+            while ok is None and time.monotonic() < deadline:
+                line = mp.wait(r"FDI sysid 1: healthy, f-hat .* gyro HIGHRES_IMU (\d+) Hz, servo (\d+) Hz",
+                               max(0.1, deadline - time.monotonic()), after=after)
+                if line is None:
+                    break
+                if 60 < int(line[1].group(1)) < 150 and 60 < int(line[1].group(2)) < 150:
+                    ok = line
+                after = line[0] + 1e-6
             assert ok, mp.text()
-            # the simulator's own rates are 200 and 50 Hz: both near 100 means 'fdi rates 100' took effect
-            assert 60 < int(ok[1].group(1)) < 150 and 60 < int(ok[1].group(2)) < 150, ok[1].group(0)
             t_ok = time.time()
             time.sleep(4.0)  # a few seconds of healthy flight
             assert gcs.addr_of(1, 1), "MAVProxy forwarded nothing of the vehicle to its --out"
