@@ -381,7 +381,7 @@ def run_accuracy(quick: bool = False, long: bool = False, seed: int = 0, jobs: i
                                          "l": _r(1.1 * tuned["fixed_L"], 2)}
     tn = Tuning()
     methods["adaptive-stw"]["parameter"] = {"delta": tn.delta, "lambda": tn.lam, "eta_bar": tn.eta_bar}
-    command_faults = run_command_faults(seed, quick, jobs, progress)
+    command_faults = run_command_faults(seed, quick, jobs, progress, long)
     return {
         "command_faults": command_faults,
         "methods": methods,
@@ -473,10 +473,11 @@ class CommandScenario:
     stuck_us: float | None = None
 
 
-def make_command_scenarios(seed: int = 0, quick: bool = False) -> list[CommandScenario]:
+def make_command_scenarios(seed: int = 0, quick: bool = False, long: bool = False) -> list[CommandScenario]:
     """Every rotor of every frame of :data:`CMD_FRAMES` x every kind x rate pair (quick: one
-    drawn rate pair per flight, fewer fault-free flights), then the fault-free hour:
-    frames, mixers and manoeuvres in turn.  Seeds disjoint from :func:`make_scenarios`'s."""
+    drawn rate pair per flight, fewer fault-free flights), then the fault-free hour (10 h
+    with ``long``): frames, mixers and manoeuvres in turn.  Seeds disjoint from
+    :func:`make_scenarios`'s."""
     from .sim.frames import frame_vehicle
     out: list[CommandScenario] = []
     k = 0
@@ -492,7 +493,7 @@ def make_command_scenarios(seed: int = 0, quick: bool = False) -> list[CommandSc
                     mixer = "saturating" if kind == "total_loss_saturating" else "ardupilot"
                     out.append(CommandScenario(b, kind, mixer, stuck))
                     k += 1
-    n_healthy = 8 if quick else CMD_HEALTHY_FLIGHTS
+    n_healthy = 8 if quick else (10 * CMD_HEALTHY_FLIGHTS if long else CMD_HEALTHY_FLIGHTS)
     for i in range(n_healthy):
         b = _draw(len(out), base_seed + k, CMD_FRAMES[i % len(CMD_FRAMES)], None, 1.0, None,
                   HEALTHY_FLIGHT_S, 0.0)
@@ -606,11 +607,12 @@ def summarise_command(pairs: list[tuple[CommandScenario, dict]]) -> dict:
     return out
 
 
-def run_command_faults(seed: int = 0, quick: bool = False, jobs: int = 2, progress=None) -> dict:
+def run_command_faults(seed: int = 0, quick: bool = False, jobs: int = 2, progress=None,
+                       long: bool = False) -> dict:
     """The command-fault set (issue 11) through the detector as shipped; the report's
     ``command_faults`` section."""
     t0 = time.perf_counter()
-    scs = make_command_scenarios(seed, quick)
+    scs = make_command_scenarios(seed, quick, long)
     pairs = _map(run_command_scenario, scs, jobs, progress)
     pairs.sort(key=lambda p: p[0].base.index)
     out = summarise_command(pairs)

@@ -23,7 +23,7 @@ and each raises a CRITICAL naming the motor:
   side is not checked when the mixer's limit is within ``cmd_pin_gap_us`` of
   the output's (MOT_SPIN_MIN = 0: idle and pinned are the same PWM).
 * **frozen** -- an output that has not moved by more than
-  ``cmd_frozen_tol_us`` for ``cmd_frozen_s`` (and ``cmd_min_samples``), strictly
+  ``cmd_frozen_tol_us`` for ``cmd_frozen_s`` (and ``cmd_frozen_samples``), strictly
   inside the mixer's range, while *every* other motor moved by at least
   ``cmd_frozen_move_us`` and the vehicle is airborne.  Outputs are sums of the
   collective, roll, pitch and yaw demands; one holding still while all others
@@ -237,7 +237,7 @@ def _condition(st, cf, tn, t, i):
                 pinned += 1
         if 2 * pinned <= n:           # the others are not (at least half fly)
             return CC_STUCK, st.cc_pwm[i]
-    if st.cc_has_ref[i] != 0 and st.cc_ref_n[i] >= tn.cmd_min_samples and t - st.cc_ref_t[i] >= tn.cmd_frozen_s:
+    if st.cc_has_ref[i] != 0 and st.cc_ref_n[i] >= tn.cmd_frozen_samples and t - st.cc_ref_t[i] >= tn.cmd_frozen_s:
         moved = n > 1
         for j in range(n):
             if j != i and st.cc_hi[i, j] - st.cc_lo[i, j] < tn.cmd_frozen_move_us:

@@ -32,6 +32,7 @@ RANGES = {
     "cmd_pin_s": (0.0, 10.0), "cmd_min_samples": (1.0, 1000.0), "cmd_pin_frac": (0.01, 1.0),
     "cmd_pin_gap_us": (0.0, 500.0), "cmd_frozen_s": (0.01, 60.0), "cmd_frozen_tol_us": (0.0, 100.0),
     "cmd_frozen_move_us": (1.0, 1000.0), "cmd_clear_s": (0.0, 60.0), "cmd_stopped_band_us": (0.0, 500.0),
+    "cmd_frozen_samples": (2.0, 1000.0),
 }
 
 
@@ -223,6 +224,11 @@ class Tuning:
     #: inputs, and one of them holding still for 0.4 s while all others move
     #: means its command no longer reaches it.
     cmd_frozen_s: float = 0.4
+    #: ... and in at least this many servo samples in a row, samples: at 10 Hz,
+    #: 0.4 s is four samples, and four within +-2 us while the others move
+    #: happened by chance once in the fault-free hour of aggressive flights; ten
+    #: (1 s at 10 Hz, still 0.4 s at 25 Hz and up) did not.
+    cmd_frozen_samples: float = 10.0
     #: "Has not moved": within this of the value it stopped at, us (integer PWM
     #: rounding, one count of log quantisation).
     cmd_frozen_tol_us: float = 2.0

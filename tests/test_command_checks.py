@@ -150,7 +150,7 @@ def test_tlog_of_a_removal_carries_the_servo_function_parameter(tmp_path):
 @pytest.mark.parametrize("frame", ["quad-x-450", "hexa-x"])
 def test_frozen_output_is_named_in_a_manoeuvring_flight(frame):
     """Frozen at its value while the others move: named, the motor right, within 1.5 s
-    (measured at most 1.17 s at 200/50 Hz, 1.24 s at 25/10 Hz, moderate manoeuvres)."""
+    (measured at most 1.17 s at 200/50 Hz and 1.24 s at 25/10 Hz, where ten samples take 1 s)."""
     v = frame_vehicle(frame)
     for rotor in range(1, v.n_motors + 1):
         res = simulate_flight(v, SimConfig(fault_rotor=rotor, fault_kind="output_stuck", fault_onset_s=ONSET,
@@ -251,7 +251,7 @@ def test_command_alert_texts():
 
 def test_every_new_tuning_field_has_a_range():
     new = [f.name for f in fields(Tuning) if f.name.startswith("cmd_")] + ["total_loss_theta", "ambiguity_margin_z"]
-    assert len(new) == 11
+    assert len(new) == 12
     for name in new:
         assert name in RANGES, name
         lo, hi = RANGES[name]
