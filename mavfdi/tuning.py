@@ -26,6 +26,13 @@ RANGES = {
     "model_error_frac": (0.0, 10.0), "sigma_floor_frac": (1e-6, 10.0), "stale_s": _POS,
     "airborne_frac": (0.0, 2.0), "landed_frac": (0.0, 1.0), "pwm_invalid_us": (1.0, 65536.0),
     "rate_tau_s": _POS, "hover_thrust_default": (0.01, 1.0), "learn_min_samples": (1.0, 1e9), "learn_s": _POS,
+    # total losses (issue 11)
+    "total_loss_theta": (0.0, 1.0), "ambiguity_margin_z": (0.0, 1000.0),
+    # command-level checks (issue 11, mavfdi.command_checks)
+    "cmd_pin_s": (0.0, 10.0), "cmd_min_samples": (1.0, 1000.0), "cmd_pin_frac": (0.01, 1.0),
+    "cmd_pin_gap_us": (0.0, 500.0), "cmd_frozen_s": (0.01, 60.0), "cmd_frozen_tol_us": (0.0, 100.0),
+    "cmd_frozen_move_us": (1.0, 1000.0), "cmd_clear_s": (0.0, 60.0), "cmd_stopped_band_us": (0.0, 500.0),
+    "cmd_frozen_samples": (2.0, 1000.0),
 }
 
 
@@ -173,6 +180,78 @@ class Tuning:
     #: At most one "suspect" WARNING per this many seconds (a flapping status
     #: must not flood the link), s.
     alert_suspect_interval_s: float = 5.0
+
+    # ------------------------------------------------------------ total losses
+    #: A named rotor whose loss, fitted to the torque residual taken straight from
+    #: the gyro's derivative (J (omega' - f0), no observer), is at least this
+    #: (1 - f) is sized from that fit instead of the ESO's w.  w moves at most l
+    #: rad/s^3 (``lam`` / 2 = 500): a total loss under saturation, up to ~140
+    #: rad/s^2 on a 450 quad, takes w ~0.3 s to reach, and it then limit-cycles
+    #: about it by ~0.2 in f; the derivative sees the loss at once, and a loss
+    #: this large drowns its noise (~0.005 N m at 200 Hz).  0.8: only near-total
+    #: losses (f <= 0.2) change estimator; smaller ones keep the ESO's, quieter, fit,
+    #: unless the direct fit sees ``f_change`` more loss than it (w still slewing:
+    #: the first alert of a total loss would read "thrust 87 %").
+    total_loss_theta: float = 0.8
+    #: Two candidate rotors are "ambiguous" only when the second explains at least
+    #: ``ambiguity_ratio`` of the best one's chi^2 *and* the best fit beats the
+    #: second by less than this many sigmas (sqrt of the chi^2 difference).  The
+    #: ratio alone calls a strong fault (z ~ 50) ambiguous when a manoeuvre (a
+    #: total loss is one) inflates one axis's variance and hides the residual's
+    #: sign on it; 5 sigmas is the detection threshold ``z_threshold``: the data
+    #: tell the two rotors apart as surely as they tell a fault from none.  A held
+    #: ambiguity is resolved when this holds for ``persist_s``.
+    ambiguity_margin_z: float = 5.0
+
+    # -------------------------------------------- command-level checks (outputs)
+    #: An output pinned at its limit (``cmd_pin_frac``) this long, and for
+    #: ``cmd_min_samples`` servo samples in a row, while the vehicle is airborne
+    #: and most other motors are not pinned, is a stuck output, s.  ArduPilot's
+    #: mixer keeps every flying motor in [MOT_SPIN_MIN, MOT_SPIN_MAX], so only a
+    #: corrupt sample could show it otherwise; 0.1 s is two samples at 20 Hz.
+    cmd_pin_s: float = 0.1
+    #: Fewest servo samples in a row a pinned or frozen output must show (one
+    #: sample is not a fault, whatever the rate), samples.
+    cmd_min_samples: float = 2.0
+    #: "Pinned" is beyond this fraction of the way from the mixer's limit
+    #: (MOT_SPIN_MIN / MOT_SPIN_MAX) to the output's (MOT_PWM_MIN / MAX): with
+    #: ArduPilot's defaults at or below 1075 us, at or above 1975 us.  Half way:
+    #: an idling motor in a flip sits at 1150 us, a saturated one in a climb at 1950 us.
+    cmd_pin_frac: float = 0.5
+    #: The pinned check on a side runs only when the mixer's limit sits at least
+    #: this far inside the output's range, us: with MOT_SPIN_MIN = 0 a flying
+    #: mixer reaches MOT_PWM_MIN itself, and pinned cannot be told from saturated.
+    cmd_pin_gap_us: float = 20.0
+    #: An output that has not moved (``cmd_frozen_tol_us``) for this long, inside
+    #: the mixer's range, while *every* other motor moved by ``cmd_frozen_move_us``,
+    #: is frozen, s.  "Every": in a pure roll or pitch the two motors on the
+    #: axis stay still together; 0.4 s: the mixer's outputs are sums of four
+    #: inputs, and one of them holding still for 0.4 s while all others move
+    #: means its command no longer reaches it.
+    cmd_frozen_s: float = 0.4
+    #: ... and in at least this many servo samples in a row, samples: at 10 Hz,
+    #: 0.4 s is four samples, and four within +-2 us while the others move
+    #: happened by chance once in the fault-free hour of aggressive flights; ten
+    #: (1 s at 10 Hz, still 0.4 s at 25 Hz and up) did not.
+    cmd_frozen_samples: float = 10.0
+    #: "Has not moved": within this of the value it stopped at, us (integer PWM
+    #: rounding, one count of log quantisation).
+    cmd_frozen_tol_us: float = 2.0
+    #: Each other motor's range (max - min) since the frozen one stopped must be
+    #: at least this, us: a calm hover moves every output by only a few us, and
+    #: then a still output says nothing.
+    cmd_frozen_move_us: float = 30.0
+    #: An output at MOT_PWM_MIN, or at most this below it, while other motors fly
+    #: is a stopped motor (Omega^2 = 0, for the pinned check to judge), us:
+    #: ArduPilot stops a motor at MOT_PWM_MIN (a reassigned output goes to 1000
+    #: us).  Further below (900 us, 0 = no pulse) is no command at all, a bad
+    #: value, and reads "disarmed" as any impossible PWM does (issue 6: a
+    #: corrupt value never raises a fault).  25 us: ESC and log jitter.
+    cmd_stopped_band_us: float = 25.0
+    #: A stuck or frozen output's alarm clears after its condition has been absent
+    #: this long while airborne, s (a reassigned output's alarm clears when its
+    #: SERVOn_FUNCTION is a motor function again, or on disarm).
+    cmd_clear_s: float = 1.0
 
     def __post_init__(self):
         for f in fields(self):
