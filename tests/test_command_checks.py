@@ -11,7 +11,7 @@ from dataclasses import fields, replace
 import numpy as np
 import pytest
 
-from flight_logs import alarms_before, bin_flight, first_alarm, tlog_flight
+from tests.support.flight_logs import alarms_before, bin_flight, first_alarm, tlog_flight
 from mavfdi.alerts import A_OUTPUT_FROZEN, A_OUTPUT_REMOVED, A_OUTPUT_STUCK, MAX_TEXT, make_alert
 from mavfdi.command_checks import is_motor_function, output_of_param
 from mavfdi.isolation import STATUS_BY_CODE, STATUS_CODES, Status
@@ -135,7 +135,7 @@ def test_output_removed_or_stuck_is_named_within_1s_for_every_motor(tmp_path, fr
 
 
 def test_tlog_of_a_removal_carries_the_servo_function_parameter(tmp_path):
-    from mavfdi.mavlink_io import parse_packets
+    from mavfdi.mavlink import parse_packets
     from mavfdi.sim.emitter import split_tlog
     cfg = SimConfig(fault_rotor=2, fault_kind="output_removed", fault_onset_s=3.0, seed=1)
     tlog_flight(tmp_path, QUAD, cfg, 5.0)

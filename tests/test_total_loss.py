@@ -4,7 +4,7 @@ rotor named (not "ambiguous") and f-hat near 0 within 0.5 s; through .bin and .t
 import numpy as np
 import pytest
 
-from flight_logs import alarms_before, bin_flight, first_alarm, tlog_flight
+from tests.support.flight_logs import alarms_before, bin_flight, first_alarm, tlog_flight
 from mavfdi.isolation import STATUS_CODES, Isolator, Status
 from mavfdi.monitor import Detector
 from mavfdi.sim.frames import frame_vehicle

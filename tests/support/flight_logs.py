@@ -7,7 +7,7 @@
   (:func:`mavfdi.sim.emitter.write_simulated_log`).
 
 Both return the log's path and the onset on the log's own time line (what
-:func:`mavfdi.mavlink_io.read_log` gives), so tests can time the detector's
+:func:`mavfdi.mavlink.read_log` gives), so tests can time the detector's
 answers against the truth.
 """
 
@@ -15,7 +15,7 @@ import struct
 
 import numpy as np
 
-from mavfdi.mavlink_io import read_log
+from mavfdi.mavlink import read_log
 from mavfdi.sim.emitter import EmitterConfig, write_simulated_log
 from mavfdi.sim.plant import simulate_flight
 
