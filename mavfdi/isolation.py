@@ -396,7 +396,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         st.th_slow[named] = st.hhs[named] / st.dds[named]
     # A change: the estimates part by f_change, or, within 4 f_tau_s of the last
     # restart (the fast one may still be converging), by half of it.
-    lim = tn.f_change if st.since_change > 4.0 * tn.f_tau_s else 0.5 * tn.f_change
+    lim = tn.f_change if st.since_change > tn.f_settle_taus * tn.f_tau_s else 0.5 * tn.f_change
     if abs(st.th_fast[named] - st.th_slow[named]) > lim:
         for i in range(n):
             st.gs[i] = st.g[i]
