@@ -21,7 +21,7 @@ _FRAC = (0.0, 1.0)
 #: or not a number) is rejected when the Tuning is made, naming the field.
 RANGES = {
     # observer
-    "delta": _POS, "lam": _POS, "gyro_noise_rad_s": _FRAC, "eta_bar_sigmas": (0.0, 100.0),
+    "delta": _POS, "lam": (1e-12, math.inf), "gyro_noise_rad_s": _FRAC, "eta_bar_sigmas": (0.0, 100.0),
     "eta_bar_nm": (0.0, 100.0), "eta_max": _POS, "eta_decay_per_s": (0.0, 1000.0),
     # isolation
     "settle_s": (0.0, 60.0), "learn_s": _POS, "baseline_tau_s": _POS, "residual_tau_s": (0.0, 10.0),
@@ -63,7 +63,8 @@ class Tuning:
     #: delta_i of eqs (12)-(14), 1/s: the paper's 0.01 (k rises 1/delta = 100
     #: times faster than l; see above).
     delta: float = 0.01
-    #: lambda_i of eqs (13)-(14), (rad/s)^2-ish (eq 14 adds lam/2 to l, rad/s^3).
+    #: lambda_i of eqs (13)-(14), rad/s^3 (eq 14 adds lam/2 to l; the paper's units
+    #: are loose).
     #: Sets l's floor 8 delta^4/lam + lam/2 + 4 delta^2 = 13.3 rad/s^3 and the
     #: adaptation's speed dl/deta = 1/(2 lam) (see above).  A lower floor smooths
     #: more but finds the losses under the dead zone later (a 20 % loss of a 450
@@ -84,7 +85,12 @@ class Tuning:
     #: strongest gusts the accuracy benchmark flies (0.15 N m) and below a 40 %
     #: loss of one rotor of a 450 quad (~0.25-0.35 N m about roll or pitch): on
     #: that vehicle 14 rad/s^2 about roll and pitch.  Smaller losses are found
-    #: with l at its floor, more slowly (docs/paper.md section 5).
+    #: with l at its floor, more slowly.  Limits: gusts larger than this torque,
+    #: or gyro noise whose finite difference (4 sigma: 4 sqrt(2) sigma / h)
+    #: exceeds eta_bar_nm / J (a 450's roll axis above ~250 Hz at 0.01 rad/s,
+    #: ~500 Hz at 0.005; its yaw axis, of larger inertia, above ~140 / 280 Hz),
+    #: raise the gains in healthy flight, and the observer then runs like a
+    #: finite difference (as mavfdi's tuning before this one did).
     eta_bar_nm: float = 0.23
     #: Cap on the adaptive state eta (an addition to the paper, whose eta is
     #: unbounded), in eta's unit (eq 12: eta integrates sqrt|eps| / (2 delta)):
