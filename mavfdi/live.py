@@ -112,6 +112,24 @@ def _frame_bytes(data: bytes, p: int) -> bytes:
     return data[p:p + V1_HEADER_LEN + data[p + 1] + CRC_LEN]
 
 
+def queue_replacing(q: deque, alert: Alert, pending_max: int) -> int:
+    """Put ``alert`` in the queue of alerts waiting for a STATUSTEXT token: a newer alert
+    of the same kind (a refined estimate) replaces the waiting one, and past
+    ``pending_max`` the oldest non-CRITICAL goes.  Returns how many were dropped."""
+    dropped = 0
+    for i, old in enumerate(q):
+        if (old.severity, old.rotor, old.status) == (alert.severity, alert.rotor, alert.status):
+            del q[i]
+            dropped += 1
+            break
+    q.append(alert)
+    while len(q) > pending_max:
+        drop = next((i for i, a in enumerate(q) if a.severity != "CRITICAL"), 0)
+        del q[drop]
+        dropped += 1
+    return dropped
+
+
 class TokenBucket:
     """``capacity`` tokens, refilled at ``rate_per_s``; ``take(now)`` spends one if there is one."""
 
@@ -443,17 +461,7 @@ class LiveMonitor:
 
     # -------------------------------------------------------------- alerts
     def _queue_alert(self, fv: FollowedVehicle, alert: Alert, now: float) -> None:
-        q = fv.pending
-        for i, old in enumerate(q):
-            if (old.severity, old.rotor, old.status) == (alert.severity, alert.rotor, alert.status):
-                del q[i]  # a refined estimate replaces the waiting one
-                fv.alerts_dropped += 1
-                break
-        q.append(alert)
-        while len(q) > self.pending_max:
-            drop = next((i for i, a in enumerate(q) if a.severity != "CRITICAL"), 0)
-            del q[drop]
-            fv.alerts_dropped += 1
+        fv.alerts_dropped += queue_replacing(fv.pending, alert, self.pending_max)
         self._flush_alerts(now)
         ev = {"type": "alert", "t_wall": round(now, 3), "sysid": fv.sysid, **alert.to_json(),
               "sent": bool(fv.alerts_sent and fv.alerts_sent[-1][1] is alert)}

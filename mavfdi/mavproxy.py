@@ -97,7 +97,7 @@ from .vehicle import DEFAULT_VEHICLE, Vehicle, load_vehicle
 from .mavlink import (GYRO_PRIORITY, MULTIROTOR_TYPES, SERVO_MESSAGE, VehicleStream,  # noqa: E402
                       is_vehicle_heartbeat, message_from_pymavlink)
 from .live import (FRESH_S, MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID, REQUEST_RETRY_S,  # noqa: E402
-                   SEVERITY, RateMeter, TokenBucket)
+                   SEVERITY, RateMeter, TokenBucket, queue_replacing)
 
 #: Rate requests per message before the module stops asking and says so (it
 #: shares MAVProxy's link: it must not fight MAVProxy's own stream-rate setting).
@@ -319,17 +319,7 @@ class FDIModule(mp_module.MPModule):
 
     def _queue_statustext(self, fv: Followed, alert: Alert, now: float) -> None:
         # as LiveMonitor._queue_alert: a newer alert of the same kind replaces a waiting one
-        q = fv.pending
-        for i, old in enumerate(q):
-            if (old.severity, old.rotor, old.status) == (alert.severity, alert.rotor, alert.status):
-                del q[i]
-                fv.texts_dropped += 1
-                break
-        q.append(alert)
-        while len(q) > self.pending_max:
-            drop = next((i for i, a in enumerate(q) if a.severity != "CRITICAL"), 0)
-            del q[drop]
-            fv.texts_dropped += 1
+        fv.texts_dropped += queue_replacing(fv.pending, alert, self.pending_max)
         self._flush_statustext(now)
 
     def _flush_statustext(self, now: float) -> None:
