@@ -1,11 +1,11 @@
 """Vehicle model: frame geometry, effectiveness matrix B, inertia, ESC map.
 
-Conventions (NOTES.md section 1):
+Conventions (docs/paper.md, section 1):
 
 * Body frame is MAVLink FRD: x forward, y right, z down. Thrust acts along -z.
 * Rotor input ``u_omega2`` is Omega^2 in (rad/s)^2, one entry per motor.
 * Torque from motor i with position (x_i, y_i), thrust coefficient kT and
-  torque coefficient kQ (derived from geometry, NOTES.md erratum "conventions")::
+  torque coefficient kQ (derived from geometry, the "conventions" erratum, docs/paper.md section 1)::
 
       roll  = -y_i * kT
       pitch = +x_i * kT
@@ -68,7 +68,7 @@ from .errors import VehicleError
 #: Presets: per motor (angle of the arm in degrees clockwise from forward seen
 #: from above, spin).  Motor order is the autopilot's motor numbering.
 PRESETS: dict[str, tuple[tuple[float, str], ...]] = {
-    # The paper's "+" frame as printed (NOTES.md section 1): 1 rear, 2 right,
+    # The paper's "+" frame as printed (docs/paper.md, section 1): 1 rear, 2 right,
     # 3 front, 4 left; B = [[0,-db1,0,db1],[-db1,0,db1,0],[-b2,b2,-b2,b2]].
     "paper-plus": ((180.0, "cw"), (90.0, "ccw"), (0.0, "cw"), (270.0, "ccw")),
     # The paper's "X" matrix B' (section 2.3): 1 rear-left, 2 front-left,
@@ -490,7 +490,7 @@ class Vehicle:
 
 
 def effectiveness_matrix(motors: tuple[Motor, ...] | list[Motor], kT: float, kQ: float) -> np.ndarray:
-    """B from geometry, shape (3, n), N m per (rad/s)^2 (eq 5; NOTES.md section 1).
+    """B from geometry, shape (3, n), N m per (rad/s)^2 (eq 5; docs/paper.md, section 1).
 
     Column i is ``[-y_i kT, x_i kT, +kQ (ccw) | -kQ (cw)]``.
     """

@@ -4,7 +4,7 @@ This is the truth source of every test and benchmark, so it is a library first:
 :class:`Plant` steps a flight (in one call or in many, with the same result),
 :func:`simulate_flight` returns telemetry arrays without any MAVLink.
 
-Model (FRD body frame, NED world, NOTES.md section 1)::
+Model (FRD body frame, NED world, docs/paper.md, section 1)::
 
     J w' = -w x (J w) + B_true (F u) + dM                            eq (5)
     u'   = (u_cmd - u) / tau_true                   first-order motor lag
