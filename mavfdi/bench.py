@@ -189,15 +189,21 @@ def simulate(sc: Scenario):
     return veh, SampleArrays(r.gyro_t, r.gyro, r.servo_t, r.servo)
 
 
+def _false_alarms(t: np.ndarray, st: np.ndarray, onset_s: float | None, duration_s: float) -> tuple[dict, np.ndarray]:
+    """Alarm episodes (entries into fault/ambiguous) before ``onset_s`` (the whole flight
+    when None) and the clean flight time they count over; also the per-step alarm mask."""
+    alarm = (st == _FAULT) | (st == _AMBIG)
+    rising = alarm & ~np.r_[False, alarm[:-1]]
+    pre = t < onset_s if onset_s is not None else np.ones(t.shape, bool)
+    return ({"false_alarms": int(np.count_nonzero(rising & pre)),
+             "clean_s": float(onset_s if onset_s is not None else duration_s)}, alarm)
+
+
 def flight_metrics(sc: Scenario, hist: dict) -> dict:
     """Per-flight outcome from a Detector history (see the module docstring for definitions)."""
     t, st = hist["t_s"], hist["status"]
-    alarm = (st == _FAULT) | (st == _AMBIG)
-    rising = alarm & ~np.r_[False, alarm[:-1]]
     faulty = sc.rotor is not None
-    pre = t < sc.onset_s if faulty else np.ones(t.shape, bool)
-    out = {"false_alarms": int(np.count_nonzero(rising & pre)),
-           "clean_s": float(sc.onset_s if faulty else sc.duration_s)}
+    out, alarm = _false_alarms(t, st, sc.onset_s if faulty else None, sc.duration_s)
     if faulty:
         post = np.flatnonzero(alarm & (t >= sc.onset_s))
         out["detected"] = bool(post.size)
@@ -533,12 +539,8 @@ def command_flight_metrics(sc: CommandScenario, hist: dict) -> dict:
     CMD_SIZED_F within CMD_SIZED_WITHIN_S, and f-hat at that time."""
     b = sc.base
     t, st = hist["t_s"], hist["status"]
-    alarm = (st == _FAULT) | (st == _AMBIG)
-    rising = alarm & ~np.r_[False, alarm[:-1]]
     faulty = sc.kind is not None
-    pre = t < b.onset_s if faulty else np.ones(t.shape, bool)
-    out = {"false_alarms": int(np.count_nonzero(rising & pre)),
-           "clean_s": float(b.onset_s if faulty else b.duration_s)}
+    out, alarm = _false_alarms(t, st, b.onset_s if faulty else None, b.duration_s)
     if not faulty:
         return out
     post = np.flatnonzero(alarm & (t >= b.onset_s))
