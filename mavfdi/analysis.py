@@ -57,6 +57,7 @@ from .errors import LogError, MavfdiError, VehicleError
 from .isolation import STATUS_CODES, Status
 from .mavlink import read_log
 from .monitor import Detector
+from .isolation import ROUGH_SOURCES
 from .report import plot_history, status_counts, verdict_window_mean
 from .tuning import Tuning
 from .vehicle import Vehicle, load_vehicle
@@ -144,6 +145,25 @@ def hover_from_commands(vehicle: Vehicle, arrays) -> float | None:
         return None
     h = float(np.percentile(vehicle.pwm_to_omega2(pwm[ok]).mean(axis=1), 75))
     return h if h > 0.05 * vehicle.omega_max_rad_s ** 2 else None
+
+
+def _name_cause(verdict: dict, alerts, tuning: Tuning) -> None:
+    """A verdict a pilot can trust: when the verdict's motor was first declared by a
+    command-level check (its output removed, stuck or frozen), say so as ``cause``
+    and give no thrust fraction (the thrust model's f-hat means nothing for a motor
+    whose command no longer reaches it); a thrust fraction at or above
+    ``1 - min_loss`` is no loss and is not printed as one."""
+    rotor = verdict.get("rotor")
+    if rotor is None:
+        return
+    for a in alerts:
+        if a.severity == "CRITICAL" and a.rotor == rotor and a.t_s >= verdict["onset_s"] - 0.05:
+            if a.pwm_us is not None or " output " in a.text:
+                verdict["cause"] = a.text.split(f"motor {rotor} ", 1)[-1]
+                verdict["f"] = None
+            break
+    if verdict.get("f") is not None and verdict["f"] >= 1.0 - tuning.min_loss:
+        verdict["f"] = None
 
 
 def _unjudged(reason: str, hint: str | None = None) -> dict:
@@ -283,6 +303,7 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
     hist, alerts, counters, hover_source = _detect(data, tuning, progress, batch=fast)
     detector = "batch" if fast else "per-sample"
     verdict = _verdict(hist, tuning, data)
+    _name_cause(verdict, alerts, tuning)
     skipped = dict(data.skipped)
     # Records that are fine but come before the clock they need (servo before
     # the first gyro sample): unused, not damage.
@@ -315,6 +336,14 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
         "detector": detector,
         "observer_resets": counters["resets"],
     }
+    # Preset inertia and coefficients: the detector treats its model as rough
+    # (isolation: a thrust fault needs the body's own motion to corroborate it).
+    rough = data.vehicle.source in ROUGH_SOURCES
+    result["vehicle"]["model"] = "rough" if rough else "given"
+    if rough:
+        result["notes"].append("model rough (preset inertia and coefficients, no vehicle file): a thrust fault "
+                               "is declared only where the body's own motion corroborates it; "
+                               "--vehicle FILE for full sensitivity")
     if "reason" in verdict:
         result["reason"] = verdict["reason"]
         if "hint" in verdict:
@@ -336,8 +365,11 @@ def verdict_line(res: dict) -> str:
     v = res["verdict"]
     if v.get("rotor") is not None:
         f = v["f"]
-        ftxt = "?" if f is None else f"f = {f:.2f} ({round(100 * f)} % thrust left)"
-        return f"motor {v['rotor']} lost thrust: {ftxt} from {v['onset_s']:.2f} s"
+        if v.get("cause"):
+            return f"motor {v['rotor']} {v['cause']} from {v['onset_s']:.2f} s"
+        if f is None:
+            return f"motor {v['rotor']} losing thrust (not sized) from {v['onset_s']:.2f} s"
+        return f"motor {v['rotor']} lost thrust: f = {f:.2f} ({round(100 * f)} % thrust left) from {v['onset_s']:.2f} s"
     if v.get("reason"):
         return f"no verdict: {v['reason']}"
     if v.get("status") == "ambiguous":

@@ -64,6 +64,24 @@ This module generalises that to any frame a vehicle file describes:
   it contains; the smaller does not.  Manoeuvres raise the uncertainty, not an
   alarm.
 
+* **A rough model needs the body's word** (issue 10).  With no vehicle file (the
+  built-in default, or a frame from the log's parameters with preset inertia and
+  coefficients) the commanded torque of the model is not what the airframe makes:
+  on a real ArduCopter log its roll and pitch swing by 0.3-0.6 N m for seconds
+  (trim in forward flight) while the body's torque stays within 0.05 N m, and the
+  test above reads that as a loss.  So on a rough model a fault is declared only
+  when the torque the body made and the command does not explain,
+  :math:`e = (\tau_{act} - \tau_{act,0}) - \kappa (\tau_{cmd} - \tau_{cmd,0})`
+  with :math:`\kappa` learned per axis in healthy flight, shows the same rotor's
+  loss at ``corroborate_z`` sigmas of its own learned level within
+  ``corroborate_s`` (:func:`corroborate_update`); until then the rotor is only
+  "suspect".
+* **A second loss needs its own evidence.**  The other rotors' f-hat are pair fits
+  whose columns are close to collinear with the named rotor's; a loss beyond
+  ``min_loss / 2`` is shown only when it explains ``z_threshold^2`` more of the
+  averaged residual, plus ``model_error_frac^2`` of what the named rotor explains
+  (:func:`cap_second_losses`).
+
 The steps are compiled functions over the detector's state record
 (:data:`STATE_FIELDS`), written once and called by the live and the batch
 path alike (:mod:`mavfdi.jit`).
@@ -112,6 +130,11 @@ STATE_FIELDS = [
     # the learned disturbance variances of the fast and slow residuals (kept across resets)
     ("baseline_ready", "b1"), ("learned_s", "f8"), ("tau0", *_V3), ("act0", *_V3), ("cmd0", *_V3),
     ("var_d", *_V3), ("var_s", *_V3),
+    # rough models: per axis the learned second moments of the commanded (x) and the
+    # actual (y) torque about their trims, the effectiveness kappa = E[xy] / E[xx],
+    # the variance of the unexplained actual torque e = y - kappa x; per rotor the
+    # last t_run at which e corroborated its loss
+    ("kxy", *_V3), ("kxx", *_V3), ("kappa", *_V3), ("var_a", *_V3), ("t_corr", *_VN),
     # since the last (re)start
     ("t_run", "f8"), ("r_f", *_V3), ("r_s", *_V3), ("has_rf", "b1"), ("over_s", "f8"), ("under_s", "f8"),
     ("G", *_MN), ("g", *_VN), ("Gs", *_MN), ("gs", *_VN), ("dd", *_VN), ("hh", *_VN), ("dds", *_VN),
@@ -125,7 +148,7 @@ STATE_FIELDS = [
     ("dr_om", *_V3), ("dr_f", *_V3), ("dr_u", *_VN), ("has_dr", "b1"), ("hd", *_VN), ("dd_d", *_VN),
     # learning sums
     ("nl", "i8"), ("s_sum", *_V3), ("s_sumsq", *_V3), ("s_sum_s", *_V3), ("s_sumsq_s", *_V3),
-    ("s_act", *_V3), ("s_cmd", *_V3),
+    ("s_act", *_V3), ("s_cmd", *_V3), ("s_actsq", *_V3), ("s_cmdsq", *_V3), ("s_xy", *_V3),
     # scratch of one step
     ("C", *_M3N), ("CW", *_M3N), ("theta", *_VN), ("chi2", *_VN), ("theta_s", *_VN), ("chi2_s", *_VN),
     ("th_fast", *_VN), ("th_slow", *_VN), ("inv_var", *_V3), ("inv_var_s", *_V3),
@@ -134,8 +157,10 @@ STATE_FIELDS = [
     ("res_status", "i8"), ("res_rotor", "i8"), ("res_alt", "i8"), ("f_hat", *_VN), ("z", "f8"),
     ("z_axis", *_V3), ("f_sigma", "f8"),
 ]
-#: Isolation constants: motors n, B (3, n) N m/(rad/s)^2, sigma floor (3,) N m.
-CONFIG_FIELDS = [("n", "i8"), ("B", *_M3N), ("sigma_floor", *_V3)]
+#: Isolation constants: motors n, B (3, n) N m/(rad/s)^2, sigma floor (3,) N m, and
+#: whether the model is rough (no vehicle file: a thrust fault then needs the body's
+#: own torque to corroborate it, ``Tuning.corroborate_z``).
+CONFIG_FIELDS = [("n", "i8"), ("B", *_M3N), ("sigma_floor", *_V3), ("rough", "b1")]
 
 
 @dataclass
@@ -216,6 +241,30 @@ def conditional_losses_into(G, g, best, n, out):
 
 
 @njit
+def cap_second_losses(G, g, named, alt, n, chi2_min, model_frac, cap, theta):
+    """Cap at ``cap`` the loss ``theta`` of every rotor but ``named`` and ``alt`` whose
+    pair fit with ``named`` (the eqs 25/28 pair of :func:`conditional_losses_into`)
+    improves the weighted fit of the averaged normal equations ``G``, ``g`` by less
+    than ``chi2_min`` plus ``model_frac^2`` of what the named rotor alone explains
+    (a large loss is not exactly one column: saturation and the controller's
+    redistribution leave a misfit in proportion): a second fault needs its own
+    evidence."""
+    aa = G[named, named]
+    if not aa > 0:
+        return
+    gb = g[named]
+    chi2_min = chi2_min + model_frac * model_frac * gb * gb / aa
+    for i in range(n):
+        if i == named or i == alt or theta[i] <= cap:
+            continue
+        ab = G[named, i]
+        den = G[i, i] - ab * ab / aa
+        num = g[i] - ab * gb / aa
+        if not (den > 0 and num * num / den >= chi2_min):
+            theta[i] = cap
+
+
+@njit
 def argmax_last(x, n, exclude):
     """Index of the largest of x[0..n-1] (not ``exclude``), the highest index on ties."""
     best = -1
@@ -236,6 +285,10 @@ def isolation_init(st, cf):
         st.cmd0[j] = 0.0
         st.var_d[j] = cf.sigma_floor[j] ** 2
         st.var_s[j] = cf.sigma_floor[j] ** 2
+        st.var_a[j] = cf.sigma_floor[j] ** 2
+        st.kxy[j] = 0.0
+        st.kxx[j] = 0.0
+        st.kappa[j] = 0.0
     isolation_reset(st)
 
 
@@ -255,7 +308,12 @@ def isolation_reset(st):
     st.iso_defer = False
     st.has_dr = False
     st.nl = 0
+    for i in range(NMAX):
+        st.t_corr[i] = -np.inf
     for j in range(3):
+        st.s_actsq[j] = 0.0
+        st.s_cmdsq[j] = 0.0
+        st.s_xy[j] = 0.0
         st.s_sum[j] = 0.0
         st.s_sumsq[j] = 0.0
         st.s_sum_s[j] = 0.0
@@ -296,6 +354,51 @@ def direct_residual_update(st, cf, tn, dt, J, omega, f0, u):
     for j in range(3):
         st.dr_om[j] = omega[j]
     st.has_dr = True
+
+
+@njit
+def _kappa(st, cf, j):
+    """Axis j's kappa: the regression slope of the body's actual torque on the
+    commanded one about their trims in healthy flight, in [0, 1.5], shrunk towards
+    0 (trust the body, not the model) while the commands barely moved (the sigma
+    floor as a prior on E[xx]).  In closed loop this is not the airframe's
+    effectiveness (the controller's commands answer the disturbances): it is how
+    much of the command the body's motion shows, which is what the corroboration
+    needs."""
+    k = st.kxy[j] / (st.kxx[j] + cf.sigma_floor[j] ** 2)
+    st.kappa[j] = min(max(k, 0.0), 1.5)
+    return st.kappa[j]
+
+
+@njit
+def corroborate_update(st, cf, tn, tau_act, tau_cmd):
+    """Rough models: the single-rotor fit (generalised eqs 25/28) of the torque the
+    body made that the command does not explain, ``e = (tau_act - act0) - kappa
+    (tau_cmd - cmd0)`` per axis with the learned effectiveness ``kappa``, weighted by
+    e's own learned level.  kappa is what share of the commanded torque's swings
+    shows in the body's torque in healthy flight: near 1 when commanded manoeuvres
+    dominate and the model holds (e is then the residual itself), near 0 when the
+    commands mostly cancel what the model does not know (gusts in a hover, ~0.05
+    in simulation; trim drift on a real airframe with a preset model, 0.02 in
+    roll and pitch on a real ArduCopter log), where e is the body's own torque: a
+    real loss kicks it before the controller catches up, a trim drift does not.
+    A rotor whose loss e shows at ``corroborate_z`` sigmas or more is marked
+    corroborated now (``t_corr``).  ``st.C`` holds this step's columns."""
+    for i in range(cf.n):
+        num = 0.0
+        den = 0.0
+        for j in range(3):
+            w = 1.0 / (st.var_a[j] + cf.sigma_floor[j] ** 2)
+            e = (tau_act[j] - st.act0[j]) - st.kappa[j] * (tau_cmd[j] - st.cmd0[j])
+            num -= st.C[j, i] * w * e
+            den += st.C[j, i] * st.C[j, i] * w
+        if num > 0.0 and den > 0.0 and num >= tn.corroborate_z * math.sqrt(den):
+            st.t_corr[i] = st.t_run
+
+
+@njit
+def _corroborated(st, tn, rotor):
+    return rotor >= 0 and st.t_run - st.t_corr[rotor] <= tn.corroborate_s
 
 
 @njit
@@ -406,6 +509,14 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
             for m in range(n):
                 st.Gs[i, m] = st.G[i, m]
         st.since_change = 0.0
+    # A second loss must be as evident as a first: a rotor other than the named one
+    # (and its ambiguous alternative) shows a loss beyond min_loss / 2 only when
+    # adding it to the named rotor's fit explains z_threshold^2 more of the averaged
+    # residual.  Otherwise the pair fit's noise (its columns are close to collinear
+    # with the named rotor's) would swing a healthy rotor's f-hat to 0.4 while
+    # another one fails.
+    cap_second_losses(st.Gs, st.gs, named, st.alt_rotor, n, tn.z_threshold ** 2, tn.model_error_frac,
+                      0.5 * tn.min_loss, st.th_slow)
     # f-hat in [0, 1.5]: clipping at 1 would bias the mean of a noisy healthy
     # estimate downwards; a value above 1 reads "stronger than the model".
     for i in range(n):
@@ -432,6 +543,9 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
             st.s_sum_s[j] += rs[j]
             st.s_sumsq_s[j] += rs[j] * rs[j]
             st.s_act[j] += tau_act[j]
+            st.s_actsq[j] += tau_act[j] * tau_act[j]
+            st.s_cmdsq[j] += tau_cmd[j] * tau_cmd[j]
+            st.s_xy[j] += tau_act[j] * tau_cmd[j]
             st.s_cmd[j] += tau_cmd[j]
         if st.t_run >= tn.settle_s + tn.learn_s and st.nl >= tn.learn_min_samples:
             nl = st.nl
@@ -441,6 +555,11 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
                 st.tau0[j] = mean
                 st.act0[j] = st.s_act[j] / nl
                 st.cmd0[j] = st.s_cmd[j] / nl
+                syy = max(st.s_actsq[j] / nl - st.act0[j] ** 2, 0.0)
+                st.kxx[j] = max(st.s_cmdsq[j] / nl - st.cmd0[j] ** 2, 0.0)
+                st.kxy[j] = st.s_xy[j] / nl - st.act0[j] * st.cmd0[j]
+                k = _kappa(st, cf, j)
+                st.var_a[j] = max(syy - 2.0 * k * st.kxy[j] + k * k * st.kxx[j], 0.0)
                 st.var_d[j] = max(st.s_sumsq[j] / nl - mean ** 2, 0.0)
                 st.var_s[j] = max(st.s_sumsq_s[j] / nl - mean_s ** 2, 0.0)
                 st.r_f[j] = r[j] - st.tau0[j]
@@ -452,6 +571,8 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     # --- generalised eq (23) with persistence.  Until the baseline has seen warm_s
     # of healthy flight its disturbance level is a rough estimate, so the
     # threshold starts higher (x sqrt(warm_s / learned)) and relaxes.
+    if cf.rough:
+        corroborate_update(st, cf, tn, tau_act, tau_cmd)
     learned = tn.learn_s + st.learned_s
     warm = max(1.0, math.sqrt(tn.warm_s / learned))
     over_f = z_f > tn.z_threshold * warm and st.theta[best_f] > tn.min_loss
@@ -507,7 +628,8 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
                     st.alt_rotor = -1
             else:
                 st.amb_res_s = 0.0
-        elif st.over_s >= tn.persist_s:
+        elif st.over_s >= tn.persist_s and (not cf.rough or _corroborated(st, tn, best)
+                                            or (ambiguous and _corroborated(st, tn, second))):
             st.iso_state = S_AMBIG if ambiguous else S_FAULT
             st.fault_rotor = best
             st.alt_rotor = second if ambiguous else -1
@@ -530,7 +652,14 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         bv = max(bm, dt / (tn.learn_s + st.learned_s))
         for j in range(3):
             st.tau0[j] += bm * r[j]
-            st.act0[j] += bm * (tau_act[j] - st.act0[j])
+            da = tau_act[j] - st.act0[j]
+            dc = tau_cmd[j] - st.cmd0[j]
+            e = da - st.kappa[j] * dc
+            st.var_a[j] += bv * (e * e - st.var_a[j])
+            st.kxy[j] += bv * (da * dc - st.kxy[j])
+            st.kxx[j] += bv * (dc * dc - st.kxx[j])
+            _kappa(st, cf, j)
+            st.act0[j] += bm * da
             st.cmd0[j] += bm * (tau_cmd[j] - st.cmd0[j])
             st.var_d[j] += bv * (r[j] * r[j] - st.var_d[j])
             st.var_s[j] += bv * (rs[j] * rs[j] - st.var_s[j])
@@ -582,6 +711,10 @@ def conditional_losses(G: np.ndarray, g: np.ndarray, best: int) -> np.ndarray:
     return out
 
 
+#: Vehicle sources (``Vehicle.source``) whose inertia and coefficients are presets,
+#: not the user's: the detector treats their model as rough (``Tuning.corroborate_z``).
+ROUGH_SOURCES = ("default", "log parameters")
+
 STATE_DTYPE = record_dtype(STATE_FIELDS)
 CONFIG_DTYPE = record_dtype(CONFIG_FIELDS)
 
@@ -596,7 +729,8 @@ def isolation_config(vehicle, tuning, hover_omega2: float) -> dict:
     B = np.zeros((3, NMAX))
     B[:, :n] = vehicle.B
     authority = np.abs(vehicle.B).max(axis=1) * hover_omega2
-    return {"n": n, "B": B, "sigma_floor": tuning.sigma_floor_frac * authority}
+    rough = getattr(vehicle, "source", "file") in ROUGH_SOURCES
+    return {"n": n, "B": B, "sigma_floor": tuning.sigma_floor_frac * authority, "rough": rough}
 
 
 class Isolator:

@@ -33,6 +33,8 @@ RANGES = {
     "cmd_pin_gap_us": (0.0, 500.0), "cmd_frozen_s": (0.01, 60.0), "cmd_frozen_tol_us": (0.0, 100.0),
     "cmd_frozen_move_us": (1.0, 1000.0), "cmd_clear_s": (0.0, 60.0), "cmd_stopped_band_us": (0.0, 500.0),
     "cmd_frozen_samples": (2.0, 1000.0),
+    # rough models (issue 10)
+    "corroborate_z": (0.0, 100.0), "corroborate_s": (0.0, 60.0),
 }
 
 
@@ -202,6 +204,28 @@ class Tuning:
     #: tell the two rotors apart as surely as they tell a fault from none.  A held
     #: ambiguity is resolved when this holds for ``persist_s``.
     ambiguity_margin_z: float = 5.0
+
+    # ------------------------------------------------------------ rough models
+    #: On a rough model (no vehicle file: the built-in default, or a frame from the
+    #: log's parameters, with preset inertia and coefficients), a thrust fault is
+    #: declared (CRITICAL) only when the body itself moved the way the named rotor's
+    #: loss moves it: the single-rotor fit of the *actual* torque J omega' + omega x
+    #: J omega about its trim, against its own learned level, reaches this many
+    #: sigmas within ``corroborate_s`` of the declaration.  Without it the test
+    #: would read the controller's commanded torque alone, and on real airframes the
+    #: slow part of that is trim (forward flight, wind, a CG that the preset does
+    #: not know): on a real ArduCopter log the commanded roll and pitch torque of
+    #: the preset model swing by 0.3-0.6 N m for seconds while the body's actual
+    #: torque stays within 0.05 N m (coherence < 0.3 below 1 Hz).  A real loss
+    #: kicks the body before the controller catches it; in that log's healthy
+    #: minutes this fit stayed under 2 sigmas through the commanded swings (peaks
+    #: of 5-8 in hard manoeuvres, which then need a command residual on the same
+    #: rotor too), and reached 27-50 in its one real loss of control.  4 sigmas.
+    corroborate_z: float = 4.0
+    #: How long a corroborating kick of the body counts, s: the persistence and
+    #: the fast residual's low-pass take up to ~0.3 s after it; a loss that the
+    #: controller holds the body through is then still declared.
+    corroborate_s: float = 1.0
 
     # -------------------------------------------- command-level checks (outputs)
     #: An output pinned at its limit (``cmd_pin_frac``) this long, and for

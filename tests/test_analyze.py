@@ -231,7 +231,7 @@ def test_explicit_vehicle_wins_over_sidecar(faulty_tlog, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert json.loads(out.read_text())["vehicle"] == {"name": "quad-x-450", "from": "file", "frame": "quad-x",
                                                       "motors": 4, "detail": "--vehicle quad-x-450",
-                                                      "hover": "mass"}
+                                                      "hover": "mass", "model": "given"}
     bad = run_cli(faulty_tlog, "--vehicle", "no-such-frame")
     assert_one_line_error(bad, "no-such-frame")
 
