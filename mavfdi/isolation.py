@@ -126,6 +126,9 @@ STATE_FIELDS = [
     # learning sums
     ("nl", "i8"), ("s_sum", *_V3), ("s_sumsq", *_V3), ("s_sum_s", *_V3), ("s_sumsq_s", *_V3),
     ("s_act", *_V3), ("s_cmd", *_V3),
+    # a calibrated vehicle: the mean rotor input the calibrated trim is scaled by (sum while
+    # learning, then the tracked mean), (rad/s)^2
+    ("s_um", "f8"), ("um0", "f8"),
     # scratch of one step
     ("C", *_M3N), ("CW", *_M3N), ("theta", *_VN), ("chi2", *_VN), ("theta_s", *_VN), ("chi2_s", *_VN),
     ("th_fast", *_VN), ("th_slow", *_VN), ("inv_var", *_V3), ("inv_var_s", *_V3),
@@ -134,8 +137,11 @@ STATE_FIELDS = [
     ("res_status", "i8"), ("res_rotor", "i8"), ("res_alt", "i8"), ("f_hat", *_VN), ("z", "f8"),
     ("z_axis", *_V3), ("f_sigma", "f8"),
 ]
-#: Isolation constants: motors n, B (3, n) N m/(rad/s)^2, sigma floor (3,) N m.
-CONFIG_FIELDS = [("n", "i8"), ("B", *_M3N), ("sigma_floor", *_V3)]
+#: Isolation constants: motors n, B (3, n) N m/(rad/s)^2, sigma floor (3,) N m; a
+#: calibrated vehicle (``cal_on``): its trim torque and the band the learned trim may
+#: move in about it, both per unit mean rotor input, N m/(rad/s)^2 (:mod:`mavfdi.calibration`).
+CONFIG_FIELDS = [("n", "i8"), ("B", *_M3N), ("sigma_floor", *_V3),
+                 ("cal_on", "b1"), ("cal_tau0n", *_V3), ("cal_bandn", *_V3)]
 
 
 @dataclass
@@ -255,6 +261,7 @@ def isolation_reset(st):
     st.iso_defer = False
     st.has_dr = False
     st.nl = 0
+    st.s_um = 0.0
     for j in range(3):
         st.s_sum[j] = 0.0
         st.s_sumsq[j] = 0.0
@@ -262,6 +269,15 @@ def isolation_reset(st):
         st.s_sumsq_s[j] = 0.0
         st.s_act[j] = 0.0
         st.s_cmd[j] = 0.0
+
+
+@njit
+def _mean_u(u, n):
+    """Mean rotor input of the ``n`` motors, (rad/s)^2."""
+    s = 0.0
+    for i in range(n):
+        s += u[i]
+    return s / n
 
 
 @njit
@@ -426,6 +442,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     if not st.baseline_ready:
         # tau0 is still 0 here, so r and rs are the filtered J w itself.
         st.nl += 1
+        st.s_um += _mean_u(u, n)
         for j in range(3):
             st.s_sum[j] += r[j]
             st.s_sumsq[j] += r[j] * r[j]
@@ -443,6 +460,13 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
                 st.cmd0[j] = st.s_cmd[j] / nl
                 st.var_d[j] = max(st.s_sumsq[j] / nl - mean ** 2, 0.0)
                 st.var_s[j] = max(st.s_sumsq_s[j] / nl - mean_s ** 2, 0.0)
+            if cf.cal_on:
+                # a calibrated vehicle starts from its calibrated trim (scaled by this
+                # flight's thrust level), not from whatever it flies with at take-off
+                st.um0 = st.s_um / nl
+                for j in range(3):
+                    st.tau0[j] = cf.cal_tau0n[j] * st.um0
+            for j in range(3):
                 st.r_f[j] = r[j] - st.tau0[j]
                 st.r_s[j] = rs[j] - st.tau0[j]
             st.baseline_ready = True
@@ -534,6 +558,13 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
             st.cmd0[j] += bm * (tau_cmd[j] - st.cmd0[j])
             st.var_d[j] += bv * (r[j] * r[j] - st.var_d[j])
             st.var_s[j] += bv * (rs[j] * rs[j] - st.var_s[j])
+        if cf.cal_on:
+            # the trim may follow a CG change, but only within the calibrated band
+            st.um0 += bm * (_mean_u(u, n) - st.um0)
+            for j in range(3):
+                c0 = cf.cal_tau0n[j] * st.um0
+                band = cf.cal_bandn[j] * st.um0
+                st.tau0[j] = min(max(st.tau0[j], c0 - band), c0 + band)
 
     s = st.iso_state
     st.res_status = s
@@ -596,7 +627,13 @@ def isolation_config(vehicle, tuning, hover_omega2: float) -> dict:
     B = np.zeros((3, NMAX))
     B[:, :n] = vehicle.B
     authority = np.abs(vehicle.B).max(axis=1) * hover_omega2
-    return {"n": n, "B": B, "sigma_floor": tuning.sigma_floor_frac * authority}
+    out = {"n": n, "B": B, "sigma_floor": tuning.sigma_floor_frac * authority}
+    cal = getattr(vehicle, "calibration", None)
+    if cal is not None:
+        from .calibration import detector_trim
+        out["cal_on"] = True
+        out["cal_tau0n"], out["cal_bandn"] = detector_trim(cal)
+    return out
 
 
 class Isolator:

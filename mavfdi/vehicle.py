@@ -344,6 +344,9 @@ class Vehicle:
     frame_name: str | None = None
     source: str = "file"
     given: frozenset[str] | None = None
+    #: The ``[calibration]`` table of a calibrated vehicle file (:mod:`mavfdi.calibration`),
+    #: as read; None for an uncalibrated vehicle.
+    calibration: dict | None = field(default=None, compare=False)
 
     def __post_init__(self):
         if self.source not in SOURCES:
@@ -485,8 +488,48 @@ class Vehicle:
         if self.esc.batt_voltage_max or self.esc.batt_voltage_min:
             lines += [f"batt_voltage_max = {self.esc.batt_voltage_max!r}",
                       f"batt_voltage_min = {self.esc.batt_voltage_min!r}"]
+        if self.calibration is not None:
+            lines += [""] + toml_table_lines("calibration", self.calibration)
         lines.append("")
         return "\n".join(lines)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        if not math.isfinite(v):
+            raise ValueError(f"TOML cannot hold {v!r}")
+        return repr(float(v))
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"no TOML form for {type(v).__name__}")
+
+
+def toml_table_lines(name: str, table: dict) -> list[str]:
+    """``[name]`` and its keys as TOML lines: scalars and lists first, then sub-tables
+    (``[name.key]``) and lists of tables (``[[name.key]]``), recursively."""
+    lines = [f"[{name}]"]
+    subs = []
+    for k, v in table.items():
+        if isinstance(v, dict):
+            subs.append((k, v, False))
+        elif isinstance(v, (list, tuple)) and v and all(isinstance(x, dict) for x in v):
+            subs.append((k, v, True))
+        else:
+            lines.append(f"{k} = {_toml_value(v)}")
+    for k, v, many in subs:
+        if many:
+            for item in v:
+                sub = toml_table_lines(f"{name}.{k}", item)
+                lines += ["", "[" + sub[0] + "]"] + sub[1:]
+        else:
+            lines += [""] + toml_table_lines(f"{name}.{k}", v)
+    return lines
 
 
 def effectiveness_matrix(motors: tuple[Motor, ...] | list[Motor], kT: float, kQ: float) -> np.ndarray:
@@ -578,7 +621,7 @@ def match_layout(motors, presets: Iterable[str] | None = None,
 # ------------------------------------------------------------------- loading
 #: Every key the vehicle file format knows, per table ("" = top level).
 SCHEMA: dict[str, tuple[str, ...]] = {
-    "": ("name", "mass_kg", "frame", "inertia", "rotor", "esc"),
+    "": ("name", "mass_kg", "frame", "inertia", "rotor", "esc", "calibration"),
     "frame": ("preset", "arm_length_m", "motor", "servo", "name"),
     "frame.motor": ("x_m", "y_m", "spin", "servo"),
     "inertia": ("ixx", "iyy", "izz"),
@@ -754,6 +797,12 @@ def vehicle_from_dict(data: dict, source: str = "<dict>", *, origin: str = "file
     inertia = _table(data, "inertia", source)
     rotor = _table(data, "rotor", source)
     esc_t = _table(data, "esc", source, required=False)
+    calibration = None
+    if "calibration" in data:
+        from .calibration import check_calibration_table
+        calibration = check_calibration_table(_table(data, "calibration", source), source, len(motors_t))
+        if origin == "file":
+            origin = "calibration"
     esc = EscMap(
         pwm_min=_number(esc_t, "pwm_min", "esc.pwm_min", source, default=1000, minimum=0),
         pwm_max=_number(esc_t, "pwm_max", "esc.pwm_max", source, default=2000, positive=True),
@@ -784,8 +833,11 @@ def vehicle_from_dict(data: dict, source: str = "<dict>", *, origin: str = "file
         preset=preset,
         arm_length_m=arm,
         frame_name=frame_name,
+        hover_thrust=(float(calibration["hover_thrust"]) if calibration is not None and "mass_kg" not in data
+                      and "hover_thrust" in calibration else None),
         source=origin,
         given=_given_keys(data),
+        calibration=calibration,
     )
 
 
