@@ -21,10 +21,11 @@ The result's pinned keys (others may be added, none renamed)::
 Added keys: ``path``, ``kind``, ``status_counts`` (detector steps per status),
 ``skipped`` (corrupt or unusable records, by cause), ``time_source``,
 ``rates_hz`` ({"gyro", "servo"}, median), ``esc_overrides`` (MOT_* from the
-log), ``vehicle`` ({"name", "from", "frame", "motors", "detail", "hover"}: ``from``
+log), ``vehicle`` ({"name", "from", "frame", "motors", "detail", "hover"}, and for a
+calibrated vehicle ``calibration``: {"date", "flights", "identified", "not_identified"}; ``from``
 is "file", "calibration", "log parameters" or "default", ``frame`` e.g. "quad-x" or
 "hexa-x", ``hover`` where the hover thrust came from: "mass", "MOT_THST_HOVER",
-"flight data" or "default hover throttle"), ``sysid``, ``messages`` (per type),
+"flight data", "calibration" or "default hover throttle"), ``sysid``, ``messages`` (per type),
 ``notes``; ``verdict`` adds ``status`` ("fault", "healthy", "ambiguous" or
 "unusable") and, when the log cannot be judged, ``reason`` and ``hint``.
 
@@ -315,6 +316,10 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
         "detector": detector,
         "observer_resets": counters["resets"],
     }
+    if data.vehicle.calibration is not None:
+        from .calibration import describe, describe_line
+        result["vehicle"]["calibration"] = describe(data.vehicle)
+        result["vehicle"]["detail"] = f"{veh_detail}, {describe_line(data.vehicle)}"
     if "reason" in verdict:
         result["reason"] = verdict["reason"]
         if "hint" in verdict:

@@ -49,14 +49,15 @@ def _root() -> None:
     """Detect and size rotor thrust loss from MAVLink gyro and motor-command telemetry.
 
     Attach to a live link (monitor), analyse recorded .tlog/.bin logs (analyze),
-    simulate a vehicle (simulate), check the whole chain on loopback (selftest),
-    or reproduce the paper (paper).
+    calibrate a vehicle from healthy flights (calibrate), simulate a vehicle
+    (simulate), check the whole chain on loopback (selftest), or reproduce the
+    paper (paper).
     """
 
 
 def _register() -> None:
     # Each module adds its commands to ``app`` on import (in this order in --help).
-    for mod in ("paper_cmd", "simulate_cmd", "analyze_cmd", "monitor_cmd", "selftest_cmd", "bench_cmd"):
+    for mod in ("paper_cmd", "simulate_cmd", "analyze_cmd", "calibrate_cmd", "monitor_cmd", "selftest_cmd", "bench_cmd"):
         importlib.import_module(f"mavfdi.commands.{mod}")
     _plain_help_everywhere(app)
 

@@ -84,6 +84,7 @@ except ImportError:
         "The rest of mavfdi does not need MAVProxy.", name="MAVProxy") from None
 
 from .alerts import Alert
+from .calibration import describe_line
 from .errors import MavfdiError
 from .monitor import Detector
 from .samples import GyroSample, ParamSample
@@ -227,6 +228,8 @@ class FDIModule(mp_module.MPModule):
         self.tuning = tuning or Tuning()
         self.model = vehicle or load_vehicle(DEFAULT_VEHICLE)
         self.model_name = self.model.name if vehicle is not None else f"{DEFAULT_VEHICLE} (built-in default)"
+        if describe_line(self.model):
+            self.model_name += f", {describe_line(self.model)}"
         self.models: dict[int, tuple[Vehicle, str]] = {}   # per-sysid overrides from 'fdi vehicle FILE SYSID'
         self.vehicles: dict[int, Followed] = {}
         self.rates_hz: float | None = None
@@ -573,6 +576,8 @@ class FDIModule(mp_module.MPModule):
             print(f"FDI: {exc}")
             return
         name = f"{veh.name} ({args[0]})" if veh.name != args[0] else veh.name
+        if describe_line(veh):
+            name += f", {describe_line(veh)}"
         if sysid is None:
             self.model, self.model_name = veh, name
             self.models.clear()

@@ -161,7 +161,8 @@ def hover_of(vehicle: Vehicle, tuning: Tuning, hover_omega2: float | None = None
     ArduPilot's default hover throttle (``Tuning.hover_thrust_default``)."""
     h = vehicle.hover_omega2()
     if h is not None:
-        return h, ("mass" if vehicle.mass_kg is not None else "MOT_THST_HOVER")
+        return h, ("mass" if vehicle.mass_kg is not None else
+                   "calibration" if vehicle.calibration is not None else "MOT_THST_HOVER")
     if hover_omega2 is not None and hover_omega2 > 0:
         return float(hover_omega2), "flight data"
     return tuning.hover_thrust_default * vehicle.omega_max_rad_s ** 2, "default hover throttle"
@@ -817,7 +818,8 @@ class Detector:
 
     def _set_hover(self, value: float) -> bool:
         """MOT_THST_HOVER: the airborne gate and sigma floor follow, unless the mass is known."""
-        if not (math.isfinite(value) and 0.0 < value < 1.0) or self.vehicle.mass_kg is not None:
+        if (not (math.isfinite(value) and 0.0 < value < 1.0) or self.vehicle.mass_kg is not None
+                or self.vehicle.calibration is not None):     # a calibration measured its own hover
             return False
         if self.vehicle.hover_thrust == value:
             return False

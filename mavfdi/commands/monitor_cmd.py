@@ -107,6 +107,7 @@ def monitor(
     """
     from ..live import LiveMonitor, load_signing_key
     from ..mavlink import open_link
+    from ..calibration import describe, describe_line
     from ..vehicle import load_vehicle
 
     if duration is not None and duration <= 0:
@@ -135,6 +136,7 @@ def monitor(
     try:
         if json_lines:
             _json_line({"type": "start", "connection": connection, "vehicle": veh.name,
+                        "calibration": describe(veh),
                         "sysid": sysid, "source_component": source_component,
                         "signing": key is not None, "require_signing": require_signing})
             summary = mon.run(duration)
@@ -143,7 +145,9 @@ def monitor(
             from rich.live import Live
 
             console = Console(stderr=False)
-            console.print(f"mavfdi monitor on {connection} (vehicle model {veh.name}); Ctrl-C to stop")
+            cal = describe_line(veh)
+            console.print(f"mavfdi monitor on {connection} (vehicle model {veh.name}"
+                          f"{', ' + cal if cal else ''}); Ctrl-C to stop")
             last = [0.0]
             with Live(_table(mon), console=console, refresh_per_second=4, transient=False) as live:
                 def _refresh(m):

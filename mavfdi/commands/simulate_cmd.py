@@ -88,6 +88,10 @@ def simulate(
     loss: Annotated[float, typer.Option("--loss", help="Probability that a message is lost, 0..1.")] = 0.0,
     sysid: Annotated[int, typer.Option("--sysid", help="MAVLink system id of the vehicle.")] = 1,
     compid: Annotated[int, typer.Option("--compid", help="MAVLink component id of the vehicle.")] = 1,
+    rough: Annotated[float, typer.Option(
+        "--rough", help="With --out: write X.toml as a rough vehicle file, thrust coefficient this fraction too "
+                        "high and torque coefficient this fraction too low (0.15 = 15 %%), as 'mavfdi calibrate' "
+                        "corrects; the plant flies the true vehicle (X.truth.json: true_vehicle).")] = 0.0,
     force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite existing --out files.")] = False,
     signing_key: Annotated[Optional[Path], typer.Option(
         "--signing-key", help="With --connect: sign what the vehicle sends (MAVLink 2 signing; a 32-byte key "
@@ -110,6 +114,10 @@ def simulate(
 
     if (out is None) == (connect is None):
         raise MavfdiError("give exactly one of --out FILE.tlog or --connect CONNECTION")
+    if not (math.isfinite(rough) and 0.0 <= rough < 0.9):
+        raise MavfdiError(f"--rough must be a fraction in [0, 0.9), got {rough}")
+    if rough and out is None:
+        raise MavfdiError("--rough writes a vehicle file: it needs --out")
     if not math.isfinite(duration) or duration < 0 or (out is not None and duration == 0):
         raise MavfdiError(f"--duration must be > 0 s, got {duration}")
     if not 0 < sysid < 256 or not 0 < compid < 256:
@@ -134,7 +142,12 @@ def simulate(
     except ValueError as exc:
         raise MavfdiError(str(exc)) from None
     if out is not None:
-        truth = write_simulated_log(out, veh, cfg, ecfg, duration, force=force)
+        file_veh = None
+        if rough:
+            from dataclasses import replace
+            file_veh = replace(veh, thrust_coeff=veh.thrust_coeff * (1.0 + rough),
+                               torque_coeff=veh.torque_coeff * (1.0 - rough))
+        truth = write_simulated_log(out, veh, cfg, ecfg, duration, force=force, file_vehicle=file_veh)
         n = sum(truth["messages"].values())
         what = "healthy" if truth["rotor"] is None else f"rotor {truth['rotor']} at f = {truth['f']} from {truth['onset_s']} s"
         typer.echo(f"wrote {out} ({n} messages, {duration:g} s, {what}), "

@@ -451,14 +451,16 @@ def split_tlog(data: bytes) -> list[tuple[float, bytes]]:
 
 
 def write_simulated_log(path, vehicle, sim_cfg, em_cfg: EmitterConfig | None = None, duration_s: float = 30.0,
-                        force: bool = False, epoch_s: float = TLOG_EPOCH_S) -> dict:
+                        force: bool = False, epoch_s: float = TLOG_EPOCH_S, file_vehicle=None) -> dict:
     """Write ``X.tlog``, ``X.toml`` (the vehicle file, pinned format) and ``X.truth.json``.
 
     The truth file is ``{"rotor": int|null, "f": float|null, "onset_s": float|null, ...}``
     with onset_s in seconds since the log's first record; with ``mismatch`` it
     also holds the plant's true values under ``"true"``.  Refuses to overwrite
     any of the three without ``force`` (:class:`~mavfdi.errors.OutputExists`).
-    Returns the truth dict.
+    Returns the truth dict.  ``file_vehicle`` (a rough description of ``vehicle``)
+    is written as X.toml instead of the vehicle flown; the truth then records the
+    flown vehicle's coefficients under ``"true_vehicle"``.
     """
     import json
     from pathlib import Path
@@ -482,7 +484,11 @@ def write_simulated_log(path, vehicle, sim_cfg, em_cfg: EmitterConfig | None = N
         truth["battery_sag"] = sim_cfg.battery_sag
     if any(sim_cfg.cg_offset_m):
         truth["cg_offset_m"] = list(sim_cfg.cg_offset_m)
+    if file_vehicle is not None:
+        truth["true_vehicle"] = {"thrust_coeff": vehicle.thrust_coeff, "torque_coeff": vehicle.torque_coeff,
+                                 "ixx": vehicle.ixx, "iyy": vehicle.iyy, "izz": vehicle.izz,
+                                 "time_constant_s": vehicle.time_constant_s}
     json.dumps(truth)  # fail before writing if something is not JSON
-    write_text(toml_p, vehicle.to_toml(), force=force)
+    write_text(toml_p, (file_vehicle or vehicle).to_toml(), force=force)
     write_json(truth_p, truth, force=force)
     return truth
