@@ -526,9 +526,13 @@ def _trims(se: _Series, veh: Vehicle, cfg: CalibrationConfig, name: str) -> dict
     steady_s = float(np.count_nonzero(steady) * med)
     flying_s = float(np.count_nonzero(se.ok) * med)
     if steady_s < cfg.min_steady_s:
-        what = ("never flew: no armed, airborne flight with valid commands" if flying_s < 0.5 else
-                f"too short or too still: {steady_s:.1f} s of steady flight (of {flying_s:.1f} s airborne), "
-                f"need {cfg.min_steady_s:g} s")
+        if flying_s < 0.5:
+            what = "never flew: no armed, airborne flight with valid commands (too still to calibrate from)"
+        elif flying_s < cfg.min_steady_s:
+            what = f"too short: {flying_s:.1f} s of airborne flight, need {cfg.min_steady_s:g} s of steady flight"
+        else:
+            what = (f"too little steady flight: {steady_s:.1f} s with body rates under {cfg.steady_rate_rad_s:g} "
+                    f"rad/s of {flying_s:.1f} s airborne, need {cfg.min_steady_s:g} s (hover between manoeuvres)")
         raise CalibrationError(f"{name}: {what}")
     u = veh.pwm_to_omega2(se.pwm)
     idx = np.flatnonzero(steady)

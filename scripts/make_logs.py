@@ -37,6 +37,54 @@ LOGS = {
 }
 
 
+#: The calibration example (logs/calibration/): a healthy flight and a damaged-prop flight of one
+#: quad whose CG is a few mm off centre, both with the rough vehicle file a user starts from
+#: (thrust coefficient 15 % high, torque coefficient 15 % low), at 50/25 Hz telemetry.
+CAL_DIR = "calibration"
+CAL_DATE = "2024-01-01T00:00:00Z"
+CAL_SIM = dict(cg_offset_m=(0.004, -0.003, 0.0))
+CAL_RATES = {"HIGHRES_IMU": 50.0, "SERVO_OUTPUT_RAW": 25.0}
+CAL_ROUGH = 0.15
+
+
+def make_calibration(outdir: Path) -> list[Path]:
+    """logs/calibration/: healthy.tlog (+ its rough .toml and truth), quad-calibrated.toml
+    (``mavfdi calibrate healthy.tlog``), damaged-prop.tlog (rotor 2 at f = 0.75 from take-off,
+    + rough .toml and truth) and damaged-prop.json (``mavfdi analyze damaged-prop.tlog
+    --vehicle quad-calibrated.toml``, run from logs/)."""
+    import json
+    import os
+    from dataclasses import replace
+
+    from mavfdi.analysis import analyze_file
+    from mavfdi.calibration import calibrate_files, write_vehicle
+
+    d = outdir / CAL_DIR
+    d.mkdir(parents=True, exist_ok=True)
+    true = load_vehicle("quad-x-450")
+    rough = replace(true, thrust_coeff=true.thrust_coeff * (1 + CAL_ROUGH), torque_coeff=true.torque_coeff * (1 - CAL_ROUGH))
+    flights = {"healthy": (dict(manoeuvre="moderate", seed=106), 30.0),
+               "damaged-prop": (dict(fault_rotor=2, fault_f=0.75, fault_onset_s=0.0, seed=107), 20.0)}
+    files = []
+    for name, (kw, duration) in flights.items():
+        cfg = SimConfig(**CAL_SIM, **kw)
+        ecfg = EmitterConfig(seed=cfg.seed, send_params_at_start=True, rates_hz=CAL_RATES)
+        write_simulated_log(d / f"{name}.tlog", true, cfg, ecfg, duration, force=True, file_vehicle=rough)
+        files += [d / f"{name}.tlog", d / f"{name}.toml", d / f"{name}.truth.json"]
+    cwd = os.getcwd()
+    os.chdir(outdir)      # paths in the files as run from logs/
+    try:
+        veh, _ = calibrate_files([f"{CAL_DIR}/healthy.tlog"], f"{CAL_DIR}/healthy.toml", date=CAL_DATE)
+        write_vehicle(f"{CAL_DIR}/quad-calibrated.toml", veh, force=True)
+        res = analyze_file(f"{CAL_DIR}/damaged-prop.tlog", f"{CAL_DIR}/quad-calibrated.toml")
+        (d / "damaged-prop.json").write_text(json.dumps(res, indent=1, allow_nan=False) + "\n")
+    finally:
+        os.chdir(cwd)
+    v = res["verdict"]
+    print(f"{d}/damaged-prop.tlog with quad-calibrated.toml: rotor={v['rotor']} f={v['f']} onset_s={v['onset_s']}")
+    return files + [d / "quad-calibrated.toml", d / "damaged-prop.json"]
+
+
 def make(outdir: Path) -> list[Path]:
     vehicle = load_vehicle("quad-x-450")
     files = []
@@ -48,7 +96,7 @@ def make(outdir: Path) -> list[Path]:
         files += [path, outdir / f"{name}.toml", outdir / f"{name}.truth.json"]
         size = path.stat().st_size
         print(f"{path}  {size / 1e3:7.1f} kB  rotor={truth['rotor']} f={truth['f']} onset_s={truth['onset_s']}")
-    return files
+    return files + make_calibration(outdir)
 
 
 def main() -> int:
@@ -61,8 +109,9 @@ def main() -> int:
         make(args.out)
         return 0
     with tempfile.TemporaryDirectory() as tmp:
-        bad = [p.name for p in make(Path(tmp))
-               if not (args.out / p.name).exists() or not filecmp.cmp(p, args.out / p.name, shallow=False)]
+        bad = [str(p.relative_to(tmp)) for p in make(Path(tmp))
+               if not (args.out / p.relative_to(tmp)).exists()
+               or not filecmp.cmp(p, args.out / p.relative_to(tmp), shallow=False)]
     if bad:
         print("differs: " + ", ".join(bad), file=sys.stderr)
         return 1
