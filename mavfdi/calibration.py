@@ -841,6 +841,18 @@ def calibrate_files(paths: Iterable[str | os.PathLike], base: Vehicle | str | os
     return calibrate(flights, veh, config=config, tuning=tuning, date=date)
 
 
+def calibrate_logs(paths: list[str | os.PathLike], vehicle: str | os.PathLike | None = None, *,
+                   date: str | None = None) -> dict:
+    """:func:`calibrate_files` as a fleet job maps it: one vehicle's healthy logs in, a plain
+    dict out (``{"ok", "vehicle_toml", "calibration", "error"}``, as :func:`calibrate_arrays`),
+    never an exception for bad data."""
+    try:
+        veh, table = calibrate_files(paths, vehicle, date=date)
+    except MavfdiError as exc:
+        return {"ok": False, "vehicle_toml": None, "calibration": None, "error": str(exc)}
+    return {"ok": True, "vehicle_toml": veh.to_toml(), "calibration": table, "error": None}
+
+
 def write_vehicle(path: str | os.PathLike, vehicle: Vehicle, force: bool = False) -> Path:
     """Write the calibrated vehicle file (never over a file without ``force``), checked by
     loading it back."""
@@ -858,5 +870,5 @@ def write_vehicle(path: str | os.PathLike, vehicle: Vehicle, force: bool = False
 
 
 __all__ = ["AXES", "CalibrationConfig", "CalibrationError", "Flight", "RANGES", "calibrate", "calibrate_arrays",
-           "calibrate_files", "check_calibration_table", "describe", "describe_line", "detector_trim",
+           "calibrate_files", "calibrate_logs", "check_calibration_table", "describe", "describe_line", "detector_trim",
            "read_flight", "record_link", "sha256_arrays", "sha256_file", "write_vehicle"]

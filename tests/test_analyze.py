@@ -117,7 +117,9 @@ def batch(sample_dir, tmp_path_factory) -> dict:
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr
     results = json.loads(out.read_text())
-    assert isinstance(results, list) and len(results) == len(sample_logs(sample_dir))
+    # a directory is taken recursively: logs/calibration/ (the calibration example) too
+    every = [p for p in sample_dir.rglob("*") if p.suffix in (".tlog", ".bin")]
+    assert isinstance(results, list) and len(results) == len(every)
     return {Path(r["path"]).stem: r for r in results}
 
 

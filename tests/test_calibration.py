@@ -92,7 +92,7 @@ def test_calibrated_file_loads_and_records_its_flights(calibrated):
     assert all(s > 0 for s in idf["motor_trim"]["sigma"])
     # what 50/25 Hz hover-ish data cannot give is refused with a reason, and said so
     for key, why in cal["not_identified"].items():
-        assert why and f"not identifiable: {key.replace('_', ' ')}: {why}" in out
+        assert why and f"{key.replace('_', ' ')} not identifiable: {why}" in out
     # every identified or refused quantity is accounted for
     assert {"roll_effectiveness", "pitch_effectiveness", "yaw_effectiveness", "motor_lag_s"} <= \
         set(idf) | set(cal["not_identified"])

@@ -32,7 +32,7 @@ def print_table(table: dict, echo=typer.echo) -> None:
     echo(f"  motor thrust per unit command (relative): {_fmt_value(table['motor_thrust'])}, "
          f"spread {_fmt_value(table['motor_trim_spread'])}")
     for k, why in table["not_identified"].items():
-        echo(f"  not identifiable: {k.replace('_', ' ')}: {why}")
+        echo(f"  {k.replace('_', ' ')} not identifiable: {why}")
 
 
 @app.command("calibrate")
