@@ -47,7 +47,7 @@ A calibrated vehicle's detector starts its baseline from the calibrated trim
 
 A flight is refused (one line, nothing written) when it is too short or too
 still (less than ``min_steady_s`` of steady flight), when a motor's trim moves
-during the flight (``max_segment_spread``) or stands far from the others
+during the flight (``max_trim_change``) or stands far from the others
 (``max_trim_dev``), when flights disagree beyond ``between_flight_sigmas``, or
 when the calibrated detector finds a fault in it.
 """
@@ -81,11 +81,11 @@ _POS = (1e-9, math.inf)
 #: Valid range of each :class:`CalibrationConfig` field (inclusive).
 RANGES = {
     "min_steady_s": (1.0, 3600.0), "steady_rate_rad_s": (0.01, 10.0), "segment_s": (0.5, 600.0),
-    "max_segment_spread": (0.001, 1.0), "max_trim_dev": (0.01, 1.0), "trim_sigma_floor": (0.0, 0.5),
+    "max_trim_change": (0.001, 2.0), "max_trim_dev": (0.01, 1.0), "trim_sigma_floor": (0.0, 0.5),
     "between_flight_sigmas": (1.0, 100.0), "band_sigmas": (0.0, 100.0), "min_gyro_hz": (1.0, 10000.0),
     "min_servo_hz": (1.0, 10000.0), "min_excitation": (0.0, 10.0), "min_corr": (0.0, 1.0),
     "max_rel_sigma": (1e-4, 10.0), "scale_range": (1.0, 100.0), "lag_max_s": (0.01, 2.0),
-    "lag_min_servo_hz": (1.0, 10000.0), "max_lag_sigma_s": (1e-4, 1.0), "filter_hz": _POS,
+    "lag_min_servo_hz": (1.0, 10000.0), "max_fault_frac": (0.0, 1.0), "max_lag_sigma_s": (1e-4, 1.0), "filter_hz": _POS,
 }
 
 
@@ -101,14 +101,17 @@ class CalibrationConfig:
     steady_rate_rad_s: float = 0.5
     #: Length of the segments a flight's trims are compared over, s.
     segment_s: float = 4.0
-    #: Largest standard deviation of one motor's trim between a flight's segments: a
-    #: motor whose trim moves by more is not in steady health (a loss mid-flight of 10 %
-    #: moves it by ~0.1; gusts over 4 s by ~0.005).
-    max_segment_spread: float = 0.03
-    #: Largest trim of one motor away from 1 (the mean): a motor needing 15 % more
-    #: command than the mean is a damaged or wrong propeller or a heavy CG offset,
-    #: not a vehicle to calibrate from.
-    max_trim_dev: float = 0.15
+    #: Largest change of one motor's trim between the first and the second half of a
+    #: flight's steady samples: a motor whose trim moves by more is not in steady
+    #: health.  A loss of 20 % in mid-flight moves its trim by ~0.25; gusts in
+    #: simulation by ~0.005; wind and manoeuvres on a real 50 Hz ArduCopter log by up
+    #: to ~0.1 (Omega^2 through a default ESC map); a crash by more than 1.
+    max_trim_change: float = 0.2
+    #: Largest trim of one motor away from 1 (the mean): a motor needing 30 % more
+    #: Omega^2 than the mean (in PWM ~5 %, like a 25 mm propeller cut on a real quad)
+    #: is a damaged or wrong propeller or a heavy CG offset, not a vehicle to calibrate
+    #: from.  Real vehicles trim by up to ~20 % (yaw trim, motor tilt).
+    max_trim_dev: float = 0.3
     #: Floor of a motor's flight-to-flight trim spread (1 sigma): good propellers on
     #: one real quad varied by 0.0067 between flights (0.011 for its worst motor).
     trim_sigma_floor: float = 0.007
@@ -140,6 +143,11 @@ class CalibrationConfig:
     lag_min_servo_hz: float = 5.0
     #: Largest 1-sigma uncertainty of a kept motor lag, s.
     max_lag_sigma_s: float = 0.01
+    #: The calibrated detector run over a calibration flight may hold a fault status for
+    #: at most this fraction of its judged steps: a standing fault (a loss in mid-flight,
+    #: a damaged rotor) is not healthy flight; brief episodes in manoeuvres (model error
+    #: on a real log) are the detector's, not the flight's, and are counted in the table.
+    max_fault_frac: float = 0.1
     #: Low-pass (both sides of the fit alike) at this frequency or 0.3 of the gyro rate, Hz.
     filter_hz: float = 8.0
 
@@ -549,11 +557,15 @@ def _trims(se: _Series, veh: Vehicle, cfg: CalibrationConfig, name: str) -> dict
     seg_trim = seg / seg.mean(axis=1, keepdims=True)
     seg_sd = seg_trim.std(axis=0, ddof=1) if nseg >= 2 else np.zeros(len(trim))
     pwm_ratio = se.pwm[idx].mean(axis=0) / se.pwm[idx].mean()
-    worst = int(np.argmax(seg_sd))
-    if seg_sd[worst] > cfg.max_segment_spread:
+    half = len(idx) // 2
+    h1, h2 = us[:half].mean(axis=0), us[half:].mean(axis=0)
+    t1, t2 = h1 / h1.mean(), h2 / h2.mean()
+    worst = int(np.argmax(np.abs(t2 - t1)))
+    if abs(t2[worst] - t1[worst]) > cfg.max_trim_change:
         raise CalibrationError(
-            f"{name}: motor {worst + 1}'s trim moves during the flight (sd {seg_sd[worst]:.3f} between "
-            f"{cfg.segment_s:g} s segments, limit {cfg.max_segment_spread:g}): not a steady healthy flight")
+            f"{name}: motor {worst + 1}'s trim moves during the flight ({t1[worst]:.3f} in the first half of its "
+            f"steady flight, {t2[worst]:.3f} in the second, limit +-{cfg.max_trim_change:g}): not a steady "
+            "healthy flight")
     dev = np.abs(trim - 1.0)
     worst = int(np.argmax(dev))
     if dev[worst] > cfg.max_trim_dev:
@@ -630,6 +642,8 @@ def calibrate(flights: Iterable[Flight], base: Vehicle, *, config: CalibrationCo
     trim = (w[:, None] * T).sum(axis=0)
     nf = len(flights)
     within = np.array([t["seg_sd"] / math.sqrt(t["nseg"]) for t in trims])
+    # the healthy variability of a motor's trim over a few seconds of flight, pooled
+    seg_rms = np.sqrt((w[:, None] * np.array([t["seg_sd"] for t in trims]) ** 2).sum(axis=0))
     if nf >= 2:
         sd_between = T.std(axis=0, ddof=1)
         trim_sigma = sd_between / math.sqrt(nf)
@@ -647,7 +661,9 @@ def calibrate(flights: Iterable[Flight], base: Vehicle, *, config: CalibrationCo
     else:
         sd_between = np.zeros(n)
         trim_sigma = within[0]
-    spread = np.sqrt(cfg.trim_sigma_floor ** 2 + sd_between ** 2 + trim_sigma ** 2)
+    # what a healthy flight's trim may stand from the calibrated one: flight to flight
+    # (floored), within a flight over a few seconds, and the calibration's own uncertainty
+    spread = np.sqrt(cfg.trim_sigma_floor ** 2 + sd_between ** 2 + seg_rms ** 2 + trim_sigma ** 2)
 
     # hover and thrust coefficient
     hover_thrust = float(np.dot(w, [t["hover_thrust"] for t in trims]))
@@ -708,6 +724,7 @@ def calibrate(flights: Iterable[Flight], base: Vehicle, *, config: CalibrationCo
         else:
             why = (f"servo {servo_hz:.0f} Hz (need {cfg.lag_min_servo_hz:g})" if servo_hz < cfg.lag_min_servo_hz
                    else "no axis with enough excitation and correlation" if not lag_axes
+                   else "the fit cannot separate it (singular)" if not math.isfinite(tau_sig)
                    else f"uncertainty {tau_sig * 1000:.0f} ms (need <= {cfg.max_lag_sigma_s * 1000:.0f})"
                    if tau_sig > cfg.max_lag_sigma_s else f"at the search limit {cfg.lag_max_s:g} s")
             not_identified["motor_lag_s"] = why
@@ -766,17 +783,19 @@ def calibrate(flights: Iterable[Flight], base: Vehicle, *, config: CalibrationCo
         hover_thrust if new.mass_kg is None else new.hover_thrust))
     # the detector's own disturbance levels on these flights, and its verdict: a fault
     # against the calibration just made means the flight was not healthy
-    dist, slow = [], []
+    dist, slow, fault_s = [], [], []
     for fl in flights:
-        d, s = _check_healthy(fl, cal_vehicle, tn)
+        d, s, fs = _check_healthy(fl, cal_vehicle, tn, cfg)
         dist.append(d)
         slow.append(s)
+        fault_s.append(fs)
     table["disturbance_nm"] = _r(np.max(dist, axis=0), 4)
     table["slow_disturbance_nm"] = _r(np.max(slow, axis=0), 4)
     table["flight"] = [{"name": fl.name, "sha256": fl.sha256, "kind": fl.kind, "steady_s": _r(t["steady_s"], 4),
                         "gyro_hz": _r(se.gyro_hz, 4), "servo_hz": _r(se.servo_hz, 4),
-                        "duration_s": _r(float(se.t[-1] - se.t[0]) if len(se.t) else 0.0, 4)}
-                       for fl, t, se in zip(flights, trims, series)]
+                        "duration_s": _r(float(se.t[-1] - se.t[0]) if len(se.t) else 0.0, 4),
+                        "detector_fault_s": _r(fs, 4)}
+                       for fl, t, se, fs in zip(flights, trims, series, fault_s)]
     table["identified"] = identified
     table["not_identified"] = not_identified
     if fit_info:
@@ -784,9 +803,11 @@ def calibrate(flights: Iterable[Flight], base: Vehicle, *, config: CalibrationCo
     return cal_vehicle, table
 
 
-def _check_healthy(fl: Flight, vehicle: Vehicle, tuning: Tuning) -> tuple[np.ndarray, np.ndarray]:
-    """Run the calibrated detector over a calibration flight: a fault means the flight was not
-    healthy.  Returns the detector's learned disturbance sigmas (fast, slow), N m."""
+def _check_healthy(fl: Flight, vehicle: Vehicle, tuning: Tuning,
+                   cfg: CalibrationConfig) -> tuple[np.ndarray, np.ndarray, float]:
+    """Run the calibrated detector over a calibration flight: a standing fault (more than
+    ``max_fault_frac`` of its judged steps) means the flight was not healthy.  Returns the
+    detector's learned disturbance sigmas (fast, slow), N m, and its fault time, s."""
     from .analysis import hover_from_commands
     from .isolation import STATUS_CODES, Status
     from .monitor import Detector
@@ -797,15 +818,19 @@ def _check_healthy(fl: Flight, vehicle: Vehicle, tuning: Tuning) -> tuple[np.nda
     det.run_arrays(fl.arrays)
     h = det.history.arrays()
     fault = h["status"] == STATUS_CODES[Status.FAULT]
-    if fault.any():
+    judged = np.isin(h["status"], [STATUS_CODES[s] for s in (Status.HEALTHY, Status.SUSPECT, Status.FAULT,
+                                                             Status.AMBIGUOUS)])
+    dt = float(np.median(np.diff(h["t_s"]))) if len(h["t_s"]) > 1 else 0.0
+    if fault.any() and fault.sum() > cfg.max_fault_frac * max(1, judged.sum()):
         rotors = h["rotor"][fault]
         rotor = int(np.argmax(np.bincount(rotors)))
         sel = fault & (h["rotor"] == rotor)
         t0 = float(h["t_s"][sel][0])
         f = float(np.median(h["f_hat"][sel, rotor - 1]))
         raise CalibrationError(f"{fl.name}: not a healthy flight: against this calibration motor {rotor} "
-                               f"delivers f = {f:.2f} from {t0:.1f} s; calibrate from healthy flights only")
-    return np.sqrt(det.state("var_d")), np.sqrt(det.state("var_s"))
+                               f"delivers f = {f:.2f} from {t0:.1f} s ({100 * fault.sum() / judged.sum():.0f} % of "
+                               "the flight); calibrate from healthy flights only")
+    return np.sqrt(det.state("var_d")), np.sqrt(det.state("var_s")), float(fault.sum() * dt)
 
 
 def calibrate_arrays(arrays: list[SampleArrays], base: Vehicle, *, names: list[str] | None = None,

@@ -11,7 +11,12 @@ This module generalises that to any frame a vehicle file describes:
   offset or one stronger motor gives a constant torque from take-off.  While
   the vehicle flies healthy we learn the trim torque :math:`\tau_0` and the
   disturbance level :math:`\sigma_j` per axis (``settle_s + learn_s`` after a
-  (re)start: 3 s by default), and test :math:`r = J w - \tau_0`.
+  (re)start: 3 s by default), and test :math:`r = J w - \tau_0`.  A
+  calibrated vehicle (:mod:`mavfdi.calibration`) starts :math:`\tau_0` from its
+  calibrated trim instead, scaled by this flight's mean rotor input, so a rotor
+  that was weak before take-off shows from the first test; the trim learning
+  may then follow a CG change, but only within ``band_sigmas`` of the
+  calibrated spread.
 * **Single-rotor hypotheses (eqs 25/28 with one column).**  For rotor i with
   column :math:`c_i = B_{:,i} u_i` a loss :math:`\theta_i = 1 - f_i` gives
   :math:`r = -c_i \theta_i`.  Weighted least squares, weights

@@ -152,7 +152,7 @@ def test_healthy_flights_stay_quiet(calibrated, seed, manoeuvre):
 def test_refusals_are_one_line_and_write_nothing(calibrated, tmp_path):
     d, _ = calibrated
     simulate(tmp_path, "short", duration=6, seed=41)
-    simulate(tmp_path, "damaged", "--fault", "1:0.8@0", duration=15, seed=42)
+    simulate(tmp_path, "damaged", "--fault", "1:0.6@0", duration=15, seed=42)
     simulate(tmp_path, "midflight", "--fault", "2:0.7@8", duration=16, seed=43)
     for log, pattern in (("short.tlog", "too short"), ("damaged.tlog", "motor 1 needs"),
                          ("midflight.tlog", "motor 2's trim moves during the flight")):
@@ -242,7 +242,7 @@ def test_calibrate_arrays_is_a_plain_function_of_plain_data():
     back = vehicle_from_dict(tomllib.loads(out["vehicle_toml"]), source="fleet")
     assert back.calibration["date"] == "2025-01-01T00:00:00Z"
     assert back.calibration["flight"][0] == dict(back.calibration["flight"][0], name="a", sha256=sha256_arrays(a))
-    bad = calibrate_arrays([_arrays(veh, 72, fault_rotor=2, fault_f=0.75)], veh)
+    bad = calibrate_arrays([_arrays(veh, 72, fault_rotor=2, fault_f=0.6)], veh)
     assert not bad["ok"] and "motor 2 needs" in bad["error"] and bad["vehicle_toml"] is None
 
 
@@ -253,7 +253,7 @@ def test_effectiveness_identified_from_a_manoeuvring_fast_flight():
     rough = replace(true, thrust_coeff=true.thrust_coeff * 1.15)
     r = simulate_flight(true, SimConfig(seed=81, manoeuvre="aggressive"), 60.0, 200.0, 50.0)
     a = SampleArrays(r.gyro_t, r.gyro, r.servo_t, r.servo)
-    cfg = CalibrationConfig(min_steady_s=2.0, max_segment_spread=0.2)
+    cfg = CalibrationConfig(min_steady_s=2.0, max_trim_change=0.5)
     veh, table = calibrate([Flight("aggr", sha256_arrays(a), a, rough)], rough, config=cfg)
     idf, refused = table["identified"], table["not_identified"]
     roll, yaw = idf["roll_effectiveness"], idf["yaw_effectiveness"]
@@ -298,3 +298,16 @@ def test_trim_learning_stays_within_the_calibrated_band():
     tau_p, _ = runs["plain"]
     assert abs(tau_c[0] - tau_cal[0]) <= band[0] * 1.001
     assert abs(tau_p[0] - (tau_cal[0] + offset[0])) < 0.5 * band[0]   # uncalibrated: learned it all
+
+
+def test_live_path_sizes_against_the_calibration_as_analyze_does(calibrated):
+    """The monitor and the MAVProxy module feed the Detector sample by sample: with a
+    calibrated vehicle that gives analyze's batch verdict and alerts exactly."""
+    from mavfdi.analysis import analyze_file
+
+    d, _ = calibrated
+    log = simulate(d, "live-r4", "--fault", "4:0.75@0", seed=130)
+    batch = analyze_file(log, d / "quad-cal.toml")
+    live = analyze_file(log, d / "quad-cal.toml", fast=False)
+    assert batch["verdict"]["rotor"] == 4 and live["verdict"] == batch["verdict"]
+    assert live["alerts"] == batch["alerts"]
