@@ -11,7 +11,12 @@ This module generalises that to any frame a vehicle file describes:
   offset or one stronger motor gives a constant torque from take-off.  While
   the vehicle flies healthy we learn the trim torque :math:`\tau_0` and the
   disturbance level :math:`\sigma_j` per axis (``settle_s + learn_s`` after a
-  (re)start: 3 s by default), and test :math:`r = J w - \tau_0`.
+  (re)start: 3 s by default), and test :math:`r = J w - \tau_0`.  A
+  calibrated vehicle (:mod:`mavfdi.calibration`) starts :math:`\tau_0` from its
+  calibrated trim instead, scaled by this flight's mean rotor input, so a rotor
+  that was weak before take-off shows from the first test; the trim learning
+  may then follow a CG change, but only within ``band_sigmas`` of the
+  calibrated spread.
 * **Single-rotor hypotheses (eqs 25/28 with one column).**  For rotor i with
   column :math:`c_i = B_{:,i} u_i` a loss :math:`\theta_i = 1 - f_i` gives
   :math:`r = -c_i \theta_i`.  Weighted least squares, weights
@@ -149,6 +154,9 @@ STATE_FIELDS = [
     # learning sums
     ("nl", "i8"), ("s_sum", *_V3), ("s_sumsq", *_V3), ("s_sum_s", *_V3), ("s_sumsq_s", *_V3),
     ("s_act", *_V3), ("s_cmd", *_V3), ("s_actsq", *_V3), ("s_cmdsq", *_V3), ("s_xy", *_V3),
+    # a calibrated vehicle: the mean rotor input the calibrated trim is scaled by (sum while
+    # learning, then the tracked mean), (rad/s)^2
+    ("s_um", "f8"), ("um0", "f8"),
     # scratch of one step
     ("C", *_M3N), ("CW", *_M3N), ("theta", *_VN), ("chi2", *_VN), ("theta_s", *_VN), ("chi2_s", *_VN),
     ("th_fast", *_VN), ("th_slow", *_VN), ("inv_var", *_V3), ("inv_var_s", *_V3),
@@ -157,10 +165,13 @@ STATE_FIELDS = [
     ("res_status", "i8"), ("res_rotor", "i8"), ("res_alt", "i8"), ("f_hat", *_VN), ("z", "f8"),
     ("z_axis", *_V3), ("f_sigma", "f8"),
 ]
-#: Isolation constants: motors n, B (3, n) N m/(rad/s)^2, sigma floor (3,) N m, and
+#: Isolation constants: motors n, B (3, n) N m/(rad/s)^2, sigma floor (3,) N m;
 #: whether the model is rough (no vehicle file: a thrust fault then needs the body's
-#: own torque to corroborate it, ``Tuning.corroborate_z``).
-CONFIG_FIELDS = [("n", "i8"), ("B", *_M3N), ("sigma_floor", *_V3), ("rough", "b1")]
+#: own torque to corroborate it, ``Tuning.corroborate_z``); a calibrated vehicle
+#: (``cal_on``): its trim torque and the band the learned trim may move in about it,
+#: both per unit mean rotor input, N m/(rad/s)^2 (:mod:`mavfdi.calibration`).
+CONFIG_FIELDS = [("n", "i8"), ("B", *_M3N), ("sigma_floor", *_V3), ("rough", "b1"),
+                 ("cal_on", "b1"), ("cal_tau0n", *_V3), ("cal_bandn", *_V3)]
 
 
 @dataclass
@@ -310,6 +321,7 @@ def isolation_reset(st):
     st.nl = 0
     for i in range(NMAX):
         st.t_corr[i] = -np.inf
+    st.s_um = 0.0
     for j in range(3):
         st.s_actsq[j] = 0.0
         st.s_cmdsq[j] = 0.0
@@ -320,6 +332,15 @@ def isolation_reset(st):
         st.s_sumsq_s[j] = 0.0
         st.s_act[j] = 0.0
         st.s_cmd[j] = 0.0
+
+
+@njit
+def _mean_u(u, n):
+    """Mean rotor input of the ``n`` motors, (rad/s)^2."""
+    s = 0.0
+    for i in range(n):
+        s += u[i]
+    return s / n
 
 
 @njit
@@ -537,6 +558,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     if not st.baseline_ready:
         # tau0 is still 0 here, so r and rs are the filtered J w itself.
         st.nl += 1
+        st.s_um += _mean_u(u, n)
         for j in range(3):
             st.s_sum[j] += r[j]
             st.s_sumsq[j] += r[j] * r[j]
@@ -562,6 +584,13 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
                 st.var_a[j] = max(syy - 2.0 * k * st.kxy[j] + k * k * st.kxx[j], 0.0)
                 st.var_d[j] = max(st.s_sumsq[j] / nl - mean ** 2, 0.0)
                 st.var_s[j] = max(st.s_sumsq_s[j] / nl - mean_s ** 2, 0.0)
+            if cf.cal_on:
+                # a calibrated vehicle starts from its calibrated trim (scaled by this
+                # flight's thrust level), not from whatever it flies with at take-off
+                st.um0 = st.s_um / nl
+                for j in range(3):
+                    st.tau0[j] = cf.cal_tau0n[j] * st.um0
+            for j in range(3):
                 st.r_f[j] = r[j] - st.tau0[j]
                 st.r_s[j] = rs[j] - st.tau0[j]
             st.baseline_ready = True
@@ -663,6 +692,13 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
             st.cmd0[j] += bm * (tau_cmd[j] - st.cmd0[j])
             st.var_d[j] += bv * (r[j] * r[j] - st.var_d[j])
             st.var_s[j] += bv * (rs[j] * rs[j] - st.var_s[j])
+        if cf.cal_on:
+            # the trim may follow a CG change, but only within the calibrated band
+            st.um0 += bm * (_mean_u(u, n) - st.um0)
+            for j in range(3):
+                c0 = cf.cal_tau0n[j] * st.um0
+                band = cf.cal_bandn[j] * st.um0
+                st.tau0[j] = min(max(st.tau0[j], c0 - band), c0 + band)
 
     s = st.iso_state
     st.res_status = s
@@ -730,7 +766,13 @@ def isolation_config(vehicle, tuning, hover_omega2: float) -> dict:
     B[:, :n] = vehicle.B
     authority = np.abs(vehicle.B).max(axis=1) * hover_omega2
     rough = getattr(vehicle, "source", "file") in ROUGH_SOURCES
-    return {"n": n, "B": B, "sigma_floor": tuning.sigma_floor_frac * authority, "rough": rough}
+    out = {"n": n, "B": B, "sigma_floor": tuning.sigma_floor_frac * authority, "rough": rough}
+    cal = getattr(vehicle, "calibration", None)
+    if cal is not None:
+        from .calibration import detector_trim
+        out["cal_on"] = True
+        out["cal_tau0n"], out["cal_bandn"] = detector_trim(cal)
+    return out
 
 
 class Isolator:
