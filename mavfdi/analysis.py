@@ -107,8 +107,8 @@ def resolve_vehicle(path: str | os.PathLike,
     detail line (which file, or why).
 
     An explicit ``vehicle`` (object, built-in name or TOML path) wins; else a
-    sidecar ``X.toml``; else the built-in default (which the log's parameters
-    then refine, see :func:`_analyze`).
+    sidecar ``X.toml``; else the built-in default, which the log's parameters
+    then replace or complete (:func:`vehicle_from_log`).
     """
     if isinstance(vehicle, Vehicle):
         return vehicle, _from(vehicle, "file"), "given"
@@ -124,6 +124,43 @@ def resolve_vehicle(path: str | os.PathLike,
         return v, _from(v, "file"), f"{side.name} beside the log"
     v = load_vehicle(None)
     return v, "default", "built-in default"
+
+
+#: What the report's vehicle detail says when the log declares no frame.
+NO_FRAME_DETAIL = ("built-in default {name}: the log declares no frame (no FRAME_CLASS/FRAME_TYPE, FRAME, "
+                   "'Frame:' text or CA_ROTOR_*); give --vehicle FILE")
+
+
+def vehicle_from_log(base: Vehicle, base_from: str, base_detail: str, params: dict,
+                     texts: Iterable[str] = ()) -> tuple[Vehicle, str, str, list[str]]:
+    """The vehicle for a log: ``base`` (from :func:`resolve_vehicle`) completed by the
+    log's parameters (``params``: each one's first value; ``texts``: "Frame:" texts).
+
+    Without a vehicle file (``base_from`` "default") the parameters give the frame,
+    motor numbering, outputs, ESC map and hover thrust: ``from`` becomes "log
+    parameters" and the detail lists them ("FRAME_CLASS=2 FRAME_TYPE=1 (hexa-x),
+    SERVO1..6_FUNCTION, MOT_THST_HOVER=0.32").  Only when the log declares no frame
+    does the built-in default's frame stay (``from`` "default", and the detail says
+    so); its mass is never carried over (the hover then comes from MOT_THST_HOVER
+    or the flight's commands).  With a vehicle file (or a calibration) the
+    parameters fill only what it leaves out, and the detail says what.  Returns
+    ``(vehicle, from, detail, notes)``.
+    """
+    from .vehicle_params import params_used, vehicle_from_params
+
+    texts = list(texts)
+    user = base_from != "default"
+    veh, notes = vehicle_from_params(params, base if user else None, texts)
+    used = params_used(params, veh, notes, texts)
+    if user:
+        veh_from = base_from
+        detail = base_detail + (f"; from the log: {', '.join(used)}" if used else "")
+    elif veh.source == "log parameters":
+        veh_from, detail = "log parameters", ", ".join(used)
+    else:
+        veh_from = "default"
+        detail = NO_FRAME_DETAIL.format(name=base.name) + (f"; from the log: {', '.join(used)}" if used else "")
+    return veh, veh_from, detail, notes
 
 
 def _from(v: Vehicle, fallback: str) -> str:
@@ -279,6 +316,9 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
             progress(0.3 * x)
 
     data = read_log(path, veh, sysid=sysid, progress=read_prog if progress else None)
+    data.vehicle, veh_from, veh_detail, vnotes = vehicle_from_log(veh, veh_from, veh_detail, data.vehicle_params,
+                                                                  data.frame_texts)
+    data.notes = list(data.notes) + vnotes
     arr = data.arrays
     hist, alerts, counters, hover_source = _detect(data, tuning, progress, batch=fast)
     detector = "batch" if fast else "per-sample"
@@ -491,5 +531,6 @@ def write_table(out: str | os.PathLike, results: list[dict], force: bool = False
 
 
 __all__ = ["analyze_file", "analyze_many", "error_result", "expand_inputs", "resolve_vehicle", "sidecar_vehicle",
+           "vehicle_from_log",
            "summary_rows", "table_csv", "table_paths", "verdict_line", "write_table", "LOG_SUFFIXES",
            "RATES_HINT", "TABLE_COLUMNS", "LogError"]

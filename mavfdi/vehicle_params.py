@@ -12,7 +12,8 @@ What the parameters say (ArduPilot):
 * ``SERVOn_FUNCTION``: output n drives motor k when the value is 33..40 (motors
   1-8) or 82..85 (motors 9-12).  A motor with no output takes output k if that is
   unassigned, as ArduPilot does; several outputs for one motor: the lowest.
-* ``MOT_PWM_MIN/MAX`` (0 = ``RC3_MIN/MAX``), ``MOT_SPIN_MIN/MAX``,
+* ``MOT_PWM_MIN/MAX`` (0 = ``RC3_MIN/MAX``; absent, as before ArduCopter 3.5:
+  ``RC3_MIN/MAX``), ``MOT_SPIN_MIN/MAX``,
   ``MOT_THST_EXPO``, ``MOT_BAT_VOLT_MAX/MIN``: the ESC map.
 * ``MOT_THST_HOVER``: the hover thrust (``Vehicle.hover_thrust``), which sets
   :meth:`~mavfdi.vehicle.Vehicle.hover_omega2` when the mass is unknown.
@@ -239,6 +240,11 @@ def _ardupilot_esc(p: dict[str, float], esc: EscMap, notes: list[str]) -> tuple[
                          ("MOT_SPIN_MAX", "spin_max"), ("MOT_THST_EXPO", "thrust_expo"),
                          ("MOT_BAT_VOLT_MAX", "batt_voltage_max"), ("MOT_BAT_VOLT_MIN", "batt_voltage_min")):
         if pname not in p:
+            rc = {"MOT_PWM_MIN": "RC3_MIN", "MOT_PWM_MAX": "RC3_MAX"}.get(pname)
+            if rc is not None and p.get(rc, 0) > 0 and not any(k in p for k in ("MOT_PWM_MIN", "MOT_PWM_MAX")):
+                # ArduCopter before 3.5 has no MOT_PWM_*: its motor range is the throttle channel's
+                changes[fname] = p[rc]
+                used.append(f"{rc}={p[rc]:g} (no {pname}: ArduCopter 3.x)")
             continue
         v = p[pname]
         if pname in ("MOT_PWM_MIN", "MOT_PWM_MAX") and v == 0:
@@ -461,6 +467,54 @@ def vehicle_from_params(params: Mapping[str, float], base: Vehicle | None = None
     return out, notes
 
 
+def params_used(params: Mapping[str, float], vehicle: Vehicle, notes: Iterable[str],
+                messages: Iterable[str] = ()) -> list[str]:
+    """What the parameters gave ``vehicle`` (the result of :func:`vehicle_from_params` and
+    its ``notes``), in a few words each: e.g. ``["FRAME_CLASS=2 FRAME_TYPE=1 (hexa-x)",
+    "SERVO1..6_FUNCTION", "MOT_THST_HOVER=0.32", "ESC MOT_PWM_MIN, MOT_PWM_MAX"]``.
+    Empty when they gave nothing."""
+    notes = list(notes)
+    p = _clean(params, [])
+    out: list[str] = []
+    has_msg = any(frame_from_message(str(t)) is not None for t in messages)
+    if vehicle.source == "log parameters":
+        if "CA_ROTOR_COUNT" in p:
+            how = f"CA_ROTOR_COUNT={int(p['CA_ROTOR_COUNT'])}, CA_ROTORi_PX/PY/KM"
+        elif "FRAME_CLASS" in p:
+            how = f"FRAME_CLASS={int(p['FRAME_CLASS'])}" + (f" FRAME_TYPE={int(p['FRAME_TYPE'])}"
+                                                             if "FRAME_TYPE" in p else "")
+        elif "FRAME" in p:
+            how = f"FRAME={int(p['FRAME'])}" + (" and the 'Frame:' text" if has_msg else "")
+        else:
+            how = "the 'Frame:' text"
+        out.append(f"{how} ({vehicle.frame})")
+    for what, px in (("SERVOn_FUNCTION", False), ("PWM_MAIN_FUNCn", True)):
+        if any(n.startswith(f"outputs: {what} (motor -> output") or n.startswith(f"outputs: {what}, taking")
+               for n in notes):
+            chans = [m.servo for m in vehicle.motors]
+            if px:
+                name = (f"PWM_MAIN_FUNC1..{len(chans)}" if chans == list(range(1, len(chans) + 1)) else
+                        "PWM_MAIN_FUNC" + ",".join(map(str, chans)))
+            else:
+                name = (f"SERVO1..{len(chans)}_FUNCTION" if chans == list(range(1, len(chans) + 1)) else
+                        "SERVO" + ",".join(map(str, chans)) + "_FUNCTION")
+            out.append(name)
+    esc = [n for n in notes if n.startswith("ESC: ") and n.endswith("(the parameters win over the vehicle's)")]
+    if esc:
+        parts = esc[0][len("ESC: "):].split(" (the parameters win")[0].split(", ")
+        groups: dict[str, list[str]] = {}
+        for k in parts:
+            if "=" in k:
+                head, _, tail = k.split("=")[0].strip().rpartition("_")
+                if tail not in groups.setdefault(head, []):
+                    groups[head].append(tail)
+        out.append("ESC " + ", ".join(f"{h}_{'/'.join(t)}" for h, t in groups.items()))
+    hname = "MPC_THR_HOVER" if "CA_ROTOR_COUNT" in p else "MOT_THST_HOVER"
+    if hname in p and vehicle.mass_kg is None and vehicle.hover_thrust == p[hname]:
+        out.append(f"{hname}={p[hname]:.3g}")
+    return out
+
+
 def _match(motors: tuple[Motor, ...], ref: tuple[Motor, ...]) -> tuple[int, ...] | None:
     """perm with motors[i] at ref[perm[i]] (any scale, same spin), or None."""
     if len(motors) != len(ref):
@@ -535,4 +589,4 @@ def params_for_vehicle(vehicle: Vehicle) -> dict[str, float]:
 
 
 __all__ = ["AP_MOTOR_FUNCTIONS", "PX4_MOTOR_FUNCTIONS", "ap_motor_function", "frame_from_message",
-           "is_vehicle_param", "params_for_vehicle", "vehicle_from_params"]
+           "is_vehicle_param", "params_for_vehicle", "params_used", "vehicle_from_params"]

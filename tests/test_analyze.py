@@ -158,7 +158,9 @@ def test_sample_logs_verdicts_match_truth(sample_dir, batch):
         figures.append(f"{p.stem}: rotor {v['rotor']} f {v['f']} onset {v['onset_s']} "
                        f"(truth rotor {truth.get('rotor')} f {truth.get('f')} onset {truth.get('onset_s')})")
         assert res["vehicle"]["from"] == "file"
-        assert res["vehicle"]["detail"] == f"{p.stem}.toml beside the log"
+        # the file gives everything; the log's ESC parameters win (as ever), and the report says so
+        assert res["vehicle"]["detail"].startswith(f"{p.stem}.toml beside the log; from the log: ESC MOT_PWM_MIN/MAX")
+        assert (res["vehicle"]["frame"], res["vehicle"]["motors"], res["vehicle"]["hover"]) == ("quad-x", 4, "mass")
         if is_low_rate_sample(p):
             if not (v["rotor"] is None and v["f"] is None and v["onset_s"] is None
                     and v.get("reason", "").startswith("rates too low: gyro ")
@@ -229,9 +231,11 @@ def test_explicit_vehicle_wins_over_sidecar(faulty_tlog, tmp_path):
     out = tmp_path / "v.json"
     proc = run_cli(faulty_tlog, "--vehicle", "quad-x-450", "--json", out)
     assert proc.returncode == 0, proc.stderr
-    assert json.loads(out.read_text())["vehicle"] == {"name": "quad-x-450", "from": "file", "frame": "quad-x",
-                                                      "motors": 4, "detail": "--vehicle quad-x-450",
-                                                      "hover": "mass"}
+    # the built-in file gives no servo channels: the log's SERVOn_FUNCTION fills them in, and it says so
+    assert json.loads(out.read_text())["vehicle"] == {
+        "name": "quad-x-450", "from": "file", "frame": "quad-x", "motors": 4, "hover": "mass",
+        "detail": "--vehicle quad-x-450; from the log: SERVO1..4_FUNCTION, ESC MOT_PWM_MIN/MAX, MOT_SPIN_MIN/MAX, "
+                  "MOT_THST_EXPO, MOT_BAT_VOLT_MAX/MIN"}
     bad = run_cli(faulty_tlog, "--vehicle", "no-such-frame")
     assert_one_line_error(bad, "no-such-frame")
 

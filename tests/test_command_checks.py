@@ -140,10 +140,12 @@ def test_tlog_of_a_removal_carries_the_servo_function_parameter(tmp_path):
     cfg = SimConfig(fault_rotor=2, fault_kind="output_removed", fault_onset_s=3.0, seed=1)
     tlog_flight(tmp_path, QUAD, cfg, 5.0)
     msgs = [(t, m) for t, pkt in split_tlog((tmp_path / "f.tlog").read_bytes()) for m in parse_packets(pkt)]
-    sv = [(t, m.fields) for t, m in msgs if m.name == "PARAM_VALUE" and "SERVO" in str(m.fields["param_id"])]
+    t0 = msgs[0][0]
+    # after the parameters at the start (SERVO1..16_FUNCTION), one PARAM_VALUE at the removal
+    sv = [(t, m.fields) for t, m in msgs if m.name == "PARAM_VALUE" and "SERVO" in str(m.fields["param_id"])
+          and t > t0]
     assert len(sv) == 1 and str(sv[0][1]["param_id"]).rstrip("\x00") == "SERVO2_FUNCTION"
     assert sv[0][1]["param_value"] == 1.0
-    t0 = msgs[0][0]
     assert sv[0][0] - t0 == pytest.approx(3.0, abs=0.05)
 
 

@@ -124,8 +124,15 @@ def test_cli_log_rotor2_half_and_files(tmp_path):
     assert (hb.sysid, hb.compid, hb.fields["type"], hb.fields["autopilot"]) == (1, 1, 2, 3)
     assert hb.fields["base_mode"] & 128  # armed
     params = {m.fields["param_id"]: m.fields["param_value"] for m in msgs if m.name == "PARAM_VALUE"}
-    assert params == {"MOT_PWM_MIN": 1000.0, "MOT_PWM_MAX": 2000.0, "MOT_SPIN_MIN": pytest.approx(0.15),
-                      "MOT_SPIN_MAX": pytest.approx(0.95), "MOT_THST_EXPO": pytest.approx(0.65)}
+    # what an ArduCopter QUAD/X has: the frame, the motor outputs, the ESC map and the hover thrust
+    assert {k: params[k] for k in ("MOT_PWM_MIN", "MOT_PWM_MAX", "MOT_SPIN_MIN", "MOT_SPIN_MAX", "MOT_THST_EXPO")} \
+        == {"MOT_PWM_MIN": 1000.0, "MOT_PWM_MAX": 2000.0, "MOT_SPIN_MIN": pytest.approx(0.15),
+            "MOT_SPIN_MAX": pytest.approx(0.95), "MOT_THST_EXPO": pytest.approx(0.65)}
+    assert (params["FRAME_CLASS"], params["FRAME_TYPE"]) == (1, 1)
+    assert [params[f"SERVO{i}_FUNCTION"] for i in range(1, 17)] == [33, 34, 35, 36] + [0] * 12
+    assert params["MOT_THST_HOVER"] == pytest.approx(V.hover_omega2() / V.omega_max_rad_s ** 2, rel=1e-6)
+    texts = [m.fields["text"] for m in msgs if m.name == "STATUSTEXT"]
+    assert texts == ["Frame: QUAD/X"] and names.index("STATUSTEXT") < names.index("PARAM_VALUE")
     # default rates: 200 / 50 / 25 / 1 / 1 Hz
     for name, hz in (("HIGHRES_IMU", 200), ("SERVO_OUTPUT_RAW", 50), ("ATTITUDE", 25), ("HEARTBEAT", 1), ("SYS_STATUS", 1)):
         assert names.count(name) == pytest.approx(14 * hz, abs=2), name

@@ -77,12 +77,17 @@ def test_ground_station_session_params_interval_inject_failure():
         gcs.send("FILE_TRANSFER_PROTOCOL", target_network=0, target_system=1, target_component=1, payload=[0] * 251)
         # parameters
         gcs.send("PARAM_REQUEST_LIST", target_system=1, target_component=1)
-        got = {}
+        got, texts = {}, []
         for m in collect(gcs, 0.5):
             if m.name == "PARAM_VALUE":
                 got[m.fields["param_id"]] = m.fields["param_value"]
-        assert got == {"MOT_PWM_MIN": 1000.0, "MOT_PWM_MAX": 2000.0, "MOT_SPIN_MIN": np.float32(0.15),
-                       "MOT_SPIN_MAX": np.float32(0.95), "MOT_THST_EXPO": np.float32(0.65)}
+            elif m.name == "STATUSTEXT":
+                texts.append(m.fields["text"])
+        assert {k: got[k] for k in ("MOT_PWM_MIN", "MOT_PWM_MAX", "MOT_SPIN_MIN", "MOT_SPIN_MAX", "MOT_THST_EXPO")} \
+            == {"MOT_PWM_MIN": 1000.0, "MOT_PWM_MAX": 2000.0, "MOT_SPIN_MIN": np.float32(0.15),
+                "MOT_SPIN_MAX": np.float32(0.95), "MOT_THST_EXPO": np.float32(0.65)}
+        assert (got["FRAME_CLASS"], got["FRAME_TYPE"], got["SERVO4_FUNCTION"], got["SERVO5_FUNCTION"]) == (1, 1, 36, 0)
+        assert texts == ["Frame: QUAD/X"]       # ArduPilot's banner on a parameter download
         gcs.send("PARAM_REQUEST_READ", target_system=1, target_component=1, param_id="MOT_THST_EXPO", param_index=-1)
         m = wait_for(gcs, "PARAM_VALUE", param_id="MOT_THST_EXPO")
         assert abs(m.fields["param_value"] - 0.65) < 1e-6

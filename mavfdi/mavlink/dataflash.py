@@ -6,10 +6,10 @@ from collections import Counter
 from pathlib import Path
 
 from ..errors import LogError
-from .decoded import GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, Decoded, to_table
+from .decoded import GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, TEXT_COLS, Decoded, to_table
 from .dialect import DFReader
 from .enums import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_MODE_FLAG_SAFETY_ARMED, MAV_TYPE_QUADROTOR
-from .stream import PARAMS_KEPT
+from .stream import PARAMS_KEPT, is_frame_text
 
 #: dataflash EV ids
 EV_ARMED, EV_DISARMED = 10, 11
@@ -19,8 +19,10 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
     """Dataflash .bin / text .log via pymavlink's DFReader.
 
     IMU GyrX/Y/Z (rad/s, first instance only: ``I == 0`` or the plain ``IMU``
-    message of old logs), RCOU C1..C14 (or old Ch1..), PARM Name/Value,
-    armed from EV (Id 10 armed, 11 disarmed) or ARM.ArmState.  Time: TimeUS
+    message of old logs), RCOU C1..C14 (or old Ch1..), PARM Name/Value (the
+    parameters of :data:`~mavfdi.mavlink.stream.PARAMS_KEPT`), MSG Message (only
+    ArduPilot's "Frame: ..." line), armed from EV (Id 10 armed, 11 disarmed) or
+    ARM.ArmState.  Time: TimeUS
     (or old TimeMS), the boot clock; no wrap.
     """
     dec = Decoded()
@@ -31,7 +33,7 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
         r = DFReader.DFReader_binary(str(path)) if kind == "bin" else DFReader.DFReader_text(str(path))
     except Exception as exc:  # noqa: BLE001
         raise LogError(f"{path}: not a readable dataflash log ({type(exc).__name__}: {exc})".splitlines()[0]) from None
-    g_rows, s_rows, h_rows, p_rows = [], [], [], []
+    g_rows, s_rows, h_rows, p_rows, t_rows = [], [], [], [], []
     counts: Counter = Counter()
     clock_name = None
     n = 0
@@ -42,7 +44,7 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
     while True:
         boot_ev = None
         try:
-            m = r.recv_match(type=["IMU", "RCOU", "PARM", "EV", "ARM"])
+            m = r.recv_match(type=["IMU", "RCOU", "PARM", "EV", "ARM", "MSG"])
         except Exception as exc:  # noqa: BLE001
             dec.notes.append(f"dataflash reader stopped: {type(exc).__name__}: {exc}".splitlines()[0])
             break
@@ -90,6 +92,10 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
             pname = str(m.Name)
             if pname in PARAMS_KEPT:
                 p_rows.append((n, (boot if boot is not None else boot_ev) / 1e6, 0, 0, pname, float(m.Value)))
+        elif name == "MSG":
+            text = str(getattr(m, "Message", ""))
+            if is_frame_text(text):
+                t_rows.append((n, (boot if boot is not None else boot_ev) / 1e6, 0, 0, text))
         elif name == "EV":
             if m.Id in (EV_ARMED, EV_DISARMED):
                 h_rows.append((n, (boot if boot is not None else boot_ev) / 1e6, 0, 0)
@@ -98,12 +104,13 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
             h_rows.append((n, (boot if boot is not None else boot_ev) / 1e6, 0, 0)
                           + (armed_hb if m.ArmState else disarmed_hb))
     if n == 0:
-        raise LogError(f"{path}: no IMU, RCOU or PARM messages in the dataflash log")
+        raise LogError(f"{path}: no IMU, RCOU, PARM or MSG messages in the dataflash log")
     dec.counts = dict(counts)
     dec.gyro = {"IMU": to_table(g_rows, *GYRO_COLS)} if g_rows else {}
     dec.servo = to_table(s_rows, *SERVO_COLS)
     dec.heartbeat = to_table(h_rows, *HB_COLS)
     dec.param = to_table(p_rows, *PARAM_COLS)
+    dec.text = to_table(t_rows, *TEXT_COLS)
     dec.time_source = f"dataflash {clock_name or 'TimeUS'} (vehicle boot clock)"
     if dec.t0 is None:
         dec.t0 = 0.0

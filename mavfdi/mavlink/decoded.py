@@ -12,9 +12,10 @@ from .stream import GYRO_PRIORITY
 class Decoded:
     """Wanted records of a log, as tables of equal-length columns (the same from every decoder).
 
-    ``gyro[source]`` / ``servo`` / ``heartbeat`` / ``param``: every table has
+    ``gyro[source]`` / ``servo`` / ``heartbeat`` / ``param`` / ``text``: every table has
     ``ofs`` (record order), ``hdr`` (reception time, s), ``sysid``, ``compid``
-    and its own columns (:data:`GYRO_COLS`, ...).
+    and its own columns (:data:`GYRO_COLS`, ...).  ``text`` holds only the
+    "Frame: ..." texts (STATUSTEXT / MSG).
     """
 
     def __init__(self) -> None:
@@ -22,6 +23,7 @@ class Decoded:
         self.servo: dict | None = None
         self.heartbeat: dict | None = None
         self.param: dict | None = None
+        self.text: dict | None = None
         self.counts: dict[str, int] = {}
         self.skipped: Counter = Counter()
         self.t0: float | None = None
@@ -52,3 +54,5 @@ HB_COLS = (("ofs", "hdr", "sysid", "compid", "type", "autopilot", "base_mode"),
            (np.int64, np.float64, np.int64, np.int64, np.int64, np.int64, np.int64))
 PARAM_COLS = (("ofs", "hdr", "sysid", "compid", "name", "value"),
               (np.int64, np.float64, np.int64, np.int64, object, np.float64))
+TEXT_COLS = (("ofs", "hdr", "sysid", "compid", "text"),
+             (np.int64, np.float64, np.int64, np.int64, object))

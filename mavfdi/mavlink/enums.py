@@ -10,6 +10,11 @@ from .dialect import enum_entries, enum_value
 
 # ---------------------------------------------------------------- HEARTBEAT
 MAV_TYPE_QUADROTOR = enum_value("MAV_TYPE_QUADROTOR")                  # 2
+MAV_TYPE_HEXAROTOR = enum_value("MAV_TYPE_HEXAROTOR")                  # 13
+MAV_TYPE_OCTOROTOR = enum_value("MAV_TYPE_OCTOROTOR")                  # 14
+MAV_TYPE_DECAROTOR = enum_value("MAV_TYPE_DECAROTOR")                  # 35
+MAV_TYPE_DODECAROTOR = enum_value("MAV_TYPE_DODECAROTOR")              # 29
+MAV_AUTOPILOT_PX4 = enum_value("MAV_AUTOPILOT_PX4")                    # 12
 MAV_TYPE_GCS = enum_value("MAV_TYPE_GCS")                              # 6
 MAV_TYPE_ONBOARD_CONTROLLER = enum_value("MAV_TYPE_ONBOARD_CONTROLLER")  # 18
 MAV_AUTOPILOT_ARDUPILOTMEGA = enum_value("MAV_AUTOPILOT_ARDUPILOTMEGA")  # 3
@@ -52,5 +57,6 @@ FAILURE_TYPE_OK = enum_value("FAILURE_TYPE_OK")                              # 0
 FAILURE_TYPE_OFF = enum_value("FAILURE_TYPE_OFF")                            # 1
 FAILURE_TYPE_SLOW = enum_value("FAILURE_TYPE_SLOW")                          # 5
 MAV_PARAM_TYPE_REAL32 = enum_value("MAV_PARAM_TYPE_REAL32")                  # 9
+MAV_SEVERITY_INFO = enum_value("MAV_SEVERITY_INFO")                          # 6
 
 __all__ = [n for n in dir() if n.isupper() and not n.startswith("_")]

@@ -11,14 +11,14 @@ from __future__ import annotations
 
 import os
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from ..errors import LogError
-from ..samples import ClockReset, SampleArrays
+from ..samples import ClockReset, ParamSample, SampleArrays
 from ..vehicle import Vehicle
 from .clock import assemble
 from .dataflash import decode_dataflash
@@ -37,6 +37,12 @@ class LogData:
     the caller's vehicle with ``esc_overrides`` (from MOT_* parameters in the
     log) applied.  ``skipped`` counts what could not be used (bad CRC, garbage
     bytes, out-of-order records...).  ``missing`` names what the log lacks.
+
+    ``params`` holds each kept parameter's last value; ``vehicle_params`` its
+    first (the configuration the log starts with, which
+    :func:`mavfdi.vehicle_params.vehicle_from_params` builds the vehicle from: a
+    ``SERVOn_FUNCTION`` changed in flight is an event, not the frame);
+    ``frame_texts`` the "Frame: ..." texts (STATUSTEXT / MSG) in order.
     """
 
     path: str
@@ -58,6 +64,8 @@ class LogData:
     gyro_rate_hz: float
     servo_rate_hz: float
     fast: bool = False
+    vehicle_params: dict = field(default_factory=dict)
+    frame_texts: list = field(default_factory=list)
 
     @property
     def missing(self) -> list[str]:
@@ -227,6 +235,7 @@ def _finish(path: Path, kind: str, dec: Decoded, vehicle: Vehicle, sysid: int | 
     notes = dec.notes + notes
     skipped: Counter = Counter(dec.skipped)
     gyro_source = None
+    texts: list[str] = []
     if key is None:
         arrays = SampleArrays(np.zeros(0), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 16)), [])
         params: dict = {}
@@ -245,6 +254,13 @@ def _finish(path: Path, kind: str, dec: Decoded, vehicle: Vehicle, sysid: int | 
         arrays, sk = assemble_samples(st, g, s, h, p, t0)
         skipped.update(sk)
         params = dict(st.params)
+        tx = _select(dec.text, key)
+        if tx is not None:
+            texts = [str(x) for x in tx["text"]]
+    first: dict[str, float] = {}
+    for e in arrays.events:
+        if isinstance(e, ParamSample) and e.name not in first:
+            first[e.name] = e.value
     overrides, pnotes = esc_overrides_from_params(params)
     veh, applied, anotes = apply_esc(vehicle, overrides)
     notes += pnotes + anotes
@@ -264,7 +280,8 @@ def _finish(path: Path, kind: str, dec: Decoded, vehicle: Vehicle, sysid: int | 
         compid=None if key is None else key[1], vehicles=vehicles, counts=dict(dec.counts),
         skipped={k: int(v) for k, v in sorted(skipped.items()) if v}, esc_overrides=applied,
         params=params, notes=notes, first_t_unix=t_unix0, duration_s=duration,
-        gyro_rate_hz=_rate_hz(arrays.gyro_t), servo_rate_hz=_rate_hz(arrays.servo_t), fast=fast)
+        gyro_rate_hz=_rate_hz(arrays.gyro_t), servo_rate_hz=_rate_hz(arrays.servo_t), fast=fast,
+        vehicle_params=first, frame_texts=texts)
 
 
 def read_log(path: str | os.PathLike, vehicle: Vehicle, *, sysid: int | None = None,

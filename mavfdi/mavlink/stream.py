@@ -25,8 +25,10 @@ from .links import Link, Message
 GYRO_PRIORITY: tuple[str, ...] = ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3",
                                   "RAW_IMU", "ATTITUDE")
 SERVO_MESSAGE = "SERVO_OUTPUT_RAW"
+#: Text messages: only ArduPilot's "Frame: QUAD/X" line is kept (it names the frame class).
+TEXT_MESSAGE = "STATUSTEXT"
 #: The only message types the readers decode.
-WANTED: tuple[str, ...] = GYRO_PRIORITY + (SERVO_MESSAGE, "HEARTBEAT", "PARAM_VALUE")
+WANTED: tuple[str, ...] = GYRO_PRIORITY + (SERVO_MESSAGE, "HEARTBEAT", "PARAM_VALUE", TEXT_MESSAGE)
 
 #: ArduPilot MOT_* parameter -> EscMap field.
 MOT_PARAMS = {
@@ -36,7 +38,24 @@ MOT_PARAMS = {
     "MOT_SPIN_MAX": "spin_max",
     "MOT_THST_EXPO": "thrust_expo",
 }
-PARAMS_KEPT = frozenset(MOT_PARAMS) | {"RC3_MIN", "RC3_MAX"}
+#: Parameters the readers keep (PARAM_VALUE / PARM): what
+#: :func:`mavfdi.vehicle_params.vehicle_from_params` reads, by name (a set, so that
+#: the tlog fast path filters a full parameter download in one pass).
+#:
+#: * ArduPilot: FRAME (3.x), FRAME_CLASS, FRAME_TYPE; SERVO1..16_FUNCTION (which
+#:   output drives which motor); MOT_* of the ESC map, MOT_SPIN_ARM, MOT_THST_HOVER,
+#:   MOT_HOVER_LEARN, MOT_BAT_VOLT_MAX/MIN; RC3_MIN/MAX (MOT_PWM_MIN/MAX = 0).
+#: * PX4: CA_AIRFRAME, CA_ROTOR_COUNT, CA_ROTORn_PX/PY/PZ/KM/CT/AX/AY/AZ (n = 0..11),
+#:   PWM_MAIN_FUNCn / MINn / MAXn (n = 1..16), PWM_MIN/MAX, THR_MDL_FAC, MPC_THR_HOVER.
+PARAMS_KEPT = frozenset(
+    list(MOT_PARAMS) + ["RC3_MIN", "RC3_MAX", "FRAME", "FRAME_CLASS", "FRAME_TYPE", "MOT_SPIN_ARM",
+                        "MOT_THST_HOVER", "MOT_HOVER_LEARN", "MOT_BAT_VOLT_MAX", "MOT_BAT_VOLT_MIN",
+                        "CA_AIRFRAME", "CA_ROTOR_COUNT", "PWM_MIN", "PWM_MAX", "THR_MDL_FAC", "MPC_THR_HOVER"]
+    + [f"SERVO{n}_FUNCTION" for n in range(1, 17)]
+    + [f"CA_ROTOR{i}_{k}" for i in range(12) for k in ("PX", "PY", "PZ", "KM", "CT", "AX", "AY", "AZ")]
+    + [f"PWM_MAIN_{k}{n}" for n in range(1, 17) for k in ("FUNC", "MIN", "MAX")])
+#: The parameters that give the frame (geometry, spin, motor numbering, outputs).
+FRAME_PARAMS = frozenset(k for k in PARAMS_KEPT if k.startswith(("FRAME", "SERVO", "CA_", "PWM_MAIN_FUNC")))
 SERVO_FIELDS = tuple(f"servo{i}_raw" for i in range(1, 17))
 _servo_values = operator.attrgetter(*SERVO_FIELDS)   # the 16 PWM values (ints) of a message
 
@@ -91,6 +110,11 @@ def servo_record(m: Any) -> tuple[int, tuple[int, ...]] | None:
     return int(m.time_usec), _servo_values(m)
 
 
+def is_frame_text(text: str) -> bool:
+    """True for ArduPilot's "Frame: QUAD/X" text (STATUSTEXT / dataflash MSG), the one text kept."""
+    return "Frame:" in text
+
+
 def is_vehicle_heartbeat(mav_type: int, autopilot: int) -> bool:
     """A HEARTBEAT that may come from a vehicle (not a GCS, companion, gimbal...)."""
     return mav_type not in NOT_VEHICLE_TYPES and autopilot != MAV_AUTOPILOT_INVALID
@@ -99,14 +123,20 @@ def is_vehicle_heartbeat(mav_type: int, autopilot: int) -> bool:
 def esc_overrides_from_params(params: dict[str, float]) -> tuple[dict[str, float], list[str]]:
     """EscMap field overrides from MOT_* parameters, as ArduPilot applies them.
 
-    MOT_PWM_MIN / MOT_PWM_MAX of 0 mean "use RC3_MIN / RC3_MAX".  Returns
+    MOT_PWM_MIN / MOT_PWM_MAX of 0 mean "use RC3_MIN / RC3_MAX", and so does their
+    absence (ArduCopter before 3.5 has no MOT_PWM_*).  Returns
     ``(overrides, notes)``; an inconsistent set (max <= min) is not applied
     and a note says why.
     """
     out: dict[str, float] = {}
     notes: list[str] = []
+    old_copter = "MOT_PWM_MIN" not in params and "MOT_PWM_MAX" not in params
     for pname, fname in MOT_PARAMS.items():
         if pname not in params:
+            rc = {"MOT_PWM_MIN": "RC3_MIN", "MOT_PWM_MAX": "RC3_MAX"}.get(pname)
+            if old_copter and rc in params and math.isfinite(params[rc]) and params[rc] > 0:
+                out[fname] = float(params[rc])   # ArduCopter before 3.5: the throttle channel's range
+                notes.append(f"no {pname} (ArduCopter 3.x): using {rc}={params[rc]:g}")
             continue
         v = float(params[pname])
         if not math.isfinite(v):
@@ -158,6 +188,7 @@ class VehicleStream:
         self.t0 = t0  # reception time of the first record (s); times are relative to it
         self.armed: bool | None = None
         self.params: dict[str, float] = {}
+        self.texts: list[str] = []     # "Frame: ..." texts, in order (ArduPilot's frame class)
         self.counts: Counter = Counter()
         self._last_event_t = 0.0  # events before the first sample sit at t = 0
 
@@ -208,6 +239,12 @@ class VehicleStream:
         self.params[name] = value
         return [ParamSample(self._ev_t(hdr_s), name, value)]
 
+    def feed_text(self, text: str) -> list:
+        """A STATUSTEXT / MSG text: kept when it is the "Frame:" line (no sample)."""
+        if is_frame_text(text) and (not self.texts or self.texts[-1] != text):
+            self.texts.append(text)
+        return []
+
     def feed_message(self, msg: Message) -> list:
         """Samples from one live message of this vehicle (empty if not relevant)."""
         return self.feed_record(msg.name, msg.raw if msg.raw is not None else _FieldsView(msg.fields), msg.t_wall)
@@ -235,11 +272,20 @@ class VehicleStream:
         if name == "HEARTBEAT":
             return self.feed_heartbeat(hdr, int(m.base_mode))
         if name == "PARAM_VALUE":
-            return self.feed_param(hdr, str(m.param_id), float(m.param_value))
+            return self.feed_param(hdr, _text(m.param_id), float(m.param_value))
+        if name == TEXT_MESSAGE:
+            return self.feed_text(_text(m.text))
         return []
 
     def esc_overrides(self) -> tuple[dict[str, float], list[str]]:
         return esc_overrides_from_params(self.params)
+
+
+def _text(v) -> str:
+    """A char[] field as str (pymavlink gives str; raw payload views may give bytes)."""
+    if isinstance(v, (bytes, bytearray)):
+        v = bytes(v).split(b"\x00", 1)[0].decode("ascii", errors="replace")
+    return str(v).rstrip("\x00")
 
 
 class _FieldsView:

@@ -34,10 +34,10 @@ import numpy as np
 
 from ..errors import LogError
 from . import framing as fr
-from .decoded import GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, Decoded, to_table
+from .decoded import GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, TEXT_COLS, Decoded, to_table
 from .dialect import MSG_ID, MSG_NAME, id_tables, mavutil, payload_dtype
-from .stream import (GYRO_PRIORITY, PARAMS_KEPT, SERVO_FIELDS, SERVO_MESSAGE, WANTED, gyro_record,
-                     servo_record)
+from .stream import (GYRO_PRIORITY, PARAMS_KEPT, SERVO_FIELDS, SERVO_MESSAGE, TEXT_MESSAGE, WANTED, gyro_record,
+                     is_frame_text, servo_record)
 
 TIME_SOURCE = "message fields (time_usec / time_boot_ms, vehicle boot clock)"
 
@@ -71,7 +71,7 @@ def decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None) 
                     dec.t0 = fr.tlog_time_us(f.read(fr.TLOG_HEADER_LEN), 0) * 1.0e-6
         stream_counts: Counter = Counter()
         g_rows: dict[str, list] = {n: [] for n in GYRO_PRIORITY}
-        s_rows, h_rows, p_rows = [], [], []
+        s_rows, h_rows, p_rows, t_rows = [], [], [], []
         total = max(1, os.path.getsize(path))
         n = 0
         while True:
@@ -109,6 +109,9 @@ def decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None) 
             elif name == "PARAM_VALUE":
                 if m.param_id in PARAMS_KEPT:
                     p_rows.append((ofs, hdr, sysid, compid, m.param_id, float(m.param_value)))
+            elif name == TEXT_MESSAGE:
+                if is_frame_text(m.text):
+                    t_rows.append((ofs, hdr, sysid, compid, m.text))
     finally:
         conn.close()
     if streaming:
@@ -117,6 +120,7 @@ def decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None) 
     dec.servo = to_table(s_rows, *SERVO_COLS)
     dec.heartbeat = to_table(h_rows, *HB_COLS)
     dec.param = to_table(p_rows, *PARAM_COLS)
+    dec.text = to_table(t_rows, *TEXT_COLS)
     dec.time_source = TIME_SOURCE
     return dec
 
@@ -345,6 +349,11 @@ def decode_tlog_fast(path: Path, progress) -> Decoded | None:
             base.update(type=pl["type"].astype(np.int64), autopilot=pl["autopilot"].astype(np.int64),
                         base_mode=pl["base_mode"].astype(np.int64))
             dec.heartbeat = base
+        elif name == TEXT_MESSAGE:  # only the "Frame: ..." line
+            keep = np.char.find(pl["text"], b"Frame:") >= 0
+            t = {k: v[keep] for k, v in base.items()}
+            t["text"] = [b.split(b"\x00", 1)[0].decode("ascii", errors="replace") for b in pl["text"][keep].tolist()]
+            dec.text = t
         else:  # PARAM_VALUE
             pid = [b.split(b"\x00", 1)[0].decode("ascii", errors="replace") for b in pl["param_id"].tolist()]
             keep = np.array([x in PARAMS_KEPT for x in pid], bool)
@@ -358,4 +367,6 @@ def decode_tlog_fast(path: Path, progress) -> Decoded | None:
         dec.heartbeat = to_table([], *HB_COLS)
     if dec.param is None:
         dec.param = to_table([], *PARAM_COLS)
+    if dec.text is None:
+        dec.text = to_table([], *TEXT_COLS)
     return dec

@@ -3,8 +3,11 @@
 :class:`Emitter` samples a :class:`~mavfdi.sim.plant.Plant` into messages at
 per-message rates (with jitter and loss), and answers a ground station:
 
-* PARAM_REQUEST_LIST / PARAM_REQUEST_READ -> PARAM_VALUE for MOT_PWM_MIN,
-  MOT_PWM_MAX, MOT_SPIN_MIN, MOT_SPIN_MAX, MOT_THST_EXPO;
+* PARAM_REQUEST_LIST / PARAM_REQUEST_READ -> PARAM_VALUE for the parameters
+  an ArduPilot copter of that frame has (:func:`mavfdi.vehicle_params.params_for_vehicle`:
+  FRAME_CLASS, FRAME_TYPE, SERVO1..16_FUNCTION, MOT_PWM_MIN/MAX, MOT_SPIN_MIN/MAX,
+  MOT_THST_EXPO, MOT_BAT_VOLT_MAX/MIN, MOT_THST_HOVER); PARAM_REQUEST_LIST is
+  preceded, as ArduPilot's banner, by the STATUSTEXT "Frame: HEXA/X" (class/type);
 * COMMAND_LONG / COMMAND_INT MAV_CMD_SET_MESSAGE_INTERVAL (511),
   MAV_CMD_REQUEST_MESSAGE (512), MAV_CMD_GET_MESSAGE_INTERVAL (510),
   MAV_CMD_INJECT_FAILURE (420) -> COMMAND_ACK; any other command ->
@@ -15,7 +18,13 @@ per-message rates (with jitter and loss), and answers a ground station:
 
 An output removed in flight (the plant's ``output_removed`` fault, as
 ``SERVOn_FUNCTION`` set from a motor function to 1) is announced as ArduPilot
-announces a parameter set: one PARAM_VALUE ``SERVOn_FUNCTION`` = 1 at its onset.
+announces a parameter set: one PARAM_VALUE ``SERVOn_FUNCTION`` = 1 at its onset
+(and the parameter keeps that value when asked for again).
+
+HEARTBEAT's MAV_TYPE follows the number of motors (QUADROTOR, HEXAROTOR,
+OCTOROTOR, ...), as ArduCopter's does.  With ``send_params_at_start`` (a .tlog
+written as if a ground station had fetched the parameters) the "Frame:" text and
+every parameter follow the first HEARTBEAT.
 
 MAV_CMD_INJECT_FAILURE: param1 failure unit (101 = motor), param2 failure type
 (0 OK clears the fault, 1 OFF and 5 SLOW fail it), param3 instance = rotor
@@ -44,8 +53,10 @@ from ..mavlink.enums import (FAILURE_TYPE_OFF, FAILURE_TYPE_OK, FAILURE_TYPE_SLO
                              MAV_CMD_REQUEST_MESSAGE, MAV_CMD_SET_MESSAGE_INTERVAL,
                              MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_MANUAL_INPUT_ENABLED,
                              MAV_MODE_FLAG_SAFETY_ARMED, MAV_MODE_FLAG_STABILIZE_ENABLED, MAV_PARAM_TYPE_REAL32,
-                             MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, MAV_SEVERITY_NAME,
-                             MAV_STATE_ACTIVE, MAV_TYPE_QUADROTOR)
+                             MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, MAV_SEVERITY_INFO,
+                             MAV_SEVERITY_NAME, MAV_STATE_ACTIVE, MAV_TYPE_DECAROTOR, MAV_TYPE_DODECAROTOR,
+                             MAV_TYPE_HEXAROTOR, MAV_TYPE_OCTOROTOR, MAV_TYPE_QUADROTOR)
+from ..vehicle import Vehicle
 from .plant import GRAVITY, Plant, quat_to_euler
 
 #: tlog timestamps in --out mode: simulated time from this fixed epoch (2024-01-01T00:00:00Z).
@@ -64,6 +75,26 @@ STREAMS = {1: ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2"), 2: ("SYS_STATUS",), 
 
 #: ALT_HOLD in ArduCopter's custom_mode
 _COPTER_ALT_HOLD = 2
+#: HEARTBEAT MAV_TYPE per number of motors (ArduCopter's get_frame_mav_type)
+_MAV_TYPES = {4: MAV_TYPE_QUADROTOR, 6: MAV_TYPE_HEXAROTOR, 8: MAV_TYPE_OCTOROTOR, 10: MAV_TYPE_DECAROTOR,
+              12: MAV_TYPE_DODECAROTOR}
+
+
+def frame_text(params: dict) -> str | None:
+    """ArduPilot's "Frame: CLASS/TYPE" line for FRAME_CLASS / FRAME_TYPE (None without them)."""
+    from ..vehicle import ARDUPILOT_CLASS_NAMES, ARDUPILOT_TYPE_NAMES
+
+    if "FRAME_CLASS" not in params or "FRAME_TYPE" not in params:
+        return None
+    c, t = int(params["FRAME_CLASS"]), int(params["FRAME_TYPE"])
+    return f"Frame: {ARDUPILOT_CLASS_NAMES.get(c, c)}/{ARDUPILOT_TYPE_NAMES.get(t, t)}"
+
+
+def vehicle_params(vehicle: Vehicle) -> dict[str, float]:
+    """The parameters the simulated vehicle has (and a log of it carries)."""
+    from ..vehicle_params import params_for_vehicle
+
+    return params_for_vehicle(vehicle)
 
 
 @dataclass
@@ -126,9 +157,9 @@ class Emitter:
         self._rng = np.random.default_rng(np.random.SeedSequence([int(self.cfg.seed), 5]))
         self._noise_std = plant.cfg.gyro_noise_rad_s
         self._bias = np.asarray(plant.cfg.gyro_bias_rad_s, dtype=float)
-        e = plant.vehicle.esc
-        self.params = {"MOT_PWM_MIN": e.pwm_min, "MOT_PWM_MAX": e.pwm_max, "MOT_SPIN_MIN": e.spin_min,
-                       "MOT_SPIN_MAX": e.spin_max, "MOT_THST_EXPO": e.thrust_expo}
+        self.params = vehicle_params(plant.vehicle)
+        self.frame_text = frame_text(self.params)
+        self._mav_type = _MAV_TYPES.get(plant.vehicle.n_motors, MAV_TYPE_QUADROTOR)
         self._heap: list[tuple[float, int, str, float, int]] = []  # (send time, order, name, grid time, generation)
         self._gen = {name: 0 for name in self.rates}  # bumps when a rate changes
         self._order = 0
@@ -139,7 +170,7 @@ class Emitter:
         self._pending: list[bytes] = []
         self._removal_announced = False
         if self.cfg.send_params_at_start:
-            self._pending += [self._param_value(i) for i in range(len(self.params))]
+            self._pending += self._banner() + [self._param_value(i) for i in range(len(self.params))]
 
     # -------------------------------------------------------------- schedule
     def _schedule(self, name: str, grid_t: float) -> None:
@@ -192,9 +223,9 @@ class Emitter:
             return
         self._removal_announced = True
         ch = self.plant.vehicle.motors[of["rotor"] - 1].servo
-        self._pending.append(self.enc.encode("PARAM_VALUE", param_id=f"SERVO{ch}_FUNCTION", param_value=1.0,
-                                             param_type=MAV_PARAM_TYPE_REAL32, param_count=len(self.params),
-                                             param_index=65535))
+        name = f"SERVO{ch}_FUNCTION"
+        self.params[name] = 1.0
+        self._pending.append(self._param_value(list(self.params).index(name)))
 
     # -------------------------------------------------------------- messages
     def _gyro(self) -> np.ndarray:
@@ -209,8 +240,8 @@ class Emitter:
         tb = self._boot_s()
         ms = int(tb * 1000) & 0xFFFFFFFF
         if name == "HEARTBEAT":
-            # an armed ArduCopter quad in ALT_HOLD
-            return dict(type=MAV_TYPE_QUADROTOR, autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA,
+            # an armed ArduCopter in ALT_HOLD
+            return dict(type=self._mav_type, autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA,
                         base_mode=(MAV_MODE_FLAG_SAFETY_ARMED | MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
                                    | MAV_MODE_FLAG_STABILIZE_ENABLED | MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
                         custom_mode=_COPTER_ALT_HOLD, system_status=MAV_STATE_ACTIVE, mavlink_version=3)
@@ -268,6 +299,13 @@ class Emitter:
                                param_type=MAV_PARAM_TYPE_REAL32, param_count=len(self.params),
                                param_index=index)
 
+    def _banner(self) -> list[bytes]:
+        """ArduPilot's banner line that names the frame (STATUSTEXT INFO "Frame: QUAD/X")."""
+        if self.frame_text is None:
+            return []
+        return [self.enc.encode("STATUSTEXT", severity=MAV_SEVERITY_INFO, text=self.frame_text, id=0,
+                                chunk_seq=0)]
+
     def _ack(self, cmd: int, result: int, msg: Message) -> bytes:
         return self.enc.encode("COMMAND_ACK", command=cmd, result=result, progress=0, result_param2=0,
                                target_system=msg.sysid, target_component=msg.compid)
@@ -289,7 +327,9 @@ class Emitter:
             self.console(f"[t={self.plant.t:7.2f}s] STATUSTEXT from {msg.sysid}/{msg.compid} {label}: {f.get('text', '')}")
             return []
         if name == "PARAM_REQUEST_LIST":
-            return [self._param_value(i) for i in range(len(self.params))] if self._for_me(f) else []
+            if not self._for_me(f):
+                return []
+            return self._banner() + [self._param_value(i) for i in range(len(self.params))]
         if name == "PARAM_REQUEST_READ":
             if not self._for_me(f):
                 return []

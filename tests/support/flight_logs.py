@@ -1,6 +1,6 @@
 """Simulated flights written as real log files, for tests that go through the readers.
 
-* :func:`write_bin`: a dataflash ``.bin`` (FMT, PARM, IMU, RCOU with C1..C14) from a
+* :func:`write_bin`: a dataflash ``.bin`` (FMT, PARM, MSG, IMU, RCOU with C1..C14) from a
   :class:`~mavfdi.sim.plant.SimResult`, with PARM records at given times (as
   ArduPilot logs a parameter set in flight);
 * :func:`write_tlog`: a ``.tlog`` through the simulator's MAVLink emitter
@@ -11,48 +11,19 @@ Both return the log's path and the onset on the log's own time line (what
 answers against the truth.
 """
 
-import struct
-
 import numpy as np
 
 from mavfdi.mavlink import read_log
 from mavfdi.sim.emitter import EmitterConfig, write_simulated_log
 from mavfdi.sim.plant import simulate_flight
 
-_CH = {"Q": "Q", "f": "f", "H": "H", "N": "16s", "B": "B", "n": "4s", "Z": "64s"}
-N_RCOU = 14
-_RCOU_FMT = "Q" + "H" * N_RCOU
-
-
-def _fmt(typ: int, name: str, fmt: str, cols: str) -> bytes:
-    length = 3 + struct.calcsize("<" + "".join(_CH[c] for c in fmt))
-    return b"\xa3\x95\x80" + struct.pack("<BB4s16s64s", typ, length, name.encode(), fmt.encode(), cols.encode())
-
 
 def write_bin(path, res, params, events=(), boot0_s=5.0):
-    """Write ``res`` as a dataflash log; ``params`` (name -> value) at boot 1 ms, ``events``
-    (t_s simulated, name, value) as PARM records at their time.  Returns (path, offset_s):
-    log time = simulated time + offset_s, as read_log reports it."""
-    out = bytearray()
-    out += _fmt(128, "FMT", "BBnNZ", "Type,Length,Name,Format,Columns")
-    out += _fmt(129, "PARM", "QNf", "TimeUS,Name,Value")
-    out += _fmt(130, "IMU", "Qfff", "TimeUS,GyrX,GyrY,GyrZ")
-    out += _fmt(131, "RCOU", _RCOU_FMT, "TimeUS," + ",".join(f"C{i + 1}" for i in range(N_RCOU)))
-    for k, v in params.items():
-        out += b"\xa3\x95\x81" + struct.pack("<Q16sf", 1000, k.encode(), v)
-    ev = sorted([(t, 0, i) for i, t in enumerate(res.gyro_t)] + [(t, 1, i) for i, t in enumerate(res.servo_t)]
-                + [(t, 2, i) for i, (t, _, _) in enumerate(events)])
-    for t, kind, i in ev:
-        us = int(round((t + boot0_s) * 1e6))
-        if kind == 0:
-            out += b"\xa3\x95\x82" + struct.pack("<Qfff", us, *res.gyro[i])
-        elif kind == 1:
-            out += b"\xa3\x95\x83" + struct.pack("<" + _RCOU_FMT, us, *[int(x) for x in res.servo[i, :N_RCOU]])
-        else:
-            _, name, value = events[i]
-            out += b"\xa3\x95\x81" + struct.pack("<Q16sf", us, name.encode(), value)
-    path.write_bytes(bytes(out))
-    return path
+    """Write ``res`` as a dataflash log (:func:`mavfdi.sim.binlog.write_bin`: FMT, PARM, MSG
+    "Frame:", IMU, RCOU); ``params`` (name -> value) at boot 1 ms, ``events`` (t_s simulated,
+    name, value) as PARM records at their time.  Returns the path."""
+    from mavfdi.sim.binlog import write_bin as write
+    return write(path, res, params, events=list(events), boot0_s=boot0_s)
 
 
 def bin_flight(tmp_path, vehicle, cfg, duration_s=12.0, rates=(200.0, 50.0), name="f.bin", events=()):

@@ -1,0 +1,112 @@
+"""A simulated flight as an ArduPilot dataflash ``.bin`` log.
+
+The records are ArduPilot's own (the reader, :mod:`mavfdi.mavlink.dataflash`,
+reads them with pymavlink's DFReader, as it reads a real log):
+
+* ``FMT`` for each record type, first;
+* ``PARM`` (TimeUS, Name, Value) for every parameter at boot, as ArduPilot writes
+  its parameters when a log starts: the frame (FRAME_CLASS, FRAME_TYPE), the
+  motor outputs (SERVOn_FUNCTION), the ESC map (MOT_*) and MOT_THST_HOVER
+  (:func:`mavfdi.vehicle_params.params_for_vehicle`);
+* ``MSG`` "Frame: HEXA/X", as ArduPilot logs its banner;
+* ``IMU`` (TimeUS, I, GyrX, GyrY, GyrZ; instance 0) and ``RCOU`` (TimeUS, C1..C14)
+  at the flight's sample times;
+* ``PARM`` again at a parameter set in flight: an output removal (the plant's
+  ``output_removed`` fault) is ``SERVOn_FUNCTION`` = 1 at its onset, and any
+  other ``events`` given.
+
+Time is the boot clock: TimeUS = (simulated time + ``boot0_s``) in us.
+"""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from ..vehicle import Vehicle
+from .emitter import frame_text, vehicle_params
+from .plant import SimResult
+
+_CH = {"Q": "Q", "f": "f", "H": "H", "N": "16s", "B": "B", "n": "4s", "Z": "64s"}
+#: RCOU carries outputs 1..14 (ArduPilot 4.x; 15..18 go to RCO2).
+N_RCOU = 14
+_RCOU_FMT = "Q" + "H" * N_RCOU
+_HEAD = b"\xa3\x95"
+#: record type ids
+FMT, PARM, IMU, RCOU, MSG = 128, 129, 130, 131, 132
+#: boot time of simulated t = 0, s (a log starts some seconds after boot)
+BOOT0_S = 5.0
+
+
+def _fmt(typ: int, name: str, fmt: str, cols: str) -> bytes:
+    length = 3 + struct.calcsize("<" + "".join(_CH[c] for c in fmt))
+    return _HEAD + bytes([FMT]) + struct.pack("<BB4s16s64s", typ, length, name.encode(), fmt.encode(),
+                                              cols.encode())
+
+
+def _parm(us: int, name: str, value: float) -> bytes:
+    return _HEAD + bytes([PARM]) + struct.pack("<Q16sf", us, name.encode()[:16], float(value))
+
+
+def _msg(us: int, text: str) -> bytes:
+    return _HEAD + bytes([MSG]) + struct.pack("<Q64s", us, text.encode()[:64])
+
+
+def dataflash_bytes(res: SimResult, params: dict[str, float], events=(), texts=(),
+                    boot0_s: float = BOOT0_S) -> bytes:
+    """``res`` as dataflash bytes: ``params`` (name -> value) and ``texts`` (MSG) at boot
+    1 ms, then IMU / RCOU at their times and ``events`` ((t_s simulated, name, value))
+    as PARM records at theirs."""
+    out = bytearray()
+    out += _fmt(FMT, "FMT", "BBnNZ", "Type,Length,Name,Format,Columns")
+    out += _fmt(PARM, "PARM", "QNf", "TimeUS,Name,Value")
+    out += _fmt(IMU, "IMU", "QBfff", "TimeUS,I,GyrX,GyrY,GyrZ")
+    out += _fmt(RCOU, "RCOU", _RCOU_FMT, "TimeUS," + ",".join(f"C{i + 1}" for i in range(N_RCOU)))
+    out += _fmt(MSG, "MSG", "QZ", "TimeUS,Message")
+    for k, v in params.items():
+        out += _parm(1000, k, v)
+    for text in texts:
+        out += _msg(1000, text)
+    events = list(events)
+    order = sorted([(t, 0, i) for i, t in enumerate(res.gyro_t.tolist())]
+                   + [(t, 1, i) for i, t in enumerate(res.servo_t.tolist())]
+                   + [(t, 2, i) for i, (t, _, _) in enumerate(events)])
+    gyro = np.asarray(res.gyro, dtype=float)
+    servo = np.asarray(res.servo)[:, :N_RCOU].astype(np.int64)
+    imu = struct.Struct("<QBfff")
+    rcou = struct.Struct("<" + _RCOU_FMT)
+    for t, kind, i in order:
+        us = int(round((t + boot0_s) * 1e6))
+        if kind == 0:
+            out += _HEAD + bytes([IMU]) + imu.pack(us, 0, *gyro[i])
+        elif kind == 1:
+            out += _HEAD + bytes([RCOU]) + rcou.pack(us, *servo[i].tolist())
+        else:
+            _, name, value = events[i]
+            out += _parm(us, name, value)
+    return bytes(out)
+
+
+def flight_events(vehicle: Vehicle, truth: dict) -> list[tuple[float, str, float]]:
+    """The parameter sets a flight's truth implies: ``SERVOn_FUNCTION`` = 1 at an output removal."""
+    if truth.get("kind") == "output_removed" and truth.get("rotor"):
+        ch = vehicle.motors[int(truth["rotor"]) - 1].servo
+        return [(float(truth["onset_s"]), f"SERVO{ch}_FUNCTION", 1.0)]
+    return []
+
+
+def write_bin(path: str | Path, res: SimResult, params: dict[str, float] | None = None, events=None,
+              texts=None, boot0_s: float = BOOT0_S) -> Path:
+    """Write ``res`` as a dataflash log at ``path``: by default with the flown vehicle's
+    parameters and "Frame:" text, and the PARM of an output removal.  Returns the path."""
+    params = vehicle_params(res.vehicle) if params is None else params
+    texts = [t for t in [frame_text(params)] if t] if texts is None else texts
+    events = flight_events(res.vehicle, res.truth) if events is None else events
+    p = Path(path)
+    p.write_bytes(dataflash_bytes(res, params, events, texts, boot0_s))
+    return p
+
+
+__all__ = ["BOOT0_S", "dataflash_bytes", "flight_events", "write_bin"]
