@@ -56,6 +56,7 @@ def _print_one(res: dict) -> None:
     veh = res.get("vehicle") or {}
     echo(f"{res['source']}: {res['duration_s']:.1f} s, vehicle {veh.get('name')} ({veh.get('detail') or veh.get('from')})"
          + (f", sysid {res['sysid']}" if res.get("sysid") is not None else ""))
+    echo("  " + vehicle_line(veh))
     echo(f"  verdict: {verdict_line(res)}")
     if v.get("hint"):
         echo(f"  hint: {v['hint']}")
@@ -80,6 +81,15 @@ def _print_one(res: dict) -> None:
     for n in res.get("notes") or []:
         if not n.startswith("ESC values from the log's MOT_*"):  # shown above
             echo(f"  note: {n}")
+
+
+def vehicle_line(veh: dict) -> str:
+    """What the model of the vehicle is and where it came from, in one line."""
+    hover = veh.get("hover") or "?"
+    if veh.get("from") == "default":
+        return (f"vehicle: the log declares no frame: analysed as the built-in default {veh.get('name')} "
+                f"({veh.get('frame')}, {veh.get('motors')} motors; hover from {hover}); give --vehicle FILE")
+    return f"vehicle: {veh.get('frame')}, {veh.get('motors')} motors, from {veh.get('from')}; hover from {hover}"
 
 
 def _print_table(results: list[dict]) -> None:
@@ -134,7 +144,9 @@ def analyze(
         help="Logs (.tlog, dataflash .bin), directories (every .tlog/.bin below) or glob patterns.",
         show_default=False)],
     vehicle: Annotated[str | None, typer.Option(
-        "--vehicle", help="Built-in vehicle name or TOML file. Default: X.toml beside X.tlog, else quad-x-450.")] = None,
+        "--vehicle", help="Built-in vehicle name or TOML file. Default: X.toml beside X.tlog, else the log's "
+                          "frame parameters (FRAME_CLASS/FRAME_TYPE, SERVOn_FUNCTION, MOT_*), else quad-x-450; "
+                          "a file's gaps are filled from the log's parameters.")] = None,
     json_out: Annotated[Path | None, typer.Option(
         "--json", help="Write the result JSON here: an object for one log file, a list for several or a directory/glob.")] = None,
     plot: Annotated[Path | None, typer.Option(
@@ -190,6 +202,10 @@ def analyze(
             typer.echo(f"mavfdi: {'warning' if usable else 'error'}: {r['error']}", err=True)
     if batch:
         _print_table(results)
+        default = [r["source"] for r in usable if (r.get("vehicle") or {}).get("from") == "default"]
+        if default:
+            typer.echo(f"{len(default)} log(s) declare no frame and were analysed as the built-in default vehicle "
+                       f"(give --vehicle FILE): {', '.join(default[:10])}" + (" ..." if len(default) > 10 else ""))
     else:
         for r in usable:
             _print_one(r)

@@ -31,6 +31,33 @@ def parse_fault(spec: str) -> tuple[int, float, float, float]:
     return rotor, f, t, ramp
 
 
+_REMOVE_RE = re.compile(r"^\s*(\d+)\s*@\s*([0-9.]+)\s*$")
+
+
+def parse_removal(spec: str) -> tuple[int, float]:
+    """``MOTOR@T`` -> (motor, onset_s)."""
+    m = _REMOVE_RE.match(spec or "")
+    try:
+        if not m:
+            raise ValueError
+        return int(m.group(1)), float(m.group(2))
+    except ValueError:
+        raise MavfdiError(f"--remove-output {spec!r}: expected MOTOR@T, e.g. 2@20 (motor 2's output from 20 s)") from None
+
+
+def simulated_vehicle(spec: str):
+    """A vehicle file, a built-in vehicle, a simulator frame (hexa-x, octa-x, octa-quad-x) or any
+    frame preset (hexa-plus-ardupilot, y6b-ardupilot, ...) by name; it must have a mass."""
+    from ..sim.frames import SIM_FRAMES, frame_preset, frame_vehicle
+
+    if not Path(spec).exists() and (spec in SIM_FRAMES or frame_preset(spec) is not None):
+        return frame_vehicle(spec)
+    veh = load_vehicle(spec)
+    if veh.mass_kg is None:
+        raise MavfdiError(f"vehicle {spec!r} has no mass_kg: the simulator needs one to fly it")
+    return veh
+
+
 def parse_rate(spec: str) -> tuple[str, float]:
     """``MSG=HZ`` -> (MESSAGE_NAME, hz)."""
     name, sep, hz = (spec or "").partition("=")
@@ -56,14 +83,24 @@ def _vector(spec: str, what: str) -> tuple[float, float, float]:
 @app.command("simulate")
 def simulate(
     out: Annotated[Optional[Path], typer.Option(
-        "--out", help="Write this .tlog (faster than real time, simulated timestamps) plus X.toml and X.truth.json.")] = None,
+        "--out", help="Write this .tlog, or a dataflash .bin (faster than real time, simulated timestamps), "
+                      "plus X.toml and X.truth.json.")] = None,
     connect: Annotated[Optional[str], typer.Option(
         "--connect", help="Fly in real time on this MAVLink connection, e.g. udpout:127.0.0.1:14550.")] = None,
     vehicle: Annotated[str, typer.Option(
-        "--vehicle", help="Built-in vehicle name or a vehicle TOML file.")] = DEFAULT_VEHICLE,
+        "--vehicle", help="Built-in vehicle name, a vehicle TOML file (with mass_kg), or a frame: hexa-x, octa-x, "
+                          "octa-quad-x or any preset (hexa-plus-ardupilot, y6b-ardupilot, ...) on the 450's "
+                          "motors.")] = DEFAULT_VEHICLE,
     fault: Annotated[Optional[str], typer.Option(
         "--fault", help="ROTOR:F@T, rotor (1-based) keeps F of its thrust from T s; ROTOR:F@T+RAMP ramps over RAMP s. "
                         "E.g. 3:0.6@10, 2:0@12, 1:0.5@10+3.")] = None,
+    remove_output: Annotated[Optional[str], typer.Option(
+        "--remove-output", help="MOTOR@T: motor's output reassigned away from its motor function at T s, as "
+                                "SERVOn_FUNCTION = 1 does in flight (1500 us, then MOT_PWM_MIN), with the "
+                                "PARAM_VALUE / PARM of it. E.g. 2@20.")] = None,
+    vehicle_file: Annotated[bool, typer.Option(
+        "--vehicle-file/--no-vehicle-file", metavar="", help="With --out: write X.toml beside the log (analyze then uses it); "
+                                                 "without it analyze reads the vehicle from the log's parameters.")] = True,
     duration: Annotated[float, typer.Option(
         "--duration", help="Flight length, s (with --connect, 0 = until Ctrl-C).")] = 30.0,
     seed: Annotated[int, typer.Option("--seed", help="Seed of every random stream (gusts, noise, manoeuvre, link).")] = 0,
@@ -98,7 +135,11 @@ def simulate(
     \b
     --out X.tlog  writes X.tlog, X.toml (the vehicle file) and
                   X.truth.json {"rotor", "f", "onset_s"} (onset in s
-                  since the first record).
+                  since the first record); X.bin a dataflash log
+                  (PARM, MSG, IMU at the gyro rate, RCOU at the servo
+                  rate). Either carries the frame's parameters
+                  (FRAME_CLASS/TYPE, SERVOn_FUNCTION, MOT_*,
+                  MOT_THST_HOVER) and the "Frame:" text.
     --connect C   runs in real time and answers PARAM_REQUEST_*,
                   SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM and
                   MAV_CMD_INJECT_FAILURE (420): param1 101 = motor,
@@ -114,11 +155,18 @@ def simulate(
         raise MavfdiError(f"--duration must be > 0 s, got {duration}")
     if not 0 < sysid < 256 or not 0 < compid < 256:
         raise MavfdiError("--sysid and --compid must be 1..255")
+    if fault and remove_output:
+        raise MavfdiError("give --fault or --remove-output, not both")
+    if out is not None and out.suffix.lower() not in (".tlog", ".bin"):
+        raise MavfdiError(f"--out {out}: the name must end in .tlog or .bin")
     rotor, f, onset, ramp = parse_fault(fault) if fault else (None, 1.0, 0.0, 0.0)
+    kind = "thrust"
+    if remove_output:
+        (rotor, onset), kind = parse_removal(remove_output), "output_removed"
     rates = dict(parse_rate(r) for r in (rate or []))
-    veh = load_vehicle(vehicle)
+    veh = simulated_vehicle(vehicle)
     try:
-        cfg = SimConfig(fault_rotor=rotor, fault_f=f, fault_onset_s=onset, fault_ramp_s=ramp,
+        cfg = SimConfig(fault_rotor=rotor, fault_f=f, fault_onset_s=onset, fault_ramp_s=ramp, fault_kind=kind,
                         gyro_noise_rad_s=noise, gyro_bias_rad_s=_vector(gyro_bias, "--gyro-bias"),
                         disturbance_nm=disturbance, cg_offset_m=_vector(cg_offset, "--cg-offset"),
                         battery_sag=battery_sag, battery_duration_s=duration if duration > 0 else 600.0,
@@ -134,11 +182,25 @@ def simulate(
     except ValueError as exc:
         raise MavfdiError(str(exc)) from None
     if out is not None:
-        truth = write_simulated_log(out, veh, cfg, ecfg, duration, force=force)
+        if out.suffix.lower() == ".bin":
+            from ..sim.binlog import write_simulated_bin
+
+            r = ecfg.resolved_rates()
+            gyro_hz = r[{"highres": "HIGHRES_IMU", "scaled": "SCALED_IMU", "scaled2": "SCALED_IMU2"}[gyro_msg]]
+            truth = write_simulated_bin(out, veh, cfg, duration, gyro_hz, r["SERVO_OUTPUT_RAW"],
+                                        jitter_ms / 1000.0, loss, force=force, vehicle_file=vehicle_file)
+        else:
+            truth = write_simulated_log(out, veh, cfg, ecfg, duration, force=force, vehicle_file=vehicle_file)
         n = sum(truth["messages"].values())
-        what = "healthy" if truth["rotor"] is None else f"rotor {truth['rotor']} at f = {truth['f']} from {truth['onset_s']} s"
-        typer.echo(f"wrote {out} ({n} messages, {duration:g} s, {what}), "
-                   f"{out.with_suffix('.toml')} and {out.with_suffix('')}.truth.json")
+        if truth["rotor"] is None:
+            what = "healthy"
+        elif truth.get("kind") == "output_removed":
+            what = f"motor {truth['rotor']}'s output removed at {truth['onset_s']} s"
+        else:
+            what = f"rotor {truth['rotor']} at f = {truth['f']} from {truth['onset_s']} s"
+        side = f"{out.with_suffix('.toml')} and " if vehicle_file else ""
+        typer.echo(f"wrote {out} ({veh.frame}, {veh.n_motors} motors, {n} messages, {duration:g} s, {what}), "
+                   f"{side}{out.with_suffix('')}.truth.json")
         return
     from ..live import load_signing_key
     from ..mavlink import open_link

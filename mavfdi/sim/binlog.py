@@ -109,4 +109,39 @@ def write_bin(path: str | Path, res: SimResult, params: dict[str, float] | None 
     return p
 
 
-__all__ = ["BOOT0_S", "dataflash_bytes", "flight_events", "write_bin"]
+def write_simulated_bin(path, vehicle: Vehicle, sim_cfg, duration_s: float = 30.0, gyro_hz: float = 200.0,
+                        servo_hz: float = 50.0, jitter_s: float = 0.0, loss: float = 0.0, force: bool = False,
+                        vehicle_file: bool = True, boot0_s: float = BOOT0_S) -> dict:
+    """Fly ``vehicle`` and write ``X.bin`` (a dataflash log, as :func:`write_bin`), ``X.toml``
+    (the vehicle file, unless ``vehicle_file`` is false) and ``X.truth.json`` (onset in
+    seconds since the log's first record, as ``read_log`` counts them).  Refuses to
+    overwrite any of them without ``force``.  Returns the truth dict."""
+    from ..outputs import atomic_path, check_writable, write_json, write_text
+    from .plant import simulate_flight
+
+    p = Path(path)
+    base = p.with_suffix("")
+    toml_p, truth_p = Path(f"{base}.toml"), Path(f"{base}.truth.json")
+    for q in (p, truth_p) + ((toml_p,) if vehicle_file else ()):
+        check_writable(q, force)
+    res = simulate_flight(vehicle, sim_cfg, duration_s, gyro_hz, servo_hz, jitter_s, loss)
+    params = vehicle_params(vehicle)
+    with atomic_path(p, force) as tmp:
+        write_bin(tmp, res, params, boot0_s=boot0_s)
+    truth = dict(res.truth)
+    first = 0.001  # the log's first record: the parameters at boot 1 ms
+    if truth.get("onset_s") is not None:
+        truth["onset_s"] = round(truth["onset_s"] + boot0_s - first, 6)
+    n_gyro, n_servo = len(res.gyro_t), len(res.servo_t)
+    truth.update({"vehicle": vehicle.name, "duration_s": duration_s, "seed": sim_cfg.seed,
+                  "manoeuvre": sim_cfg.manoeuvre, "gyro_noise_rad_s": sim_cfg.gyro_noise_rad_s,
+                  "disturbance_nm": sim_cfg.disturbance_nm, "rates_hz": {"IMU": gyro_hz, "RCOU": servo_hz},
+                  "messages": {"PARM": len(params), "MSG": 1 if frame_text(params) else 0, "IMU": n_gyro,
+                               "RCOU": n_servo}})
+    write_json(truth_p, truth, force=force)
+    if vehicle_file:
+        write_text(toml_p, vehicle.to_toml(), force=force)
+    return truth
+
+
+__all__ = ["BOOT0_S", "dataflash_bytes", "flight_events", "write_bin", "write_simulated_bin"]

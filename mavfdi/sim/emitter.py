@@ -491,8 +491,9 @@ def split_tlog(data: bytes) -> list[tuple[float, bytes]]:
 
 
 def write_simulated_log(path, vehicle, sim_cfg, em_cfg: EmitterConfig | None = None, duration_s: float = 30.0,
-                        force: bool = False, epoch_s: float = TLOG_EPOCH_S) -> dict:
-    """Write ``X.tlog``, ``X.toml`` (the vehicle file, pinned format) and ``X.truth.json``.
+                        force: bool = False, epoch_s: float = TLOG_EPOCH_S, vehicle_file: bool = True) -> dict:
+    """Write ``X.tlog``, ``X.toml`` (the vehicle file, pinned format; not with
+    ``vehicle_file`` false) and ``X.truth.json``.
 
     The truth file is ``{"rotor": int|null, "f": float|null, "onset_s": float|null, ...}``
     with onset_s in seconds since the log's first record; with ``mismatch`` it
@@ -508,7 +509,7 @@ def write_simulated_log(path, vehicle, sim_cfg, em_cfg: EmitterConfig | None = N
     tlog = Path(path)
     base = tlog.with_suffix("") if tlog.suffix == ".tlog" else tlog
     toml_p, truth_p = Path(f"{base}.toml"), Path(f"{base}.truth.json")
-    for p in (tlog, toml_p, truth_p):
+    for p in (tlog, truth_p) + ((toml_p,) if vehicle_file else ()):
         check_writable(p, force)
     em_cfg = em_cfg or EmitterConfig(send_params_at_start=True, seed=sim_cfg.seed)
     plant = Plant(vehicle, sim_cfg)
@@ -523,6 +524,7 @@ def write_simulated_log(path, vehicle, sim_cfg, em_cfg: EmitterConfig | None = N
     if any(sim_cfg.cg_offset_m):
         truth["cg_offset_m"] = list(sim_cfg.cg_offset_m)
     json.dumps(truth)  # fail before writing if something is not JSON
-    write_text(toml_p, vehicle.to_toml(), force=force)
+    if vehicle_file:
+        write_text(toml_p, vehicle.to_toml(), force=force)
     write_json(truth_p, truth, force=force)
     return truth
