@@ -9,10 +9,24 @@ on the link as its own component:
   suspect / ambiguous -> WARNING, cleared -> NOTICE), text <= 50 characters;
 * NAMED_VALUE_FLOAT ``FDI_F1`` .. ``FDI_Fn`` (f-hat per rotor) at ``values_hz``;
 * only when asked (``request_rates_hz``): COMMAND_LONG
-  MAV_CMD_SET_MESSAGE_INTERVAL for the gyro and servo messages it needs.
+  MAV_CMD_SET_MESSAGE_INTERVAL for the gyro and servo messages it needs;
+* unless told not to (``param_requests=False``, ``--no-param-requests``):
+  PARAM_REQUEST_READ, by name, for the few parameters that describe the
+  vehicle (:data:`mavfdi.live_vehicle.ARDUPILOT_PARAMS` or ``PX4_PARAMS``: the
+  frame, the motor outputs, the ESC map, the hover thrust) that the vehicle has
+  not sent yet.  Read-only: it asks for values and never sets one.
 
 It sends nothing else, ever: every outgoing packet goes through
 :meth:`LiveMonitor._send`, which refuses any other message.
+
+**The vehicle model.**  Each followed vehicle's detector models the vehicle
+its parameters describe (PARAM_VALUE, and ArduPilot's "Frame:" STATUSTEXT),
+over the user's vehicle file if one was given: without one, the frame, motor
+numbering and outputs, ESC map and hover thrust come from the parameters
+(:mod:`mavfdi.live_vehicle`).  A new model is applied only while the vehicle
+is disarmed (a ``vehicle_model`` event says so); a frame change heard in
+flight waits for the next disarm (the event says that too), and a
+``SERVOn_FUNCTION`` change in flight is judged by the command checks.
 
 **Who is a vehicle.**  A (sysid, compid) whose HEARTBEAT is a multirotor
 MAV_TYPE and a real autopilot (:func:`mavfdi.mavlink.is_vehicle_heartbeat`).
@@ -53,6 +67,7 @@ from typing import Callable
 
 from .alerts import Alert
 from .isolation import STATUS_BY_CODE, Status
+from .live_vehicle import ParamRequests, VehicleModel, describe, new_detector, wanted_params
 from .mavlink import (CRC_TABLE, GYRO_PRIORITY, MSG_ID as _MSG_IDS, MSG_NAME, MULTIROTOR_TYPES, SERVO_MESSAGE,
                       Link, MavEncoder, Message, VehicleStream, encode_packet, is_vehicle_heartbeat, parse_packets)
 from .mavlink.dialect import payload_decoder
@@ -68,8 +83,10 @@ from .tuning import Tuning
 from .vehicle import Vehicle
 
 #: The only messages the monitor ever sends.  COMMAND_LONG only as
-#: MAV_CMD_SET_MESSAGE_INTERVAL, and only with ``request_rates_hz``.
-ALLOWED_OUT = frozenset({"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT", "COMMAND_LONG"})
+#: MAV_CMD_SET_MESSAGE_INTERVAL, and only with ``request_rates_hz``;
+#: PARAM_REQUEST_READ (read-only) only for the vehicle parameters, unless
+#: ``param_requests`` is off.
+ALLOWED_OUT = frozenset({"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT", "COMMAND_LONG", "PARAM_REQUEST_READ"})
 #: Gyro / servo message ids for SET_MESSAGE_INTERVAL (common.xml).
 MSG_ID = {m: _MSG_IDS[m] for m in ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU",
                                    "SERVO_OUTPUT_RAW")}
@@ -97,7 +114,7 @@ BLIND_HOLD_S = 2.0
 #: Live datagram path: messages decoded straight from their payload (the detector's
 #: inputs), and those that go through pymavlink (rare, and they need its checks).
 _DECODERS = {_MSG_IDS[n]: payload_decoder(n) for n in GYRO_PRIORITY + (SERVO_MESSAGE,)}
-_VIA_PYMAVLINK = frozenset({_MSG_IDS["HEARTBEAT"], _MSG_IDS["PARAM_VALUE"]})
+_VIA_PYMAVLINK = frozenset({_MSG_IDS["HEARTBEAT"], _MSG_IDS["PARAM_VALUE"], _MSG_IDS["STATUSTEXT"]})
 
 
 def _payload(data: bytes, p: int) -> bytes:
@@ -228,6 +245,9 @@ class FollowedVehicle:
     blind_since: float = 0.0
     status_code: int = -1          # the last step's status code
     status_steps: list = field(default_factory=lambda: [0] * len(STATUS_BY_CODE))  # steps per status code
+    model: VehicleModel = field(default_factory=VehicleModel)   # the detector's vehicle, from the parameters
+    param_req: ParamRequests | None = None                       # PARAM_REQUEST_READ pacing (None: off)
+    model_note: str = ""           # the last word on the model, for the console
 
     @property
     def statuses(self) -> Counter:
@@ -256,6 +276,7 @@ class FollowedVehicle:
             "gyro_samples": d.counters.gyro, "resets": d.counters.resets,
             "skipped": dict(self.stream.skipped),
             "esc_params": dict(d.counters.params_applied),
+            "vehicle": {**describe(d.vehicle), "detail": self.model.detail},
         }
 
 
@@ -276,7 +297,7 @@ class LiveMonitor:
                  signing_key: bytes | None = None, statustext_burst: int = 6,
                  statustext_per_s: float = 2.0, pending_max: int = 3,
                  announce: bool = False, on_event: Callable[[dict], None] | None = None,
-                 clock: Callable[[], float] = time.time) -> None:
+                 clock: Callable[[], float] = time.time, param_requests: bool = True) -> None:
         if values_hz < 0 or heartbeat_hz <= 0:
             raise ValueError("values rate must be >= 0 and heartbeat rate > 0 Hz")
         if request_rates_hz is not None and not 0 < request_rates_hz <= 1000:
@@ -287,7 +308,10 @@ class LiveMonitor:
         if not 0 <= source_component <= 255:
             raise ValueError(f"source component must be 0..255, got {source_component}")
         self.link = link
-        self.vehicle = vehicle
+        # the user's vehicle (None: the built-in default, which the parameters replace)
+        self.base_vehicle = vehicle
+        self.vehicle = VehicleModel(vehicle).vehicle
+        self.param_requests = bool(param_requests)
         self.tuning = tuning or Tuning()
         self.sysid = sysid
         self.source_system = source_system
@@ -341,6 +365,9 @@ class LiveMonitor:
         if msg_name == "COMMAND_LONG" and (self.request_rates_hz is None
                                        or fields.get("command") != MAV_CMD_SET_MESSAGE_INTERVAL):
             raise AssertionError("the monitor sends COMMAND_LONG only as SET_MESSAGE_INTERVAL, when asked")
+        if msg_name == "PARAM_REQUEST_READ" and not (self.param_requests and fields.get("param_id") in
+                                                     wanted_params(None) + wanted_params(12)):
+            raise AssertionError("the monitor reads only the vehicle parameters, and only with param requests on")
         self.link.send_bytes(encode_packet(self._encoder(ident), msg_name, **fields))
         self.sent[msg_name] += 1
 
@@ -450,14 +477,50 @@ class LiveMonitor:
         return t in MULTIROTOR_TYPES and is_vehicle_heartbeat(t, a)
 
     def _follow(self, msg: Message) -> FollowedVehicle:
-        det = Detector(self.vehicle, self.tuning, keep_history=False)
+        model = VehicleModel(self.base_vehicle)
+        det = Detector(model.vehicle, self.tuning, keep_history=False)
+        autopilot = int(msg.fields.get("autopilot", MAV_AUTOPILOT_INVALID))
         fv = FollowedVehicle(sysid=msg.sysid, compid=msg.compid, mav_type=int(msg.fields.get("type", -1)),
                              detector=det, stream=VehicleStream(msg.sysid, msg.compid),
-                             identity=self._identity_for(msg.sysid), first_seen_wall=msg.t_wall)
+                             identity=self._identity_for(msg.sysid), first_seen_wall=msg.t_wall, model=model,
+                             param_req=ParamRequests(wanted_params(autopilot)) if self.param_requests else None)
+        fv.model_note = f"model {model.vehicle.frame} ({model.vehicle.n_motors} motors, {model.detail})"
         self.vehicles[msg.sysid] = fv
         self._emit({"type": "vehicle", "t_wall": round(msg.t_wall, 3), "sysid": fv.sysid, "compid": fv.compid,
-                    "mav_type": fv.mav_type, "identity": list(fv.identity)})
+                    "mav_type": fv.mav_type, "identity": list(fv.identity),
+                    "model": {**describe(model.vehicle), "detail": model.detail}})
         return fv
+
+    # -------------------------------------------------------- vehicle model
+    def _request_params(self, fv: FollowedVehicle, now: float) -> None:
+        """PARAM_REQUEST_READ for the vehicle parameters not heard yet (paced, a few tries each)."""
+        if fv.param_req is None:
+            return
+        for name in fv.param_req.due(fv.stream.params, now):
+            self._send(fv.identity, "PARAM_REQUEST_READ", target_system=fv.sysid, target_component=fv.compid,
+                       param_id=name, param_index=-1)
+        if fv.param_req.done:
+            fv.param_req = None
+
+    def _check_model(self, fv: FollowedVehicle, now: float) -> None:
+        """A new vehicle model from the parameters: applied while disarmed, else announced for the next disarm."""
+        st = fv.stream
+        ch = fv.model.check(st.params, st.texts, st.changes, st.armed, now)
+        if ch is None:
+            return
+        v = ch.vehicle
+        what = f"{v.frame}, {v.n_motors} motors, from {v.source} ({ch.detail})"
+        if ch.applied:
+            last = fv.detector.last
+            fv.detector = new_detector(v, self.tuning, st.params, st.armed, last.t_s if last is not None else 0.0)
+            fv.alerts_seen = 0
+            fv.status_code = -1
+            fv.model_note = f"model {what}" + (" (applied in flight: the monitor joined an armed vehicle with "
+                                                "only the built-in default)" if ch.in_flight else "")
+        else:
+            fv.model_note = f"model {fv.detector.vehicle.frame} kept in flight; {what} applies at the next disarm"
+        self._emit({"type": "vehicle_model", "t_wall": round(now, 3), "sysid": fv.sysid, "applied": ch.applied,
+                    "in_flight": ch.in_flight, **describe(v), "detail": ch.detail, "text": fv.model_note})
 
     # -------------------------------------------------------------- alerts
     def _queue_alert(self, fv: FollowedVehicle, alert: Alert, now: float) -> None:
@@ -493,6 +556,8 @@ class LiveMonitor:
             self._check_blind(fv, now)
             if self.request_rates_hz is not None:
                 self._request_rates(fv, now)
+            self._request_params(fv, now)
+            self._check_model(fv, now)
 
     def blind_reason(self, fv: FollowedVehicle, now: float) -> str | None:
         """Why the detector cannot see this vehicle now, or None."""

@@ -34,6 +34,17 @@ What it does, on the messages MAVProxy receives from its master link(s):
   as MAVProxy's link module does for real packets.  It is not a MAVLink
   message: it is never sent, logged or forwarded.
 
+**The vehicle model** comes from the vehicle's parameters, as ``mavfdi
+monitor``'s does (:mod:`mavfdi.live_vehicle`): the frame (FRAME_CLASS /
+FRAME_TYPE, the "Frame:" STATUSTEXT), the motor outputs (SERVOn_FUNCTION), the
+ESC map (MOT_*) and MOT_THST_HOVER, over the ``fdi vehicle FILE`` if one was
+given.  The module asks the vehicle for nothing: it reads the parameters
+MAVProxy itself holds (``mpstate.mav_param_by_sysid``, filled by MAVProxy's
+parameter download, whether by PARAM_VALUE or by MAVFTP) and the PARAM_VALUE
+messages that pass by.  A new model is applied while the vehicle is disarmed
+(or at once when the module had only the built-in default for a vehicle it
+joined in flight); a frame change in flight waits for the next disarm.
+
 Commands::
 
     fdi status            one line per vehicle: status, f-hat, rates, alerts
@@ -85,6 +96,7 @@ except ImportError:
 
 from .alerts import Alert
 from .errors import MavfdiError
+from .live_vehicle import VehicleModel, new_detector
 from .monitor import Detector
 from .samples import GyroSample, ParamSample
 from .tuning import Tuning
@@ -96,6 +108,7 @@ from .vehicle import DEFAULT_VEHICLE, Vehicle, load_vehicle
 # mavfdi.mavlink leaves MAVProxy's pymavlink dialect alone (MAVProxy imported pymavlink first).
 from .mavlink import (GYRO_PRIORITY, MULTIROTOR_TYPES, SERVO_MESSAGE, VehicleStream,  # noqa: E402
                       is_vehicle_heartbeat, message_from_pymavlink)
+from .mavlink.stream import PARAMS_KEPT  # noqa: E402
 from .live import (FRESH_S, MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID, REQUEST_RETRY_S,  # noqa: E402
                    SEVERITY, RateMeter, TokenBucket, queue_replacing)
 
@@ -105,7 +118,7 @@ REQUEST_ATTEMPTS = 3
 #: What the module registers as: the name MAVProxy loads it by.
 MODULE_NAME = "mavfdi.mavproxy"
 #: The only message types it looks at.
-WANTED = frozenset(GYRO_PRIORITY) | {SERVO_MESSAGE, "HEARTBEAT", "PARAM_VALUE"}
+WANTED = frozenset(GYRO_PRIORITY) | {SERVO_MESSAGE, "HEARTBEAT", "PARAM_VALUE", "STATUSTEXT"}
 #: ``FDI`` values (graph, status) per vehicle, Hz.
 VALUES_HZ = 10.0
 #: Blind checks, rate requests, status line: every this many seconds.
@@ -210,6 +223,7 @@ class Followed:
     pending: deque = field(default_factory=deque)          # alerts waiting for a STATUSTEXT token
     texts_sent: int = 0
     texts_dropped: int = 0
+    vmodel: VehicleModel | None = None                     # the detector's vehicle, from the parameters
 
 
 def _is_vehicle(mav_type: int, autopilot: int) -> bool:
@@ -225,8 +239,9 @@ class FDIModule(mp_module.MPModule):
         super().__init__(mpstate, MODULE_NAME, "rotor thrust-loss detection (mavfdi)", multi_vehicle=True)
         self.clock = clock
         self.tuning = tuning or Tuning()
-        self.model = vehicle or load_vehicle(DEFAULT_VEHICLE)
-        self.model_name = self.model.name if vehicle is not None else f"{DEFAULT_VEHICLE} (built-in default)"
+        self.model = vehicle                 # None: from the vehicle's parameters (the built-in default until then)
+        self.model_name = self.model.name if vehicle is not None else \
+            f"from the parameters ({DEFAULT_VEHICLE} until they arrive)"
         self.models: dict[int, tuple[Vehicle, str]] = {}   # per-sysid overrides from 'fdi vehicle FILE SYSID'
         self.vehicles: dict[int, Followed] = {}
         self.rates_hz: float | None = None
@@ -278,17 +293,20 @@ class FDIModule(mp_module.MPModule):
     def _model_for(self, sysid: int) -> tuple[Vehicle, str]:
         return self.models.get(sysid, (self.model, self.model_name))
 
-    def _new_detector(self, sysid: int, stream: VehicleStream | None = None) -> Detector:
-        det = Detector(self._model_for(sysid)[0], self.tuning, keep_history=False)
+    def _new_detector(self, sysid: int, stream: VehicleStream | None = None,
+                      vmodel: VehicleModel | None = None) -> Detector:
+        veh = vmodel.vehicle if vmodel is not None else (self._model_for(sysid)[0] or load_vehicle(DEFAULT_VEHICLE))
+        det = Detector(veh, self.tuning, keep_history=False)
         if stream is not None:  # MOT_* parameters already heard still apply
             for name, value in stream.params.items():
                 det.feed(ParamSample(0.0, name, value))
         return det
 
     def _follow(self, sysid: int, compid: int) -> Followed:
-        fv = Followed(sysid=sysid, compid=compid, detector=self._new_detector(sysid),
+        vmodel = VehicleModel(self._model_for(sysid)[0])
+        fv = Followed(sysid=sysid, compid=compid, detector=self._new_detector(sysid, vmodel=vmodel),
                       stream=VehicleStream(sysid, compid), model=self._model_for(sysid)[1],
-                      first_wall=self.clock())
+                      first_wall=self.clock(), vmodel=vmodel)
         self.vehicles[sysid] = fv
         self.console.writeln(f"FDI: following vehicle {sysid}:{compid} (model {fv.model})")
         if self.rates_hz is not None:
@@ -355,7 +373,46 @@ class FDIModule(mp_module.MPModule):
             for fv in list(self.vehicles.values()):
                 self._check_blind(fv, now)
                 self._request_rates(fv, now)
+                self._pull_params(fv, now)
+                self._check_model(fv, now)
             self._status_line()
+
+    # -------------------------------------------------------- vehicle model
+    def _pull_params(self, fv: Followed, now: float) -> None:
+        """The vehicle parameters MAVProxy holds for this vehicle (its download, PARAM_VALUE or MAVFTP)."""
+        by_sysid = getattr(self.mpstate, "mav_param_by_sysid", None) or {}
+        held = by_sysid.get((fv.sysid, fv.compid))
+        if not held:
+            return
+        st = fv.stream
+        hdr = now - st.t0 if st.t0 is not None else 0.0
+        for name in PARAMS_KEPT.intersection(held.keys()):
+            try:
+                value = float(held[name])
+            except (TypeError, ValueError):
+                continue
+            for smp in st.feed_param(hdr, name, value):
+                fv.detector.feed(smp)
+
+    def _check_model(self, fv: Followed, now: float) -> None:
+        st = fv.stream
+        ch = fv.vmodel.check(st.params, st.texts, st.changes, st.armed, now)
+        if ch is None:
+            return
+        v = ch.vehicle
+        what = f"{v.frame}, {v.n_motors} motors, from {v.source} ({ch.detail})"
+        if ch.applied:
+            last = fv.detector.last
+            fv.detector = new_detector(v, self.tuning, st.params, st.armed, last.t_s if last is not None else 0.0)
+            fv.alerts_seen = 0
+            fv.status = None
+            fv.model = f"{v.name} ({v.frame}, {v.n_motors} motors)"
+            self.console.writeln(f"{self._tag(fv)}FDI: vehicle model {what}"
+                                 + (" (applied in flight: only the built-in default was known)" if ch.in_flight
+                                    else ""))
+        else:
+            self.console.writeln(f"{self._tag(fv)}FDI: the parameters now describe {what}; the model "
+                                 f"{fv.detector.vehicle.frame} is kept in flight and they apply at the next disarm")
 
     def _publish_values(self, fv: Followed, now: float) -> None:
         last = fv.detector.last
@@ -581,7 +638,8 @@ class FDIModule(mp_module.MPModule):
         restarted = []
         for s, fv in self.vehicles.items():
             if sysid is None or s == sysid:
-                fv.detector = self._new_detector(s, fv.stream)
+                fv.vmodel = VehicleModel(veh)          # the parameters fill in what the file leaves out
+                fv.detector = self._new_detector(s, fv.stream, fv.vmodel)
                 fv.model = name
                 fv.alerts_seen = 0
                 fv.status = None

@@ -154,7 +154,7 @@ def test_named_value_float_encodes_name_field():
 
 
 def test_allowed_out_is_exactly_the_documented_set():
-    assert ALLOWED_OUT == {"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT", "COMMAND_LONG"}
+    assert ALLOWED_OUT == {"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT", "COMMAND_LONG", "PARAM_REQUEST_READ"}
 
 
 def test_signing_key_raw_and_passphrase(tmp_path):

@@ -19,7 +19,8 @@ from mavfdi.mavlink import MavEncoder, parse_packets
 from mavfdi.selftest import Child, monitor_cmd, simulate_cmd
 from tests.support.net import RecordingHub, free_udp_port
 
-ALLOWED = {"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT"}
+#: what the monitor may send without --request-rates (PARAM_REQUEST_READ: read-only, the vehicle parameters)
+ALLOWED = {"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT", "PARAM_REQUEST_READ"}
 TEXT_RE = re.compile(r"motor (\d+)\D.*\(f=([0-9.]+)\)")
 
 
@@ -75,6 +76,10 @@ def test_two_vehicles_own_pipelines_fault_on_one_and_capture_of_everything_sent(
             raw, msgs = _monitor_capture(hub, mon_addr)
             names = {m.name for m in msgs}
             assert names <= ALLOWED, names            # no COMMAND_LONG without --request-rates
+            from mavfdi.live_vehicle import ARDUPILOT_PARAMS
+            reads = [m for m in msgs if m.name == "PARAM_REQUEST_READ"]
+            assert {str(m.fields["param_id"]).rstrip("\x00") for m in reads} <= set(ARDUPILOT_PARAMS)
+            assert all(m.fields["target_system"] == m.sysid and m.fields["target_component"] == 1 for m in reads)
             assert {m.compid for m in msgs} == {191}
             assert {m.sysid for m in msgs} == {1, 2}   # speaks as each followed vehicle's companion
             assert all(m.fields["type"] == 18 for m in msgs if m.name == "HEARTBEAT")

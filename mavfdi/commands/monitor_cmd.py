@@ -33,7 +33,7 @@ def _table(mon):
     from rich.text import Text
 
     now = time.time()
-    n = mon.vehicle.n_motors
+    n = max([fv.detector.n for fv in mon.vehicles.values()] or [mon.vehicle.n_motors])
     conn = str(getattr(mon.link, "conn_str", "") or "")
     head = f"mavfdi {conn} {now - mon.t_start:.0f}s sent {sum(mon.sent.values())}"
     t = Table(title=head[:WIDTH - 2], expand=False, padding=(0, 1), title_justify="left")
@@ -51,7 +51,8 @@ def _table(mon):
         last = fv.detector.last
         st = fv.shown_status() or "waiting"
         seeing = fv.blind is None and last is not None
-        f = [f"{x:.2f}" for x in last.f_hat[:8]] if seeing else ["-"] * min(n, 8)
+        f = [f"{x:.2f}" for x in last.f_hat[:8]] if seeing else ["-"] * min(fv.detector.n, 8)
+        f += [""] * (min(n, 8) - len(f))
         rates = fv.meter.rates(now)
         g = rates.get(fv.stream.gyro_source or "", 0.0)
         rotor = str(last.rotor or "-") if seeing else "-"
@@ -67,6 +68,7 @@ def _table(mon):
         style = {"CRITICAL": "bold red", "WARNING": "yellow"}.get(a.severity, "")
         line = f"{tw - mon.t_start:6.1f}s {sysid:>3} {a.severity[:4]:<4} {a.text}"
         lines.append(Text(line[:WIDTH], style=style))
+    lines += [Text(f"sysid {fv.sysid}: {fv.model_note}"[:WIDTH]) for fv in mon.vehicles.values() if fv.model_note]
     blind = [f"sysid {fv.sysid}: FDI blind: {fv.blind}" for fv in mon.vehicles.values() if fv.blind]
     lines += [Text(b[:WIDTH], style="bold magenta") for b in blind]
     return Group(t, *lines)
@@ -76,7 +78,10 @@ def _table(mon):
 def monitor(
     connection: Annotated[str, typer.Argument(
         help="MAVLink connection: udpin:127.0.0.1:14551, udpout:HOST:PORT, tcp:HOST:PORT, /dev/ttyUSB0,921600.")],
-    vehicle: Annotated[str, typer.Option("--vehicle", help="Vehicle preset name or TOML file.")] = "quad-x-450",
+    vehicle: Annotated[Optional[str], typer.Option(
+        "--vehicle", help="Built-in vehicle name or TOML file. Default: the vehicle's own parameters (frame, "
+                          "motor outputs, MOT_*, MOT_THST_HOVER), else quad-x-450; a file's gaps are filled "
+                          "from the parameters.")] = None,
     sysid: Annotated[Optional[int], typer.Option("--sysid", help="Follow only this vehicle sysid.")] = None,
     source_system: Annotated[Optional[int], typer.Option(
         "--source-system", help="Our sysid (default: each followed vehicle's own sysid).")] = None,
@@ -87,6 +92,9 @@ def monitor(
     request_rates: Annotated[Optional[float], typer.Option(
         "--request-rates", metavar="HZ",
         help="Send SET_MESSAGE_INTERVAL for the gyro and SERVO_OUTPUT_RAW at this rate.")] = None,
+    no_param_requests: Annotated[bool, typer.Option(
+        "--no-param-requests", metavar="",
+        help="Send no PARAM_REQUEST_READ: take the vehicle's parameters only as they pass by.")] = False,
     signing_key: Annotated[Optional[Path], typer.Option(
         "--signing-key", help="MAVLink 2 signing key file: 32 raw bytes, or a passphrase (SHA-256, as MAVProxy).")] = None,
     require_signing: Annotated[bool, typer.Option(
@@ -102,7 +110,12 @@ def monitor(
       HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) at 1 Hz,
       STATUSTEXT on each alert (fault CRITICAL, suspect/ambiguous WARNING, cleared NOTICE),
       NAMED_VALUE_FLOAT FDI_F1..FDI_Fn (f-hat per rotor) at --values-rate,
+      PARAM_REQUEST_READ (read-only, a few tries each) for the parameters that
+      describe the vehicle (FRAME_CLASS, FRAME_TYPE, SERVOn_FUNCTION, MOT_*,
+      MOT_THST_HOVER; PX4: CA_ROTOR*, PWM_MAIN_*) unless --no-param-requests,
       and, only with --request-rates, SET_MESSAGE_INTERVAL. Nothing else, ever.
+    The vehicle model follows those parameters: rebuilt while disarmed, never
+    swapped in flight (a change then applies at the next disarm).
     Ctrl-C stops with a summary (exit 0).
     """
     from ..live import LiveMonitor, load_signing_key
@@ -113,7 +126,7 @@ def monitor(
         raise MavfdiError("--duration must be > 0 seconds")
     if require_signing and signing_key is None:
         raise MavfdiError("--require-signing needs --signing-key FILE")
-    veh = load_vehicle(vehicle)
+    veh = load_vehicle(vehicle) if vehicle is not None else None
     key = load_signing_key(signing_key) if signing_key is not None else None
     ident_sys = source_system or sysid or 1
     link = open_link(connection, source_system=ident_sys, source_component=source_component,
@@ -121,7 +134,7 @@ def monitor(
     try:
         mon = LiveMonitor(link, veh, sysid=sysid, source_system=source_system,
                           source_component=source_component, values_hz=values_rate,
-                          request_rates_hz=request_rates, signing_key=key,
+                          request_rates_hz=request_rates, signing_key=key, param_requests=not no_param_requests,
                           announce=connection.startswith(("udpout:", "tcp:", "udpbcast:")),
                           on_event=_json_line if json_lines else None)
     except ValueError as exc:
@@ -134,7 +147,8 @@ def monitor(
     old_term = signal.signal(signal.SIGTERM, _term)
     try:
         if json_lines:
-            _json_line({"type": "start", "connection": connection, "vehicle": veh.name,
+            _json_line({"type": "start", "connection": connection, "vehicle": mon.vehicle.name,
+                        "param_requests": not no_param_requests,
                         "sysid": sysid, "source_component": source_component,
                         "signing": key is not None, "require_signing": require_signing})
             summary = mon.run(duration)
@@ -143,7 +157,8 @@ def monitor(
             from rich.live import Live
 
             console = Console(stderr=False)
-            console.print(f"mavfdi monitor on {connection} (vehicle model {veh.name}); Ctrl-C to stop")
+            model = veh.name if veh is not None else "from the vehicle's parameters (until then the built-in default)"
+            console.print(f"mavfdi monitor on {connection} (vehicle model {model}); Ctrl-C to stop")
             last = [0.0]
             with Live(_table(mon), console=console, refresh_per_second=4, transient=False) as live:
                 def _refresh(m):
@@ -182,6 +197,9 @@ def _print_summary(s: dict) -> None:
         blind = f" ({v['blind']})" if v.get("blind") else ""
         _echo_wrapped(f"sysid {v['sysid']}: {v['status']}{blind}, rotor {v['rotor'] or '-'}, f-hat [{f}], "
                       f"{v['alerts_sent']} alerts sent, gyro {v['gyro_source']}", "  ")
+        m = v.get("vehicle") or {}
+        if m:
+            _echo_wrapped(f"model {m['frame']}, {m['motors']} motors, from {m['from']} ({m['detail']})", "    ")
     for a in s["alerts"]:
         _echo_wrapped(f"alert sysid {a['sysid']} {a['severity']}: {a['text']}", "  ")
     if s["rejected_signature"]:

@@ -189,6 +189,7 @@ class VehicleStream:
         self.armed: bool | None = None
         self.params: dict[str, float] = {}
         self.texts: list[str] = []     # "Frame: ..." texts, in order (ArduPilot's frame class)
+        self.changes = 0               # bumps on every new parameter value or "Frame:" text
         self.counts: Counter = Counter()
         self._last_event_t = 0.0  # events before the first sample sit at t = 0
 
@@ -237,12 +238,14 @@ class VehicleStream:
         if name not in PARAMS_KEPT or self.params.get(name) == value:
             return []
         self.params[name] = value
+        self.changes += 1
         return [ParamSample(self._ev_t(hdr_s), name, value)]
 
     def feed_text(self, text: str) -> list:
         """A STATUSTEXT / MSG text: kept when it is the "Frame:" line (no sample)."""
         if is_frame_text(text) and (not self.texts or self.texts[-1] != text):
             self.texts.append(text)
+            self.changes += 1
         return []
 
     def feed_message(self, msg: Message) -> list:
