@@ -223,6 +223,7 @@ def assert_same_samples(a, b):
     assert (a.gyro_source, a.sysid, a.compid, a.counts, a.esc_overrides) == \
         (b.gyro_source, b.sysid, b.compid, b.counts, b.esc_overrides)
     assert a.skipped.get("bad_crc", 0) == b.skipped.get("bad_crc", 0)
+    assert (a.params, a.vehicle_params, a.frame_texts) == (b.params, b.vehicle_params, b.frame_texts)
 
 
 def _mutate(data: bytes, seed: int) -> bytes:
@@ -284,6 +285,9 @@ def test_fast_path_identical_on_the_shipped_logs(path, tmp_path):
     ref, fast = read_log(path, veh, fast=False), read_log(path, veh, fast=True)
     assert fast.fast and len(ref.arrays.gyro_t) > 50
     assert_same_samples(ref, fast)
+    # the frame's parameters and the "Frame:" text, read alike by both paths
+    assert fast.frame_texts == ["Frame: QUAD/X"] and fast.vehicle_params["FRAME_CLASS"] == 1
+    assert fast.vehicle_params["SERVO4_FUNCTION"] == 36 and "MOT_THST_HOVER" in fast.vehicle_params
     bad = tmp_path / "corrupt.tlog"
     bad.write_bytes(_mutate(path.read_bytes(), 3))
     ref, fast = read_log(bad, veh, fast=False), read_log(bad, veh, fast=True)
