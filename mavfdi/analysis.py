@@ -163,6 +163,25 @@ def vehicle_from_log(base: Vehicle, base_from: str, base_detail: str, params: di
     return veh, veh_from, detail, notes
 
 
+def unmodelled_outputs(vehicle: Vehicle, servo: np.ndarray) -> list[int]:
+    """Outputs (1-based) that carry motor-like PWM but drive none of the model's motors:
+    more than half of the samples between MOT_PWM_MIN + 20 us and MOT_PWM_MAX, and
+    moving (std > 5 us).  A hexa analysed as a quad shows its outputs 5 and 6 here."""
+    servo = np.asarray(servo, dtype=float)
+    if servo.ndim != 2 or len(servo) < 20:
+        return []
+    mine = set(vehicle.servo_channels.tolist())
+    lo, hi = vehicle.esc.pwm_min + 20.0, vehicle.esc.pwm_max
+    out = []
+    for c in range(servo.shape[1]):
+        if c in mine:
+            continue
+        col = servo[:, c]
+        if np.mean((col > lo) & (col <= hi)) > 0.5 and float(np.std(col)) > 5.0:
+            out.append(c + 1)
+    return out
+
+
 def _from(v: Vehicle, fallback: str) -> str:
     src = getattr(v, "source", None)
     return src if src in ("file", "calibration", "log parameters", "default") else fallback
@@ -319,6 +338,11 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
     data.vehicle, veh_from, veh_detail, vnotes = vehicle_from_log(veh, veh_from, veh_detail, data.vehicle_params,
                                                                   data.frame_texts)
     data.notes = list(data.notes) + vnotes
+    extra = unmodelled_outputs(data.vehicle, data.arrays.servo)
+    if extra:
+        data.notes.append(f"outputs {extra} carry motor-like PWM (moving, between MOT_PWM_MIN and MAX) but the "
+                          f"{data.vehicle.frame} model has {data.vehicle.n_motors} motors on outputs "
+                          f"{[m.servo for m in data.vehicle.motors]}: check the frame (--vehicle)")
     arr = data.arrays
     hist, alerts, counters, hover_source = _detect(data, tuning, progress, batch=fast)
     detector = "batch" if fast else "per-sample"

@@ -178,6 +178,9 @@ def test_a_vehicle_file_keeps_its_frame_and_the_log_fills_its_gaps(tmp_path):
     r = run_cli("analyze", p, "--vehicle", "quad-x-450", "--json", out, "--force")
     res = json.loads(out.read_text())
     assert res["vehicle"]["motors"] == 4 and any("CONFLICT" in n for n in res["notes"])
+    # and outputs 5-6, which fly the hexa's motors 5 and 6, are not dropped without a word
+    assert any(n.startswith("outputs [5, 6] carry motor-like PWM") for n in res["notes"]), res["notes"]
+    assert "note: outputs [5, 6] carry motor-like PWM" in r.stdout
 
 
 # ------------------------------------------------------------------------- live
