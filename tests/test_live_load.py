@@ -24,7 +24,9 @@ def test_monitor_keeps_up_with_400hz_plus_four_vehicles_under_a_flood():
     for s in (2, 3, 4, 5):
         assert r["steps"][s] >= 0.8 * r["other_gyro_sent"]
     assert "250/190" in r["ignored"]                            # the flood never fed an observer
-    assert set(r["sent_by_monitor"]) <= {"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT"}
+    # PARAM_REQUEST_READ: read-only, for the vehicle parameters (a few tries each per vehicle)
+    assert set(r["sent_by_monitor"]) <= {"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT", "PARAM_REQUEST_READ"}
+    assert r["sent_by_monitor"].get("PARAM_REQUEST_READ", 0) <= 5 * 3 * 36
     assert r["latency_s"] is not None and 0.0 < r["latency_s"] < 1.0  # fault onset -> CRITICAL STATUSTEXT
     assert r["bad_packets"] >= r["malformed"] // 2               # garbage is counted, not followed
 
