@@ -52,6 +52,12 @@ as shipped (adaptive STW ESO): detection, exact motor (the first alarm after
 onset is "fault" on it), delay, named within 1 s, and for total losses f-hat
 <= 0.05 within 0.5 s; false alarms in the fault-free hour and before onsets.
 
+Hexa and octa frames (issue 10)
+------------------------------
+:func:`mavfdi.bench_frames.run_frame_faults` (the report's ``frame_faults``) flies
+partial losses on every rotor of a hexa-x and an octa-x at each rate pair, and an
+hour fault-free over both, with the detector as shipped.
+
 Baseline tuning (honest)
 ------------------------
 :func:`tune_baselines` runs *tuning* flights (healthy, seeds disjoint from the
@@ -388,8 +394,11 @@ def run_accuracy(quick: bool = False, long: bool = False, seed: int = 0, jobs: i
     tn = Tuning()
     methods["adaptive-stw"]["parameter"] = {"delta": tn.delta, "lambda": tn.lam, "eta_bar": tn.eta_bar}
     command_faults = run_command_faults(seed, quick, jobs, progress, long)
+    from .bench_frames import run_frame_faults
+    frame_faults = run_frame_faults(seed, quick, jobs, progress, long)
     return {
         "command_faults": command_faults,
+        "frame_faults": frame_faults,
         "methods": methods,
         "verdict": verdict(methods),
         "tuning": {k: (_r(v, 6) if isinstance(v, float) else v) for k, v in tuned.items()},
@@ -448,6 +457,9 @@ def markdown(report: dict) -> str:
                  + " (beats = no more healthy f̂ noise and no longer median delay, one of them strictly).")
     if "command_faults" in report:
         lines += ["", command_markdown(report["command_faults"]).rstrip("\n")]
+    if "frame_faults" in report:
+        from .bench_frames import frames_markdown
+        lines += ["", frames_markdown(report["frame_faults"]).rstrip("\n")]
     return "\n".join(lines) + "\n"
 
 
