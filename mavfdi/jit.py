@@ -72,9 +72,73 @@ _set_cache_dir()
 NMAX = 12
 
 
+# ------------------------------------------------------------ loading cached code
+# Before numba loads a function from its disk cache it "refreshes" its target
+# context: it imports and registers every typing and lowering module it has
+# (numpy, linalg and thus scipy, random, typed containers, unicode...), about
+# 0.4 s of a command's start-up.  Those registries are what *compiling* needs;
+# cached machine code needs only what it links against: the runtime (NRT, set
+# up by ``rtsys.initialize``), the C helpers and math symbols (registered when
+# numba and its CPU context are set up), and the hash secret when the code
+# hashes (registered by importing ``numba.cpython.hashing``).  So a cached
+# function of mavfdi is loaded with just that; a cache miss (a first run, an
+# edited source) is compiled by numba as usual, and numba's compiler then does
+# its full refresh itself.  Anything unexpected (another numba whose cache
+# format differs) takes numba's own path.
+try:
+    from numba.core.caching import FunctionCache as _FunctionCache
+    from numba.core.runtime import rtsys as _rtsys
+    _LOAD_FAST = all(hasattr(_FunctionCache, a) for a in ("_index_key", "_guard_against_spurious_io_errors"))
+except ImportError:  # pragma: no cover - a numba without these internals
+    _FunctionCache, _rtsys, _LOAD_FAST = object, None, False
+
+#: Loads done without numba's full refresh / with it (for tests and the benchmark).
+LOAD_STATS = {"fast": 0, "full": 0}
+
+
+def _object_code(data) -> bytes | None:
+    """The machine code in a cache entry (numba 0.5x-0.6x layout), or None."""
+    try:
+        name, kind, (obj, _bitcode) = data[0]
+    except (TypeError, ValueError, IndexError):
+        return None
+    return obj if kind == "object" and isinstance(obj, bytes) else None
+
+
+class _FastLoadCache(_FunctionCache):  # type: ignore[misc, valid-type]
+    """numba's disk cache of one function, loaded without the compile-time refresh (see above)."""
+
+    def load_overload(self, sig, target_context):
+        if not self._enabled:
+            return None
+        with self._guard_against_spurious_io_errors():
+            key = self._index_key(sig, target_context.codegen())
+            data = self._cache_file.load(key)
+            if data is None:
+                return None                      # a miss: numba compiles, with its full set-up
+            obj = _object_code(data)
+            if obj is None:
+                LOAD_STATS["full"] += 1
+                target_context.refresh()
+            else:
+                _rtsys.initialize(target_context)
+                if b"_numba_hashsecret_" in obj:
+                    import numba.cpython.hashing  # noqa: F401 - registers the hash secret symbols
+                LOAD_STATS["fast"] += 1
+            return self._impl.rebuild(target_context, data)
+        return None
+
+
+def loads_fast(dispatcher):
+    """Make a ``cache=True`` numba dispatcher load its cached code the fast way (see above)."""
+    if _LOAD_FAST and type(getattr(dispatcher, "_cache", None)) is _FunctionCache:
+        dispatcher._cache.__class__ = _FastLoadCache
+    return dispatcher
+
+
 def njit(fn):
     """Compile ``fn`` with the project's settings (cached on disk, numpy error model)."""
-    return _njit(cache=True, error_model="numpy")(fn)
+    return loads_fast(_njit(cache=True, error_model="numpy")(fn))
 
 
 def record_dtype(*field_lists: Iterable[tuple]) -> np.dtype:

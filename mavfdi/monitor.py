@@ -614,9 +614,19 @@ def warm() -> float:
 
 
 def _ensure_compiled(S, C, T) -> None:
+    """Make sure the steps are compiled before a Detector runs.  With a warm cache only
+    ``_init`` is loaded here and each other entry point loads (~20 ms) on its first
+    call, so a batch run loads just the batch loop; a cold cache (``_init`` had to be
+    compiled) compiles every step now, with the notice, not in the middle of a flight.
+    The live monitor loads them all at its start (:func:`warm`)."""
     global _compiled
     if not _compiled:
-        warm_up(lambda: compile_steps(S, C, T))
+        def load() -> None:
+            _init(S.copy(), C)
+            stats = getattr(_init, "stats", None)          # None: numba's JIT disabled
+            if stats is None or any(stats.cache_misses.values()):
+                compile_steps(S, C, T)
+        warm_up(load)
         _compiled = True
 
 
@@ -678,7 +688,10 @@ class History:
     def arrays(self) -> dict[str, np.ndarray]:
         """Column arrays: t_s, status (codes), rotor, z, f_sigma, f_hat (N,n), w, k, l, eps, z_axis (N,3)."""
         parts = self._rows + ([self._buf[: self._i]] if self._i else [])
-        a = np.concatenate(parts) if parts else np.empty((0, self.width))
+        if len(parts) == 1:
+            a = parts[0]       # one block (a whole log run at once): no copy of what may be 100s of MB
+        else:
+            a = np.concatenate(parts) if parts else np.empty((0, self.width))
         return history_columns(a, self.n)
 
 

@@ -29,13 +29,15 @@ from typing import NamedTuple
 
 import numpy as np
 
-try:  # numba: a well-kept JIT with on-disk caching; framing is a byte loop
-    from numba import njit as _njit
-except ImportError:  # pragma: no cover - numba is a dependency; plain Python still works
-    def _njit(*a, **k):
-        def deco(f):
-            return f
-        return deco
+from numba import njit as _numba_njit  # a well-kept JIT with on-disk caching; framing is a byte loop
+
+from ..jit import loads_fast
+
+
+def _njit(**options):
+    """numba's ``njit(**options)``, its cached code loaded without numba's compile-time
+    set-up (:func:`mavfdi.jit.loads_fast`)."""
+    return lambda fn: loads_fast(_numba_njit(**options)(fn))
 
 MAGIC_V1 = 0xFE
 MAGIC_V2 = 0xFD
@@ -150,6 +152,37 @@ def next_frame(buf, i, table, hl):  # pragma: no cover - compiled
             continue
         return i, m, mid, packet_sysid(buf, m), packet_compid(buf, m), m + length, bad, garbage
     return i, -1, -1, -1, -1, n, bad, garbage
+
+
+@_njit(cache=True)
+def gather_payloads(buf, pkt, size):  # pragma: no cover - compiled
+    """The payloads of the packets whose magic bytes are at ``pkt``, as a
+    ``(len(pkt), size)`` uint8 array: each row the packet's ``len`` payload bytes,
+    zero-padded to ``size`` (MAVLink 2 drops trailing zero bytes; decoders pad them
+    back), bytes past the end of ``buf`` read as its last byte."""
+    n = buf.shape[0]
+    k = pkt.shape[0]
+    out = np.zeros((k, size), np.uint8)
+    for r in range(k):
+        m = pkt[r]
+        start = m + (V2_HEADER_LEN if buf[m] == MAGIC_V2 else V1_HEADER_LEN)
+        plen = min(int(buf[m + 1]), size)
+        for c in range(plen):
+            out[r, c] = buf[min(start + c, n - 1)]
+    return out
+
+
+@_njit(cache=True)
+def tlog_times_us(buf, ofs):  # pragma: no cover - compiled
+    """The header times (uint64 unix us, big-endian) of the tlog records at ``ofs``."""
+    k = ofs.shape[0]
+    out = np.empty(k, np.uint64)
+    for r in range(k):
+        t = np.uint64(0)
+        for b in range(TLOG_HEADER_LEN):
+            t = (t << np.uint64(8)) | np.uint64(buf[ofs[r] + b])
+        out[r] = t
+    return out
 
 
 @_njit(cache=True)

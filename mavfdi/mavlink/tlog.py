@@ -35,7 +35,7 @@ import numpy as np
 from ..errors import LogError
 from . import framing as fr
 from .decoded import GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, Decoded, to_table
-from .dialect import MSG_ID, MSG_NAME, id_tables, mavutil, payload_dtype
+from .msgdefs import MSG_ID, MSG_NAME, id_tables, payload_dtype
 from .stream import (GYRO_PRIORITY, PARAMS_KEPT, SERVO_FIELDS, SERVO_MESSAGE, WANTED, gyro_record,
                      servo_record)
 
@@ -45,6 +45,7 @@ TIME_SOURCE = "message fields (time_usec / time_boot_ms, vehicle boot clock)"
 # ------------------------------------------------------------ pymavlink's reader
 def decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None) -> Decoded:
     """Reference decoder: pymavlink's own tlog reader, ``recv_match(type=WANTED)``."""
+    from .dialect import mavutil
     dec = Decoded()
     streaming = False
     try:
@@ -124,6 +125,7 @@ def decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None) 
 def pymavlink_count(path: str | os.PathLike, types: list[str]) -> int:
     """Messages of ``types`` read by a plain pymavlink loop (``mavlink_connection(path)`` +
     ``recv_match(type=types)`` until None): the baseline the throughput benchmark times."""
+    from .dialect import mavutil
     m = mavutil.mavlink_connection(str(path))
     n = 0
     try:
@@ -230,16 +232,8 @@ def _wanted_table() -> np.ndarray:
 def _payloads(data: np.ndarray, ofs: np.ndarray, name: str) -> np.ndarray:
     """Structured array of the payloads of records at ``ofs`` (zero-padded like pymavlink)."""
     dt = payload_dtype(name)
-    size = dt.itemsize
-    pkt = ofs + fr.TLOG_HEADER_LEN
-    v2 = data[pkt] == fr.MAGIC_V2
-    start = pkt + np.where(v2, fr.V2_HEADER_LEN, fr.V1_HEADER_LEN)
-    plen = data[pkt + 1].astype(np.int64)
-    col = np.arange(size)
-    idx = start[:, None] + col
-    mask = col[None, :] < plen[:, None]
-    buf = np.where(mask, data[np.minimum(idx, len(data) - 1)], 0).astype(np.uint8)
-    return np.ascontiguousarray(buf).view(dt).reshape(-1)
+    buf = fr.gather_payloads(data, ofs.astype(np.int64) + fr.TLOG_HEADER_LEN, dt.itemsize)
+    return buf.view(dt).reshape(-1)
 
 
 def decode_tlog_fast(path: Path, progress) -> Decoded | None:
@@ -273,11 +267,7 @@ def decode_tlog_fast(path: Path, progress) -> Decoded | None:
     dec.counts = {MSG_NAME[i]: int(c) for i, c in enumerate(cnt.tolist()) if c}
     hdr_all = None
     if len(ofs):
-        hb = np.stack([data[ofs + k] for k in range(fr.TLOG_HEADER_LEN)], axis=1).astype(np.uint64)
-        tus = np.zeros(len(ofs), np.uint64)
-        for k in range(fr.TLOG_HEADER_LEN):
-            tus = (tus << np.uint64(8)) | hb[:, k]
-        hdr_all = tus.astype(np.float64) * 1.0e-6
+        hdr_all = fr.tlog_times_us(data, ofs).astype(np.float64) * 1.0e-6
         dec.t0 = float(hdr_all[0])
     dec.time_source = TIME_SOURCE
     # the wanted records, in file order, up to the first one that runs past the end
