@@ -54,11 +54,26 @@ def _root() -> None:
     """
 
 
-def _register() -> None:
-    # Each module adds its commands to ``app`` on import (in this order in --help).
-    for mod in ("paper_cmd", "simulate_cmd", "analyze_cmd", "monitor_cmd", "selftest_cmd", "bench_cmd"):
+#: command name -> the module that adds it to ``app`` on import (in this order in --help)
+COMMAND_MODULES = {"paper": "paper_cmd", "simulate": "simulate_cmd", "analyze": "analyze_cmd",
+                   "monitor": "monitor_cmd", "selftest": "selftest_cmd", "bench": "bench_cmd"}
+
+
+def _register(only: str | None = None) -> None:
+    """Import the command modules: all of them, or with ``only`` just that command's
+    (a command's start-up then pays for no other command's imports)."""
+    mods = [COMMAND_MODULES[only]] if only in COMMAND_MODULES else COMMAND_MODULES.values()
+    for mod in mods:
         importlib.import_module(f"mavfdi.commands.{mod}")
     _plain_help_everywhere(app)
+
+
+def _command_in(argv: list[str]) -> str | None:
+    """The command a command line names (its first word; the root takes no options
+    but --help), or None: then every command is registered, for the root's help and
+    its "no such command" message."""
+    first = next((a for a in argv if not a.startswith("-")), None)
+    return first if first in COMMAND_MODULES and argv and argv[0] == first else None
 
 
 def _plain_help_everywhere(t: typer.Typer) -> None:
@@ -71,7 +86,7 @@ def _plain_help_everywhere(t: typer.Typer) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry point."""
-    _register()
+    _register(_command_in(sys.argv[1:] if argv is None else list(argv)))
     try:
         app(args=argv, standalone_mode=True)
     except MavfdiError as exc:

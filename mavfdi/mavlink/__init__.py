@@ -5,7 +5,8 @@ packet), bytes (an encoded packet) and the sample types of :mod:`mavfdi.samples`
 
 Modules, in the order data flows through them:
 
-* :mod:`.dialect`   pymavlink set up once (MAVLink 2, ardupilotmega), message ids, CRC_EXTRA
+* :mod:`.dialect`   pymavlink set up once (MAVLink 2, ardupilotmega); imported only by what needs it
+* :mod:`.msgdefs`   the dialect as data (message ids, CRC_EXTRA, payload layouts), without pymavlink
 * :mod:`.enums`     the MAVLink constants mavfdi uses, by name from the dialect
 * :mod:`.framing`   packet and .tlog framing, X.25 CRC, frame iterator (pure)
 * :mod:`.links`     live links, signing, encoding
@@ -16,11 +17,10 @@ Modules, in the order data flows through them:
 * :mod:`.logfile`   ``read_log``: a decoded log -> samples for one vehicle
 """
 
-from .dialect import CRC_EXTRA, DIALECT, MSG_ID, MSG_NAME, msg_id  # first: sets up pymavlink
+from .msgdefs import CRC_EXTRA, MSG_ID, MSG_NAME, msg_id
 from .enums import MULTIROTOR_TYPES, NOT_VEHICLE_TYPES
 from .framing import (Frame, FrameScan, TlogRecord, TlogWriter, build_packet, crc, crc_table, iter_frames,
                       rewrite_crc, scan_frames, tlog_records)
-from .links import Link, MavEncoder, Message, encode_packet, message_from_pymavlink, open_link, parse_packets
 from .clock import BootClock, ClockTrace, assemble
 from .stream import (GYRO_PRIORITY, SERVO_MESSAGE, LiveSource, VehicleStream, esc_overrides_from_params,
                      is_vehicle_heartbeat, message_to_samples)
@@ -30,6 +30,22 @@ from .tlog import pymavlink_count
 #: CRC_EXTRA of every message of the dialect as a lookup array (-1: unknown id), for
 #: :func:`iter_frames` / :func:`scan_frames`.
 CRC_TABLE = crc_table(CRC_EXTRA)
+
+# What needs pymavlink itself (live links, encoding, the dialect module) is imported on
+# first use: reading a .tlog then never imports it (0.1 s of a command's start-up).
+_LAZY = {"DIALECT": "dialect", "Link": "links", "MavEncoder": "links", "Message": "links",
+         "encode_packet": "links", "message_from_pymavlink": "links", "open_link": "links",
+         "parse_packets": "links"}
+
+
+def __getattr__(name: str):
+    mod = _LAZY.get(name)
+    if mod is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+    value = getattr(importlib.import_module(f"{__name__}.{mod}"), name)
+    globals()[name] = value
+    return value
 
 __all__ = [
     "BootClock", "CRC_EXTRA", "CRC_TABLE", "ClockTrace", "DIALECT", "Frame", "FrameScan", "GYRO_PRIORITY",

@@ -7,7 +7,6 @@ from pathlib import Path
 
 from ..errors import LogError
 from .decoded import GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, Decoded, to_table
-from .dialect import DFReader
 from .enums import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_MODE_FLAG_SAFETY_ARMED, MAV_TYPE_QUADROTOR
 from .stream import PARAMS_KEPT
 
@@ -23,6 +22,7 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
     armed from EV (Id 10 armed, 11 disarmed) or ARM.ArmState.  Time: TimeUS
     (or old TimeMS), the boot clock; no wrap.
     """
+    from .dialect import DFReader   # here: a .tlog is read without pymavlink
     dec = Decoded()
     dec.gyro_priority = ("IMU",)
     dec.single_key = (0, 0)

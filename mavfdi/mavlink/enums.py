@@ -1,12 +1,13 @@
 """The MAVLink constants mavfdi uses, taken from the dialect by name (one place, no retyped numbers).
 
-Each value is read from pymavlink's ``ardupilotmega`` module, so a name that
-does not exist fails at import instead of sending a wrong number.
+Each value is read from pymavlink's ``ardupilotmega`` dialect (through
+:mod:`.msgdefs`, which keeps them as data), so a name that does not exist fails
+at import instead of sending a wrong number.
 """
 
 from __future__ import annotations
 
-from .dialect import enum_entries, enum_value
+from .msgdefs import enum_entries, enum_value
 
 # ---------------------------------------------------------------- HEARTBEAT
 MAV_TYPE_QUADROTOR = enum_value("MAV_TYPE_QUADROTOR")                  # 2

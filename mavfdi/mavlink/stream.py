@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import operator
 from collections import Counter
-from typing import Any, Iterable
+from typing import TYPE_CHECKING, Any, Iterable
 
 import numpy as np
 
@@ -19,7 +19,9 @@ from ..samples import ArmedSample, ClockReset, GyroSample, ParamSample, ServoSam
 from ..vehicle import Vehicle
 from .clock import BootClock
 from .enums import MAV_AUTOPILOT_INVALID, MAV_MODE_FLAG_SAFETY_ARMED, MULTIROTOR_TYPES, NOT_VEHICLE_TYPES
-from .links import Link, Message
+
+if TYPE_CHECKING:  # annotations only: reading a log needs no link (nor pymavlink)
+    from .links import Link, Message
 
 #: Gyro sources in priority order (first present wins).
 GYRO_PRIORITY: tuple[str, ...] = ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3",
