@@ -13,7 +13,9 @@ the tlog time goes on).  For each log it times, side by side and interleaved,
     the messages mavfdi uses until None, in-process
     (:func:`mavfdi.mavlink.pymavlink_count`);
 (b) ``mavfdi analyze LOG --json OUT`` as a fresh process, wall clock, start-up
-    (imports, loading the compiled detector) included;
+    (imports, loading the compiled detector) included; the package is
+    byte-compiled first, as ``pip install`` leaves it (without ``.pyc`` files
+    every process would compile mavfdi's sources again, ~0.15 s here);
 (c) :func:`mavfdi.analysis.analyze_file` in-process, after a warm-up call.
 
 It also times the detector step alone on the first log: steps per second fed
@@ -158,6 +160,8 @@ def run_throughput(minutes: float | list[float] = 10.0, repeats: int = 3, cache_
     if not lengths or not all(m > 0 for m in lengths) or repeats < 1:
         raise ValueError("minutes must be > 0 and repeats >= 1")
     cache = cache_dir or default_cache_dir()
+    import compileall
+    compileall.compile_dir(str(Path(__file__).resolve().parent), quiet=1)   # as an install leaves it
     logs = {f"{m:g}min": (m, False) for m in lengths}
     if reboot:
         logs[f"{lengths[0]:g}min-reboot"] = (lengths[0], True)
