@@ -53,11 +53,13 @@ from typing import Callable
 
 from .alerts import Alert
 from .isolation import STATUS_BY_CODE, Status
+from .jit import njit
 from .mavlink import (CRC_TABLE, GYRO_PRIORITY, MSG_ID as _MSG_IDS, MSG_NAME, MULTIROTOR_TYPES, SERVO_MESSAGE,
                       Link, MavEncoder, Message, VehicleStream, encode_packet, is_vehicle_heartbeat, parse_packets)
 from .mavlink.dialect import payload_decoder
 from .mavlink.framing import (CRC_LEN, INCOMPAT_SIGNED, MAGIC_V2, SIGNATURE_LEN, V1_HEADER_LEN, V2_HEADER_LEN,
                               next_frame)
+from .mavlink.decode import GYRO_LAYOUT, ROW_BYTES, SERVO_LAYOUT, gyro_into, servo_into
 from .mavlink.enums import (MAV_AUTOPILOT_INVALID, MAV_CMD_SET_MESSAGE_INTERVAL, MAV_COMP_ID_ONBOARD_COMPUTER,
                             MAV_STATE_ACTIVE, MAV_TYPE_ONBOARD_CONTROLLER)
 from .mavlink.enums import MAV_SEVERITY as SEVERITY
@@ -88,6 +90,9 @@ LOWERED_WARN = 2
 #: Live UDP: after the socket runs dry, wait this long before reading again, so that
 #: datagrams are handled in batches (adds at most this much latency), s.
 BATCH_S = 0.01
+#: Live UDP: at most this many bytes / datagrams drained in one batch.
+BATCH_BYTES = 1 << 18
+BATCH_DATAGRAMS = 2000
 #: Blind: the detector's inputs are too slow (below Tuning.min_gyro_hz /
 #: min_servo_hz) or silent (no gyro for ``FRESH_S``), held this long before the
 #: monitor says so, and good for as long before it says it sees again, s.
@@ -98,6 +103,78 @@ BLIND_HOLD_S = 2.0
 #: inputs), and those that go through pymavlink (rare, and they need its checks).
 _DECODERS = {_MSG_IDS[n]: payload_decoder(n) for n in GYRO_PRIORITY + (SERVO_MESSAGE,)}
 _VIA_PYMAVLINK = frozenset({_MSG_IDS["HEARTBEAT"], _MSG_IDS["PARAM_VALUE"]})
+
+
+_SERVO_ID = _MSG_IDS[SERVO_MESSAGE]
+#: Classes of the batch scanner's frames: anything (the per-frame path), the gyro message
+#: in use / SERVO_OUTPUT_RAW of a followed vehicle (decoded a batch at a time).
+_F_OTHER, _F_GYRO, _F_SERVO = 0, 1, 2
+
+
+@njit
+def _scan_batch(buf, ends, k, table, route_comp, route_gyro, route_layout, servo_id, servo_layout, frames, keep,
+                boot, xyz, pwm):  # pragma: no cover - compiled
+    """Frame the ``k`` datagrams in ``buf`` (datagram j ends at ``ends[j]``) with the one
+    framer (:func:`~mavfdi.mavlink.framing.next_frame`, each datagram on its own).  Each
+    good packet becomes a row of ``frames``: (datagram, index of its magic byte in ``buf``,
+    msgid, sysid, compid, class); class 1 / 2 when ``route_comp[sysid] == compid`` and the
+    message is ``route_gyro[sysid]`` / SERVO_OUTPUT_RAW, and then its payload is decoded
+    into that row of ``keep``, ``boot`` and ``xyz`` / ``pwm`` (:mod:`mavfdi.mavlink.decode`);
+    else class 0.  Returns (rows, good packets, what the link's ``bad`` count grows by:
+    a datagram's rejected candidates, or 1 for a datagram of garbage alone)."""
+    nf = 0
+    good_all = 0
+    bad_link = 0
+    start = 0
+    cap = frames.shape[0]
+    row = np.zeros(ROW_BYTES, np.uint8)
+    scratch = np.zeros(1, np.uint32)
+    for j in range(k):
+        end = ends[j]
+        sub = buf[start:end]
+        n = end - start
+        i = 0
+        good = 0
+        bad = 0
+        garbage = 0
+        while i < n and nf < cap:
+            _st, p, mid, sysid, compid, i, b, g = next_frame(sub, i, table, 0)
+            bad += b
+            garbage += g
+            if p < 0:
+                break
+            good += 1
+            c = 0
+            if route_comp[sysid] == compid:
+                if mid == route_gyro[sysid]:
+                    c = 1
+                elif mid == servo_id:
+                    c = 2
+            if c != 0:
+                # the payload, zero-padded (MAVLink 2 drops trailing zero bytes)
+                hl = V2_HEADER_LEN if sub[p] == MAGIC_V2 else V1_HEADER_LEN
+                plen = min(int(sub[p + 1]), ROW_BYTES)
+                row[:] = 0
+                for q in range(plen):
+                    row[q] = sub[p + hl + q]
+                if c == 1:
+                    gyro_into(row, route_layout[sysid], scratch, keep, boot, xyz, nf)
+                else:
+                    servo_into(row, servo_layout, keep, boot, pwm, nf)
+            frames[nf, 0] = j
+            frames[nf, 1] = start + p
+            frames[nf, 2] = mid
+            frames[nf, 3] = sysid
+            frames[nf, 4] = compid
+            frames[nf, 5] = c
+            nf += 1
+        if bad > 0:
+            bad_link += bad
+        elif garbage > 0 and good == 0:
+            bad_link += 1
+        good_all += good
+        start = end
+    return nf, good_all, bad_link
 
 
 def _payload(data: bytes, p: int) -> bytes:
@@ -169,14 +246,14 @@ class RateMeter:
         self._n = max(1, int(math.ceil(window_s)))
         self._buckets: dict[str, list] = {}     # name -> [counts per second (ring), last second]
 
-    def tick(self, name: str, now: float) -> None:
+    def tick(self, name: str, now: float, k: int = 1) -> None:
         sec = int(now)
         b = self._buckets.get(name)
         if b is None:
             b = self._buckets[name] = [[0] * (self._n + 1), sec]
         if sec != b[1]:
             self._advance(b, sec)
-        b[0][sec % (self._n + 1)] += 1
+        b[0][sec % (self._n + 1)] += k
 
     def _advance(self, b: list, sec: int) -> None:
         ring, last = b
@@ -227,12 +304,12 @@ class FollowedVehicle:
     blind_candidate: str | None = None
     blind_since: float = 0.0
     status_code: int = -1          # the last step's status code
-    status_steps: list = field(default_factory=lambda: [0] * len(STATUS_BY_CODE))  # steps per status code
+    status_steps: np.ndarray = field(default_factory=lambda: np.zeros(len(STATUS_BY_CODE), np.int64))  # per code
 
     @property
     def statuses(self) -> Counter:
         """Gyro steps per status name."""
-        return Counter({STATUS_BY_CODE[i].value: n for i, n in enumerate(self.status_steps) if n})
+        return Counter({STATUS_BY_CODE[i].value: int(n) for i, n in enumerate(self.status_steps) if n})
 
     def shown_status(self) -> str | None:
         """The status an operator sees: ``blind`` (with :attr:`blind`) or ``stale``
@@ -312,9 +389,26 @@ class LiveMonitor:
         self._next_hb = now
         self._next_values = now
         self._stopped = False
+        # the datagram batches: one buffer, and per frame its row and decoded inputs
+        self._buf = bytearray(BATCH_BYTES)
+        self._arr = np.frombuffer(self._buf, np.uint8)
+        self._ends = np.zeros(BATCH_DATAGRAMS, np.int64)
+        cap = BATCH_BYTES // (V1_HEADER_LEN + CRC_LEN) + 1
+        self._frames = np.zeros((cap, 6), np.int64)
+        self._kind = np.zeros(cap, np.int8)        # per frame: 1 gyro / 2 servo sample for a detector, 0 none
+        self._t = np.zeros(cap)
+        self._xyz = np.zeros((cap, 3))
+        self._pwm = np.zeros((cap, 16))
+        self._keep = np.zeros(cap, np.bool_)
+        self._boot = np.zeros(cap, np.int64)
+        self._batching = False                          # datagrams came in the last read
+        self._route_comp = np.full(256, -1, np.int64)   # followed compid per sysid
+        self._route_gyro = np.full(256, -1, np.int64)   # its gyro message id in use
+        self._route_layout = np.zeros((256, len(GYRO_LAYOUT["HIGHRES_IMU"])), np.int64)   # and its layout
         # compile (or load) the detector and the framer now, not when the first packet arrives
         warm_detector()
         next_frame(np.zeros(1, np.uint8), 0, CRC_TABLE, 0)
+        self._scan(0)
 
     # ------------------------------------------------------------ identity
     def _identity_for(self, sysid: int) -> tuple[int, int]:
@@ -390,59 +484,179 @@ class LiveMonitor:
                                 "rotor": int(det.last_row[2]) or None,
                                 "f_hat": [round(float(x), 4) for x in det.f_hat]})
                 if code > 0:
-                    alerts = det.alerts
-                    while fv.alerts_seen < len(alerts):
-                        self._queue_alert(fv, alerts[fv.alerts_seen], now)
-                        fv.alerts_seen += 1
-                    if len(alerts) > 1000:  # a long flight: keep the list short (we hold our own record)
-                        del alerts[:500]
-                        fv.alerts_seen -= 500
+                    self._new_alerts(fv, now)
             elif type(smp) is ServoSample:
                 det.feed_servo(smp.t_s, smp.pwm_us)
             else:
                 det.feed(smp)
 
     def process_datagram(self, data: bytes, now: float | None = None) -> int:
-        """Handle one UDP datagram of one or more packets; returns how many were good.
+        """Handle one UDP datagram of one or more packets; returns how many were good
+        (see :meth:`process_batch`)."""
+        n = len(data)
+        if n > BATCH_BYTES:
+            data, n = data[:BATCH_BYTES], BATCH_BYTES   # larger than any UDP datagram
+        self._buf[:n] = data
+        self._ends[0] = n
+        return self.process_batch(1, now)
 
-        The datagram is framed and CRC-checked first (:func:`~mavfdi.mavlink.scan_frames`),
-        and what no detector needs is dropped before any decoding: other systems,
-        components and message types are only counted.  A followed vehicle's gyro
-        and servo messages are decoded straight from their payload bytes; HEARTBEAT
-        and PARAM_VALUE (rare) go through pymavlink as :class:`Message`.
+    def process_batch(self, k: int, now: float | None = None) -> int:
+        """Handle the ``k`` datagrams the link put in the batch buffer
+        (:meth:`~mavfdi.mavlink.Link.recv_batch`); returns how many packets were good.
+
+        The datagrams are framed and CRC-checked in one compiled pass, and what no
+        detector needs is dropped before any decoding: other systems, components
+        and message types are only counted.  The gyro and servo messages of the
+        followed vehicles are decoded a batch at a time, go through the vehicle's
+        clock one by one, and are fed to its detector in one compiled loop, in the
+        order they arrived, stopping where a status change or an alert needs
+        reporting.  Anything else takes the per-frame path (HEARTBEAT and
+        PARAM_VALUE through pymavlink as :class:`Message`).
         """
         now = self.clock() if now is None else now
-        buf = np.frombuffer(data, np.uint8)
-        i, n, good, bad, garbage = 0, len(data), 0, 0, 0
-        while i < n:
-            _, p, mid, sysid, compid, i, b, g = next_frame(buf, i, CRC_TABLE, 0)
-            bad += b
-            garbage += g
-            if p < 0:
-                break
-            good += 1
-            if mid in _VIA_PYMAVLINK:
-                for msg in parse_packets(_frame_bytes(data, p)):
-                    msg.t_wall = now
-                    self.process(msg)
-                continue
-            name = MSG_NAME.get(mid) or str(mid)
-            self.heard.tick(name, now)
-            self.heard_total[name] += 1
-            if self.sysid is not None and sysid != self.sysid:
-                self.ignored[(sysid, compid)] += 1
-                continue
-            fv = self.vehicles.get(sysid)
-            if fv is None or compid != fv.compid:
-                self.ignored[(sysid, compid)] += 1
-                continue
-            fv.meter.tick(name, now)
-            decode = _DECODERS.get(mid)
-            if decode is not None:
-                self._feed(fv, fv.stream.feed_record(name, decode(_payload(data, p)), now), now)
-        if bad or (garbage and not good):
-            self.link.bad += bad or 1
+        nf, good, bad = self._scan(k)
+        if bad:
+            self.link.bad += bad
+        if nf == 0:
+            return good
+        fr = self._frames[:nf]
+        cls = fr[:, 5]
+        if not cls.any():
+            for _dg, p, mid, sysid, compid, _c in fr.tolist():
+                self._frame(p, mid, sysid, compid, now)
+            return good
+        self._fast_frames(fr, nf, now)
         return good
+
+    def _scan(self, k: int) -> tuple[int, int, int]:
+        return _scan_batch(self._arr, self._ends, k, CRC_TABLE, self._route_comp, self._route_gyro,
+                           self._route_layout, _SERVO_ID, SERVO_LAYOUT, self._frames, self._keep, self._boot,
+                           self._xyz, self._pwm)
+
+    def _fast_frames(self, fr: np.ndarray, nf: int, now: float) -> None:
+        kind = self._kind
+        kind[:nf] = 0
+        xyz, ts = self._xyz, self._t
+        keep_l, boot_l = self._keep[:nf].tolist(), self._boot[:nf].tolist()
+        counts: dict = {}
+        events: list = []
+        pend_fv, r0 = None, 0
+        route_gyro = self._route_gyro
+        for j, (_dg, p, mid, sysid, compid, c) in enumerate(fr.tolist()):
+            if c == _F_GYRO and route_gyro[sysid] != mid:
+                c = _F_OTHER                 # the gyro source changed earlier in this batch
+            if c == _F_OTHER:
+                if pend_fv is not None:
+                    self._run_detector(pend_fv, r0, j, now)
+                    pend_fv = None
+                self._frame(p, mid, sysid, compid, now)
+                continue
+            fv = self.vehicles[sysid]
+            if fv is not pend_fv:
+                if pend_fv is not None:
+                    self._run_detector(pend_fv, r0, j, now)
+                pend_fv, r0 = fv, j
+            key = (sysid, mid)
+            counts[key] = counts.get(key, 0) + 1
+            if not keep_l[j]:
+                continue
+            st = fv.stream
+            if st.t0 is None:
+                st.t0 = now
+            hdr = now - st.t0
+            if c == _F_GYRO:
+                t = st.gyro_time(hdr, boot_l[j], float(xyz[j, 0]), float(xyz[j, 1]), float(xyz[j, 2]), events)
+            else:
+                t = st.servo_time(hdr, boot_l[j], events)
+            if events:                       # a clock reset: after what came before, before this sample
+                self._run_detector(fv, r0, j, now)
+                r0 = j
+                for ev in events:
+                    fv.detector.feed(ev)
+                events.clear()
+            if t is None:
+                continue
+            kind[j] = c
+            ts[j] = t
+            if c == _F_GYRO:
+                fv.last_gyro_wall = now
+        if pend_fv is not None:
+            self._run_detector(pend_fv, r0, nf, now)
+        for (sysid, mid), n in counts.items():
+            name = MSG_NAME[mid]
+            self.heard.tick(name, now, n)
+            self.heard_total[name] += n
+            fv = self.vehicles[sysid]
+            fv.meter.tick(name, now, n)
+            fv.stream.counts[name] += n
+
+    def _run_detector(self, fv: FollowedVehicle, r0: int, r1: int, now: float) -> None:
+        """Frames ``r0 .. r1 - 1`` of the batch into ``fv``'s detector (what :meth:`_feed`
+        does sample by sample, in one compiled loop): status events only on change."""
+        det = fv.detector
+        while r0 < r1:
+            r0, code, steps = det.feed_arrival(self._kind, self._t, self._xyz, self._pwm, r0, r1, fv.status_code,
+                                               fv.status_steps)
+            if not steps:
+                continue
+            sc = det.status_code
+            if sc != fv.status_code:
+                fv.status_code = sc
+                fv.status = STATUS_BY_CODE[sc]
+                self._emit({"type": "status", "t_wall": round(now, 3), "sysid": fv.sysid,
+                            "t_s": round(float(self._t[r0 - 1]), 3), "status": fv.status.value,
+                            "rotor": int(det.last_row[2]) or None,
+                            "f_hat": [round(float(x), 4) for x in det.f_hat]})
+            if code > 0:
+                self._new_alerts(fv, now)
+
+    def _new_alerts(self, fv: FollowedVehicle, now: float) -> None:
+        alerts = fv.detector.alerts
+        while fv.alerts_seen < len(alerts):
+            self._queue_alert(fv, alerts[fv.alerts_seen], now)
+            fv.alerts_seen += 1
+        if len(alerts) > 1000:  # a long flight: keep the list short (we hold our own record)
+            del alerts[:500]
+            fv.alerts_seen -= 500
+
+    def _route(self, sysid: int) -> None:
+        """Which of this sysid's frames the batch scanner may route to the fast path."""
+        fv = self.vehicles.get(sysid)
+        if fv is None:
+            self._route_comp[sysid] = -1
+            return
+        self._route_comp[sysid] = fv.compid
+        src = fv.stream.gyro_source
+        if src in GYRO_LAYOUT:
+            self._route_gyro[sysid] = _MSG_IDS[src]
+            self._route_layout[sysid] = GYRO_LAYOUT[src]
+        else:
+            self._route_gyro[sysid] = -1
+
+    def _frame(self, p: int, mid: int, sysid: int, compid: int, now: float) -> None:
+        """One good packet of the batch buffer, at ``p``, by the per-frame path."""
+        data = self._buf
+        if mid in _VIA_PYMAVLINK:
+            for msg in parse_packets(bytes(_frame_bytes(data, p))):
+                msg.t_wall = now
+                self.process(msg)
+            self._route(sysid)
+            return
+        name = MSG_NAME.get(mid) or str(mid)
+        self.heard.tick(name, now)
+        self.heard_total[name] += 1
+        if self.sysid is not None and sysid != self.sysid:
+            self.ignored[(sysid, compid)] += 1
+            return
+        fv = self.vehicles.get(sysid)
+        if fv is None or compid != fv.compid:
+            self.ignored[(sysid, compid)] += 1
+            return
+        fv.meter.tick(name, now)
+        decode = _DECODERS.get(mid)
+        if decode is not None:
+            self._feed(fv, fv.stream.feed_record(name, decode(_payload(data, p)), now), now)
+            self._route(sysid)
 
     @staticmethod
     def _is_vehicle(f: dict) -> bool:
@@ -612,25 +826,25 @@ class LiveMonitor:
         deadline = time.monotonic() + max(0.0, timeout_s)
         raw = getattr(self.link, "raw_datagrams", False)
         last_tick = 0
-        batch = 0
         while n < 2000:
             remaining = deadline - time.monotonic()
             if raw:
-                data = self.link.recv_raw(0.0)                  # what is queued, without waiting
-                if data is None and batch and remaining > BATCH_S:
+                k = self.link.recv_batch(self._buf, self._ends, BATCH_DATAGRAMS)   # what is queued
+                if k == 0 and self._batching and remaining > 0:
                     # Woken per datagram, a monitor at 800 messages/s spends most of its CPU
                     # waking up: after a batch, let the next datagrams gather for BATCH_S
                     # and handle them in one warm pass (at most BATCH_S of latency).
-                    batch = 0
-                    time.sleep(BATCH_S)
+                    self._batching = False
+                    time.sleep(min(BATCH_S, remaining))
                     continue
-                if data is None:
-                    batch = 0
-                    data = self.link.recv_raw(max(0.0, min(remaining, 0.02)))   # wait for the next
-                got = data is not None
+                if k == 0:
+                    self._batching = False
+                    self.link.wait_readable(max(0.0, min(remaining, 0.02)))   # wait for the next
+                    k = self.link.recv_batch(self._buf, self._ends, BATCH_DATAGRAMS)
+                got = k > 0
                 if got:
-                    batch += 1
-                    n += self.process_datagram(data)
+                    self._batching = True
+                    n += self.process_batch(k)
             else:
                 msg = self.link.recv(max(0.0, min(remaining, 0.02)))
                 got = msg is not None

@@ -178,21 +178,34 @@ class VehicleStream:
             if isinstance(s, ClockReset):
                 self._last_event_t = max(self._last_event_t, s.t_s)
 
-    def feed_gyro(self, hdr_s: float, boot_us: int, x: float, y: float, z: float) -> list:
-        out: list = []
+    def gyro_time(self, hdr_s: float, boot_us: int, x: float, y: float, z: float, out: list) -> float | None:
+        """What :meth:`feed_gyro` does short of building the sample: its time, or None
+        when it is dropped; events (a :class:`ClockReset`) are appended to ``out``."""
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
             self.clock.skipped["non_finite_gyro"] += 1
-            return out
+            return None
         t = self.clock.gyro(hdr_s, boot_us, out)
-        self.note_events(out)
+        if out:
+            self.note_events(out)
+        return t
+
+    def servo_time(self, hdr_s: float, raw_us: int, out: list) -> float | None:
+        """:meth:`feed_servo` short of building the sample (see :meth:`gyro_time`)."""
+        t = self.clock.servo(hdr_s, raw_us, out)
+        if out:
+            self.note_events(out)
+        return t
+
+    def feed_gyro(self, hdr_s: float, boot_us: int, x: float, y: float, z: float) -> list:
+        out: list = []
+        t = self.gyro_time(hdr_s, boot_us, x, y, z, out)
         if t is not None:
             out.append(GyroSample(t, np.array((x, y, z))))
         return out
 
     def feed_servo(self, hdr_s: float, raw_us: int, pwm: Iterable[int]) -> list:
         out: list = []
-        t = self.clock.servo(hdr_s, raw_us, out)
-        self.note_events(out)
+        t = self.servo_time(hdr_s, raw_us, out)
         if t is not None:
             out.append(ServoSample(t, np.array(pwm, dtype=float)))
         return out

@@ -36,8 +36,8 @@ from ..errors import LogError
 from . import framing as fr
 from .decoded import GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, Decoded, to_table
 from .msgdefs import MSG_ID, MSG_NAME, id_tables, payload_dtype
-from .stream import (GYRO_PRIORITY, PARAMS_KEPT, SERVO_FIELDS, SERVO_MESSAGE, WANTED, gyro_record,
-                     servo_record)
+from .decode import gyro_columns, servo_columns
+from .stream import GYRO_PRIORITY, PARAMS_KEPT, SERVO_MESSAGE, WANTED, gyro_record, servo_record
 
 TIME_SOURCE = "message fields (time_usec / time_boot_ms, vehicle boot clock)"
 
@@ -306,30 +306,17 @@ def decode_tlog_fast(path: Path, progress) -> Decoded | None:
         hdr = hdr_all[sel]
         base = dict(ofs=o.astype(np.int64), hdr=hdr, sysid=sysid, compid=compid)
         if name in GYRO_PRIORITY:
-            if name == "HIGHRES_IMU":
-                fu = pl["fields_updated"].astype(np.int64)
-                keep = (pl["id"] == 0) & ~((fu != 0) & ((fu & 0x38) == 0))
-                boot = pl["time_usec"].astype(np.int64)
-                xyz = [pl[f].astype(np.float64) for f in ("xgyro", "ygyro", "zgyro")]
-            elif name == "ATTITUDE":
-                keep = np.ones(len(o), bool)
-                boot = pl["time_boot_ms"].astype(np.int64) * 1000
-                xyz = [pl[f].astype(np.float64) for f in ("rollspeed", "pitchspeed", "yawspeed")]
-            else:
-                keep = (pl["id"] == 0) if name == "RAW_IMU" else np.ones(len(o), bool)
-                tf = "time_usec" if name == "RAW_IMU" else "time_boot_ms"
-                boot = pl[tf].astype(np.int64) * (1 if name == "RAW_IMU" else 1000)
-                xyz = [pl[f].astype(np.float64) / 1000.0 for f in ("xgyro", "ygyro", "zgyro")]
+            keep, boot, *xyz = gyro_columns(name, pl)
             if not np.any(keep):
                 continue
             t = {k: v[keep] for k, v in base.items()}
             t.update(boot=boot[keep], x=xyz[0][keep], y=xyz[1][keep], z=xyz[2][keep])
             dec.gyro[name] = t
         elif name == SERVO_MESSAGE:
-            keep = pl["port"] == 0
+            keep, raw, pwm = servo_columns(pl)
             t = {k: v[keep] for k, v in base.items()}
-            t["raw"] = pl["time_usec"].astype(np.int64)[keep]
-            t["pwm"] = np.stack([pl[f].astype(np.int64) for f in SERVO_FIELDS], axis=1)[keep]
+            t["raw"] = raw[keep]
+            t["pwm"] = pwm[keep]
             dec.servo = t
         elif name == "HEARTBEAT":
             base.update(type=pl["type"].astype(np.int64), autopilot=pl["autopilot"].astype(np.int64),
