@@ -16,6 +16,12 @@ message, start-up excluded.  The medians of ``--runs`` runs are printed.
 The same tlog also goes through ``mavfdi analyze``; the first CRITICAL of the
 monitor and of the analysis are printed side by side (motor, f, time since
 the first gyro sample), as the live/batch agreement check.
+
+In the same runs, interleaved, the same replay goes to two bare Python
+receivers measured the same way, as the floor of this machine: one blocking
+``recv`` per datagram, and one that drains the socket and sleeps 10 ms (the
+monitor's batching, doing nothing with the data).  Their ratio to the
+monitor's figure is printed with the load average.
 """
 
 from __future__ import annotations
@@ -74,11 +80,26 @@ def first_critical(alerts: list[dict]) -> dict | None:
     return next((a for a in alerts if a.get("severity") == "CRITICAL"), None)
 
 
-def replay(packets, speed: float, env) -> dict:
+#: The floors: bare receivers of the same datagrams (argv: port).
+BARE = {
+    "bare recv (blocking, per datagram)":
+        "import socket, sys\n"
+        "s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(('127.0.0.1', int(sys.argv[1])))\n"
+        "while True:\n    s.recv(65535)\n",
+    "bare recv (drain, sleep 10 ms)":
+        "import socket, sys, time\n"
+        "s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(('127.0.0.1', int(sys.argv[1])))\n"
+        "s.setblocking(False); buf = bytearray(65535)\n"
+        "while True:\n    try:\n        while True:\n            s.recv_into(buf)\n"
+        "    except BlockingIOError:\n        time.sleep(0.01)\n",
+}
+
+
+def replay(packets, speed: float, env, bare: str | None = None) -> dict:
     port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "mavfdi", "monitor", f"udpin:127.0.0.1:{port}", "--json-lines",
-                             "--values-rate", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env)
+    cmd = ([sys.executable, "-c", BARE[bare], str(port)] if bare else
+           [sys.executable, "-m", "mavfdi", "monitor", f"udpin:127.0.0.1:{port}", "--json-lines", "--values-rate", "0"])
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
         # idle: start-up done when the CPU time stops growing
         last = -1.0
@@ -104,6 +125,8 @@ def replay(packets, speed: float, env) -> dict:
     finally:
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
+    if bare:
+        return {"cpu_s": c1 - c0, "wall_s": wall, "alerts": [], "stderr": ""}
     events = [json.loads(x) for x in out.splitlines() if x.startswith("{")]
     alerts = [e for e in events if e.get("type") == "alert"]
     return {"cpu_s": c1 - c0, "wall_s": wall, "alerts": alerts, "stderr": err.strip()[-300:]}
@@ -125,7 +148,13 @@ def main() -> None:
         res = json.loads((Path(d) / "a.json").read_text()) if ana.returncode == 0 else {"alerts": []}
         a_crit = first_critical(res["alerts"])
         per_msg, crit = [], []
+        floors: dict[str, list[float]] = {k: [] for k in BARE}
+        load0 = os.getloadavg()
         for i in range(args.runs):
+            for b in BARE:
+                rb = replay(packets, args.speed, env, bare=b)
+                floors[b].append(1e6 * rb["cpu_s"] / len(packets))
+                print(f"run {i + 1}: {b}: {floors[b][-1]:.1f} us/datagram", flush=True)
             r = replay(packets, args.speed, env)
             us = 1e6 * r["cpu_s"] / len(packets)
             per_msg.append(us)
@@ -135,8 +164,14 @@ def main() -> None:
                   f"= {us:.1f} us/message; first CRITICAL {c and (c['rotor'], c['f'], c['t_s'])}", flush=True)
             if r["stderr"]:
                 print("   stderr:", r["stderr"].replace("\n", " | "))
+    med = statistics.median(per_msg)
     print(f"\nmonitor CPU per received message at {args.rate:g}/{args.rate:g} Hz "
-          f"(median of {args.runs}): {statistics.median(per_msg):.1f} us")
+          f"(median of {args.runs}): {med:.1f} us (runs {', '.join(f'{x:.1f}' for x in per_msg)})")
+    for b, v in floors.items():
+        f = statistics.median(v)
+        print(f"{b}: {f:.1f} us/datagram (median of {args.runs}); monitor / this = {med / f:.2f}")
+    print(f"load average (1, 5, 15 min) at the start {tuple(round(x, 2) for x in load0)}, "
+          f"at the end {tuple(round(x, 2) for x in os.getloadavg())}")
     print(f"analyze first CRITICAL: {a_crit and (a_crit['rotor'], a_crit['f'], a_crit['t_s'])}")
     print(f"monitor first CRITICAL: {[c and (c['rotor'], c['f'], c['t_s']) for c in crit]}")
 

@@ -59,13 +59,15 @@ from .mavlink import (CRC_TABLE, GYRO_PRIORITY, MSG_ID as _MSG_IDS, MSG_NAME, MU
 from .mavlink.dialect import payload_decoder
 from .mavlink.framing import (CRC_LEN, INCOMPAT_SIGNED, MAGIC_V2, SIGNATURE_LEN, V1_HEADER_LEN, V2_HEADER_LEN,
                               next_frame)
+from .mavlink.clock import CLK_DECLINE, CLK_DROPPED, CLK_PLACED, CLOCK_DTYPE, clock_gyro, clock_servo, reset_reason
 from .mavlink.decode import GYRO_LAYOUT, ROW_BYTES, SERVO_LAYOUT, gyro_into, servo_into
 from .mavlink.enums import (MAV_AUTOPILOT_INVALID, MAV_CMD_SET_MESSAGE_INTERVAL, MAV_COMP_ID_ONBOARD_COMPUTER,
                             MAV_STATE_ACTIVE, MAV_TYPE_ONBOARD_CONTROLLER)
 from .mavlink.enums import MAV_SEVERITY as SEVERITY
-from .monitor import Detector
+from .jit import new_record
+from .monitor import Detector, on_gyro, on_servo
 from .monitor import warm as warm_detector
-from .samples import GyroSample, ServoSample
+from .samples import ClockReset, GyroSample, ServoSample
 from .tuning import Tuning
 from .vehicle import Vehicle
 
@@ -175,6 +177,72 @@ def _scan_batch(buf, ends, k, table, route_comp, route_gyro, route_layout, servo
         good_all += good
         start = end
     return nf, good_all, bad_link
+
+
+#: Why :func:`_fast_rows` stopped.
+_R_OTHER, _R_DECLINE, _R_RESET, _R_EVENT = 0, 1, 2, 3
+
+
+@njit
+def _fast_rows(frames, r, nf, sysid, gyro_mid, keep, boot, xyz, pwm, hdr, clk, S, C, T, prev_status,
+               steps):  # pragma: no cover - compiled
+    """The batch's decoded gyro (message ``gyro_mid``) / servo rows of vehicle ``sysid`` from
+    row ``r`` on, through
+    its clock (:func:`~mavfdi.mavlink.clock.clock_gyro` / ``clock_servo``, the compiled
+    form of its BootClock) and its detector's steps, as the per-message path does
+    (VehicleStream.feed_gyro / feed_servo, then LiveMonitor._feed).  Stops at a row
+    that is not such a row (``_R_OTHER``), a row the compiled clock declines
+    (``_R_DECLINE``), a clock reset (``_R_RESET``: the row's clock status and time,
+    the detector not yet stepped), or after a gyro step that raised an alert or left
+    ``prev_status`` (``_R_EVENT``: its code and time).  Returns (row, why, code or
+    clock status, t, gyro steps, a gyro sample was placed, gyro rows and servo rows
+    passed, the row it stopped at excluded)."""
+    cs_ = clk[0]
+    st, cf, tn = S[0], C[0], T[0]
+    n = 0
+    gyro_seen = False
+    r0 = r
+    ng = 0
+    while r < nf:
+        c = frames[r, 5]
+        if c == 0 or frames[r, 3] != sysid or (c == 1 and frames[r, 2] != gyro_mid):
+            return r, _R_OTHER, 0, 0.0, n, gyro_seen, ng, r - r0 - ng
+        if c == 1:
+            ng += 1
+        if not keep[r]:
+            r += 1
+            continue
+        if c == 1:
+            if not (math.isfinite(xyz[r, 0]) and math.isfinite(xyz[r, 1]) and math.isfinite(xyz[r, 2])):
+                cs_.n_non_finite += 1
+                r += 1
+                continue
+            cs, t, emitted = clock_gyro(cs_, hdr, boot[r])
+        else:
+            cs, t, emitted = clock_servo(cs_, hdr, boot[r])
+        if cs == CLK_DECLINE:
+            if c == 1:
+                ng -= 1
+            return r, _R_DECLINE, 0, 0.0, n, gyro_seen, ng, r - r0 - ng
+        if emitted:
+            if c == 1:
+                ng -= 1
+            return r, _R_RESET, cs, t, n, gyro_seen, ng, r - r0 - ng
+        if cs == CLK_DROPPED:
+            r += 1
+            continue
+        r += 1
+        if c == 1:
+            gyro_seen = True
+            code = on_gyro(st, cf, tn, t, xyz[r - 1, 0], xyz[r - 1, 1], xyz[r - 1, 2])
+            if code >= 0:
+                n += 1
+                steps[st.status] += 1
+                if code > 0 or st.status != prev_status:
+                    return r, _R_EVENT, code, t, n, gyro_seen, ng, r - r0 - ng
+        else:
+            on_servo(st, cf, tn, t, pwm[r - 1])
+    return r, _R_OTHER, 0, 0.0, n, gyro_seen, ng, r - r0 - ng
 
 
 def _payload(data: bytes, p: int) -> bytes:
@@ -305,6 +373,24 @@ class FollowedVehicle:
     blind_since: float = 0.0
     status_code: int = -1          # the last step's status code
     status_steps: np.ndarray = field(default_factory=lambda: np.zeros(len(STATUS_BY_CODE), np.int64))  # per code
+    clock_rec: np.ndarray = field(default_factory=lambda: new_record(CLOCK_DTYPE))  # the clock, compiled form
+    clock_in_rec: bool = False     # the record holds the clock's state now (not stream.clock)
+    fast_clock: bool = True        # False once its times left what the compiled clock takes
+
+    def clock_to_python(self) -> None:
+        """Give the clock's state back to ``stream.clock`` (before Python code uses it)."""
+        if self.clock_in_rec:
+            self.stream.clock.from_record(self.clock_rec)
+            self.clock_in_rec = False
+
+    def clock_to_record(self) -> bool:
+        """Hand the clock's state to the compiled form; False when it cannot take it."""
+        if not self.clock_in_rec:
+            if not self.fast_clock or not self.stream.clock.to_record(self.clock_rec):
+                self.fast_clock = False
+                return False
+            self.clock_in_rec = True
+        return True
 
     @property
     def statuses(self) -> Counter:
@@ -395,8 +481,6 @@ class LiveMonitor:
         self._ends = np.zeros(BATCH_DATAGRAMS, np.int64)
         cap = BATCH_BYTES // (V1_HEADER_LEN + CRC_LEN) + 1
         self._frames = np.zeros((cap, 6), np.int64)
-        self._kind = np.zeros(cap, np.int8)        # per frame: 1 gyro / 2 servo sample for a detector, 0 none
-        self._t = np.zeros(cap)
         self._xyz = np.zeros((cap, 3))
         self._pwm = np.zeros((cap, 16))
         self._keep = np.zeros(cap, np.bool_)
@@ -409,6 +493,9 @@ class LiveMonitor:
         warm_detector()
         next_frame(np.zeros(1, np.uint8), 0, CRC_TABLE, 0)
         self._scan(0)
+        d = Detector(self.vehicle, self.tuning, keep_history=False)
+        _fast_rows(self._frames, 0, 0, 0, 0, self._keep, self._boot, self._xyz, self._pwm, 0.0,
+                   new_record(CLOCK_DTYPE), d._s, d._c, d._t, -1, np.zeros(len(STATUS_BY_CODE), np.int64))
 
     # ------------------------------------------------------------ identity
     def _identity_for(self, sysid: int) -> tuple[int, int]:
@@ -462,6 +549,7 @@ class LiveMonitor:
             self.ignored[key] += 1
             return
         fv.meter.tick(msg.name, now)
+        fv.clock_to_python()
         self._feed(fv, fv.stream.feed_message(msg), now)
 
     def _feed(self, fv: FollowedVehicle, samples: list, now: float) -> None:
@@ -474,17 +562,8 @@ class LiveMonitor:
                 code = det.feed_gyro(smp.t_s, float(om[0]), float(om[1]), float(om[2]))
                 if code < 0:
                     continue
-                sc = det.status_code
-                fv.status_steps[sc] += 1
-                if sc != fv.status_code:           # events only on change
-                    fv.status_code = sc
-                    fv.status = STATUS_BY_CODE[sc]
-                    self._emit({"type": "status", "t_wall": round(now, 3), "sysid": fv.sysid,
-                                "t_s": round(smp.t_s, 3), "status": fv.status.value,
-                                "rotor": int(det.last_row[2]) or None,
-                                "f_hat": [round(float(x), 4) for x in det.f_hat]})
-                if code > 0:
-                    self._new_alerts(fv, now)
+                fv.status_steps[det.status_code] += 1
+                self._after_gyro_step(fv, code, smp.t_s, now)
             elif type(smp) is ServoSample:
                 det.feed_servo(smp.t_s, smp.pwm_us)
             else:
@@ -534,81 +613,90 @@ class LiveMonitor:
                            self._xyz, self._pwm)
 
     def _fast_frames(self, fr: np.ndarray, nf: int, now: float) -> None:
-        kind = self._kind
-        kind[:nf] = 0
-        xyz, ts = self._xyz, self._t
-        keep_l, boot_l = self._keep[:nf].tolist(), self._boot[:nf].tolist()
-        counts: dict = {}
-        events: list = []
-        pend_fv, r0 = None, 0
-        route_gyro = self._route_gyro
-        for j, (_dg, p, mid, sysid, compid, c) in enumerate(fr.tolist()):
-            if c == _F_GYRO and route_gyro[sysid] != mid:
+        rows = fr.tolist()
+        r = 0
+        while r < nf:
+            _dg, p, mid, sysid, compid, c = rows[r]
+            if c == _F_GYRO and self._route_gyro[sysid] != mid:
                 c = _F_OTHER                 # the gyro source changed earlier in this batch
             if c == _F_OTHER:
-                if pend_fv is not None:
-                    self._run_detector(pend_fv, r0, j, now)
-                    pend_fv = None
                 self._frame(p, mid, sysid, compid, now)
+                r += 1
                 continue
             fv = self.vehicles[sysid]
-            if fv is not pend_fv:
-                if pend_fv is not None:
-                    self._run_detector(pend_fv, r0, j, now)
-                pend_fv, r0 = fv, j
-            key = (sysid, mid)
-            counts[key] = counts.get(key, 0) + 1
-            if not keep_l[j]:
-                continue
             st = fv.stream
             if st.t0 is None:
                 st.t0 = now
             hdr = now - st.t0
-            if c == _F_GYRO:
-                t = st.gyro_time(hdr, boot_l[j], float(xyz[j, 0]), float(xyz[j, 1]), float(xyz[j, 2]), events)
-            else:
-                t = st.servo_time(hdr, boot_l[j], events)
-            if events:                       # a clock reset: after what came before, before this sample
-                self._run_detector(fv, r0, j, now)
-                r0 = j
-                for ev in events:
-                    fv.detector.feed(ev)
-                events.clear()
-            if t is None:
+            if not fv.clock_to_record():
+                self._count_fast(fv, c == _F_GYRO, c == _F_SERVO, now)
+                self._python_row(fv, r, c, hdr, now)
+                r += 1
                 continue
-            kind[j] = c
-            ts[j] = t
-            if c == _F_GYRO:
+            det = fv.detector
+            r, why, code, t, n, gyro_seen, ng, ns = _fast_rows(
+                self._frames, r, nf, sysid, int(self._route_gyro[sysid]), self._keep, self._boot, self._xyz,
+                self._pwm, hdr, fv.clock_rec, det._s, det._c, det._t, fv.status_code, fv.status_steps)
+            if gyro_seen:
                 fv.last_gyro_wall = now
-        if pend_fv is not None:
-            self._run_detector(pend_fv, r0, nf, now)
-        for (sysid, mid), n in counts.items():
-            name = MSG_NAME[mid]
-            self.heard.tick(name, now, n)
-            self.heard_total[name] += n
-            fv = self.vehicles[sysid]
-            fv.meter.tick(name, now, n)
-            fv.stream.counts[name] += n
+            self._count_fast(fv, ng, ns, now)
+            if why == _R_EVENT:
+                det.steps_taken(n, code, t)
+                self._after_gyro_step(fv, code, t, now)
+            elif n:
+                det.steps_taken(n, 0, t)
+            c = rows[r][5] if r < nf else c  # the row it stopped at
+            if why == _R_RESET:              # the reset first, then this row's sample (if placed)
+                self._count_fast(fv, c == _F_GYRO, c == _F_SERVO, now)
+                rec = fv.clock_rec[0]
+                reset = ClockReset(float(rec["reset_t"]), reset_reason(int(rec["reset_back"])))
+                st.note_events([reset])
+                smp = [reset]
+                if code == CLK_PLACED:
+                    if c == _F_GYRO:
+                        smp.append(GyroSample(t, self._xyz[r].copy()))
+                    else:
+                        smp.append(ServoSample(t, self._pwm[r].copy()))
+                self._feed(fv, smp, now)
+                r += 1
+            elif why == _R_DECLINE:          # a time the compiled clock cannot take: BootClock's path
+                self._count_fast(fv, c == _F_GYRO, c == _F_SERVO, now)
+                self._python_row(fv, r, c, hdr, now)
+                r += 1
 
-    def _run_detector(self, fv: FollowedVehicle, r0: int, r1: int, now: float) -> None:
-        """Frames ``r0 .. r1 - 1`` of the batch into ``fv``'s detector (what :meth:`_feed`
-        does sample by sample, in one compiled loop): status events only on change."""
+    def _count_fast(self, fv: FollowedVehicle, ng: int, ns: int, now: float) -> None:
+        """What the per-message path counts for ``ng`` gyro and ``ns`` servo rows (heard,
+        rates, stream counts)."""
+        for k, name in ((int(ng), fv.stream.gyro_source), (int(ns), SERVO_MESSAGE)):
+            if k:
+                self.heard.tick(name, now, k)
+                self.heard_total[name] += k
+                fv.meter.tick(name, now, k)
+                fv.stream.counts[name] += k
+
+    def _python_row(self, fv: FollowedVehicle, r: int, c: int, hdr: float, now: float) -> None:
+        """One decoded fast row by the per-message path (its counts are the caller's)."""
+        fv.clock_to_python()
+        if self._keep[r]:
+            if c == _F_GYRO:
+                x, y, z = (float(v) for v in self._xyz[r])
+                self._feed(fv, fv.stream.feed_gyro(hdr, int(self._boot[r]), x, y, z), now)
+            else:
+                self._feed(fv, fv.stream.feed_servo(hdr, int(self._boot[r]), self._pwm[r].astype(np.int64)), now)
+
+    def _after_gyro_step(self, fv: FollowedVehicle, code: int, t: float, now: float) -> None:
+        """After a gyro step: status event on change, alerts out (what _feed does)."""
         det = fv.detector
-        while r0 < r1:
-            r0, code, steps = det.feed_arrival(self._kind, self._t, self._xyz, self._pwm, r0, r1, fv.status_code,
-                                               fv.status_steps)
-            if not steps:
-                continue
-            sc = det.status_code
-            if sc != fv.status_code:
-                fv.status_code = sc
-                fv.status = STATUS_BY_CODE[sc]
-                self._emit({"type": "status", "t_wall": round(now, 3), "sysid": fv.sysid,
-                            "t_s": round(float(self._t[r0 - 1]), 3), "status": fv.status.value,
-                            "rotor": int(det.last_row[2]) or None,
-                            "f_hat": [round(float(x), 4) for x in det.f_hat]})
-            if code > 0:
-                self._new_alerts(fv, now)
+        sc = det.status_code
+        if sc != fv.status_code:           # events only on change
+            fv.status_code = sc
+            fv.status = STATUS_BY_CODE[sc]
+            self._emit({"type": "status", "t_wall": round(now, 3), "sysid": fv.sysid,
+                        "t_s": round(t, 3), "status": fv.status.value,
+                        "rotor": int(det.last_row[2]) or None,
+                        "f_hat": [round(float(x), 4) for x in det.f_hat]})
+        if code > 0:
+            self._new_alerts(fv, now)
 
     def _new_alerts(self, fv: FollowedVehicle, now: float) -> None:
         alerts = fv.detector.alerts
@@ -633,9 +721,25 @@ class LiveMonitor:
         else:
             self._route_gyro[sysid] = -1
 
+    @staticmethod
+    def _uses_clock(fv: FollowedVehicle, mid: int) -> bool:
+        """Whether the per-frame path may use the vehicle's clock for message ``mid``: not
+        for messages it does not decode, nor for a gyro message below the one in use."""
+        if mid in _VIA_PYMAVLINK:
+            return True
+        if mid not in _DECODERS:
+            return False
+        name, src = MSG_NAME[mid], fv.stream.gyro_source
+        if name in GYRO_PRIORITY and src in GYRO_PRIORITY:
+            return GYRO_PRIORITY.index(name) <= GYRO_PRIORITY.index(src)
+        return True
+
     def _frame(self, p: int, mid: int, sysid: int, compid: int, now: float) -> None:
         """One good packet of the batch buffer, at ``p``, by the per-frame path."""
         data = self._buf
+        fv = self.vehicles.get(sysid)
+        if fv is not None and fv.clock_in_rec and self._uses_clock(fv, mid):
+            fv.clock_to_python()
         if mid in _VIA_PYMAVLINK:
             for msg in parse_packets(bytes(_frame_bytes(data, p))):
                 msg.t_wall = now
@@ -882,6 +986,8 @@ class LiveMonitor:
 
     def summary(self) -> dict:
         now = self.clock()
+        for fv in self.vehicles.values():
+            fv.clock_to_python()
         return {
             "duration_s": round(now - self.t_start, 3),
             "vehicles": [fv.summary(now) for _, fv in sorted(self.vehicles.items())],

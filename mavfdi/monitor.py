@@ -551,29 +551,6 @@ def run_batch(S, C, T, gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val, out,
 
 
 @njit
-def run_arrival(S, C, T, kind, t, gyro, servo, i0, i1, prev_status, steps):
-    """Feed samples ``i0 .. i1 - 1`` in the order they arrived (``kind`` 1 gyro: ``gyro[i]``,
-    2 servo: ``servo[i]``, 0 none), the live monitor's batches, through the same steps as
-    :meth:`Detector.feed_gyro` / :meth:`Detector.feed_servo`.  Counts the gyro steps per
-    status in ``steps`` and stops after the first one that raises an alert or whose
-    status differs from ``prev_status``.  Returns (next index, gyro steps, its alert code)."""
-    st, cf, tn = S[0], C[0], T[0]
-    n = 0
-    for i in range(i0, i1):
-        if kind[i] == 1:
-            code = on_gyro(st, cf, tn, t[i], gyro[i, 0], gyro[i, 1], gyro[i, 2])
-            if code < 0:
-                continue
-            n += 1
-            steps[st.status] += 1
-            if code > 0 or st.status != prev_status:
-                return i + 1, n, code
-        elif kind[i] == 2:
-            on_servo(st, cf, tn, t[i], servo[i])
-    return i1, n, 0
-
-
-@njit
 def _init(S, C):
     detector_init(S[0], C[0])
 
@@ -622,8 +599,6 @@ def compile_steps(S: np.ndarray, C: np.ndarray, T: np.ndarray) -> None:
     _clock_reset(s)
     run_batch(s, C, T, np.zeros(1), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 16)), np.zeros(0),
               np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((1, ROW_FIXED + NMAX)), np.zeros((1, 6)))
-    run_arrival(s, C, T, np.zeros(1, np.int8), np.zeros(1), np.zeros((1, 3)), np.zeros((1, 16)), 0, 1, -1,
-                np.zeros(len(STATUS_BY_CODE), np.int64))
 
 
 _compiled = False
@@ -878,30 +853,25 @@ class Detector:
         if self.history is not None:
             self.history.append_row(self._row)
         if code > 0:
-            s = self._s[0]
-            self.alerts.append(make_alert(code, t_s, s["status"], int(s["al_rotor"]), int(s["al_alt"]),
-                                          s["al_f"]))
+            self._alert(code, t_s)
         return code
 
     def feed_servo(self, t_s: float, pwm_us: np.ndarray) -> None:
         """One servo sample: outputs 1..16 (us), float array (16,)."""
         _servo(self._s, self._c, self._t, t_s, pwm_us)
 
-    def feed_arrival(self, kind: np.ndarray, t: np.ndarray, gyro: np.ndarray, servo: np.ndarray, i0: int, i1: int,
-                     prev_status: int, steps: np.ndarray) -> tuple[int, int, int]:
-        """Samples ``i0 .. i1 - 1`` of arrays in arrival order (``kind`` int8: 1 gyro
-        ``gyro[i]`` (3,), 2 servo ``servo[i]`` (16,), 0 skipped; times ``t``) in one compiled loop:
-        the same steps as calling :meth:`feed_gyro` / :meth:`feed_servo` on each.  Stops
-        after the first gyro step that raises an alert or leaves status ``prev_status``;
-        returns (next index, that step's alert code or 0, gyro steps taken).  ``steps``
-        (int64, per status code) counts them.  Without a history (the live monitor)."""
-        nxt, n, code = run_arrival(self._s, self._c, self._t, kind, t, gyro, servo, i0, i1, prev_status, steps)
+    def steps_taken(self, n: int, code: int, t_s: float) -> None:
+        """Account for ``n`` gyro steps that compiled code ran on this detector's state
+        (the live monitor's batches, through the same step functions), the last at
+        ``t_s`` with alert code ``code``: what :meth:`feed_gyro` does after each step.
+        Only for a detector without a history."""
         self.n_steps += n
         if code > 0:
-            s = self._s[0]
-            self.alerts.append(make_alert(code, float(t[nxt - 1]), s["status"], int(s["al_rotor"]),
-                                          int(s["al_alt"]), s["al_f"]))
-        return nxt, code, n
+            self._alert(code, t_s)
+
+    def _alert(self, code: int, t_s: float) -> None:
+        s = self._s[0]
+        self.alerts.append(make_alert(code, t_s, s["status"], int(s["al_rotor"]), int(s["al_alt"]), s["al_f"]))
 
     def feed(self, sample: Sample) -> Step | None:
         if isinstance(sample, GyroSample):

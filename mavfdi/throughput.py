@@ -173,6 +173,8 @@ def run_throughput(minutes: float | list[float] = 10.0, repeats: int = 3, cache_
             progress(f"{name}: building the log (once) and timing")
         out["logs"][name] = measure(build_log(m, cache, reboot=rb), repeats)
     out["detector_step"] = step_profile(build_log(lengths[0], cache))
+    if hasattr(os, "getloadavg"):
+        out["machine"]["load_avg_end"] = os.getloadavg()[0]   # a shared machine: the load over the run
     return out
 
 

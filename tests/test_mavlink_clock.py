@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from mavfdi.mavlink import VehicleStream, read_log
+from mavfdi.mavlink.clock import BootClock
 from mavfdi.mavlink.logfile import _choose_vehicle, _select, assemble_samples, check_path
 from mavfdi.mavlink.tlog import decode_tlog_fast, decode_tlog_pymavlink
 from mavfdi.mavlink.dataflash import decode_dataflash
@@ -148,3 +149,58 @@ def test_absurd_boot_times_are_computed_exactly(tmp_path):
     assert assert_array_form_is_per_record(p) >= 2
     d = read_log(p, VEH)
     assert np.all(np.isfinite(d.arrays.gyro_t)) and np.all(np.diff(d.arrays.gyro_t) > 0)
+
+
+def _clock_state(c):
+    return {k: getattr(c, k) for k in ("anchor_boot", "anchor_out", "boot_max", "last_gyro", "last_servo",
+                                       "gyro_ref", "gyro_ref_hdr", "servo_first_hdr", "servo_alone", "servo_k",
+                                       "servo_last_raw", "last_out", "n_resets", "_pending_reason")} | \
+        {"skipped": dict(c.skipped)}
+
+
+@pytest.mark.parametrize("wraps", [True, False])
+def test_compiled_clock_is_the_per_record_clock(wraps):
+    """The live monitor's compiled clock (clock_gyro / clock_servo on a record) against
+    BootClock, record by record, on random streams with reboots, jumps, out-of-order and
+    wrapping servo times and absurd values (declined by the compiled form, then taken by
+    BootClock's path from the handed-back state, as the monitor does)."""
+    from mavfdi.jit import new_record
+    from mavfdi.mavlink.clock import CLK_DECLINE, CLK_PLACED, CLOCK_DTYPE, clock_gyro, clock_servo, reset_reason
+    declined = resets = 0
+    for seed in range(120):
+        rng = np.random.default_rng(seed)
+        ref, got = BootClock(servo_wraps=wraps), BootClock(servo_wraps=wraps)
+        rec = new_record(CLOCK_DTYPE)
+        in_rec = False
+        hdr, boot = 0.0, int(rng.integers(0, 10**7))
+        for _ in range(300):
+            hdr += float(rng.uniform(0, 0.02))
+            r = rng.random()
+            boot += (-int(rng.integers(0, 3_000_000)) if r < 0.03 else
+                     int(rng.integers(0, 5_000_000)) if r < 0.05 else int(rng.integers(0, 20000)))
+            g = bool(rng.random() < 0.5)
+            v = boot if g else (boot + int(rng.integers(-1000, 1000))) % (1 << 32)
+            if rng.random() < 0.01:
+                v = int(rng.choice([2**63 - 10, 2**62, 2**53 + 1, -2**60]))
+            out = []
+            want = (ref.gyro(hdr, v, out) if g else ref.servo(hdr, v, out), [(e.t_s, e.reason) for e in out])
+            if not in_rec:
+                in_rec = got.to_record(rec)
+            if in_rec:
+                cs, t, emitted = (clock_gyro if g else clock_servo)(rec[0], hdr, v)
+                if cs == CLK_DECLINE:
+                    declined += 1
+                    got.from_record(rec)
+                    in_rec = False
+            if in_rec:
+                have = (t if cs == CLK_PLACED else None,
+                        [(float(rec[0]["reset_t"]), reset_reason(int(rec[0]["reset_back"])))] if emitted else [])
+            else:
+                out = []
+                have = (got.gyro(hdr, v, out) if g else got.servo(hdr, v, out), [(e.t_s, e.reason) for e in out])
+            assert have == want
+            resets += bool(want[1])
+        if in_rec:
+            got.from_record(rec)
+        assert _clock_state(got) == _clock_state(ref)
+    assert declined > 10 and resets > 50

@@ -68,6 +68,7 @@ class BootClock:
         self.last_out: float | None = None
         self.n_resets = 0
         self._pending_reason: str | None = None
+        self._pending_back = 0
         self._new_epoch_state()
 
     def _new_epoch_state(self) -> None:
@@ -84,7 +85,8 @@ class BootClock:
         self.servo_last_raw: int | None = None
 
     def _reset(self, boot_us: int) -> None:
-        self._pending_reason = reset_reason(self.boot_max - boot_us)
+        self._pending_back = self.boot_max - boot_us
+        self._pending_reason = reset_reason(self._pending_back)
         self.n_resets += 1
         self._new_epoch_state()
 
@@ -152,6 +154,50 @@ class BootClock:
     def event_time(self, hdr_s: float) -> float:
         """Time for an untimed message (HEARTBEAT, PARAM_VALUE): the latest output time."""
         return hdr_s if self.last_out is None else self.last_out
+
+    def to_record(self, rec: np.ndarray) -> bool:
+        """Copy this clock's state into a :data:`CLOCK_DTYPE` record; False (nothing
+        copied) when a state time is too large for the compiled form."""
+        for v in [getattr(self, a) for a in _STATE_INTS] + [self._pending_back]:
+            if v is not None and not -_SAFE < v < _SAFE:
+                return False
+        r = rec[0]
+        r["servo_wraps"] = self.servo_wraps
+        for flag, a in (("has_last_out", "last_out"), ("has_anchor", "anchor_boot"), ("has_bmax", "boot_max"),
+                        ("has_lg", "last_gyro"), ("has_ls", "last_servo"), ("has_gref", "gyro_ref"),
+                        ("has_sfh", "servo_first_hdr"), ("has_slr", "servo_last_raw")):
+            v = getattr(self, a)
+            r[flag] = v is not None
+            r[a] = 0 if v is None else v
+        r["anchor_out"] = self.anchor_out
+        r["gyro_ref_hdr"] = self.gyro_ref_hdr
+        r["servo_alone"] = self.servo_alone
+        r["servo_k"] = self.servo_k
+        r["n_resets"] = self.n_resets
+        r["pending"] = self._pending_reason is not None
+        r["pending_back"] = self._pending_back
+        for f, k in CLOCK_COUNTERS:
+            r[f] = self.skipped.get(k, 0)
+        return True
+
+    def from_record(self, rec: np.ndarray) -> None:
+        """Take the state back from a record :meth:`to_record` filled (and the compiled steps ran on)."""
+        r = rec[0]
+        for flag, a in (("has_last_out", "last_out"), ("has_sfh", "servo_first_hdr")):
+            setattr(self, a, float(r[a]) if r[flag] else None)
+        for flag, a in (("has_anchor", "anchor_boot"), ("has_bmax", "boot_max"), ("has_lg", "last_gyro"),
+                        ("has_ls", "last_servo"), ("has_gref", "gyro_ref"), ("has_slr", "servo_last_raw")):
+            setattr(self, a, int(r[a]) if r[flag] else None)
+        self.anchor_out = float(r["anchor_out"])
+        self.gyro_ref_hdr = float(r["gyro_ref_hdr"])
+        self.servo_alone = bool(r["servo_alone"])
+        self.servo_k = int(r["servo_k"])
+        self.n_resets = int(r["n_resets"])
+        self._pending_back = int(r["pending_back"])
+        self._pending_reason = reset_reason(self._pending_back) if r["pending"] else None
+        for f, k in CLOCK_COUNTERS:
+            if int(r[f]):
+                self.skipped[k] = int(r[f])
 
 
 # ============================================================== the array form
@@ -358,3 +404,151 @@ def assemble(g_ofs, g_hdr, g_boot, s_ofs, s_hdr, s_raw, *, servo_wraps: bool = T
     return ClockTrace(gyro_keep=g_keep, gyro_t=t[inv[:ng]][g_keep], servo_keep=s_keep,
                       servo_t=t[inv[ng:]][s_keep], resets=resets, out_ofs=out_ofs, last_out=lo,
                       skipped=skipped, n_resets=n_resets)
+
+
+# ============================================================ the compiled form
+# The live monitor's fast path runs the same rules as :class:`BootClock` in compiled
+# code, over a record holding the same state (:meth:`BootClock.to_record` /
+# :meth:`BootClock.from_record` move it between the two).  Python ints never overflow;
+# int64 does, and a float converts exactly only below 2**53: the compiled step
+# therefore declines (returns CLK_DECLINE, state untouched) any record whose times
+# reach 2**53 us (285 years, a corrupt field), and the caller takes BootClock's path
+# for it.  ``tests/test_mavlink_clock.py`` holds the two forms to each other record
+# by record.
+from ..jit import record_dtype  # noqa: E402
+from .framing import _njit  # noqa: E402
+
+CLOCK_DTYPE = record_dtype([
+    ("servo_wraps", np.bool_), ("has_last_out", np.bool_), ("last_out", np.float64),
+    ("n_resets", np.int64), ("pending", np.bool_), ("pending_back", np.int64),
+    ("has_anchor", np.bool_), ("anchor_boot", np.int64), ("anchor_out", np.float64),
+    ("has_bmax", np.bool_), ("boot_max", np.int64),
+    ("has_lg", np.bool_), ("last_gyro", np.int64), ("has_ls", np.bool_), ("last_servo", np.int64),
+    ("has_gref", np.bool_), ("gyro_ref", np.int64), ("gyro_ref_hdr", np.float64),
+    ("has_sfh", np.bool_), ("servo_first_hdr", np.float64), ("servo_alone", np.bool_), ("servo_k", np.int64),
+    ("has_slr", np.bool_), ("servo_last_raw", np.int64),
+    ("n_out_of_order", np.int64), ("n_servo_ahead", np.int64), ("n_servo_waiting", np.int64),
+    ("n_non_finite", np.int64), ("reset_t", np.float64), ("reset_back", np.int64),
+])
+#: the record's counters and their BootClock.skipped keys
+CLOCK_COUNTERS = (("n_out_of_order", "out_of_order"), ("n_servo_ahead", "servo_ahead_of_gyro"),
+                  ("n_servo_waiting", "servo_waiting_for_gyro_clock"), ("n_non_finite", "non_finite_gyro"))
+CLK_DECLINE, CLK_DROPPED, CLK_PLACED = -2, -1, 0
+_SAFE = 1 << 53
+_STATE_INTS = ("anchor_boot", "boot_max", "last_gyro", "last_servo", "gyro_ref", "servo_last_raw")
+
+
+
+
+@_njit(cache=True)
+def _clk_new_epoch(c):  # pragma: no cover - compiled
+    c.has_anchor = False
+    c.anchor_out = 0.0
+    c.has_bmax = False
+    c.has_lg = False
+    c.has_ls = False
+    c.has_gref = False
+    c.gyro_ref_hdr = 0.0
+    c.has_sfh = False
+    c.servo_alone = False
+    c.servo_k = 0
+    c.has_slr = False
+
+
+@_njit(cache=True)
+def _clk_reset(c, boot_us):  # pragma: no cover - compiled
+    c.pending = True
+    c.pending_back = c.boot_max - boot_us
+    c.n_resets += 1
+    _clk_new_epoch(c)
+
+
+@_njit(cache=True)
+def _clk_place(c, hdr_s, boot_us, gyro):  # pragma: no cover - compiled
+    """BootClock._place: (CLK_DROPPED or CLK_PLACED, t, emitted: a ClockReset was
+    emitted, at ``c.reset_t``, before this record)."""
+    emitted = False
+    if c.has_bmax and boot_us < c.boot_max - RESET_BACK_US:
+        _clk_reset(c, boot_us)
+    if not c.has_anchor:
+        if not c.has_last_out:
+            c.anchor_out = hdr_s
+        else:
+            c.anchor_out = max(hdr_s, c.last_out + RESET_GAP_S)
+        c.has_anchor = True
+        c.anchor_boot = boot_us
+        c.has_bmax = True
+        c.boot_max = boot_us
+        if c.pending:
+            c.reset_t = c.anchor_out
+            c.reset_back = c.pending_back
+            c.pending = False
+            emitted = True
+    has_last = c.has_lg if gyro else c.has_ls
+    last = c.last_gyro if gyro else c.last_servo
+    if has_last and boot_us <= last:
+        c.n_out_of_order += 1
+        return CLK_DROPPED, -1.0, emitted
+    if gyro:
+        c.has_lg = True
+        c.last_gyro = boot_us
+        c.has_gref = True
+        c.gyro_ref = boot_us
+        c.gyro_ref_hdr = hdr_s
+    else:
+        c.has_ls = True
+        c.last_servo = boot_us
+    if boot_us > c.boot_max:
+        c.boot_max = boot_us
+    t = c.anchor_out + (boot_us - c.anchor_boot) / 1e6
+    if not c.has_last_out or t > c.last_out:
+        c.has_last_out = True
+        c.last_out = t
+    return CLK_PLACED, t, emitted
+
+
+@_njit(cache=True)
+def clock_gyro(c, hdr_s, boot_us):  # pragma: no cover - compiled
+    """BootClock.gyro on a record: (status, t, emitted); status CLK_DECLINE leaves the state as it was."""
+    if not -_SAFE < boot_us < _SAFE:
+        return CLK_DECLINE, -1.0, False
+    return _clk_place(c, hdr_s, boot_us, True)
+
+
+@_njit(cache=True)
+def clock_servo(c, hdr_s, raw_us):  # pragma: no cover - compiled
+    """BootClock.servo on a record (see :func:`clock_gyro`)."""
+    if not -_SAFE < raw_us < _SAFE:
+        return CLK_DECLINE, -1.0, False
+    if not c.servo_wraps:
+        return _clk_place(c, hdr_s, raw_us, False)
+    if c.has_gref:
+        k = (c.gyro_ref - raw_us + _U31) // _U32
+        value = raw_us + k * _U32
+        if not -_SAFE < value < _SAFE:
+            return CLK_DECLINE, -1.0, False
+        if value - c.gyro_ref > (hdr_s - c.gyro_ref_hdr) * 1e6 + SERVO_AHEAD_US:
+            c.n_servo_ahead += 1
+            return CLK_DROPPED, -1.0, False
+        if c.has_bmax and value < c.boot_max - RESET_BACK_US:
+            _clk_reset(c, value)  # the servo saw the reboot first: wait for the gyro
+        else:
+            return _clk_place(c, hdr_s, value, False)
+    if not c.servo_alone:
+        if not c.has_sfh:
+            c.has_sfh = True
+            c.servo_first_hdr = hdr_s
+        if hdr_s - c.servo_first_hdr <= SERVO_WAIT_S:
+            c.n_servo_waiting += 1
+            return CLK_DROPPED, -1.0, False
+        c.servo_alone = True
+    k2 = c.servo_k
+    if c.has_slr and raw_us < c.servo_last_raw - _U31:
+        k2 += 1
+    value = raw_us + k2 * _U32
+    if not -_SAFE < value < _SAFE:
+        return CLK_DECLINE, -1.0, False
+    c.servo_k = k2
+    c.has_slr = True
+    c.servo_last_raw = raw_us
+    return _clk_place(c, hdr_s, value, False)
