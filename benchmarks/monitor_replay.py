@@ -123,7 +123,7 @@ def replay(packets, speed: float, env, bare: str | None = None) -> dict:
         c1 = cpu_s(proc.pid)
         sock.close()
     finally:
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGTERM if bare else signal.SIGINT)   # the monitor prints its summary on SIGINT
         out, err = proc.communicate(timeout=30)
     if bare:
         return {"cpu_s": c1 - c0, "wall_s": wall, "alerts": [], "stderr": ""}
