@@ -68,17 +68,21 @@ from typing import Callable
 from .alerts import Alert
 from .isolation import STATUS_BY_CODE, Status
 from .live_vehicle import ParamRequests, VehicleModel, describe, new_detector, wanted_params
+from .jit import njit
 from .mavlink import (CRC_TABLE, GYRO_PRIORITY, MSG_ID as _MSG_IDS, MSG_NAME, MULTIROTOR_TYPES, SERVO_MESSAGE,
                       Link, MavEncoder, Message, VehicleStream, encode_packet, is_vehicle_heartbeat, parse_packets)
 from .mavlink.dialect import payload_decoder
 from .mavlink.framing import (CRC_LEN, INCOMPAT_SIGNED, MAGIC_V2, SIGNATURE_LEN, V1_HEADER_LEN, V2_HEADER_LEN,
                               next_frame)
+from .mavlink.clock import CLK_DECLINE, CLK_DROPPED, CLK_PLACED, CLOCK_DTYPE, clock_gyro, clock_servo, reset_reason
+from .mavlink.decode import GYRO_LAYOUT, ROW_BYTES, SERVO_LAYOUT, gyro_into, servo_into
 from .mavlink.enums import (MAV_AUTOPILOT_INVALID, MAV_CMD_SET_MESSAGE_INTERVAL, MAV_COMP_ID_ONBOARD_COMPUTER,
                             MAV_STATE_ACTIVE, MAV_TYPE_ONBOARD_CONTROLLER)
 from .mavlink.enums import MAV_SEVERITY as SEVERITY
-from .monitor import Detector
+from .jit import new_record
+from .monitor import Detector, on_gyro, on_servo
 from .monitor import warm as warm_detector
-from .samples import GyroSample, ServoSample
+from .samples import ClockReset, GyroSample, ServoSample
 from .tuning import Tuning
 from .vehicle import Vehicle
 
@@ -105,6 +109,9 @@ LOWERED_WARN = 2
 #: Live UDP: after the socket runs dry, wait this long before reading again, so that
 #: datagrams are handled in batches (adds at most this much latency), s.
 BATCH_S = 0.01
+#: Live UDP: at most this many bytes / datagrams drained in one batch.
+BATCH_BYTES = 1 << 18
+BATCH_DATAGRAMS = 2000
 #: Blind: the detector's inputs are too slow (below Tuning.min_gyro_hz /
 #: min_servo_hz) or silent (no gyro for ``FRESH_S``), held this long before the
 #: monitor says so, and good for as long before it says it sees again, s.
@@ -115,6 +122,144 @@ BLIND_HOLD_S = 2.0
 #: inputs), and those that go through pymavlink (rare, and they need its checks).
 _DECODERS = {_MSG_IDS[n]: payload_decoder(n) for n in GYRO_PRIORITY + (SERVO_MESSAGE,)}
 _VIA_PYMAVLINK = frozenset({_MSG_IDS["HEARTBEAT"], _MSG_IDS["PARAM_VALUE"], _MSG_IDS["STATUSTEXT"]})
+
+
+_SERVO_ID = _MSG_IDS[SERVO_MESSAGE]
+#: Classes of the batch scanner's frames: anything (the per-frame path), the gyro message
+#: in use / SERVO_OUTPUT_RAW of a followed vehicle (decoded a batch at a time).
+_F_OTHER, _F_GYRO, _F_SERVO = 0, 1, 2
+
+
+@njit
+def _scan_batch(buf, ends, k, table, route_comp, route_gyro, route_layout, servo_id, servo_layout, frames, keep,
+                boot, xyz, pwm):  # pragma: no cover - compiled
+    """Frame the ``k`` datagrams in ``buf`` (datagram j ends at ``ends[j]``) with the one
+    framer (:func:`~mavfdi.mavlink.framing.next_frame`, each datagram on its own).  Each
+    good packet becomes a row of ``frames``: (datagram, index of its magic byte in ``buf``,
+    msgid, sysid, compid, class); class 1 / 2 when ``route_comp[sysid] == compid`` and the
+    message is ``route_gyro[sysid]`` / SERVO_OUTPUT_RAW, and then its payload is decoded
+    into that row of ``keep``, ``boot`` and ``xyz`` / ``pwm`` (:mod:`mavfdi.mavlink.decode`);
+    else class 0.  Returns (rows, good packets, what the link's ``bad`` count grows by:
+    a datagram's rejected candidates, or 1 for a datagram of garbage alone)."""
+    nf = 0
+    good_all = 0
+    bad_link = 0
+    start = 0
+    cap = frames.shape[0]
+    row = np.zeros(ROW_BYTES, np.uint8)
+    scratch = np.zeros(1, np.uint32)
+    for j in range(k):
+        end = ends[j]
+        sub = buf[start:end]
+        n = end - start
+        i = 0
+        good = 0
+        bad = 0
+        garbage = 0
+        while i < n and nf < cap:
+            _st, p, mid, sysid, compid, i, b, g = next_frame(sub, i, table, 0)
+            bad += b
+            garbage += g
+            if p < 0:
+                break
+            good += 1
+            c = 0
+            if route_comp[sysid] == compid:
+                if mid == route_gyro[sysid]:
+                    c = 1
+                elif mid == servo_id:
+                    c = 2
+            if c != 0:
+                # the payload, zero-padded (MAVLink 2 drops trailing zero bytes)
+                hl = V2_HEADER_LEN if sub[p] == MAGIC_V2 else V1_HEADER_LEN
+                plen = min(int(sub[p + 1]), ROW_BYTES)
+                row[:] = 0
+                for q in range(plen):
+                    row[q] = sub[p + hl + q]
+                if c == 1:
+                    gyro_into(row, route_layout[sysid], scratch, keep, boot, xyz, nf)
+                else:
+                    servo_into(row, servo_layout, keep, boot, pwm, nf)
+            frames[nf, 0] = j
+            frames[nf, 1] = start + p
+            frames[nf, 2] = mid
+            frames[nf, 3] = sysid
+            frames[nf, 4] = compid
+            frames[nf, 5] = c
+            nf += 1
+        if bad > 0:
+            bad_link += bad
+        elif garbage > 0 and good == 0:
+            bad_link += 1
+        good_all += good
+        start = end
+    return nf, good_all, bad_link
+
+
+#: Why :func:`_fast_rows` stopped.
+_R_OTHER, _R_DECLINE, _R_RESET, _R_EVENT = 0, 1, 2, 3
+
+
+@njit
+def _fast_rows(frames, r, nf, sysid, gyro_mid, keep, boot, xyz, pwm, hdr, clk, S, C, T, prev_status,
+               steps):  # pragma: no cover - compiled
+    """The batch's decoded gyro (message ``gyro_mid``) / servo rows of vehicle ``sysid`` from
+    row ``r`` on, through
+    its clock (:func:`~mavfdi.mavlink.clock.clock_gyro` / ``clock_servo``, the compiled
+    form of its BootClock) and its detector's steps, as the per-message path does
+    (VehicleStream.feed_gyro / feed_servo, then LiveMonitor._feed).  Stops at a row
+    that is not such a row (``_R_OTHER``), a row the compiled clock declines
+    (``_R_DECLINE``), a clock reset (``_R_RESET``: the row's clock status and time,
+    the detector not yet stepped), or after a gyro step that raised an alert or left
+    ``prev_status`` (``_R_EVENT``: its code and time).  Returns (row, why, code or
+    clock status, t, gyro steps, a gyro sample was placed, gyro rows and servo rows
+    passed, the row it stopped at excluded)."""
+    cs_ = clk[0]
+    st, cf, tn = S[0], C[0], T[0]
+    n = 0
+    gyro_seen = False
+    r0 = r
+    ng = 0
+    while r < nf:
+        c = frames[r, 5]
+        if c == 0 or frames[r, 3] != sysid or (c == 1 and frames[r, 2] != gyro_mid):
+            return r, _R_OTHER, 0, 0.0, n, gyro_seen, ng, r - r0 - ng
+        if c == 1:
+            ng += 1
+        if not keep[r]:
+            r += 1
+            continue
+        if c == 1:
+            if not (math.isfinite(xyz[r, 0]) and math.isfinite(xyz[r, 1]) and math.isfinite(xyz[r, 2])):
+                cs_.n_non_finite += 1
+                r += 1
+                continue
+            cs, t, emitted = clock_gyro(cs_, hdr, boot[r])
+        else:
+            cs, t, emitted = clock_servo(cs_, hdr, boot[r])
+        if cs == CLK_DECLINE:
+            if c == 1:
+                ng -= 1
+            return r, _R_DECLINE, 0, 0.0, n, gyro_seen, ng, r - r0 - ng
+        if emitted:
+            if c == 1:
+                ng -= 1
+            return r, _R_RESET, cs, t, n, gyro_seen, ng, r - r0 - ng
+        if cs == CLK_DROPPED:
+            r += 1
+            continue
+        r += 1
+        if c == 1:
+            gyro_seen = True
+            code = on_gyro(st, cf, tn, t, xyz[r - 1, 0], xyz[r - 1, 1], xyz[r - 1, 2])
+            if code >= 0:
+                n += 1
+                steps[st.status] += 1
+                if code > 0 or st.status != prev_status:
+                    return r, _R_EVENT, code, t, n, gyro_seen, ng, r - r0 - ng
+        else:
+            on_servo(st, cf, tn, t, pwm[r - 1])
+    return r, _R_OTHER, 0, 0.0, n, gyro_seen, ng, r - r0 - ng
 
 
 def _payload(data: bytes, p: int) -> bytes:
@@ -186,14 +331,14 @@ class RateMeter:
         self._n = max(1, int(math.ceil(window_s)))
         self._buckets: dict[str, list] = {}     # name -> [counts per second (ring), last second]
 
-    def tick(self, name: str, now: float) -> None:
+    def tick(self, name: str, now: float, k: int = 1) -> None:
         sec = int(now)
         b = self._buckets.get(name)
         if b is None:
             b = self._buckets[name] = [[0] * (self._n + 1), sec]
         if sec != b[1]:
             self._advance(b, sec)
-        b[0][sec % (self._n + 1)] += 1
+        b[0][sec % (self._n + 1)] += k
 
     def _advance(self, b: list, sec: int) -> None:
         ring, last = b
@@ -248,11 +393,30 @@ class FollowedVehicle:
     model: VehicleModel = field(default_factory=VehicleModel)   # the detector's vehicle, from the parameters
     param_req: ParamRequests | None = None                       # PARAM_REQUEST_READ pacing (None: off)
     model_note: str = ""           # the last word on the model, for the console
+    status_steps: np.ndarray = field(default_factory=lambda: np.zeros(len(STATUS_BY_CODE), np.int64))  # per code
+    clock_rec: np.ndarray = field(default_factory=lambda: new_record(CLOCK_DTYPE))  # the clock, compiled form
+    clock_in_rec: bool = False     # the record holds the clock's state now (not stream.clock)
+    fast_clock: bool = True        # False once its times left what the compiled clock takes
+
+    def clock_to_python(self) -> None:
+        """Give the clock's state back to ``stream.clock`` (before Python code uses it)."""
+        if self.clock_in_rec:
+            self.stream.clock.from_record(self.clock_rec)
+            self.clock_in_rec = False
+
+    def clock_to_record(self) -> bool:
+        """Hand the clock's state to the compiled form; False when it cannot take it."""
+        if not self.clock_in_rec:
+            if not self.fast_clock or not self.stream.clock.to_record(self.clock_rec):
+                self.fast_clock = False
+                return False
+            self.clock_in_rec = True
+        return True
 
     @property
     def statuses(self) -> Counter:
         """Gyro steps per status name."""
-        return Counter({STATUS_BY_CODE[i].value: n for i, n in enumerate(self.status_steps) if n})
+        return Counter({STATUS_BY_CODE[i].value: int(n) for i, n in enumerate(self.status_steps) if n})
 
     def shown_status(self) -> str | None:
         """The status an operator sees: ``blind`` (with :attr:`blind`) or ``stale``
@@ -336,9 +500,27 @@ class LiveMonitor:
         self._next_hb = now
         self._next_values = now
         self._stopped = False
+        # the datagram batches: one buffer, and per frame its row and decoded inputs
+        self._buf = bytearray(BATCH_BYTES)
+        self._arr = np.frombuffer(self._buf, np.uint8)
+        self._ends = np.zeros(BATCH_DATAGRAMS, np.int64)
+        cap = BATCH_BYTES // (V1_HEADER_LEN + CRC_LEN) + 1
+        self._frames = np.zeros((cap, 6), np.int64)
+        self._xyz = np.zeros((cap, 3))
+        self._pwm = np.zeros((cap, 16))
+        self._keep = np.zeros(cap, np.bool_)
+        self._boot = np.zeros(cap, np.int64)
+        self._batching = False                          # datagrams came in the last read
+        self._route_comp = np.full(256, -1, np.int64)   # followed compid per sysid
+        self._route_gyro = np.full(256, -1, np.int64)   # its gyro message id in use
+        self._route_layout = np.zeros((256, len(GYRO_LAYOUT["HIGHRES_IMU"])), np.int64)   # and its layout
         # compile (or load) the detector and the framer now, not when the first packet arrives
         warm_detector()
         next_frame(np.zeros(1, np.uint8), 0, CRC_TABLE, 0)
+        self._scan(0)
+        d = Detector(self.vehicle, self.tuning, keep_history=False)
+        _fast_rows(self._frames, 0, 0, 0, 0, self._keep, self._boot, self._xyz, self._pwm, 0.0,
+                   new_record(CLOCK_DTYPE), d._s, d._c, d._t, -1, np.zeros(len(STATUS_BY_CODE), np.int64))
 
     # ------------------------------------------------------------ identity
     def _identity_for(self, sysid: int) -> tuple[int, int]:
@@ -395,6 +577,7 @@ class LiveMonitor:
             self.ignored[key] += 1
             return
         fv.meter.tick(msg.name, now)
+        fv.clock_to_python()
         self._feed(fv, fv.stream.feed_message(msg), now)
 
     def _feed(self, fv: FollowedVehicle, samples: list, now: float) -> None:
@@ -407,69 +590,205 @@ class LiveMonitor:
                 code = det.feed_gyro(smp.t_s, float(om[0]), float(om[1]), float(om[2]))
                 if code < 0:
                     continue
-                sc = det.status_code
-                fv.status_steps[sc] += 1
-                if sc != fv.status_code:           # events only on change
-                    fv.status_code = sc
-                    fv.status = STATUS_BY_CODE[sc]
-                    self._emit({"type": "status", "t_wall": round(now, 3), "sysid": fv.sysid,
-                                "t_s": round(smp.t_s, 3), "status": fv.status.value,
-                                "rotor": int(det.last_row[2]) or None,
-                                "f_hat": [round(float(x), 4) for x in det.f_hat]})
-                if code > 0:
-                    alerts = det.alerts
-                    while fv.alerts_seen < len(alerts):
-                        self._queue_alert(fv, alerts[fv.alerts_seen], now)
-                        fv.alerts_seen += 1
-                    if len(alerts) > 1000:  # a long flight: keep the list short (we hold our own record)
-                        del alerts[:500]
-                        fv.alerts_seen -= 500
+                fv.status_steps[det.status_code] += 1
+                self._after_gyro_step(fv, code, smp.t_s, now)
             elif type(smp) is ServoSample:
                 det.feed_servo(smp.t_s, smp.pwm_us)
             else:
                 det.feed(smp)
 
     def process_datagram(self, data: bytes, now: float | None = None) -> int:
-        """Handle one UDP datagram of one or more packets; returns how many were good.
+        """Handle one UDP datagram of one or more packets; returns how many were good
+        (see :meth:`process_batch`)."""
+        n = len(data)
+        if n > BATCH_BYTES:
+            data, n = data[:BATCH_BYTES], BATCH_BYTES   # larger than any UDP datagram
+        self._buf[:n] = data
+        self._ends[0] = n
+        return self.process_batch(1, now)
 
-        The datagram is framed and CRC-checked first (:func:`~mavfdi.mavlink.scan_frames`),
-        and what no detector needs is dropped before any decoding: other systems,
-        components and message types are only counted.  A followed vehicle's gyro
-        and servo messages are decoded straight from their payload bytes; HEARTBEAT
-        and PARAM_VALUE (rare) go through pymavlink as :class:`Message`.
+    def process_batch(self, k: int, now: float | None = None) -> int:
+        """Handle the ``k`` datagrams the link put in the batch buffer
+        (:meth:`~mavfdi.mavlink.Link.recv_batch`); returns how many packets were good.
+
+        The datagrams are framed and CRC-checked in one compiled pass, and what no
+        detector needs is dropped before any decoding: other systems, components
+        and message types are only counted.  The gyro and servo messages of the
+        followed vehicles are decoded a batch at a time, go through the vehicle's
+        clock one by one, and are fed to its detector in one compiled loop, in the
+        order they arrived, stopping where a status change or an alert needs
+        reporting.  Anything else takes the per-frame path (HEARTBEAT and
+        PARAM_VALUE through pymavlink as :class:`Message`).
         """
         now = self.clock() if now is None else now
-        buf = np.frombuffer(data, np.uint8)
-        i, n, good, bad, garbage = 0, len(data), 0, 0, 0
-        while i < n:
-            _, p, mid, sysid, compid, i, b, g = next_frame(buf, i, CRC_TABLE, 0)
-            bad += b
-            garbage += g
-            if p < 0:
-                break
-            good += 1
-            if mid in _VIA_PYMAVLINK:
-                for msg in parse_packets(_frame_bytes(data, p)):
-                    msg.t_wall = now
-                    self.process(msg)
-                continue
-            name = MSG_NAME.get(mid) or str(mid)
-            self.heard.tick(name, now)
-            self.heard_total[name] += 1
-            if self.sysid is not None and sysid != self.sysid:
-                self.ignored[(sysid, compid)] += 1
-                continue
-            fv = self.vehicles.get(sysid)
-            if fv is None or compid != fv.compid:
-                self.ignored[(sysid, compid)] += 1
-                continue
-            fv.meter.tick(name, now)
-            decode = _DECODERS.get(mid)
-            if decode is not None:
-                self._feed(fv, fv.stream.feed_record(name, decode(_payload(data, p)), now), now)
-        if bad or (garbage and not good):
-            self.link.bad += bad or 1
+        nf, good, bad = self._scan(k)
+        if bad:
+            self.link.bad += bad
+        if nf == 0:
+            return good
+        fr = self._frames[:nf]
+        cls = fr[:, 5]
+        if not cls.any():
+            for _dg, p, mid, sysid, compid, _c in fr.tolist():
+                self._frame(p, mid, sysid, compid, now)
+            return good
+        self._fast_frames(fr, nf, now)
         return good
+
+    def _scan(self, k: int) -> tuple[int, int, int]:
+        return _scan_batch(self._arr, self._ends, k, CRC_TABLE, self._route_comp, self._route_gyro,
+                           self._route_layout, _SERVO_ID, SERVO_LAYOUT, self._frames, self._keep, self._boot,
+                           self._xyz, self._pwm)
+
+    def _fast_frames(self, fr: np.ndarray, nf: int, now: float) -> None:
+        rows = fr.tolist()
+        r = 0
+        while r < nf:
+            _dg, p, mid, sysid, compid, c = rows[r]
+            if c == _F_GYRO and self._route_gyro[sysid] != mid:
+                c = _F_OTHER                 # the gyro source changed earlier in this batch
+            if c == _F_OTHER:
+                self._frame(p, mid, sysid, compid, now)
+                r += 1
+                continue
+            fv = self.vehicles[sysid]
+            st = fv.stream
+            if st.t0 is None:
+                st.t0 = now
+            hdr = now - st.t0
+            if not fv.clock_to_record():
+                self._count_fast(fv, c == _F_GYRO, c == _F_SERVO, now)
+                self._python_row(fv, r, c, hdr, now)
+                r += 1
+                continue
+            det = fv.detector
+            r, why, code, t, n, gyro_seen, ng, ns = _fast_rows(
+                self._frames, r, nf, sysid, int(self._route_gyro[sysid]), self._keep, self._boot, self._xyz,
+                self._pwm, hdr, fv.clock_rec, det._s, det._c, det._t, fv.status_code, fv.status_steps)
+            if gyro_seen:
+                fv.last_gyro_wall = now
+            self._count_fast(fv, ng, ns, now)
+            if why == _R_EVENT:
+                det.steps_taken(n, code, t)
+                self._after_gyro_step(fv, code, t, now)
+            elif n:
+                det.steps_taken(n, 0, t)
+            c = rows[r][5] if r < nf else c  # the row it stopped at
+            if why == _R_RESET:              # the reset first, then this row's sample (if placed)
+                self._count_fast(fv, c == _F_GYRO, c == _F_SERVO, now)
+                rec = fv.clock_rec[0]
+                reset = ClockReset(float(rec["reset_t"]), reset_reason(int(rec["reset_back"])))
+                st.note_events([reset])
+                smp = [reset]
+                if code == CLK_PLACED:
+                    if c == _F_GYRO:
+                        smp.append(GyroSample(t, self._xyz[r].copy()))
+                    else:
+                        smp.append(ServoSample(t, self._pwm[r].copy()))
+                self._feed(fv, smp, now)
+                r += 1
+            elif why == _R_DECLINE:          # a time the compiled clock cannot take: BootClock's path
+                self._count_fast(fv, c == _F_GYRO, c == _F_SERVO, now)
+                self._python_row(fv, r, c, hdr, now)
+                r += 1
+
+    def _count_fast(self, fv: FollowedVehicle, ng: int, ns: int, now: float) -> None:
+        """What the per-message path counts for ``ng`` gyro and ``ns`` servo rows (heard,
+        rates, stream counts)."""
+        for k, name in ((int(ng), fv.stream.gyro_source), (int(ns), SERVO_MESSAGE)):
+            if k:
+                self.heard.tick(name, now, k)
+                self.heard_total[name] += k
+                fv.meter.tick(name, now, k)
+                fv.stream.counts[name] += k
+
+    def _python_row(self, fv: FollowedVehicle, r: int, c: int, hdr: float, now: float) -> None:
+        """One decoded fast row by the per-message path (its counts are the caller's)."""
+        fv.clock_to_python()
+        if self._keep[r]:
+            if c == _F_GYRO:
+                x, y, z = (float(v) for v in self._xyz[r])
+                self._feed(fv, fv.stream.feed_gyro(hdr, int(self._boot[r]), x, y, z), now)
+            else:
+                self._feed(fv, fv.stream.feed_servo(hdr, int(self._boot[r]), self._pwm[r].astype(np.int64)), now)
+
+    def _after_gyro_step(self, fv: FollowedVehicle, code: int, t: float, now: float) -> None:
+        """After a gyro step: status event on change, alerts out (what _feed does)."""
+        det = fv.detector
+        sc = det.status_code
+        if sc != fv.status_code:           # events only on change
+            fv.status_code = sc
+            fv.status = STATUS_BY_CODE[sc]
+            self._emit({"type": "status", "t_wall": round(now, 3), "sysid": fv.sysid,
+                        "t_s": round(t, 3), "status": fv.status.value,
+                        "rotor": int(det.last_row[2]) or None,
+                        "f_hat": [round(float(x), 4) for x in det.f_hat]})
+        if code > 0:
+            self._new_alerts(fv, now)
+
+    def _new_alerts(self, fv: FollowedVehicle, now: float) -> None:
+        alerts = fv.detector.alerts
+        while fv.alerts_seen < len(alerts):
+            self._queue_alert(fv, alerts[fv.alerts_seen], now)
+            fv.alerts_seen += 1
+        if len(alerts) > 1000:  # a long flight: keep the list short (we hold our own record)
+            del alerts[:500]
+            fv.alerts_seen -= 500
+
+    def _route(self, sysid: int) -> None:
+        """Which of this sysid's frames the batch scanner may route to the fast path."""
+        fv = self.vehicles.get(sysid)
+        if fv is None:
+            self._route_comp[sysid] = -1
+            return
+        self._route_comp[sysid] = fv.compid
+        src = fv.stream.gyro_source
+        if src in GYRO_LAYOUT:
+            self._route_gyro[sysid] = _MSG_IDS[src]
+            self._route_layout[sysid] = GYRO_LAYOUT[src]
+        else:
+            self._route_gyro[sysid] = -1
+
+    @staticmethod
+    def _uses_clock(fv: FollowedVehicle, mid: int) -> bool:
+        """Whether the per-frame path may use the vehicle's clock for message ``mid``: not
+        for messages it does not decode, nor for a gyro message below the one in use."""
+        if mid in _VIA_PYMAVLINK:
+            return True
+        if mid not in _DECODERS:
+            return False
+        name, src = MSG_NAME[mid], fv.stream.gyro_source
+        if name in GYRO_PRIORITY and src in GYRO_PRIORITY:
+            return GYRO_PRIORITY.index(name) <= GYRO_PRIORITY.index(src)
+        return True
+
+    def _frame(self, p: int, mid: int, sysid: int, compid: int, now: float) -> None:
+        """One good packet of the batch buffer, at ``p``, by the per-frame path."""
+        data = self._buf
+        fv = self.vehicles.get(sysid)
+        if fv is not None and fv.clock_in_rec and self._uses_clock(fv, mid):
+            fv.clock_to_python()
+        if mid in _VIA_PYMAVLINK:
+            for msg in parse_packets(bytes(_frame_bytes(data, p))):
+                msg.t_wall = now
+                self.process(msg)
+            self._route(sysid)
+            return
+        name = MSG_NAME.get(mid) or str(mid)
+        self.heard.tick(name, now)
+        self.heard_total[name] += 1
+        if self.sysid is not None and sysid != self.sysid:
+            self.ignored[(sysid, compid)] += 1
+            return
+        fv = self.vehicles.get(sysid)
+        if fv is None or compid != fv.compid:
+            self.ignored[(sysid, compid)] += 1
+            return
+        fv.meter.tick(name, now)
+        decode = _DECODERS.get(mid)
+        if decode is not None:
+            self._feed(fv, fv.stream.feed_record(name, decode(_payload(data, p)), now), now)
+            self._route(sysid)
 
     @staticmethod
     def _is_vehicle(f: dict) -> bool:
@@ -677,25 +996,25 @@ class LiveMonitor:
         deadline = time.monotonic() + max(0.0, timeout_s)
         raw = getattr(self.link, "raw_datagrams", False)
         last_tick = 0
-        batch = 0
         while n < 2000:
             remaining = deadline - time.monotonic()
             if raw:
-                data = self.link.recv_raw(0.0)                  # what is queued, without waiting
-                if data is None and batch and remaining > BATCH_S:
+                k = self.link.recv_batch(self._buf, self._ends, BATCH_DATAGRAMS)   # what is queued
+                if k == 0 and self._batching and remaining > 0:
                     # Woken per datagram, a monitor at 800 messages/s spends most of its CPU
                     # waking up: after a batch, let the next datagrams gather for BATCH_S
                     # and handle them in one warm pass (at most BATCH_S of latency).
-                    batch = 0
-                    time.sleep(BATCH_S)
+                    self._batching = False
+                    time.sleep(min(BATCH_S, remaining))
                     continue
-                if data is None:
-                    batch = 0
-                    data = self.link.recv_raw(max(0.0, min(remaining, 0.02)))   # wait for the next
-                got = data is not None
+                if k == 0:
+                    self._batching = False
+                    self.link.wait_readable(max(0.0, min(remaining, 0.02)))   # wait for the next
+                    k = self.link.recv_batch(self._buf, self._ends, BATCH_DATAGRAMS)
+                got = k > 0
                 if got:
-                    batch += 1
-                    n += self.process_datagram(data)
+                    self._batching = True
+                    n += self.process_batch(k)
             else:
                 msg = self.link.recv(max(0.0, min(remaining, 0.02)))
                 got = msg is not None
@@ -733,6 +1052,8 @@ class LiveMonitor:
 
     def summary(self) -> dict:
         now = self.clock()
+        for fv in self.vehicles.values():
+            fv.clock_to_python()
         return {
             "duration_s": round(now - self.t_start, 3),
             "vehicles": [fv.summary(now) for _, fv in sorted(self.vehicles.items())],

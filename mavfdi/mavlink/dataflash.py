@@ -7,7 +7,6 @@ from pathlib import Path
 
 from ..errors import LogError
 from .decoded import GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, TEXT_COLS, Decoded, to_table
-from .dialect import DFReader
 from .enums import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_MODE_FLAG_SAFETY_ARMED, MAV_TYPE_QUADROTOR
 from .stream import PARAMS_KEPT, is_frame_text
 
@@ -25,6 +24,7 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
     ARM.ArmState.  Time: TimeUS
     (or old TimeMS), the boot clock; no wrap.
     """
+    from .dialect import DFReader   # here: a .tlog is read without pymavlink
     dec = Decoded()
     dec.gyro_priority = ("IMU",)
     dec.single_key = (0, 0)

@@ -35,8 +35,9 @@ import numpy as np
 from ..errors import LogError
 from . import framing as fr
 from .decoded import GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, TEXT_COLS, Decoded, to_table
-from .dialect import MSG_ID, MSG_NAME, id_tables, mavutil, payload_dtype
-from .stream import (GYRO_PRIORITY, PARAMS_KEPT, SERVO_FIELDS, SERVO_MESSAGE, TEXT_MESSAGE, WANTED, gyro_record,
+from .msgdefs import MSG_ID, MSG_NAME, id_tables, payload_dtype
+from .decode import gyro_columns, servo_columns
+from .stream import (GYRO_PRIORITY, PARAMS_KEPT, SERVO_MESSAGE, TEXT_MESSAGE, WANTED, gyro_record,
                      is_frame_text, servo_record)
 
 TIME_SOURCE = "message fields (time_usec / time_boot_ms, vehicle boot clock)"
@@ -45,6 +46,7 @@ TIME_SOURCE = "message fields (time_usec / time_boot_ms, vehicle boot clock)"
 # ------------------------------------------------------------ pymavlink's reader
 def decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None) -> Decoded:
     """Reference decoder: pymavlink's own tlog reader, ``recv_match(type=WANTED)``."""
+    from .dialect import mavutil
     dec = Decoded()
     streaming = False
     try:
@@ -128,6 +130,7 @@ def decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None) 
 def pymavlink_count(path: str | os.PathLike, types: list[str]) -> int:
     """Messages of ``types`` read by a plain pymavlink loop (``mavlink_connection(path)`` +
     ``recv_match(type=types)`` until None): the baseline the throughput benchmark times."""
+    from .dialect import mavutil
     m = mavutil.mavlink_connection(str(path))
     n = 0
     try:
@@ -234,16 +237,8 @@ def _wanted_table() -> np.ndarray:
 def _payloads(data: np.ndarray, ofs: np.ndarray, name: str) -> np.ndarray:
     """Structured array of the payloads of records at ``ofs`` (zero-padded like pymavlink)."""
     dt = payload_dtype(name)
-    size = dt.itemsize
-    pkt = ofs + fr.TLOG_HEADER_LEN
-    v2 = data[pkt] == fr.MAGIC_V2
-    start = pkt + np.where(v2, fr.V2_HEADER_LEN, fr.V1_HEADER_LEN)
-    plen = data[pkt + 1].astype(np.int64)
-    col = np.arange(size)
-    idx = start[:, None] + col
-    mask = col[None, :] < plen[:, None]
-    buf = np.where(mask, data[np.minimum(idx, len(data) - 1)], 0).astype(np.uint8)
-    return np.ascontiguousarray(buf).view(dt).reshape(-1)
+    buf = fr.gather_payloads(data, ofs.astype(np.int64) + fr.TLOG_HEADER_LEN, dt.itemsize)
+    return buf.view(dt).reshape(-1)
 
 
 def decode_tlog_fast(path: Path, progress) -> Decoded | None:
@@ -277,11 +272,7 @@ def decode_tlog_fast(path: Path, progress) -> Decoded | None:
     dec.counts = {MSG_NAME[i]: int(c) for i, c in enumerate(cnt.tolist()) if c}
     hdr_all = None
     if len(ofs):
-        hb = np.stack([data[ofs + k] for k in range(fr.TLOG_HEADER_LEN)], axis=1).astype(np.uint64)
-        tus = np.zeros(len(ofs), np.uint64)
-        for k in range(fr.TLOG_HEADER_LEN):
-            tus = (tus << np.uint64(8)) | hb[:, k]
-        hdr_all = tus.astype(np.float64) * 1.0e-6
+        hdr_all = fr.tlog_times_us(data, ofs).astype(np.float64) * 1.0e-6
         dec.t0 = float(hdr_all[0])
     dec.time_source = TIME_SOURCE
     # the wanted records, in file order, up to the first one that runs past the end
@@ -320,30 +311,17 @@ def decode_tlog_fast(path: Path, progress) -> Decoded | None:
         hdr = hdr_all[sel]
         base = dict(ofs=o.astype(np.int64), hdr=hdr, sysid=sysid, compid=compid)
         if name in GYRO_PRIORITY:
-            if name == "HIGHRES_IMU":
-                fu = pl["fields_updated"].astype(np.int64)
-                keep = (pl["id"] == 0) & ~((fu != 0) & ((fu & 0x38) == 0))
-                boot = pl["time_usec"].astype(np.int64)
-                xyz = [pl[f].astype(np.float64) for f in ("xgyro", "ygyro", "zgyro")]
-            elif name == "ATTITUDE":
-                keep = np.ones(len(o), bool)
-                boot = pl["time_boot_ms"].astype(np.int64) * 1000
-                xyz = [pl[f].astype(np.float64) for f in ("rollspeed", "pitchspeed", "yawspeed")]
-            else:
-                keep = (pl["id"] == 0) if name == "RAW_IMU" else np.ones(len(o), bool)
-                tf = "time_usec" if name == "RAW_IMU" else "time_boot_ms"
-                boot = pl[tf].astype(np.int64) * (1 if name == "RAW_IMU" else 1000)
-                xyz = [pl[f].astype(np.float64) / 1000.0 for f in ("xgyro", "ygyro", "zgyro")]
+            keep, boot, *xyz = gyro_columns(name, pl)
             if not np.any(keep):
                 continue
             t = {k: v[keep] for k, v in base.items()}
             t.update(boot=boot[keep], x=xyz[0][keep], y=xyz[1][keep], z=xyz[2][keep])
             dec.gyro[name] = t
         elif name == SERVO_MESSAGE:
-            keep = pl["port"] == 0
+            keep, raw, pwm = servo_columns(pl)
             t = {k: v[keep] for k, v in base.items()}
-            t["raw"] = pl["time_usec"].astype(np.int64)[keep]
-            t["pwm"] = np.stack([pl[f].astype(np.int64) for f in SERVO_FIELDS], axis=1)[keep]
+            t["raw"] = raw[keep]
+            t["pwm"] = pwm[keep]
             dec.servo = t
         elif name == "HEARTBEAT":
             base.update(type=pl["type"].astype(np.int64), autopilot=pl["autopilot"].astype(np.int64),
