@@ -54,13 +54,33 @@ onset is "fault" on it), delay, named within 1 s, and for total losses f-hat
 
 Baseline tuning (honest)
 ------------------------
-:func:`tune_baselines` runs *tuning* flights (healthy, seeds disjoint from the
-evaluation's) and picks the linear ESO's bandwidth omega_o and the fixed STW's
-Levant scale L by bisection on a log scale so that each baseline's healthy
+:func:`tune_baselines` runs *tuning* flights (healthy, 1 h, seeds disjoint from
+the evaluation's) and picks the linear ESO's bandwidth omega_o and the fixed
+STW's Levant scale L by bisection on a log scale so that each baseline's healthy
 f-hat noise equals the adaptive observer's on those flights.  The evaluation
-then compares detection delay and accuracy at equal healthy noise.  If a
-baseline cannot be made as quiet within its range, the bound is used and the
-report says so.
+then compares detection delay and accuracy at equal healthy noise (the report
+says how equal the noises came out on the evaluation flights).  If a baseline
+cannot be made as quiet within its range, the bound is used and the report
+says so.
+
+Curves (issue 14)
+-----------------
+One operating point per observer says little: :func:`run_curves` sweeps each
+observer's free parameter (the linear ESO's omega_o, the fixed STW's L, the
+adaptive observer's l floor, i.e. lambda of eq 14 with everything else at its
+default) over the same flights and reports the healthy-noise / median-delay
+curve of each, and, for the adaptive default, the linear ESO's delay at the
+same noise and its noise at the same delay, read off the linear curve.
+
+Seeds (the tuning split)
+------------------------
+* evaluation: :func:`make_scenarios` (seed ``s``: flight k has seed
+  ``s * 1_000_003 + k``);
+* baseline tuning: :func:`tuning_scenarios` (seeds from 10^9);
+* design: :func:`design_scenarios`, the flights mavfdi's adaptive tuning
+  (``Tuning`` defaults) was chosen on: 144 faulty flights crossed like the full
+  evaluation set, seeds from 2 * 10^9, and 10 h of fault-free flights, seeds
+  from 1.6 * 10^9.  None of these is ever part of an evaluation.
 """
 
 from __future__ import annotations
@@ -168,16 +188,44 @@ def make_scenarios(seed: int = 0, quick: bool = False, long: bool = False) -> li
     return out
 
 
-def tuning_scenarios(seed: int = 0, n: int = 6, duration_s: float = 30.0) -> list[Scenario]:
-    """Healthy tuning flights, seeds disjoint from :func:`make_scenarios` (offset 10^9), one per
-    rate pair in turn."""
+def tuning_scenarios(seed: int = 0, n: int = 30, duration_s: float = 120.0) -> list[Scenario]:
+    """Healthy tuning flights (1 h by default: as long as the evaluation's fault-free hour, so a
+    noise matched here holds there), seeds disjoint from :func:`make_scenarios` (offset 10^9), one
+    per rate pair in turn."""
     return [_draw(i, 1_000_000_000 + seed * 1009 + i, None, None, 1.0, RATE_PAIRS[i % 3], duration_s, 0.0)
             for i in range(n)]
 
 
+DESIGN_FAULTY_SEED = 2_000_000_000
+DESIGN_HEALTHY_SEED = 1_600_000_000
+
+
+def design_scenarios(n_healthy: int = 300) -> list[Scenario]:
+    """The flights the adaptive observer's default tuning was chosen on (see the module
+    docstring): faulty ones crossed frame x rate pair x f x rotor like the full evaluation set,
+    seeds from :data:`DESIGN_FAULTY_SEED`, then ``n_healthy`` fault-free 120 s flights, seeds from
+    :data:`DESIGN_HEALTHY_SEED`, one per rate pair in turn."""
+    out: list[Scenario] = []
+    for frame in FRAMES:
+        for rates in RATE_PAIRS:
+            for f in F_VALUES:
+                for rotor in (1, 2, 3, 4):
+                    out.append(_draw(len(out), DESIGN_FAULTY_SEED + len(out), frame, rotor, f, rates, None, None))
+    for i in range(n_healthy):
+        out.append(_draw(len(out), DESIGN_HEALTHY_SEED + i, None, None, 1.0, RATE_PAIRS[i % 3],
+                         HEALTHY_FLIGHT_S, 0.0))
+    return out
+
+
 # ------------------------------------------------------------------ running
+#: Simulated flights kept for reuse within one process (see :func:`preload`), by scenario.
+_SIMS: dict = {}
+
+
 def simulate(sc: Scenario):
     """Vehicle (as the detector knows it) and SampleArrays of one scenario."""
+    if sc in _SIMS:
+        return _SIMS[sc]
     veh = replace(load_vehicle(sc.frame), time_constant_s=sc.lag_s)
     cfg = SimConfig(fault_rotor=sc.rotor, fault_f=sc.f if sc.rotor else 1.0, fault_onset_s=sc.onset_s,
                     gyro_noise_rad_s=sc.gyro_noise, disturbance_nm=sc.disturbance_nm,
@@ -197,6 +245,14 @@ def _false_alarms(t: np.ndarray, st: np.ndarray, onset_s: float | None, duration
     pre = t < onset_s if onset_s is not None else np.ones(t.shape, bool)
     return ({"false_alarms": int(np.count_nonzero(rising & pre)),
              "clean_s": float(onset_s if onset_s is not None else duration_s)}, alarm)
+
+
+def preload(scs: list[Scenario], jobs: int = 2) -> None:
+    """Simulate ``scs`` once (in ``jobs`` processes) and keep them, so that the repeated runs of a
+    bisection do not simulate again (worker processes forked later inherit them)."""
+    todo = [sc for sc in scs if sc not in _SIMS]
+    for sc, sim in zip(todo, _map(simulate, todo, jobs)):
+        _SIMS[sc] = sim
 
 
 def flight_metrics(sc: Scenario, hist: dict) -> dict:
@@ -234,15 +290,27 @@ def run_scenario(sc: Scenario, params: dict, methods=METHODS) -> tuple[Scenario,
     Every method is the same :class:`Detector` (compiled batch loop) with its
     observer: the adaptive one, or a baseline with its tuned ``params``.
     """
+    return run_configs(sc, [(m, m, params, {}) for m in methods])
+
+
+def run_configs(sc: Scenario, configs) -> tuple[Scenario, dict]:
+    """Simulate once and run each ``(name, observer, params, tuning_changes)`` of ``configs`` on
+    the same samples (``tuning_changes`` are :meth:`Tuning.with_` keywords); returns
+    (scenario, {name: metrics}).  The metrics also say how high the observer's gain l rose
+    (``l_max``, roll and pitch, rad/s^3, for the adaptive observer's curve)."""
     veh, arrays = simulate(sc)
     res = {}
-    for m in methods:
-        det = Detector(veh, Tuning(), observer=m, observer_params=params).run_arrays(arrays)
-        res[m] = flight_metrics(sc, det.history.arrays())
+    for name, observer, params, changes in configs:
+        tn = Tuning().with_(**changes) if changes else Tuning()
+        hist = Detector(veh, tn, observer=observer, observer_params=params).run_arrays(arrays).history.arrays()
+        m = flight_metrics(sc, hist)
+        m["l_max"] = float(hist["l"][:, :2].max()) if len(hist["l"]) else 0.0
+        res[name] = m
     return sc, res
 
 
 def _map(fn, items, jobs: int, progress=None):
+    """``fn`` over ``items`` (in order) in ``jobs`` processes (forked: they inherit :data:`_SIMS`)."""
     out = []
     if jobs <= 1:
         for i, x in enumerate(items):
@@ -251,7 +319,7 @@ def _map(fn, items, jobs: int, progress=None):
                 progress(i + 1, len(items))
         return out
     with get_context("fork" if os.name == "posix" else "spawn").Pool(jobs) as pool:
-        for i, r in enumerate(pool.imap_unordered(fn, items, chunksize=1)):
+        for i, r in enumerate(pool.imap(fn, items, chunksize=1)):
             out.append(r)
             if progress:
                 progress(i + 1, len(items))
@@ -264,16 +332,20 @@ def healthy_noise(results: list[dict], method: str) -> float:
     return math.sqrt(ss / n) if n else float("nan")
 
 
-def tune_baselines(seed: int = 0, jobs: int = 2, iterations: int = 7, n_flights: int = 6) -> dict:
+def tune_baselines(seed: int = 0, jobs: int = 2, iterations: int = 7, n_flights: int = 30) -> dict:
     """Match each baseline's healthy f-hat noise to the adaptive observer's on tuning flights.
 
     Log-bisection of omega_o in :data:`LINEAR_RANGE` and L in :data:`FIXED_RANGE`;
-    noise grows with either.  Returns the parameters, the noises reached and the target.
+    noise grows with either.  The tuning flights (:func:`tuning_scenarios`, 1 h) are
+    simulated once.  Of the last bracket the end whose noise is nearer the target
+    is used.  Returns the parameters, the noises reached and the target.
     """
     scs = tuning_scenarios(seed, n_flights)
+    preload(scs, jobs)
     base = _map(partial(run_scenario, params={}, methods=("adaptive-stw",)), scs, jobs)
     target = healthy_noise([r for _, r in base], "adaptive-stw")
     out = {"target_noise": target, "tuning_seeds": [s.seed for s in scs],
+           "tuning_hours": round(sum(s.duration_s for s in scs) / 3600.0, 3),
            "criterion": "healthy f-hat noise equal to adaptive-stw's on the tuning flights"}
     for method, key, (lo, hi) in (("linear-eso", "linear_omega_o", LINEAR_RANGE),
                                   ("fixed-stw", "fixed_L", FIXED_RANGE)):
@@ -285,17 +357,200 @@ def tune_baselines(seed: int = 0, jobs: int = 2, iterations: int = 7, n_flights:
         if n_lo >= target:          # even the slowest setting is noisier: use it, say so
             out[key], out[method + "_noise"], out[method + "_note"] = lo, n_lo, "at lower bound (noisier)"
             continue
-        best = (lo, n_lo)
+        below, above = (lo, n_lo), None
         for _ in range(iterations):
             mid = 0.5 * (a + b)
             nm = noise(math.exp(mid))
             if nm > target:
                 b = mid
+                above = (math.exp(mid), nm)
             else:
                 a = mid
-                best = (math.exp(mid), nm)
+                below = (math.exp(mid), nm)
+        best = below if above is None or target - below[1] <= above[1] - target else above
         out[key], out[method + "_noise"] = best
+    _SIMS.clear()
     return out
+
+
+# ------------------------------------------------------------------ curves
+#: Points of each observer's curve: the linear ESO's omega_o (rad/s), the fixed STW's L
+#: (rad/s^3), the adaptive observer's l floor (rad/s^3, set through lambda of eq 14).
+CURVE_POINTS = {
+    "linear-eso": (1.5, 2.5, 4.0, 6.0, 9.0, 13.0, 20.0, 30.0, 50.0, 90.0, 200.0, 800.0),
+    "fixed-stw": (5.0, 20.0, 80.0, 300.0, 1000.0, 5000.0),
+    "adaptive-stw": (4.0, 6.0, 9.0, 13.3, 20.0, 30.0, 50.0, 100.0, 300.0),
+}
+
+
+def adaptive_with_floor(l0: float, tuning: Tuning | None = None) -> dict:
+    """Tuning changes that give the adaptive observer l's floor ``l0`` (rad/s^3) with its other
+    constants (delta, the dead zone, the cap l_max) as in ``tuning``: lambda solves eq (14)'s
+    floor 8 delta^4/lambda + lambda/2 + 4 delta^2 = l0 (its small root), eta_max = 2 lambda
+    (l_max - l0)."""
+    tn = tuning or Tuning()
+    d = tn.delta
+    g = tn.observer_gains()
+    l_max = float(g.l(np.full(3, tn.eta_max))[0])
+    c = l0 - 4 * d * d
+    if c <= 0 or c * c <= 16 * d ** 4:
+        raise ValueError(f"l floor {l0} is out of reach with delta = {d}")
+    lam = 16 * d ** 4 / (c + math.sqrt(c * c - 16 * d ** 4))   # small root of 0.5 lam^2 - c lam + 8 d^4 = 0
+    return {"lam": lam, "eta_max": 2 * lam * max(l_max - l0, 1e-9)}
+
+
+def curve_configs(points: dict | None = None) -> list[tuple]:
+    """The (name, observer, params, tuning changes) of every curve point."""
+    points = points or CURVE_POINTS
+    out = []
+    for wo in points.get("linear-eso", ()):
+        out.append((f"linear-eso:{wo:g}", "linear-eso", {"linear_omega_o": wo}, {}))
+    for L in points.get("fixed-stw", ()):
+        out.append((f"fixed-stw:{L:g}", "fixed-stw", {"fixed_L": L}, {}))
+    for l0 in points.get("adaptive-stw", ()):
+        out.append((f"adaptive-stw:{l0:g}", "adaptive-stw", {}, adaptive_with_floor(l0)))
+    out.append(("adaptive-stw:default", "adaptive-stw", {}, {}))
+    return out
+
+
+def _interp_on_curve(rows: list[dict], x: str, y: str, at: float):
+    """y at x = ``at`` by linear interpolation along a curve's points (in parameter order); None
+    outside the curve.  The curves are monotone in both coordinates where it matters; the first
+    crossing is used."""
+    for p, q in zip(rows, rows[1:]):
+        a, b = p[x], q[x]
+        if None in (a, b, p[y], q[y]):
+            continue
+        if min(a, b) <= at <= max(a, b) and a != b:
+            t = (at - a) / (b - a)
+            return p[y] + t * (q[y] - p[y])
+    return None
+
+
+def curve_point(pairs, name: str) -> dict:
+    """One curve point's summary: healthy noise, median delay (all and per rate pair), detection,
+    correct rotor, p95 f-hat error, false alarms, and how often l rose in fault-free flight."""
+    m = summarise(pairs, name)
+    healthy = [r[name] for s, r in pairs if s.rotor is None]
+    return {"healthy_f_noise": m["healthy_f_noise"], "delay_median_s": m["delay_median_s"],
+            "delay_median_50_25_s": m["per_rate"].get("50/25", {}).get("delay_median_s"),
+            "detection_rate": m["detection_rate"], "isolation_rate": m["isolation_rate"],
+            "f_err_p95": m["f_err_p95"], "false_alarms": m["false_alarms_fault_free"],
+            "fault_free_hours": m["fault_free_hours"],
+            "delay_median_f08_s": m["per_f"].get("0.8", {}).get("delay_median_s"),
+            "detection_rate_f09": m["per_f"].get("0.9", {}).get("detection_rate"),
+            "gain_raised_fraction": (_r(float(np.mean([h["l_max"] > 100.0 for h in healthy])), 3)
+                                     if healthy and name.startswith("adaptive-stw") else None)}
+
+
+def run_curves(seed: int = 0, quick: bool = False, jobs: int = 2, design: bool = False,
+               points: dict | None = None, progress=None) -> dict:
+    """Each observer's noise-delay curve over its free parameter, on the evaluation set
+    (:func:`make_scenarios`) or, with ``design``, on the design flights the default was chosen on
+    (:func:`design_scenarios`).  Every flight is simulated once and run through every point."""
+    t0 = time.perf_counter()
+    scs = design_scenarios(300 if not quick else 30) if design else make_scenarios(seed, quick)
+    configs = curve_configs(points)
+    pairs = _map(partial(run_configs, configs=configs), scs, jobs, progress)
+    curves: dict = {}
+    for name, observer, params, changes in configs:
+        key, _, label = name.partition(":")
+        row = {"parameter": label, **curve_point(pairs, name)}
+        if observer == "adaptive-stw":
+            tn = Tuning().with_(**changes) if changes else Tuning()
+            row["l_floor"] = _r(float(tn.observer_gains().l(np.zeros(3))[0]), 3)
+            row["lambda"] = tn.lam
+        curves.setdefault(key, []).append(row)
+    default = curves["adaptive-stw"].pop()          # the default, kept apart from the sweep
+    lin = curves["linear-eso"]
+    n, d = default["healthy_f_noise"], default["delay_median_s"]
+    lin_delay = _interp_on_curve(lin, "healthy_f_noise", "delay_median_s", n) if n is not None else None
+    lin_noise = _interp_on_curve(lin, "delay_median_s", "healthy_f_noise", d) if d is not None else None
+    comparison = {
+        "adaptive_noise": n, "adaptive_delay_s": d,
+        "linear_delay_at_equal_noise_s": _r(lin_delay), "linear_noise_at_equal_delay": _r(lin_noise, 5),
+        "delay_ratio_at_equal_noise": _r(d / lin_delay) if d and lin_delay else None,
+        "noise_ratio_at_equal_delay": _r(n / lin_noise) if n and lin_noise else None,
+        "target": "delay ratio <= 0.7 at equal noise, or noise ratio <= 0.7 at equal delay",
+    }
+    return {"curves": curves, "adaptive_default": default, "comparison": comparison,
+            "config": {"set": "design" if design else "evaluation", "seed": None if design else seed,
+                       "quick": quick, "flights": len(scs),
+                       "seeds": [scs[0].seed, scs[-1].seed] if scs else [],
+                       "fault_free_hours": _r(sum(s.duration_s for s in scs if s.rotor is None) / 3600.0, 3),
+                       "points": {k: list(v) for k, v in (points or CURVE_POINTS).items()},
+                       "wall_s": round(time.perf_counter() - t0, 1)}}
+
+
+def curves_markdown(report: dict) -> str:
+    """The curves as tables, one per observer, and the comparison at the adaptive default."""
+    c = report["config"]
+    lines = [f"### Noise-delay curves ({c['set']} flights, {c['flights']} flights, {c['fault_free_hours']} h fault-free"
+             + (f", seed {c['seed']}" if c["seed"] is not None else "") + ")", ""]
+    heads = {"linear-eso": "ω_o (rad/s)", "fixed-stw": "L (rad/s³)", "adaptive-stw": "l floor (rad/s³)"}
+    for key in ("adaptive-stw", "linear-eso", "fixed-stw"):
+        rows = report["curves"].get(key, [])
+        if not rows:
+            continue
+        lines += [f"**{key}**", "", f"| {heads[key]} | healthy f̂ noise | median delay (s) | at 50/25 Hz (s) "
+                  "| median delay f = 0.8 (s) | detection | correct rotor | f = 0.9 detected | p95 abs(f̂ − f) "
+                  "| false alarms (fault-free) | l raised in fault-free flights |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in rows + ([report["adaptive_default"] | {"parameter": "default"}] if key == "adaptive-stw" else []):
+            lines.append(f"| {r['parameter']} | {_fmt(r['healthy_f_noise'], 4)} | {_fmt(r['delay_median_s'])} "
+                         f"| {_fmt(r['delay_median_50_25_s'])} | {_fmt(r['delay_median_f08_s'])} "
+                         f"| {_fmt(r['detection_rate'], pct=True)} | {_fmt(r['isolation_rate'], pct=True)} "
+                         f"| {_fmt(r['detection_rate_f09'], pct=True)} | {_fmt(r['f_err_p95'])} | {r['false_alarms']} "
+                         f"| {_fmt(r['gain_raised_fraction'], pct=True)} |")
+        lines.append("")
+    k = report["comparison"]
+    lines.append(f"At the adaptive default (noise {_fmt(k['adaptive_noise'], 4)}, median delay "
+                 f"{_fmt(k['adaptive_delay_s'])} s) the linear ESO's curve gives a delay of "
+                 f"{_fmt(k['linear_delay_at_equal_noise_s'])} s at the same noise (ratio "
+                 f"{_fmt(k['delay_ratio_at_equal_noise'], 2)}) and a noise of {_fmt(k['linear_noise_at_equal_delay'], 4)} "
+                 f"at the same delay (ratio {_fmt(k['noise_ratio_at_equal_delay'], 2)}).")
+    return "\n".join(lines) + "\n"
+
+
+def plot_curves(report: dict, path, force: bool = False) -> None:
+    """The curves as one figure: median delay against healthy f-hat noise, one line per observer."""
+    from .outputs import check_writable
+    check_writable(path, force)
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.5))
+    style = {"adaptive-stw": ("C3", "o", "adaptive STW ESO (over its l floor)"),
+             "linear-eso": ("C0", "s", "linear ESO (over ω_o)"), "fixed-stw": ("C2", "^", "fixed-gain STW (over L)")}
+    dft = report["adaptive_default"]
+    for ax, ykey, ylabel in ((axes[0], "delay_median_s", "median detection delay, all f ≤ 0.8 (s)"),
+                             (axes[1], "delay_median_f08_s", "median detection delay, f = 0.8 only (s)")):
+        for key, rows in report["curves"].items():
+            pts = [(r["healthy_f_noise"], r[ykey], r["parameter"]) for r in rows
+                   if r["healthy_f_noise"] is not None and r[ykey] is not None]
+            if not pts:
+                continue
+            color, marker, label = style[key]
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], marker=marker, color=color, label=label)
+            for x, y, lab in pts:
+                ax.annotate(lab, (x, y), textcoords="offset points", xytext=(4, 3), fontsize=7, color=color)
+        if dft["healthy_f_noise"] is not None and dft[ykey] is not None:
+            ax.plot([dft["healthy_f_noise"]], [dft[ykey]], marker="*", markersize=16, color="C3",
+                    linestyle="none", label="adaptive default (Tuning)")
+        ax.set_xlabel("healthy f̂ noise (std of f̂ in fault-free flight)")
+        ax.set_ylabel(ylabel)
+        ax.set_yscale("log")
+        ax.yaxis.set_major_formatter(matplotlib.ticker.ScalarFormatter())
+        ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.set_yticks([0.1, 0.15, 0.2, 0.3, 0.5, 1.0, 2.0, 3.0])
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    c = report["config"]
+    fig.suptitle(f"Noise-delay curves, {c['set']} flights ({c['flights']}, {c['fault_free_hours']} h fault-free)"
+                 " - lower left is better")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 # ------------------------------------------------------------------ summary
@@ -372,6 +627,38 @@ def verdict(methods: dict) -> dict:
     return out
 
 
+def comparison(methods: dict) -> dict:
+    """The adaptive observer against each baseline on the evaluation flights: its healthy noise
+    and median delay as ratios of the baseline's, and whether the noises are equal within 5 %
+    (the baselines were matched on the tuning flights, not on these).  The issue's target: at
+    equal noise a delay ratio <= 0.7, or at equal delay a noise ratio <= 0.7; for a point
+    between, :func:`run_curves` reads the baseline's curve."""
+    a = methods["adaptive-stw"]
+    out = {}
+    for b in ("linear-eso", "fixed-stw"):
+        m = methods[b]
+        nr = a["healthy_f_noise"] / m["healthy_f_noise"] if a["healthy_f_noise"] and m["healthy_f_noise"] else None
+        dr = a["delay_median_s"] / m["delay_median_s"] if a["delay_median_s"] and m["delay_median_s"] else None
+        out[b] = {"noise_ratio": _r(nr), "delay_ratio": _r(dr),
+                  "noise_equal_within_5pct": None if nr is None else bool(abs(nr - 1.0) <= 0.05),
+                  "delay_equal_within_5pct": None if dr is None else bool(abs(dr - 1.0) <= 0.05)}
+    return out
+
+
+def adaptive_parameter(tn: Tuning | None = None) -> dict:
+    """The adaptive observer's constants as the report shows them: delta, lambda, the dead zone
+    (eta_bar in rad/s on the benchmark's vehicles' roll and pitch axes, and as a torque), the
+    floors and caps of k and l, the decay."""
+    tn = tn or Tuning()
+    g = tn.observer_gains()
+    J = load_vehicle(FRAMES[0]).J
+    z, top = np.zeros(3), np.full(3, tn.eta_max)
+    return {"delta": tn.delta, "lambda": tn.lam, "eta_bar": _r(float(tn.dead_zone(J)[0]), 9),
+            "eta_bar_nm": tn.eta_bar_nm, "l_floor": _r(float(g.l(z)[0]), 3), "l_max": _r(float(g.l(top)[0]), 1),
+            "k_floor": _r(float(g.k(z)[0]), 1), "k_max": _r(float(g.k(top)[0]), 1),
+            "eta_decay_per_s": tn.eta_decay_per_s, "residual_tau_s": tn.residual_tau_s}
+
+
 def run_accuracy(quick: bool = False, long: bool = False, seed: int = 0, jobs: int = 2,
                  progress=None, params: dict | None = None) -> dict:
     """The whole benchmark: tune the baselines, run the evaluation set, summarise (pinned JSON)."""
@@ -385,13 +672,13 @@ def run_accuracy(quick: bool = False, long: bool = False, seed: int = 0, jobs: i
     methods["fixed-stw"]["parameter"] = {"L": _r(tuned["fixed_L"], 2),
                                          "k": _r(1.5 * math.sqrt(tuned["fixed_L"]), 3),
                                          "l": _r(1.1 * tuned["fixed_L"], 2)}
-    tn = Tuning()
-    methods["adaptive-stw"]["parameter"] = {"delta": tn.delta, "lambda": tn.lam, "eta_bar": tn.eta_bar}
+    methods["adaptive-stw"]["parameter"] = adaptive_parameter()
     command_faults = run_command_faults(seed, quick, jobs, progress, long)
     return {
         "command_faults": command_faults,
         "methods": methods,
         "verdict": verdict(methods),
+        "comparison": comparison(methods),
         "tuning": {k: (_r(v, 6) if isinstance(v, float) else v) for k, v in tuned.items()},
         "config": {"quick": quick, "long": long, "seed": seed, "jobs": jobs, "flights": len(scs),
                    "f_values": list(F_VALUES), "rate_pairs": [f"{g:g}/{s:g}" for g, s in RATE_PAIRS],
@@ -420,7 +707,8 @@ def markdown(report: dict) -> str:
     for name in METHODS:
         m = M[name]
         r50 = m["per_rate"].get("50/25", {}).get("delay_median_s")
-        par = ", ".join(f"{k} = {v}" for k, v in m["parameter"].items())
+        shown = ("delta", "lambda", "eta_bar_nm", "l_floor") if name == "adaptive-stw" else tuple(m["parameter"])
+        par = ", ".join(f"{k} = {m['parameter'][k]}" for k in shown if k in m["parameter"])
         lines.append(f"| {name} | {_fmt(m['detection_rate'], pct=True)} | {_fmt(m['isolation_rate'], pct=True)} "
                      f"| {_fmt(m['delay_median_s'])} / {_fmt(m['delay_p95_s'])} | {_fmt(r50)} "
                      f"| {_fmt(m['f_err_median'])} / {_fmt(m['f_err_p95'])} | {_fmt(m['false_alarms_per_hour'], 2)} "
@@ -438,10 +726,18 @@ def markdown(report: dict) -> str:
     for rp in M["adaptive-stw"]["per_rate"]:
         lines.append(f"| {rp} | " + " | ".join(_fmt(M[n]["per_rate"][rp]["delay_median_s"]) for n in METHODS) + " |")
     tu = report["tuning"]
-    lines += ["", f"Baselines tuned on {len(tu['tuning_seeds'])} separate healthy tuning flights so that their healthy "
+    lines += ["", f"Baselines tuned on {len(tu['tuning_seeds'])} separate healthy tuning flights "
+              f"({tu.get('tuning_hours', 'n/a')} h) so that their healthy "
               f"f̂ noise equals the adaptive observer's ({_fmt(tu['target_noise'], 4)}): linear ESO ω_o = "
               f"{_fmt(tu['linear_omega_o'], 2)} rad/s (noise {_fmt(tu.get('linear-eso_noise'), 4)}), fixed STW "
               f"L = {_fmt(tu['fixed_L'], 1)} (noise {_fmt(tu.get('fixed-stw_noise'), 4)}).", ""]
+    cmp_ = report.get("comparison", {})
+    if cmp_:
+        lines.append("On these flights, adaptive over baseline: " + "; ".join(
+            f"{b}: noise ratio {_fmt(c['noise_ratio'], 2)}, median delay ratio {_fmt(c['delay_ratio'], 2)}"
+            + (" (noises equal within 5 %)" if c["noise_equal_within_5pct"] else " (noises not equal within 5 %)")
+            for b, c in cmp_.items()) + ".")
+        lines.append("")
     v = report["verdict"]
     lines.append("**Noise/speed verdict:** the adaptive observer "
                  + "; ".join(f"{res} the {b}" for b, res in v.items())

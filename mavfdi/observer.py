@@ -55,6 +55,26 @@ steps.
 The model term :math:`f_0 = J^{-1}(-\omega\times J\omega + B u)` is supplied by
 the caller, who owns the vehicle model and the motor-lag filter on ``u``.
 
+The dead zone as a torque, and the decay (additions)
+----------------------------------------------------
+Eq (12) compares :math:`|\varepsilon_i|` with a constant :math:`\bar\eta_i` (rad/s).
+With mavfdi's gains :math:`k \gg \sqrt{l}` (:math:`k \approx l/\delta`), so the
+implicit step above gives, for a mismatch :math:`\gamma = g - w` that holds over a
+few steps, :math:`|\varepsilon| \approx ((|\gamma| - h l)/k)^2`: the error that
+leaves the dead zone is a *torque the model does not explain*,
+:math:`J_i |\gamma_i| > J_i k_i \sqrt{\bar\eta_i}`.  The dead zone may
+therefore be given as that torque, ``eta_bar_nm`` (N m): then
+:math:`\bar\eta_i = (\bar M / (J_i k_{0,i}))^2` with :math:`J_i` the vehicle's
+inertia, which the detector's constant record carries (field ``J``, kg m^2;
+the standalone :class:`ESO` carries its own).  It is still eq (12), with
+:math:`\bar\eta_i` chosen per axis from the vehicle.  ``eta_bar_nm = 0`` uses
+``eta_bar`` (rad/s) as printed.
+
+The paper's gains only grow.  ``eta_decay`` (1/s, 0 = the paper) lets
+:math:`\eta` decay as :math:`e^{-\text{eta\_decay}\,h}` while
+:math:`|\varepsilon_i|` stays inside the dead zone, so that after a transient
+the gains come back down and the observer smooths again; ``eta_max`` caps it.
+
 One source, compiled
 --------------------
 The step is written once, as numba functions over explicit state: a numpy
@@ -85,32 +105,39 @@ STATE_FIELDS = [("oh", "f8", (3,)), ("w", "f8", (3,)), ("eta", "f8", (3,)), ("ep
                 ("obs_init", "b1")]
 #: Observer constants.  Super-twisting (adaptive or fixed): k = k_eta eta + k0
 #: (eq 13), l = l_eta eta + l0 (eq 14), eta grows by h sqrt|eps| eta_rate while
-#: |eps| > eta_bar (eq 12), up to eta_max.  Linear ESO: beta1 (1/s), beta2 (1/s^2).
+#: |eps| > the dead zone (eq 12), up to eta_max, and decays by exp(-eta_decay h)
+#: inside it (0 = the paper).  The dead zone is eta_bar (rad/s), or, where
+#: eta_bar_nm (N m) > 0, (eta_bar_nm / (J k0))^2 with the record's inertia J
+#: (see :func:`dead_zone`).  Linear ESO: beta1 (1/s), beta2 (1/s^2).
 CONFIG_FIELDS = [("obs_kind", "i8"), ("k_eta", "f8", (3,)), ("k0", "f8", (3,)), ("l_eta", "f8", (3,)),
                  ("l0", "f8", (3,)), ("eta_rate", "f8", (3,)), ("eta_bar", "f8", (3,)),
-                 ("eta_max", "f8", (3,)), ("beta1", "f8", (3,)), ("beta2", "f8", (3,))]
+                 ("eta_bar_nm", "f8", (3,)), ("eta_max", "f8", (3,)), ("eta_decay", "f8", (3,)),
+                 ("beta1", "f8", (3,)), ("beta2", "f8", (3,))]
 
 
 @dataclass(frozen=True)
 class ObserverGains:
     """Preset constants of eqs (12)-(14), one value per axis or a scalar for all.
 
-    ``delta`` (1/s), ``lam`` (1/s^2-ish, see eq 14) set the floor gains; the
-    dead zone ``eta_bar`` (rad/s) must sit above the gyro noise, because the
-    gains only grow (eq 12).  ``eta_max`` caps the adaptive state (an addition:
-    the paper's gains are unbounded; a bound keeps one glitch from freezing the
-    observer in high gain for the rest of a flight).
+    ``delta`` (1/s) and ``lam`` (eq 14's lambda) set the floors and the slopes of
+    k and l (eqs 13-14).  The dead zone of eq (12) is ``eta_bar`` (rad/s) or,
+    where ``eta_bar_nm`` (N m) > 0, the torque of the module docstring.
+    ``eta_max`` caps the adaptive state and ``eta_decay`` (1/s) lets it decay
+    inside the dead zone (additions: the paper's gains are unbounded and only
+    grow; a bound keeps one glitch from freezing the observer in high gain).
     """
 
     delta: np.ndarray
     lam: np.ndarray
     eta_bar: np.ndarray
     eta_max: np.ndarray
+    eta_decay: np.ndarray
+    eta_bar_nm: np.ndarray
 
     @staticmethod
-    def make(delta, lam, eta_bar, eta_max=np.inf) -> "ObserverGains":
+    def make(delta, lam, eta_bar, eta_max=np.inf, eta_decay=0.0, eta_bar_nm=0.0) -> "ObserverGains":
         b = lambda v: np.broadcast_to(np.asarray(v, dtype=float), (3,)).copy()  # noqa: E731
-        return ObserverGains(b(delta), b(lam), b(eta_bar), b(eta_max))
+        return ObserverGains(b(delta), b(lam), b(eta_bar), b(eta_max), b(eta_decay), b(eta_bar_nm))
 
     def k(self, eta: np.ndarray) -> np.ndarray:
         """eq (13)."""
@@ -122,13 +149,20 @@ class ObserverGains:
         d, lam = self.delta, self.lam
         return eta / (2 * lam) + 8 * d**4 / lam + lam / 2 + 4 * d**2
 
+    def dead_zone(self, J=1.0) -> np.ndarray:
+        """Eq (12)'s dead zone per axis, rad/s, for inertia ``J`` (kg m^2, (3,) or scalar)."""
+        k0 = self.k(np.zeros(3))
+        torque = (self.eta_bar_nm / (np.asarray(J, dtype=float) * k0)) ** 2
+        return np.where(self.eta_bar_nm > 0, torque, self.eta_bar)
+
     def config(self) -> dict:
         """The :data:`CONFIG_FIELDS` values of the adaptive observer with these gains."""
         d, lam = self.delta, self.lam
         return {"obs_kind": OBS_ADAPTIVE,
                 "k_eta": 1.0 / (2 * d * lam), "k0": 8 * d**3 / lam + 2 * d,                   # eq (13)
                 "l_eta": 1.0 / (2 * lam), "l0": 8 * d**4 / lam + lam / 2 + 4 * d**2,          # eq (14)
-                "eta_rate": 1.0 / (2 * d), "eta_bar": self.eta_bar, "eta_max": self.eta_max}  # eq (12)
+                "eta_rate": 1.0 / (2 * d), "eta_bar": self.eta_bar, "eta_bar_nm": self.eta_bar_nm,  # eq (12)
+                "eta_max": self.eta_max, "eta_decay": self.eta_decay}
 
 
 def _axes(v) -> np.ndarray:
@@ -199,6 +233,16 @@ def observer_start(st, omega, keep_gains):
 
 
 @njit
+def observer_dead_zone(cf, j):
+    """Eq (12)'s dead zone of axis j, rad/s: eta_bar, or (eta_bar_nm / (J k0))^2 (module docstring)."""
+    m = cf.eta_bar_nm[j]
+    if m > 0.0:
+        x = m / (cf.J[j] * cf.k0[j])
+        return x * x
+    return cf.eta_bar[j]
+
+
+@njit
 def observer_update(st, cf, h, omega, f0):
     """Advance by ``h`` s to the measurement ``omega`` (3,) rad/s; ``f0`` (3,) rad/s^2 is
     eq (10)'s model part J^-1(-w x Jw + B u) over the step.  Updates oh, w, eta, eps."""
@@ -212,8 +256,10 @@ def observer_update(st, cf, h, omega, f0):
             l = observer_gain_l(st, cf, j)  # noqa: E741
             ep, s = implicit_stw_step(e, h, observer_gain_k(st, cf, j), l)   # eq (10), implicit Euler
             st.w[j] += h * l * s                                # w' = l sign(eps)
-            if abs(ep) > cf.eta_bar[j]:                        # eq (12), erratum |eps_i|
+            if abs(ep) > observer_dead_zone(cf, j):            # eq (12), erratum |eps_i|
                 st.eta[j] = min(st.eta[j] + h * math.sqrt(abs(ep)) * cf.eta_rate[j], cf.eta_max[j])
+            elif cf.eta_decay[j] > 0.0:                        # addition: back toward the floor
+                st.eta[j] *= math.exp(-h * cf.eta_decay[j])
         st.oh[j] = omega[j] - ep
         st.eps[j] = ep
 
@@ -230,6 +276,10 @@ def _start_one(S, omega, keep_gains):
 
 _STATE = record_dtype(STATE_FIELDS)
 CONFIG_DTYPE = record_dtype(CONFIG_FIELDS)
+#: The standalone :class:`ESO`'s constants: the observer's, plus the inertia J
+#: (kg m^2) that a dead zone given as a torque needs (the detector's record has
+#: the vehicle's J among its own fields).
+_ESO_CONFIG = record_dtype(CONFIG_FIELDS, [("J", "f8", (3,))])
 
 
 class ESO:
@@ -239,11 +289,12 @@ class ESO:
     :func:`fixed_config`, :func:`linear_config`).  State, all shape (3,), FRD
     body axes: ``omega_hat`` (rad/s), ``w`` (rad/s^2, the extended state),
     ``eta`` (adaptive state of eq 12), ``eps`` (rad/s, the last error);
-    ``k`` and ``l`` are the current gains.
+    ``k`` and ``l`` are the current gains.  ``J`` (kg m^2) is the inertia a
+    dead zone given as a torque is scaled by (1 when None).
     """
 
-    def __init__(self, config: dict):
-        self._c = new_record(CONFIG_DTYPE, config)
+    def __init__(self, config: dict, J=None):
+        self._c = new_record(_ESO_CONFIG, {**config, "J": np.ones(3) if J is None else J})
         self._s = new_record(_STATE)
 
     def _get(self, name):
@@ -305,6 +356,6 @@ class AdaptiveSTESO(ESO):
 
     name = "adaptive-stw"
 
-    def __init__(self, gains: ObserverGains):
+    def __init__(self, gains: ObserverGains, J=None):
         self.gains = gains
-        super().__init__(gains.config())
+        super().__init__(gains.config(), J)

@@ -303,8 +303,13 @@ def paper_case_figures(case_result: dict, fig_numbers: dict, z_threshold: float)
     # Fig 2: observer errors
     fig, axs = _figure((8, 6), 3)
     for j in range(3):
-        axs[j].plot(t, h["eps"][:, j], lw=0.7)
-        axs[j].set_ylabel(f"e {AXES[j]} (rad/s)")
+        # The adaptive observer's large k holds e near 1e-8 rad/s: a unit in which the
+        # largest error reads >= 1, so that no axis needs a multiplier.
+        peak = float(np.nanmax(np.abs(h["eps"][:, j]))) if len(t) else 0.0
+        scale, unit = next(((s, u) for s, u in ((1.0, "rad/s"), (1e3, "mrad/s"), (1e6, "µrad/s"))
+                            if peak * s >= 1.0), (1e9, "nrad/s"))
+        axs[j].plot(t, h["eps"][:, j] * scale, lw=0.7)
+        axs[j].set_ylabel(f"e {AXES[j]} ({unit})")
         _mark_truth(axs[j], onset_s, None)
     _legend_right(axs[0])
     axs[-1].set_xlabel("t (s)")

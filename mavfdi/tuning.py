@@ -16,16 +16,26 @@ import numpy as np
 from .observer import ObserverGains
 
 _POS = (1e-9, math.inf)
-#: Valid range of each field (inclusive); fields not listed take [0, inf).  A
-#: value outside its range is rejected when the Tuning is made.
+_FRAC = (0.0, 1.0)
+#: Valid range of every field (inclusive).  A value outside its range (or NaN,
+#: or not a number) is rejected when the Tuning is made, naming the field.
 RANGES = {
-    "delta": _POS, "lam": _POS, "gyro_noise_rad_s": (0.0, 1.0), "eta_bar_sigmas": (0.0, 100.0),
-    "eta_max": _POS, "baseline_tau_s": _POS, "f_tau_s": _POS, "f_slow_tau_s": _POS,
-    "slow_tau_s": _POS, "learn_gate": (0.0, 1.0), "warm_s": (0.0, 3600.0), "z_threshold": _POS,
-    "z_slow_threshold": _POS, "min_loss": (0.0, 1.0), "ambiguity_ratio": (0.0, 1.0),
-    "model_error_frac": (0.0, 10.0), "sigma_floor_frac": (1e-6, 10.0), "stale_s": _POS,
-    "airborne_frac": (0.0, 2.0), "landed_frac": (0.0, 1.0), "pwm_invalid_us": (1.0, 65536.0),
-    "rate_tau_s": _POS, "hover_thrust_default": (0.01, 1.0), "learn_min_samples": (1.0, 1e9), "learn_s": _POS,
+    # observer
+    "delta": _POS, "lam": (1e-12, math.inf), "gyro_noise_rad_s": _FRAC, "eta_bar_sigmas": (0.0, 100.0),
+    "eta_bar_nm": (0.0, 100.0), "eta_max": _POS, "eta_decay_per_s": (0.0, 1000.0),
+    # isolation
+    "settle_s": (0.0, 60.0), "learn_s": _POS, "baseline_tau_s": _POS, "residual_tau_s": (0.0, 10.0),
+    "f_tau_s": _POS, "f_slow_tau_s": _POS, "f_change": _FRAC, "slow_tau_s": _POS, "learn_gate": _FRAC,
+    "learn_min_samples": (1.0, 1e9), "warm_s": (0.0, 3600.0), "z_threshold": _POS, "z_slow_threshold": _POS,
+    "min_loss": _FRAC, "persist_s": (0.0, 10.0), "clear_s": (0.0, 60.0), "ambiguity_ratio": _FRAC,
+    "model_error_frac": (0.0, 10.0), "sigma_floor_frac": (1e-6, 10.0),
+    # data validity
+    "stale_s": _POS, "min_gyro_hz": (0.0, 10000.0), "min_servo_hz": (0.0, 10000.0), "airborne_frac": (0.0, 2.0),
+    "ground_hold_s": (0.0, 60.0), "landed_frac": _FRAC, "pwm_invalid_us": (1.0, 65536.0), "rate_tau_s": _POS,
+    "f_settle_taus": (0.0, 100.0), "hover_thrust_default": (0.01, 1.0),
+    # alert policy
+    "alert_converge_s": (0.0, 3600.0), "alert_converge_df": _FRAC, "alert_refine_interval_s": (0.0, 3600.0),
+    "alert_refine_df": _FRAC, "alert_late_interval_s": (0.0, 3600.0), "alert_suspect_interval_s": (0.0, 3600.0),
     # total losses (issue 11)
     "total_loss_theta": (0.0, 1.0), "ambiguity_margin_z": (0.0, 1000.0),
     # command-level checks (issue 11, mavfdi.command_checks)
@@ -39,29 +49,72 @@ RANGES = {
 @dataclass(frozen=True)
 class Tuning:
     # ---------------------------------------------------------------- observer
-    #: delta_i of eqs (12)-(14), 1/s.  The paper's 0.01: it keeps k's floor
-    #: (2 delta) tiny, so healthy w is smooth, while eq (13) lets k grow quickly
-    #: (1/(2 delta lambda) per unit eta) when |eps| leaves the dead zone.
+    # How the constants of eqs (12)-(14) are chosen (docs/paper.md section 5).
+    # The gains are k = eta/(2 delta lam) + 8 delta^3/lam + 2 delta (eq 13) and
+    # l = eta/(2 lam) + 8 delta^4/lam + lam/2 + 4 delta^2 (eq 14), so
+    # dk/deta = 1/(2 delta lam), dl/deta = 1/(2 lam) and k/l = 1/delta along the
+    # way.  l is the fastest w (hence f-hat) can move, rad/s^3.  The paper's
+    # intent: l low in healthy flight, so that the observer itself smooths w,
+    # and raised by eq (12) when a fault drives eps out of the dead zone.
+    #  * delta = 0.01 (the paper's) keeps k = l/delta >> sqrt(l): the implicit
+    #    step then holds eps ~ ((|g - w| - h l)/k)^2, so eps leaves the dead
+    #    zone when the torque the model does not explain (not the gyro noise,
+    #    which k squashes) is large, and w moves at l toward g.
+    #  * A small lam puts l's floor in the 8 delta^4/lam term: lam = 6.0e-9 gives
+    #    l0 = 13.3 rad/s^3 (k0 = 1333): healthy w follows gusts at most 13 rad/s^2
+    #    per second, so little of their torque reaches f-hat.  It also makes the
+    #    adaptation fast: dl/deta = 8.3e7, and eta grows by h sqrt|eps|/(2 delta)
+    #    per step, so one step out of the dead zone takes l to its cap at any
+    #    rate from 25 Hz to 1 kHz and w follows the fault within a step or two.
+    #  * The dead zone (eta_bar_nm) and the cap (eta_max) below.
+    #: delta_i of eqs (12)-(14), 1/s: the paper's 0.01 (k rises 1/delta = 100
+    #: times faster than l; see above).
     delta: float = 0.01
-    #: lambda_i of eqs (13)-(14).  l's floor is lambda/2, and l bounds how fast
-    #: w (hence f-hat) can move: rad/s^2 per second.  The paper's 10 gives
-    #: l ~ 5 and a 0.7 s delay for a 20 % loss (docs/paper.md).  With the
-    #: paper's delta the adaptation (12)-(14) raises k, not l (dk/dl = 1/delta),
-    #: so l's floor is what sets the speed: 1000 gives l ~ 500 rad/s^3, which
-    #: closes the ~15 rad/s^2 step of a 40 % loss on a 450 quad in ~0.03 s.
-    #: Healthy f-hat stays quiet because of the dead zone and the isolation
-    #: stage's filtering.
-    lam: float = 1000.0
-    #: Gyro noise standard deviation the dead zone is set against, rad/s.
+    #: lambda_i of eqs (13)-(14), rad/s^3 (eq 14 adds lam/2 to l; the paper's units
+    #: are loose).
+    #: Sets l's floor 8 delta^4/lam + lam/2 + 4 delta^2 = 13.3 rad/s^3 and the
+    #: adaptation's speed dl/deta = 1/(2 lam) (see above).  A lower floor smooths
+    #: more but finds the losses under the dead zone later (a 20 % loss of a 450
+    #: quad: ~0.5 s at 12 rad/s^3, 0.43 s at 15); 13.3 was chosen on the tuning
+    #: flights (benchmarks/curves.py).  The paper prints 10 (``--paper-gains``):
+    #: l ~ 5 rad/s^3, which its adaptation hardly moves: ~1.5 s to follow a 20 % loss.
+    lam: float = 6.0e-9
+    #: Gyro noise standard deviation a dead zone in rad/s is set against, rad/s.
     #: 0.005 rad/s is a typical ArduPilot-filtered MEMS gyro in flight.
     gyro_noise_rad_s: float = 0.005
-    #: Dead zone eta_bar of eq (12) in multiples of ``gyro_noise_rad_s``.  The
-    #: gains only ever grow (eq 12), so the dead zone must sit above the noise:
-    #: 4 sigma is exceeded by noise alone ~6e-5 of the time.
+    #: Dead zone eta_bar of eq (12) in multiples of ``gyro_noise_rad_s``, used when
+    #: ``eta_bar_nm`` is 0 (``--paper-gains``): 4 sigma is exceeded by noise alone
+    #: ~6e-5 of the time, as a growing-only gain needs.
     eta_bar_sigmas: float = 4.0
+    #: Dead zone of eq (12) as the torque the model does not explain, N m (0: use
+    #: eta_bar_sigmas).  Per axis eta_bar_i = (eta_bar_nm / (J_i k0))^2 rad/s with
+    #: the vehicle's inertia J_i (mavfdi.observer).  0.23 N m lies above the
+    #: strongest gusts the accuracy benchmark flies (0.15 N m) and below a 40 %
+    #: loss of one rotor of a 450 quad (~0.25-0.35 N m about roll or pitch): on
+    #: that vehicle 14 rad/s^2 about roll and pitch.  Smaller losses are found
+    #: with l at its floor, more slowly.  Limits: gusts larger than this torque,
+    #: or gyro noise whose finite difference (4 sigma: 4 sqrt(2) sigma / h)
+    #: exceeds eta_bar_nm / J (a 450's roll axis above ~250 Hz at 0.01 rad/s,
+    #: ~500 Hz at 0.005; its yaw axis, of larger inertia, above ~140 / 280 Hz),
+    #: raise the gains in healthy flight, and the observer then runs like a
+    #: finite difference (as mavfdi's tuning before this one did).
+    eta_bar_nm: float = 0.23
     #: Cap on the adaptive state eta (an addition to the paper, whose eta is
-    #: unbounded): one glitch must not freeze k, l high for the rest of a flight.
-    eta_max: float = 2000.0
+    #: unbounded), in eta's unit (eq 12: eta integrates sqrt|eps| / (2 delta)):
+    #: 2 lam (l_max - l0) with l_max = 3000 rad/s^3, so that l and k stay bounded
+    #: (l <= 3000, k <= 3.0e5) and one glitch cannot take them anywhere.  At l = 3000
+    #: w follows even a total loss (~40 rad/s^2 on a 450 quad) in ~0.015 s.
+    eta_max: float = 3.584e-5
+    #: Decay rate of eta while |eps| stays inside the dead zone, 1/s (an addition;
+    #: 0 = the paper, whose gains only grow).  0.1/s: after a transient (a
+    #: start-up trim, a gust the dead zone let through) the gains come back to
+    #: their floor within about a minute and the observer smooths again, slowly
+    #: enough that after a fault they stay up while f-hat settles and the
+    #: manoeuvres move the fault's torque.  Faster decay (0.3/s and more) returns
+    #: the observer to its floor between gusts, and each jump back to high gain
+    #: then shows the torque it had smoothed away as a step: false alarms in the
+    #: tuning flights (tens in 10 h with the lowest l floors).
+    eta_decay_per_s: float = 0.1
 
     # -------------------------------------------------------------- isolation
     #: Time after a (re)start before anything is learned or tested, s: the
@@ -76,9 +129,14 @@ class Tuning:
     #: learned as the new normal.  The disturbance levels are a running mean
     #: (every healthy second counts equally) until they reach this time scale.
     baseline_tau_s: float = 30.0
-    #: Low-pass time constant on the torque residual J w before the test, s.
-    #: Rate-independent (alpha = 1 - exp(-dt/tau)); trades delay for noise.
-    residual_tau_s: float = 0.05
+    #: Low-pass time constant on the torque residual J w before the test (and on
+    #: the body torque of the model-error term), s.  Rate-independent (alpha =
+    #: 1 - exp(-dt/tau)); trades delay for noise.  0.01: the adaptive observer
+    #: smooths healthy w itself (its l floor), so a longer filter only adds delay;
+    #: for the observers that do not (the linear ESO, the fixed-gain STW) 0.01
+    #: and 0.05 lie on one noise-delay curve, 0.01 slightly ahead
+    #: (benchmarks/curves.py), so every observer uses the same value.
+    residual_tau_s: float = 0.01
     #: Averaging time of the f-hat estimate, s: exponentially weighted least
     #: squares over the recent past.  It weights the moments when a rotor is
     #: well excited (high u_i) most, so an idling rotor in a manoeuvre cannot
@@ -90,14 +148,17 @@ class Tuning:
     #: ~1 s of gusts.
     f_slow_tau_s: float = 1.0
     #: Difference between the fast and the slow loss estimate that counts as a
-    #: change (restarts the slow average).
+    #: change (restarts the slow average), fraction of the rotor's thrust: about
+    #: 3 sigma of the fast estimate's healthy scatter.
     f_change: float = 0.08
     #: Low-pass time constant of the second, slow residual test, s.  Gusts are
     #: band-limited (~2 Hz): over 1 s they average down several times more
     #: than a step does, so a 20 % loss in strong gusts is still found (later).
     slow_tau_s: float = 1.0
     #: The baseline and disturbance levels learn only from steps whose test
-    #: statistics are under this fraction of z_threshold.
+    #: statistics are under this fraction of z_threshold (and of
+    #: z_slow_threshold), dimensionless: a loss too small to trip the test must
+    #: not be learned as normal.
     learn_gate: float = 0.8
     #: Fewest observer steps the first baseline is learned from (a variance
     #: from fewer samples is meaningless), steps.
@@ -107,23 +168,24 @@ class Tuning:
     #: sample of band-limited gusts under- or over-states their level by ~50 %.
     warm_s: float = 6.0
     #: Threshold of the weighted residual test (generalised eq 23), in
-    #: standard deviations of the learned disturbance level.
+    #: standard deviations (sigmas) of the learned disturbance level.
     z_threshold: float = 5.0
     #: Threshold of the slow test, sigmas of the slow residual's learned level.
     #: Lower than the fast one: averaged over 1 s the statistic is close to
     #: Gaussian, while the fast one sees manoeuvre transients with heavy tails.
     z_slow_threshold: float = 4.0
-    #: Smallest thrust loss (1 - f) reported as a fault: below 10 % model error
+    #: Smallest thrust loss (1 - f, fraction of the rotor's thrust) reported as a
+    #: fault: below 10 % model error
     #: (coefficients 10-20 % off, expo, lag) and a fault cannot be told apart.
     min_loss: float = 0.1
     #: The test must hold this long before "fault" (persistence), s.
     persist_s: float = 0.1
     #: Below the threshold this long clears a fault, s.
     clear_s: float = 1.0
-    #: Second-best rotor explaining at least this share of the best rotor's
-    #: chi^2 means the data cannot tell them apart: "ambiguous".
+    #: Second-best rotor explaining at least this share (fraction) of the best
+    #: rotor's chi^2 means the data cannot tell them apart: "ambiguous".
     ambiguity_ratio: float = 0.6
-    #: Model error assumed in B u, as a fraction of the commanded torque about
+    #: Model error assumed in B u, as a fraction (dimensionless) of the commanded torque about
     #: trim: 10-20 % coefficient error, expo and lag widen the uncertainty in
     #: manoeuvres instead of raising alarms.
     model_error_frac: float = 0.25
@@ -138,7 +200,9 @@ class Tuning:
     #: Below these rates the observer cannot follow the 0.1 s dynamics of a
     #: thrust loss (Nyquist for ~5 Hz content, and the ESO needs several
     #: samples per persistence window), so mavfdi refuses to guess, Hz.
+    #: Gyro (body rates):
     min_gyro_hz: float = 10.0
+    #: Servo outputs, Hz: the commands change more slowly than the rates.
     min_servo_hz: float = 5.0
 
     #: Mean commanded thrust, as a fraction of the hover thrust that the vehicle
@@ -156,15 +220,16 @@ class Tuning:
     #: nor the data give it: ArduPilot's own MOT_THST_HOVER default.  The report
     #: says when it was used.
     hover_thrust_default: float = 0.35
-    #: Once airborne, "low throttle" means a mean thrust below this fraction of
-    #: the airborne gate (hysteresis: a descent throttles down too).
+    #: Once airborne, "low throttle" means a mean thrust below this fraction
+    #: (dimensionless) of the airborne gate (hysteresis: a descent throttles down too).
     landed_frac: float = 0.5
     #: A PWM at or above this is no command (65535 = "not used" in MAVLink), us.
     pwm_invalid_us: float = 2500.0
     #: Time constant of the sample-rate meters (EWMA of the interval), s.
     rate_tau_s: float = 1.0
-    #: Within this many f_tau_s of the last restart of the slow f-hat average the
-    #: fast one may still be converging, so half of f_change counts as a change.
+    #: Within this many f_tau_s (dimensionless multiple) of the last restart of the
+    #: slow f-hat average the fast one may still be converging, so half of
+    #: f_change counts as a change.
     f_settle_taus: float = 4.0
 
     # ------------------------------------------------------------ alert policy
@@ -172,10 +237,17 @@ class Tuning:
     #: the first ``alert_converge_s`` by ``alert_converge_df`` and at most every
     #: ``alert_refine_interval_s`` (f-hat is still converging), then by
     #: ``alert_refine_df`` and at most every ``alert_late_interval_s``.
+    #: Converging phase after the fault is declared, s (f-hat settles in ~1-3 s):
     alert_converge_s: float = 3.0
+    #: f-hat change that is news while converging, fraction of thrust (2 %: the
+    #: estimate's typical error, so an operator sees it settle):
     alert_converge_df: float = 0.02
+    #: Shortest interval between CRITICALs while converging, s (5 per second at most):
     alert_refine_interval_s: float = 0.2
+    #: f-hat change that is news once converged, fraction of thrust (5 %: more
+    #: than gusts move a steady estimate):
     alert_refine_df: float = 0.05
+    #: Shortest interval between CRITICALs once converged, s:
     alert_late_interval_s: float = 5.0
     #: At most one "suspect" WARNING per this many seconds (a flapping status
     #: must not flood the link), s.
@@ -256,17 +328,27 @@ class Tuning:
     def __post_init__(self):
         for f in fields(self):
             v = getattr(self, f.name)
-            lo, hi = RANGES.get(f.name, (0.0, math.inf))
+            lo, hi = RANGES[f.name]
             if not isinstance(v, (int, float)) or not (lo <= v <= hi) or math.isnan(v):
                 raise ValueError(f"tuning {f.name} = {v!r} is outside its valid range [{lo:g}, {hi:g}]")
 
     @property
     def eta_bar(self) -> float:
-        """Dead zone of eq (12), rad/s."""
+        """Dead zone of eq (12) in its rad/s form (used when ``eta_bar_nm`` is 0), rad/s."""
         return self.eta_bar_sigmas * self.gyro_noise_rad_s
 
+    def dead_zone(self, J) -> np.ndarray:
+        """Eq (12)'s dead zone per axis, rad/s, for a vehicle of inertia ``J`` (3,) kg m^2."""
+        return self.observer_gains().dead_zone(J)
+
     def observer_gains(self) -> ObserverGains:
-        return ObserverGains.make(self.delta, self.lam, self.eta_bar, self.eta_max)
+        return ObserverGains.make(self.delta, self.lam, self.eta_bar, self.eta_max, self.eta_decay_per_s,
+                                  self.eta_bar_nm)
+
+    def paper_gains(self) -> "Tuning":
+        """This tuning with the paper's printed observer (``mavfdi paper --paper-gains``):
+        see :data:`PAPER_GAINS`."""
+        return self.with_(**PAPER_GAINS)
 
     def with_(self, **changes) -> "Tuning":
         known = {f.name for f in fields(self)}
@@ -274,6 +356,15 @@ class Tuning:
         if bad:
             raise ValueError(f"unknown tuning key(s): {', '.join(sorted(bad))}")
         return replace(self, **changes)
+
+
+#: The paper's printed observer constants (Gong et al. 2020, section 3): delta =
+#: 0.01, lambda = 10, gains that only grow (no decay), the dead zone in rad/s
+#: (the paper prints none: 4 gyro-noise sigmas, 0.02 rad/s); eta keeps the
+#: project's cap of 2000 (l <= 105 rad/s^3), as mavfdi's tuning did before
+#: the dead zone became a torque.
+PAPER_GAINS = {"delta": 0.01, "lam": 10.0, "eta_bar_nm": 0.0, "eta_bar_sigmas": 4.0, "eta_max": 2000.0,
+               "eta_decay_per_s": 0.0}
 
 
 TUNING_DTYPE = np.dtype([(f.name, "f8") for f in fields(Tuning)], align=True)

@@ -140,10 +140,14 @@ def test_paper_figures_mark_the_onset_and_use_no_offsets(paper_figures):
             assert len(onset) == 1 and np.allclose(onset[0].get_xdata(), ONSET_S), name
         _assert_no_offsets(fig)
         _assert_legends_off_the_data(fig)
-    # Fig 3's l hardly moves with mavfdi's lambda (500.0004 -> 500.0006): the axis says so, in units
+    # Fig 3: with mavfdi's gains l sits at its floor, then rises at the onset (issue 14), in units;
+    # a line that moves needs no "moves only from" note
     ax_l = _by_ylabel(figs["case1_fig3_gains.png"], "l (eq 14)")
     assert report.L_UNIT in ax_l.get_ylabel()
-    assert any("moves only from" in t.get_text() for t in ax_l.texts)
+    pitch = [ln for ln in ax_l.get_lines() if ln.get_label() == "l pitch (y)"][0]
+    x, y = pitch.get_xdata(), pitch.get_ydata()
+    assert y[x < ONSET_S].max() < 20 and y[x > ONSET_S + 0.1].min() > 100 * y[x < ONSET_S].max()
+    assert not any("moves only from" in t.get_text() for t in ax_l.texts)
     # Figs 4 and 5 also mark when the fault was declared
     delay = res["record"]["detect_delay_s"]
     for name in ("case1_fig4_residuals.png", "case1_fig5_f.png"):

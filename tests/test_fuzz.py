@@ -1,6 +1,6 @@
 """Issue 6 part 1: seeded fuzzing of .tlog logs through analyze.
 
-Over 1,000 mutations of a short simulated log (4.5 s, HIGHRES_IMU 50 Hz,
+Over 1,000 mutations of a short simulated log (7 s, HIGHRES_IMU 50 Hz,
 SERVO_OUTPUT_RAW 25 Hz, motor 2 at 70 % from 3.2 s) plus a few of a prefix of
 each log in ``logs/``: every run ends in a report or a one-line MavfdiError,
 never a traceback.  ``benchmarks/fuzz.py`` runs more, over the full logs.
@@ -31,7 +31,10 @@ PREFIX_S = 1.5
 
 @pytest.fixture(scope="session")
 def short_log(tmp_path_factory) -> bytes:
-    p = fuzz.sim_tlog(tmp_path_factory.mktemp("fz") / "short.tlog", VEH, 4.5, gyro_hz=50, servo_hz=25,
+    # 7 s: with the adaptive tuning (issue 14) a 30 % loss, under the observer's dead zone, is
+    # followed at l's floor and its f-hat settles ~1.2 s after the onset; at 4.5 s the 2 s
+    # verdict window still averaged the converging estimate (0.84 for 0.7).
+    p = fuzz.sim_tlog(tmp_path_factory.mktemp("fz") / "short.tlog", VEH, 7.0, gyro_hz=50, servo_hz=25,
                       fault_rotor=2, fault_f=0.7, fault_onset_s=3.2, seed=11)
     return p.read_bytes()
 

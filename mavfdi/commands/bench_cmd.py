@@ -55,6 +55,45 @@ def accuracy(
         typer.echo(f"wrote {markdown_out}", err=True)
 
 
+@bench_app.command("curves")
+def curves(
+    quick: Annotated[bool, typer.Option("--quick", metavar="", help="The quick evaluation set (or 30 min of "
+                                        "fault-free design flights).")] = False,
+    design: Annotated[bool, typer.Option("--design", metavar="", help="On the design flights the default tuning "
+                                         "was chosen on (seeds from 1.6e9 and 2e9), not on the evaluation set.")] = False,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the curves as JSON here.")] = None,
+    markdown_out: Annotated[Path | None, typer.Option("--markdown", help="Write the tables here.")] = None,
+    plot: Annotated[Path | None, typer.Option("--plot", help="Write the figure (PNG) here.")] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the evaluation set.")] = 0,
+    jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Worker processes.")] = 2,
+    force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite existing outputs.")] = False,
+) -> None:
+    """Noise-delay curve of each observer over its free parameter (linear ESO: omega_o; fixed STW: L;
+    adaptive STW: l's floor), same flights and isolation stage, and where the adaptive default sits."""
+    from ..bench import curves_markdown, plot_curves, run_curves
+
+    for p in (json_out, markdown_out, plot):
+        if p is not None:
+            check_writable(p, force)
+
+    def progress(i: int, n: int) -> None:
+        if i == n or i % 25 == 0:
+            typer.echo(f"  {i}/{n} flights", err=True)
+
+    report = run_curves(seed=seed, quick=quick, jobs=jobs, design=design, progress=progress)
+    md = curves_markdown(report)
+    typer.echo(md)
+    if json_out is not None:
+        write_json(json_out, report, force)
+        typer.echo(f"wrote {json_out}", err=True)
+    if markdown_out is not None:
+        write_text(markdown_out, md, force)
+        typer.echo(f"wrote {markdown_out}", err=True)
+    if plot is not None:
+        plot_curves(report, plot, force)
+        typer.echo(f"wrote {plot}", err=True)
+
+
 @bench_app.command("throughput")
 def throughput(
     minutes: Annotated[list[float] | None, typer.Option(

@@ -28,9 +28,10 @@ def paper(
     seed: Annotated[int, typer.Option(help="Seed of the random disturbance |dM_i| < 0.15 N m.")] = 1,
     rate_hz: Annotated[float, typer.Option("--rate", help="Gyro sample rate, Hz.")] = 1000.0,
     paper_gains: Annotated[bool, typer.Option(
-        "--paper-gains", metavar="", help=f"Use the paper's printed lambda = 10 instead of mavfdi's {Tuning().lam:g}. Its eq (14) then "
-        "keeps l near lambda/2 = 5 rad/s^3, the most w can move per second, so the 20 % loss of case 1 "
-        "takes ~1.5 s to detect instead of ~0.13 s.")] = False,
+        "--paper-gains", metavar="", help="Use the paper's printed observer (delta = 0.01, lambda = 10, gains that only "
+        "grow, a dead zone of 4 gyro-noise sigmas) instead of mavfdi's. Its eq (14) then keeps l near lambda/2 = "
+        "5 rad/s^3, the most w can move per second, and the adaptation hardly raises it, so the 20 % loss of "
+        "case 1 takes ~1.5 s to detect instead of ~0.11 s.")] = False,
     no_plots: Annotated[bool, typer.Option("--no-plots", metavar="", help="Write paper.json only.")] = False,
     force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite existing files in --out.")] = False,
 ) -> None:
@@ -54,7 +55,7 @@ def paper(
         raise MavfdiError(f"--out {out} exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
     check_writable(out / "paper.json", force)
-    tuning = Tuning().with_(lam=10.0) if paper_gains else Tuning()
+    tuning = Tuning().paper_gains() if paper_gains else Tuning()
     vehicle = load_vehicle("paper")
     records = []
     typer.echo(f"{'case':6} {'rotor':>5} {'f_true':>6} {'f_est':>6} {'others_est':>22} {'delay_s':>8}")
@@ -72,7 +73,10 @@ def paper(
         "vehicle": vehicle.name,
         "seed": seed,
         "rate_hz": rate_hz,
-        "tuning": {"delta": tuning.delta, "lam": tuning.lam, "eta_bar": tuning.eta_bar},
+        "tuning": {"delta": tuning.delta, "lam": tuning.lam, "eta_bar": tuning.eta_bar,
+                   "eta_bar_nm": tuning.eta_bar_nm, "dead_zone_rad_s": [float(x) for x in tuning.dead_zone(vehicle.J)],
+                   "eta_max": tuning.eta_max, "eta_decay_per_s": tuning.eta_decay_per_s,
+                   "paper_gains": paper_gains},
     }
     write_json(out / "paper.json", doc, force=force)
     typer.echo(f"wrote {out / 'paper.json'}" + ("" if no_plots else " and figures"))
