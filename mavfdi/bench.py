@@ -284,27 +284,39 @@ def flight_metrics(sc: Scenario, hist: dict) -> dict:
     return out
 
 
-def run_scenario(sc: Scenario, params: dict, methods=METHODS) -> tuple[Scenario, dict]:
+def run_scenario(sc: Scenario, params: dict, methods=METHODS, changes: dict | None = None) -> tuple[Scenario, dict]:
     """Simulate once, run every method on the same samples; returns (scenario, {method: metrics}).
 
     Every method is the same :class:`Detector` (compiled batch loop) with its
     observer: the adaptive one, or a baseline with its tuned ``params``.
     """
-    return run_configs(sc, [(m, m, params, {}) for m in methods])
+    return run_configs(sc, [(m, m, params, changes or {}) for m in methods])
 
 
 def run_configs(sc: Scenario, configs) -> tuple[Scenario, dict]:
     """Simulate once and run each ``(name, observer, params, tuning_changes)`` of ``configs`` on
     the same samples (``tuning_changes`` are :meth:`Tuning.with_` keywords); returns
     (scenario, {name: metrics}).  The metrics also say how high the observer's gain l rose
-    (``l_max``, roll and pitch, rad/s^3, for the adaptive observer's curve)."""
+    (``l_max``, roll and pitch, rad/s^3, for the adaptive observer's curve), the share of steps
+    (after the first ``settle_s``) in which l was above twice its floor (``l_raised_frac``: before
+    the onset in a faulty flight) and, in a faulty flight, l's largest value in the first second
+    after the onset over its floor (``l_rise``)."""
     veh, arrays = simulate(sc)
     res = {}
     for name, observer, params, changes in configs:
         tn = Tuning().with_(**changes) if changes else Tuning()
         hist = Detector(veh, tn, observer=observer, observer_params=params).run_arrays(arrays).history.arrays()
         m = flight_metrics(sc, hist)
-        m["l_max"] = float(hist["l"][:, :2].max()) if len(hist["l"]) else 0.0
+        lrp = hist["l"][:, :2].max(axis=1) if len(hist["l"]) else np.zeros(0)
+        m["l_max"] = float(lrp.max()) if lrp.size else 0.0
+        if observer == "adaptive-stw" and lrp.size:
+            l0 = float(tn.observer_gains().l(np.zeros(3))[0])
+            t = hist["t_s"]
+            calm = (t >= t[0] + tn.settle_s) & ((t < sc.onset_s) if sc.rotor is not None else True)
+            m["l_raised_frac"] = float(np.mean(lrp[calm] > 2.0 * l0)) if calm.any() else 0.0
+            if sc.rotor is not None:
+                after = (t >= sc.onset_s) & (t <= sc.onset_s + 1.0)
+                m["l_rise"] = float(lrp[after].max() / l0) if after.any() else None
         res[name] = m
     return sc, res
 
@@ -332,7 +344,8 @@ def healthy_noise(results: list[dict], method: str) -> float:
     return math.sqrt(ss / n) if n else float("nan")
 
 
-def tune_baselines(seed: int = 0, jobs: int = 2, iterations: int = 7, n_flights: int = 30) -> dict:
+def tune_baselines(seed: int = 0, jobs: int = 2, iterations: int = 7, n_flights: int = 30,
+                   changes: dict | None = None) -> dict:
     """Match each baseline's healthy f-hat noise to the adaptive observer's on tuning flights.
 
     Log-bisection of omega_o in :data:`LINEAR_RANGE` and L in :data:`FIXED_RANGE`;
@@ -342,7 +355,7 @@ def tune_baselines(seed: int = 0, jobs: int = 2, iterations: int = 7, n_flights:
     """
     scs = tuning_scenarios(seed, n_flights)
     preload(scs, jobs)
-    base = _map(partial(run_scenario, params={}, methods=("adaptive-stw",)), scs, jobs)
+    base = _map(partial(run_scenario, params={}, methods=("adaptive-stw",), changes=changes), scs, jobs)
     target = healthy_noise([r for _, r in base], "adaptive-stw")
     out = {"target_noise": target, "tuning_seeds": [s.seed for s in scs],
            "tuning_hours": round(sum(s.duration_s for s in scs) / 3600.0, 3),
@@ -350,7 +363,7 @@ def tune_baselines(seed: int = 0, jobs: int = 2, iterations: int = 7, n_flights:
     for method, key, (lo, hi) in (("linear-eso", "linear_omega_o", LINEAR_RANGE),
                                   ("fixed-stw", "fixed_L", FIXED_RANGE)):
         def noise(p):
-            rs = _map(partial(run_scenario, params={key: p}, methods=(method,)), scs, jobs)
+            rs = _map(partial(run_scenario, params={key: p}, methods=(method,), changes=changes), scs, jobs)
             return healthy_noise([r for _, r in rs], method)
         a, b = math.log(lo), math.log(hi)
         n_lo = noise(lo)
@@ -432,6 +445,7 @@ def curve_point(pairs, name: str) -> dict:
     correct rotor, p95 f-hat error, false alarms, and how often l rose in fault-free flight."""
     m = summarise(pairs, name)
     healthy = [r[name] for s, r in pairs if s.rotor is None]
+    adaptive = any("l_raised_frac" in r[name] for _, r in pairs)
     return {"healthy_f_noise": m["healthy_f_noise"], "delay_median_s": m["delay_median_s"],
             "delay_median_50_25_s": m["per_rate"].get("50/25", {}).get("delay_median_s"),
             "detection_rate": m["detection_rate"], "isolation_rate": m["isolation_rate"],
@@ -439,8 +453,16 @@ def curve_point(pairs, name: str) -> dict:
             "fault_free_hours": m["fault_free_hours"],
             "delay_median_f08_s": m["per_f"].get("0.8", {}).get("delay_median_s"),
             "detection_rate_f09": m["per_f"].get("0.9", {}).get("detection_rate"),
-            "gain_raised_fraction": (_r(float(np.mean([h["l_max"] > 100.0 for h in healthy])), 3)
-                                     if healthy and name.startswith("adaptive-stw") else None)}
+            # fault-free flights in which l ever went above twice its floor, and the share of their
+            # time it spent there (the adaptation's "near the floor in healthy flight")
+            "gain_raised_fraction": (_r(float(np.mean([h.get("l_raised_frac", 0.0) > 0 for h in healthy])), 3)
+                                     if healthy and adaptive else None),
+            "gain_raised_time": (_r(float(np.mean([h.get("l_raised_frac", 0.0) for h in healthy])), 4)
+                                 if healthy and adaptive else None),
+            # median over faulty flights (f <= 0.8) of l's peak in the first second after onset / floor
+            "l_rise_median": (_r(_q([r[name]["l_rise"] for s, r in pairs if s.rotor is not None
+                                     and s.f <= DETECT_F_MAX and r[name].get("l_rise") is not None], 50), 2)
+                              if adaptive else None)}
 
 
 def run_curves(seed: int = 0, quick: bool = False, jobs: int = 2, design: bool = False,
@@ -494,14 +516,15 @@ def curves_markdown(report: dict) -> str:
             continue
         lines += [f"**{key}**", "", f"| {heads[key]} | healthy f̂ noise | median delay (s) | at 50/25 Hz (s) "
                   "| median delay f = 0.8 (s) | detection | correct rotor | f = 0.9 detected | p95 abs(f̂ − f) "
-                  "| false alarms (fault-free) | l raised in fault-free flights |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "| false alarms (fault-free) | l > 2 × floor: fault-free flights / time | l peak / floor after onset |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rows + ([report["adaptive_default"] | {"parameter": "default"}] if key == "adaptive-stw" else []):
             lines.append(f"| {r['parameter']} | {_fmt(r['healthy_f_noise'], 4)} | {_fmt(r['delay_median_s'])} "
                          f"| {_fmt(r['delay_median_50_25_s'])} | {_fmt(r['delay_median_f08_s'])} "
                          f"| {_fmt(r['detection_rate'], pct=True)} | {_fmt(r['isolation_rate'], pct=True)} "
                          f"| {_fmt(r['detection_rate_f09'], pct=True)} | {_fmt(r['f_err_p95'])} | {r['false_alarms']} "
-                         f"| {_fmt(r['gain_raised_fraction'], pct=True)} |")
+                         f"| {_fmt(r['gain_raised_fraction'], pct=True)} / {_fmt(r.get('gain_raised_time'), pct=True)} "
+                         f"| {_fmt(r.get('l_rise_median'), 1)} |")
         lines.append("")
     k = report["comparison"]
     lines.append(f"At the adaptive default (noise {_fmt(k['adaptive_noise'], 4)}, median delay "
@@ -660,19 +683,21 @@ def adaptive_parameter(tn: Tuning | None = None) -> dict:
 
 
 def run_accuracy(quick: bool = False, long: bool = False, seed: int = 0, jobs: int = 2,
-                 progress=None, params: dict | None = None) -> dict:
-    """The whole benchmark: tune the baselines, run the evaluation set, summarise (pinned JSON)."""
+                 progress=None, params: dict | None = None, changes: dict | None = None) -> dict:
+    """The whole benchmark: tune the baselines, run the evaluation set, summarise (pinned JSON).
+    ``changes`` (:meth:`Tuning.with_` keywords, e.g. :data:`mavfdi.tuning.PAPER_GAINS`) apply to
+    every observer's detector (the observer constants only touch the adaptive one)."""
     t0 = time.perf_counter()
-    tuned = params or tune_baselines(seed, jobs, iterations=6 if quick else 8)
+    tuned = params or tune_baselines(seed, jobs, iterations=6 if quick else 8, changes=changes)
     scs = make_scenarios(seed, quick, long)
-    pairs = _map(partial(run_scenario, params=tuned), scs, jobs, progress)
+    pairs = _map(partial(run_scenario, params=tuned, changes=changes), scs, jobs, progress)
     pairs.sort(key=lambda p: p[0].index)
     methods = {m: summarise(pairs, m) for m in METHODS}
     methods["linear-eso"]["parameter"] = {"omega_o_rad_s": _r(tuned["linear_omega_o"], 3)}
     methods["fixed-stw"]["parameter"] = {"L": _r(tuned["fixed_L"], 2),
                                          "k": _r(1.5 * math.sqrt(tuned["fixed_L"]), 3),
                                          "l": _r(1.1 * tuned["fixed_L"], 2)}
-    methods["adaptive-stw"]["parameter"] = adaptive_parameter()
+    methods["adaptive-stw"]["parameter"] = adaptive_parameter(Tuning().with_(**(changes or {})))
     command_faults = run_command_faults(seed, quick, jobs, progress, long)
     return {
         "command_faults": command_faults,
@@ -681,6 +706,7 @@ def run_accuracy(quick: bool = False, long: bool = False, seed: int = 0, jobs: i
         "comparison": comparison(methods),
         "tuning": {k: (_r(v, 6) if isinstance(v, float) else v) for k, v in tuned.items()},
         "config": {"quick": quick, "long": long, "seed": seed, "jobs": jobs, "flights": len(scs),
+                   "tuning_changes": dict(changes or {}),
                    "f_values": list(F_VALUES), "rate_pairs": [f"{g:g}/{s:g}" for g, s in RATE_PAIRS],
                    "healthy_flight_s": HEALTHY_FLIGHT_S, "f_err": "per step, true rotor, from onset + 1 s, f <= 0.8",
                    "detection": "fault or ambiguous status at or after onset, f <= 0.8",

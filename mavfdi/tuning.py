@@ -67,6 +67,21 @@ class Tuning:
     #    per step, so one step out of the dead zone takes l to its cap at any
     #    rate from 25 Hz to 1 kHz and w follows the fault within a step or two.
     #  * The dead zone (eta_bar_nm) and the cap (eta_max) below.
+    # Why not the paper's regime (lam/2 the floor, lam = 2 l0): there k0 ~ 2 delta
+    # is tiny and l rises only by sqrt|eps|/(4 delta lam) per second: with delta =
+    # 0.01 and l0 = 200, a fault's |eps| ~ 0.1 rad/s raises l by ~0.04 rad/s^3 a
+    # second, nothing; making it fast needs delta ~ 1e-7, i.e. k = l/delta ~ 1e9,
+    # which is this small-lam regime again.  delta sets dk/dl = 1/delta and, with
+    # l0 fixed, how fast l rises (dl/dt / l0 ~ (|g - w| - h l) / (32 delta^4 l)).
+    # Chosen on the design flights only (benchmarks/candidates.py, 288 faulty
+    # flights and 1 h fault-free, seeds from 1.6e9, 2e9 and 2.1e9, never an
+    # evaluation's; docs/accuracy.md has the table): against the former default
+    # (lam = 1000, l = 500 fixed; delay 1.06x the linear ESO's at equal noise,
+    # 50/25 Hz median 0.152 s) and an l floor of 100-300 with the same dead zone
+    # (1.12-1.21x: quieter it is not, and the linear ESO at omega_o >= 200 is
+    # as fast), this tuning is 0.72x with 99.6 % detection and correct rotor and a
+    # 0.144 s median at 50/25 Hz.  A 0.26-0.30 N m dead zone reaches 0.68-0.71x
+    # but is slower at 50/25 Hz (0.146-0.152 s) and names the rotor less often.
     #: delta_i of eqs (12)-(14), 1/s: the paper's 0.01 (k rises 1/delta = 100
     #: times faster than l; see above).
     delta: float = 0.01
@@ -75,8 +90,9 @@ class Tuning:
     #: Sets l's floor 8 delta^4/lam + lam/2 + 4 delta^2 = 13.3 rad/s^3 and the
     #: adaptation's speed dl/deta = 1/(2 lam) (see above).  A lower floor smooths
     #: more but finds the losses under the dead zone later (a 20 % loss of a 450
-    #: quad: ~0.5 s at 12 rad/s^3, 0.43 s at 15); 13.3 was chosen on the tuning
-    #: flights (benchmarks/curves.py).  The paper prints 10 (``--paper-gains``):
+    #: quad: ~0.5 s at 12 rad/s^3, 0.43 s at 15); 13.3 was chosen on the design
+    #: flights (``mavfdi bench curves --design``, benchmarks/candidates.py): floors
+    #: of 4-9 are quieter but raise 3-11 false alarms in 10 h of design flight.  The paper prints 10 (``--paper-gains``):
     #: l ~ 5 rad/s^3, which its adaptation hardly moves: ~1.5 s to follow a 20 % loss.
     lam: float = 6.0e-9
     #: Gyro noise standard deviation a dead zone in rad/s is set against, rad/s.

@@ -13,7 +13,7 @@ from mavfdi.tuning import PAPER_GAINS, RANGES, Tuning
 
 NAMES = [f.name for f in fields(Tuning)]
 #: a unit, or the word that says the value has none
-UNIT = re.compile(r"(\b(s|Hz|us|N m|rad/s|1/s|steps|sigmas?|fraction|dimensionless|multiple|share|times)\b"
+UNIT = re.compile(r"(\b(s|Hz|us|N m|rad/s|1/s|steps|samples|sigmas?|fraction|dimensionless|multiple|share|times)\b"
                   r"|rad/s\^[23]|\(rad/s\)\^2|delta\^)")
 
 

@@ -17,6 +17,7 @@ from ..analysis import (analyze_many, expand_inputs, table_paths, verdict_line, 
 from ..cli import app
 from ..errors import MavfdiError
 from ..outputs import check_writable, write_json
+from ..tuning import Tuning
 from ..vehicle import load_vehicle
 
 #: A single file larger than this gets a progress bar (on a terminal).
@@ -106,7 +107,7 @@ def _print_table(results: list[dict]) -> None:
     Console(width=max(100, int(os.environ.get("COLUMNS", "0") or 0))).print(t)
 
 
-def _with_progress(paths, jobs, vehicle, sysid, plots, force) -> list[dict]:
+def _with_progress(paths, jobs, vehicle, sysid, plots, force, tuning=None) -> list[dict]:
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -119,13 +120,15 @@ def _with_progress(paths, jobs, vehicle, sysid, plots, force) -> list[dict]:
             def fprog(x: float) -> None:
                 prog.update(task, completed=100 * x)
 
-            return analyze_many(paths, 1, vehicle, sysid=sysid, plots=plots, force=force, file_progress=fprog)
+            return analyze_many(paths, 1, vehicle, tuning=tuning, sysid=sysid, plots=plots, force=force,
+                                file_progress=fprog)
         task = prog.add_task(f"analysing {len(paths)} logs ({jobs} jobs)", total=len(paths))
 
         def bprog(done: int, total: int, res: dict) -> None:
             prog.update(task, completed=done)
 
-        return analyze_many(paths, jobs, vehicle, sysid=sysid, plots=plots, force=force, progress=bprog)
+        return analyze_many(paths, jobs, vehicle, tuning=tuning, sysid=sysid, plots=plots, force=force,
+                            progress=bprog)
 
 
 @app.command("analyze")
@@ -145,6 +148,9 @@ def analyze(
     sysid: Annotated[int | None, typer.Option("--sysid", min=1, max=255,
                                               help="Analyse this vehicle only (multi-vehicle logs).")] = None,
     force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite existing --json/--plot/--table files.")] = False,
+    paper_gains: Annotated[bool, typer.Option(
+        "--paper-gains", metavar="", help="Run the paper's printed observer constants (delta = 0.01, lambda = 10, "
+        "gains that only grow) instead of mavfdi's tuning (docs/paper.md section 5): much slower to follow a loss.")] = False,
 ) -> None:
     """Find which rotor lost thrust, and how much, in recorded logs.
 
@@ -154,6 +160,7 @@ def analyze(
     """
     if vehicle is not None:
         load_vehicle(vehicle)  # fail early, one line, on a bad vehicle
+    tuning = Tuning().paper_gains() if paper_gains else None
     paths, bad_inputs = expand_inputs(files)
     # Refuse before any work if an output exists (and --force was not given).
     plots = _plot_paths(plot, paths) if (plot is not None and paths) else {}
@@ -178,10 +185,10 @@ def analyze(
         long_file = any(p.is_file() and p.stat().st_size > LONG_FILE_BYTES for p in paths)
         # a progress bar only on a terminal (rich is imported only then: start-up counts)
         if sys.stderr.isatty() and (batch or long_file):
-            results = _with_progress(paths, jobs, vehicle, sysid, plots, force)
+            results = _with_progress(paths, jobs, vehicle, sysid, plots, force, tuning)
         else:
-            results = analyze_many(paths, jobs if len(paths) > 1 else 1, vehicle, sysid=sysid, plots=plots,
-                                   force=force)
+            results = analyze_many(paths, jobs if len(paths) > 1 else 1, vehicle, tuning=tuning, sysid=sysid,
+                                   plots=plots, force=force)
     results = bad_inputs + results  # inputs that named no log (empty dir, unmatched glob) first
 
     usable = [r for r in results if not r.get("error")]

@@ -30,9 +30,13 @@ def accuracy(
     seed: Annotated[int, typer.Option(help="Seed of the evaluation set.")] = 0,
     jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Worker processes.")] = 2,
     force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite existing outputs.")] = False,
+    paper_gains: Annotated[bool, typer.Option(
+        "--paper-gains", metavar="", help="The adaptive observer with the paper's printed constants (delta = 0.01, "
+        "lambda = 10, gains that only grow) instead of mavfdi's tuning; the baselines are matched to it.")] = False,
 ) -> None:
     """Seeded Monte Carlo: adaptive STW ESO vs linear ESO vs fixed-gain STW ESO, same isolation stage."""
     from ..bench import markdown, run_accuracy
+    from ..tuning import PAPER_GAINS
 
     if quick and long:
         raise MavfdiError("--quick and --long exclude each other")
@@ -44,7 +48,8 @@ def accuracy(
         if i == n or i % 10 == 0:
             typer.echo(f"  {i}/{n} flights", err=True)
 
-    report = run_accuracy(quick=quick, long=long, seed=seed, jobs=jobs, progress=progress)
+    report = run_accuracy(quick=quick, long=long, seed=seed, jobs=jobs, progress=progress,
+                          changes=dict(PAPER_GAINS) if paper_gains else None)
     md = markdown(report)
     typer.echo(md)
     if json_out is not None:
