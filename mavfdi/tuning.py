@@ -273,7 +273,7 @@ class Tuning:
     #: A named rotor whose loss, fitted to the torque residual taken straight from
     #: the gyro's derivative (J (omega' - f0), no observer), is at least this
     #: (1 - f) is sized from that fit instead of the ESO's w.  w moves at most l
-    #: rad/s^3 (``lam`` / 2 = 500): a total loss under saturation, up to ~140
+    #: rad/s^3 (500 when this was set; now 13.3 at its floor, 3000 at its cap): a total loss under saturation, up to ~140
     #: rad/s^2 on a 450 quad, takes w ~0.3 s to reach, and it then limit-cycles
     #: about it by ~0.2 in f; the derivative sees the loss at once, and a loss
     #: this large drowns its noise (~0.005 N m at 200 Hz).  0.8: only near-total

@@ -236,6 +236,18 @@ def test_explicit_vehicle_wins_over_sidecar(faulty_tlog, tmp_path):
     assert_one_line_error(bad, "no-such-frame")
 
 
+def test_paper_gains_runs_the_papers_observer_and_is_slower(faulty_tlog, tmp_path):
+    """--paper-gains: the paper's printed constants (lambda = 10: l ~ 5 rad/s^3, docs/paper.md
+    section 5) find the same rotor, later than mavfdi's tuning."""
+    ours, paper = tmp_path / "ours.json", tmp_path / "paper.json"
+    assert run_cli(faulty_tlog, "--json", ours).returncode == 0
+    proc = run_cli(faulty_tlog, "--paper-gains", "--json", paper)
+    assert proc.returncode == 0, proc.stderr
+    a, b = json.loads(ours.read_text())["verdict"], json.loads(paper.read_text())["verdict"]
+    assert a["rotor"] is not None and b["rotor"] == a["rotor"]
+    assert b["onset_s"] > a["onset_s"] + 0.2, (a, b)
+
+
 # ---------------------------------------------------------------- --force
 def test_outputs_never_overwritten_without_force(faulty_tlog, tmp_path):
     for opt, name in (("--json", "r.json"), ("--plot", "r.png"), ("--table", "t.csv")):
