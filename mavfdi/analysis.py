@@ -21,10 +21,11 @@ The result's pinned keys (others may be added, none renamed)::
 Added keys: ``path``, ``kind``, ``status_counts`` (detector steps per status),
 ``skipped`` (corrupt or unusable records, by cause), ``time_source``,
 ``rates_hz`` ({"gyro", "servo"}, median), ``esc_overrides`` (MOT_* from the
-log), ``vehicle`` ({"name", "from", "frame", "motors", "detail", "hover"}: ``from``
+log), ``vehicle`` ({"name", "from", "frame", "motors", "detail", "hover"}, and for a
+calibrated vehicle ``calibration``: {"date", "flights", "identified", "not_identified"}; ``from``
 is "file", "calibration", "log parameters" or "default", ``frame`` e.g. "quad-x" or
 "hexa-x", ``hover`` where the hover thrust came from: "mass", "MOT_THST_HOVER",
-"flight data" or "default hover throttle"), ``sysid``, ``messages`` (per type),
+"flight data", "calibration" or "default hover throttle"), ``sysid``, ``messages`` (per type),
 ``notes``; ``verdict`` adds ``status`` ("fault", "healthy", "ambiguous" or
 "unusable") and, when the log cannot be judged, ``reason`` and ``hint``.
 
@@ -57,6 +58,7 @@ from .errors import LogError, MavfdiError, VehicleError
 from .isolation import STATUS_CODES, Status
 from .mavlink import read_log
 from .monitor import Detector
+from .isolation import ROUGH_SOURCES
 from .report import plot_history, status_counts, verdict_window_mean
 from .tuning import Tuning
 from .vehicle import Vehicle, load_vehicle
@@ -107,8 +109,8 @@ def resolve_vehicle(path: str | os.PathLike,
     detail line (which file, or why).
 
     An explicit ``vehicle`` (object, built-in name or TOML path) wins; else a
-    sidecar ``X.toml``; else the built-in default (which the log's parameters
-    then refine, see :func:`_analyze`).
+    sidecar ``X.toml``; else the built-in default, which the log's parameters
+    then replace or complete (:func:`vehicle_from_log`).
     """
     if isinstance(vehicle, Vehicle):
         return vehicle, _from(vehicle, "file"), "given"
@@ -124,6 +126,62 @@ def resolve_vehicle(path: str | os.PathLike,
         return v, _from(v, "file"), f"{side.name} beside the log"
     v = load_vehicle(None)
     return v, "default", "built-in default"
+
+
+#: What the report's vehicle detail says when the log declares no frame.
+NO_FRAME_DETAIL = ("built-in default {name}: the log declares no frame (no FRAME_CLASS/FRAME_TYPE, FRAME, "
+                   "'Frame:' text or CA_ROTOR_*); give --vehicle FILE")
+
+
+def vehicle_from_log(base: Vehicle, base_from: str, base_detail: str, params: dict,
+                     texts: Iterable[str] = ()) -> tuple[Vehicle, str, str, list[str]]:
+    """The vehicle for a log: ``base`` (from :func:`resolve_vehicle`) completed by the
+    log's parameters (``params``: each one's first value; ``texts``: "Frame:" texts).
+
+    Without a vehicle file (``base_from`` "default") the parameters give the frame,
+    motor numbering, outputs, ESC map and hover thrust: ``from`` becomes "log
+    parameters" and the detail lists them ("FRAME_CLASS=2 FRAME_TYPE=1 (hexa-x),
+    SERVO1..6_FUNCTION, MOT_THST_HOVER=0.32").  Only when the log declares no frame
+    does the built-in default's frame stay (``from`` "default", and the detail says
+    so); its mass is never carried over (the hover then comes from MOT_THST_HOVER
+    or the flight's commands).  With a vehicle file (or a calibration) the
+    parameters fill only what it leaves out, and the detail says what.  Returns
+    ``(vehicle, from, detail, notes)``.
+    """
+    from .vehicle_params import params_used, vehicle_from_params
+
+    texts = list(texts)
+    user = base_from != "default"
+    veh, notes = vehicle_from_params(params, base if user else None, texts)
+    used = params_used(params, veh, notes, texts)
+    if user:
+        veh_from = base_from
+        detail = base_detail + (f"; from the log: {', '.join(used)}" if used else "")
+    elif veh.source == "log parameters":
+        veh_from, detail = "log parameters", ", ".join(used)
+    else:
+        veh_from = "default"
+        detail = NO_FRAME_DETAIL.format(name=base.name) + (f"; from the log: {', '.join(used)}" if used else "")
+    return veh, veh_from, detail, notes
+
+
+def unmodelled_outputs(vehicle: Vehicle, servo: np.ndarray) -> list[int]:
+    """Outputs (1-based) that carry motor-like PWM but drive none of the model's motors:
+    more than half of the samples between MOT_PWM_MIN + 20 us and MOT_PWM_MAX, and
+    moving (std > 5 us).  A hexa analysed as a quad shows its outputs 5 and 6 here."""
+    servo = np.asarray(servo, dtype=float)
+    if servo.ndim != 2 or len(servo) < 20:
+        return []
+    mine = set(vehicle.servo_channels.tolist())
+    lo, hi = vehicle.esc.pwm_min + 20.0, vehicle.esc.pwm_max
+    out = []
+    for c in range(servo.shape[1]):
+        if c in mine:
+            continue
+        col = servo[:, c]
+        if np.mean((col > lo) & (col <= hi)) > 0.5 and float(np.std(col)) > 5.0:
+            out.append(c + 1)
+    return out
 
 
 def _from(v: Vehicle, fallback: str) -> str:
@@ -144,6 +202,25 @@ def hover_from_commands(vehicle: Vehicle, arrays) -> float | None:
         return None
     h = float(np.percentile(vehicle.pwm_to_omega2(pwm[ok]).mean(axis=1), 75))
     return h if h > 0.05 * vehicle.omega_max_rad_s ** 2 else None
+
+
+def _name_cause(verdict: dict, alerts, tuning: Tuning) -> None:
+    """A verdict a pilot can trust: when the verdict's motor was first declared by a
+    command-level check (its output removed, stuck or frozen), say so as ``cause``
+    and give no thrust fraction (the thrust model's f-hat means nothing for a motor
+    whose command no longer reaches it); a thrust fraction at or above
+    ``1 - min_loss`` is no loss and is not printed as one."""
+    rotor = verdict.get("rotor")
+    if rotor is None:
+        return
+    for a in alerts:
+        if a.severity == "CRITICAL" and a.rotor == rotor and a.t_s >= verdict["onset_s"] - 0.05:
+            if a.pwm_us is not None or " output " in a.text:
+                verdict["cause"] = a.text.split(f"motor {rotor} ", 1)[-1]
+                verdict["f"] = None
+            break
+    if verdict.get("f") is not None and verdict["f"] >= 1.0 - tuning.min_loss:
+        verdict["f"] = None
 
 
 def _unjudged(reason: str, hint: str | None = None) -> dict:
@@ -279,10 +356,19 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
             progress(0.3 * x)
 
     data = read_log(path, veh, sysid=sysid, progress=read_prog if progress else None)
+    data.vehicle, veh_from, veh_detail, vnotes = vehicle_from_log(veh, veh_from, veh_detail, data.vehicle_params,
+                                                                  data.frame_texts)
+    data.notes = list(data.notes) + vnotes
+    extra = unmodelled_outputs(data.vehicle, data.arrays.servo)
+    if extra:
+        data.notes.append(f"outputs {extra} carry motor-like PWM (moving, between MOT_PWM_MIN and MAX) but the "
+                          f"{data.vehicle.frame} model has {data.vehicle.n_motors} motors on outputs "
+                          f"{[m.servo for m in data.vehicle.motors]}: check the frame (--vehicle)")
     arr = data.arrays
     hist, alerts, counters, hover_source = _detect(data, tuning, progress, batch=fast)
     detector = "batch" if fast else "per-sample"
     verdict = _verdict(hist, tuning, data)
+    _name_cause(verdict, alerts, tuning)
     skipped = dict(data.skipped)
     # Records that are fine but come before the clock they need (servo before
     # the first gyro sample): unused, not damage.
@@ -315,6 +401,18 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
         "detector": detector,
         "observer_resets": counters["resets"],
     }
+    # Preset inertia and coefficients: the detector treats its model as rough
+    # (isolation: a thrust fault needs the body's own motion to corroborate it).
+    rough = data.vehicle.source in ROUGH_SOURCES
+    result["vehicle"]["model"] = "rough" if rough else "given"
+    if rough:
+        result["notes"].append("model rough (preset inertia and coefficients, no vehicle file): a thrust fault "
+                               "is declared only where the body's own motion corroborates it; "
+                               "`mavfdi calibrate` or --vehicle FILE for full sensitivity")
+    if data.vehicle.calibration is not None:
+        from .calibration import describe, describe_line
+        result["vehicle"]["calibration"] = describe(data.vehicle)
+        result["vehicle"]["detail"] = f"{veh_detail}, {describe_line(data.vehicle)}"
     if "reason" in verdict:
         result["reason"] = verdict["reason"]
         if "hint" in verdict:
@@ -336,8 +434,11 @@ def verdict_line(res: dict) -> str:
     v = res["verdict"]
     if v.get("rotor") is not None:
         f = v["f"]
-        ftxt = "?" if f is None else f"f = {f:.2f} ({round(100 * f)} % thrust left)"
-        return f"motor {v['rotor']} lost thrust: {ftxt} from {v['onset_s']:.2f} s"
+        if v.get("cause"):
+            return f"motor {v['rotor']} {v['cause']} from {v['onset_s']:.2f} s"
+        if f is None:
+            return f"motor {v['rotor']} losing thrust (not sized) from {v['onset_s']:.2f} s"
+        return f"motor {v['rotor']} lost thrust: f = {f:.2f} ({round(100 * f)} % thrust left) from {v['onset_s']:.2f} s"
     if v.get("reason"):
         return f"no verdict: {v['reason']}"
     if v.get("status") == "ambiguous":
@@ -491,5 +592,6 @@ def write_table(out: str | os.PathLike, results: list[dict], force: bool = False
 
 
 __all__ = ["analyze_file", "analyze_many", "error_result", "expand_inputs", "resolve_vehicle", "sidecar_vehicle",
+           "vehicle_from_log",
            "summary_rows", "table_csv", "table_paths", "verdict_line", "write_table", "LOG_SUFFIXES",
            "RATES_HINT", "TABLE_COLUMNS", "LogError"]
