@@ -135,8 +135,12 @@ def test_curves_on_a_few_flights_and_the_report():
         assert 0 < r["healthy_f_noise"] < 0.5 and 0 < r["delay_median_s"] < 2.0 and r["detection_rate"] == 1.0
     # the adaptive observer's gains rose in no fault-free flight here; the linear ESO has none to raise
     assert rows[-1]["gain_raised_fraction"] == 0.0 and rows[0]["gain_raised_fraction"] is None
-    # noise grows with the linear ESO's bandwidth
-    assert rows[0]["healthy_f_noise"] < rows[2]["healthy_f_noise"]
+    # delay falls with the linear ESO's bandwidth.  (Its healthy f-hat noise no longer grows with
+    # it: since the second-loss cap (isolation.cap_second_losses) every rotor but the best-fitting
+    # one shows at most min_loss / 2 of loss in healthy flight, and on the fault-free flight here
+    # the noise is 0.026 at omega_o = 5, 0.020 at 50 and 400.)
+    assert rows[0]["delay_median_s"] > rows[1]["delay_median_s"] > rows[2]["delay_median_s"]
+    assert rows[0]["healthy_f_noise"] != rows[2]["healthy_f_noise"]
     lin = [dict(r, parameter=p) for r, p in zip(rows[:3], points["linear-eso"])]
     mid = 0.5 * (lin[0]["healthy_f_noise"] + lin[1]["healthy_f_noise"])
     d = bench._interp_on_curve(lin, "healthy_f_noise", "delay_median_s", mid)
