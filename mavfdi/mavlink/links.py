@@ -71,48 +71,6 @@ class MavEncoder:
         if signing_key is not None:
             _setup_signing(self._mav, signing_key, link_id)
 
-    def recv_batch(self, buf: bytearray, ends, max_datagrams: int) -> int:
-        """Every datagram queued on an unsigned UDP link, without waiting, into ``buf``:
-        datagram ``k`` is ``buf[ends[k - 1]:ends[k]]`` (from 0 for the first).  Returns
-        how many (0: none queued).  Stops before ``buf`` could overflow or at
-        ``max_datagrams``.  The link keeps track of its peers as :meth:`recv_raw` does
-        (pymavlink's ``mavudp.recv``), so replies still reach the sender."""
-        conn = self._conn
-        sock = conn.port
-        view = memoryview(buf)
-        room = len(buf)
-        off = k = 0
-        server = conn.udp_server
-        addrs = set()
-        last = None
-        try:
-            while k < max_datagrams and room - off >= _UDP_MAX:
-                if server or conn.broadcast:
-                    n, last = sock.recvfrom_into(view[off:], _UDP_MAX)
-                    addrs.add(last)
-                else:
-                    n = sock.recv_into(view[off:], _UDP_MAX)
-                if n:
-                    off += n
-                    ends[k] = off
-                    k += 1
-        except OSError:            # BlockingIOError: nothing more queued; ECONNREFUSED etc. as recv_raw
-            pass
-        if addrs:
-            if server:
-                now = time.time()
-                conn.clients.update(addrs)
-                for a in addrs:
-                    conn.clients_last_alive[a] = now
-            elif conn.broadcast:
-                conn.last_address = last
-        return k
-
-    def wait_readable(self, timeout_s: float) -> None:
-        """Block until something may be read, or ``timeout_s`` passes."""
-        if timeout_s > 0:
-            self._conn.select(timeout_s)
-
     @property
     def source_system(self) -> int:
         return self._mav.srcSystem
