@@ -85,7 +85,6 @@ from .monitor import Detector
 from .samples import SampleArrays
 from .sim.plant import SimConfig, simulate_flight
 from .tuning import Tuning
-from .vehicle import load_vehicle
 
 METHODS = ("adaptive-stw", "linear-eso", "fixed-stw")
 RATE_PAIRS = ((200.0, 50.0), (50.0, 25.0), (25.0, 10.0))
@@ -183,8 +182,10 @@ def tuning_scenarios(seed: int = 0, n: int = 6, duration_s: float = 30.0) -> lis
 
 # ------------------------------------------------------------------ running
 def simulate(sc: Scenario):
-    """Vehicle (as the detector knows it) and SampleArrays of one scenario."""
-    veh = replace(load_vehicle(sc.frame), time_constant_s=sc.lag_s)
+    """Vehicle (as the detector knows it) and SampleArrays of one scenario (its frame a
+    built-in vehicle or a frame preset, :func:`mavfdi.sim.frames.frame_vehicle`)."""
+    from .sim.frames import frame_vehicle
+    veh = replace(frame_vehicle(sc.frame), time_constant_s=sc.lag_s)
     cfg = SimConfig(fault_rotor=sc.rotor, fault_f=sc.f if sc.rotor else 1.0, fault_onset_s=sc.onset_s,
                     gyro_noise_rad_s=sc.gyro_noise, disturbance_nm=sc.disturbance_nm,
                     cg_offset_m=sc.cg_offset_m, battery_sag=sc.battery_sag,

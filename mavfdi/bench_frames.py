@@ -28,11 +28,9 @@ from functools import partial
 import numpy as np
 
 from .bench import (HEALTHY_FLIGHT_S, MANOEUVRES, RATE_PAIRS, Scenario, _draw, _map, _q, _r,
-                    flight_metrics)
+                    flight_metrics, simulate)
 from .isolation import STATUS_CODES, Status
 from .monitor import Detector
-from .samples import SampleArrays
-from .sim.plant import SimConfig, simulate_flight
 from .tuning import Tuning
 
 #: Frames of this section (:func:`mavfdi.sim.frames.frame_vehicle` names).
@@ -71,16 +69,8 @@ def make_frame_scenarios(seed: int = 0, quick: bool = False, long: bool = False)
 
 def run_frame_scenario(sc: Scenario) -> tuple[Scenario, dict]:
     """Simulate one flight of a frame preset and score the shipped detector on it."""
-    from .sim.frames import frame_vehicle
-    veh = replace(frame_vehicle(sc.frame), time_constant_s=sc.lag_s)
-    cfg = SimConfig(fault_rotor=sc.rotor, fault_f=sc.f if sc.rotor else 1.0, fault_onset_s=sc.onset_s,
-                    gyro_noise_rad_s=sc.gyro_noise, disturbance_nm=sc.disturbance_nm,
-                    cg_offset_m=sc.cg_offset_m, battery_sag=sc.battery_sag,
-                    battery_duration_s=sc.duration_s, mismatch=sc.mismatch, manoeuvre=sc.manoeuvre,
-                    seed=sc.seed)
-    r = simulate_flight(veh, cfg, duration_s=sc.duration_s, gyro_rate_hz=sc.gyro_hz,
-                        servo_rate_hz=sc.servo_hz, jitter_s=sc.jitter_s, loss=sc.loss)
-    hist = Detector(veh, Tuning()).run_arrays(SampleArrays(r.gyro_t, r.gyro, r.servo_t, r.servo)).history.arrays()
+    veh, arrays = simulate(sc)
+    hist = Detector(veh, Tuning()).run_arrays(arrays).history.arrays()
     m = flight_metrics(sc, hist)
     if sc.rotor is not None:
         # the first declared fault (CRITICAL) after onset, past any "ambiguous" (WARNING) before it
