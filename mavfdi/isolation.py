@@ -657,6 +657,8 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
                     st.alt_rotor = -1
             else:
                 st.amb_res_s = 0.0
+        elif ambiguous and st.over_s < tn.persist_s + tn.ambiguity_wait_s:
+            st.iso_state = S_SUSPECT     # a moment for the data to name one of the pair
         elif st.over_s >= tn.persist_s and (not cf.rough or _corroborated(st, tn, best)
                                             or (ambiguous and _corroborated(st, tn, second))):
             st.iso_state = S_AMBIG if ambiguous else S_FAULT

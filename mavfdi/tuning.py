@@ -27,7 +27,7 @@ RANGES = {
     "airborne_frac": (0.0, 2.0), "landed_frac": (0.0, 1.0), "pwm_invalid_us": (1.0, 65536.0),
     "rate_tau_s": _POS, "hover_thrust_default": (0.01, 1.0), "learn_min_samples": (1.0, 1e9), "learn_s": _POS,
     # total losses (issue 11)
-    "total_loss_theta": (0.0, 1.0), "ambiguity_margin_z": (0.0, 1000.0),
+    "total_loss_theta": (0.0, 1.0), "ambiguity_margin_z": (0.0, 1000.0), "ambiguity_wait_s": (0.0, 10.0),
     # command-level checks (issue 11, mavfdi.command_checks)
     "cmd_pin_s": (0.0, 10.0), "cmd_min_samples": (1.0, 1000.0), "cmd_pin_frac": (0.01, 1.0),
     "cmd_pin_gap_us": (0.0, 500.0), "cmd_frozen_s": (0.01, 60.0), "cmd_frozen_tol_us": (0.0, 100.0),
@@ -204,6 +204,13 @@ class Tuning:
     #: tell the two rotors apart as surely as they tell a fault from none.  A held
     #: ambiguity is resolved when this holds for ``persist_s``.
     ambiguity_margin_z: float = 5.0
+    #: A test that holds but cannot yet tell two rotors apart stays "suspect" this
+    #: much longer than ``persist_s`` before it is declared "ambiguous", s: on hexa
+    #: and octa frames a neighbour's column of B is close to the faulty rotor's, and
+    #: the first 0.1-0.2 s after a loss often fit both; a few tenths later the data
+    #: name one.  Declared "ambiguous" at once, the first alarm would name two rotors
+    #: where waiting names the right one.
+    ambiguity_wait_s: float = 0.4
 
     # ------------------------------------------------------------ rough models
     #: On a rough model (no vehicle file: the built-in default, or a frame from the

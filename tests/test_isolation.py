@@ -77,8 +77,14 @@ def test_two_rotors_with_the_same_column_are_ambiguous():
         iso.update(dt, rng.normal(0, 0.002, 3), u, np.zeros(3), np.zeros(3))
     theta = np.zeros(5)
     theta[0] = 0.4
-    for _ in range(int(0.5 / dt)):
+    statuses = []
+    for _ in range(int(1.0 / dt)):
         res = iso.update(dt, -v.B @ (theta * u) + rng.normal(0, 0.002, 3), u, v.B @ (theta * u), np.zeros(3))
+        statuses.append(res.status)
+    # "suspect" while it waits ambiguity_wait_s for the data to name one, then "ambiguous"
+    first = statuses.index(Status.AMBIGUOUS)
+    assert Status.SUSPECT in statuses[:first] and Status.FAULT not in statuses
+    assert first * dt >= Tuning().persist_s + Tuning().ambiguity_wait_s
     assert res.status == Status.AMBIGUOUS
     assert {res.rotor, res.alt_rotor} == {0, 4}
 

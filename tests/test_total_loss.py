@@ -73,7 +73,7 @@ def test_ambiguity_needs_the_data_to_not_tell_the_rotors_apart():
             iso.update(dt, rng.normal(0, 0.002, 3), u, np.zeros(3), np.zeros(3))
         theta = np.array([0.0, 0.0, 0.0, 1.0])
         man = np.array([inflation, 0.0, inflation])     # manoeuvre torque on roll and yaw, N m
-        for _ in range(int(0.5 / dt)):
+        for _ in range(int(1.0 / dt)):   # past persist_s + ambiguity_wait_s
             res = iso.update(dt, -v.B @ (theta * u) + rng.normal(0, 0.002, 3), u, man, man)
         return res
 
