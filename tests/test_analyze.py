@@ -457,3 +457,36 @@ def test_bad_sidecar_vehicle_file_is_named(faulty_tlog, tmp_path):
     assert "pass --vehicle to override" in proc.stderr
     # --vehicle overrides the broken sidecar
     assert run_cli(p, "--vehicle", "quad-x-450").returncode == 0
+
+
+def test_analyze_on_an_80_column_terminal_wraps_between_words_and_piped_output_does_not():
+    """The report on a terminal fits its width (long vehicle and note lines wrap, indented);
+    piped, each item stays on one line (for grep)."""
+    import fcntl
+    import os
+    import pty
+    import struct
+    import termios
+
+    log = str(REPO / "logs" / "rotor2-0.5.tlog")
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 80, 0, 0))
+    p = subprocess.Popen([sys.executable, "-m", "mavfdi", "analyze", log], stdout=slave, stderr=slave,
+                         cwd=REPO, env={**os.environ, "COLUMNS": "80"})
+    os.close(slave)
+    out = b""
+    while True:
+        try:
+            chunk = os.read(master, 4096)
+        except OSError:
+            break
+        if not chunk:
+            break
+        out += chunk
+    assert p.wait(timeout=120) == 0
+    lines = out.decode(errors="replace").replace("\r", "").splitlines()
+    assert max(len(x) for x in lines) <= 80
+    assert any(x.startswith("      ") and "MOT_" in x for x in lines)        # a wrapped, indented note
+    piped = subprocess.run([sys.executable, "-m", "mavfdi", "analyze", log], cwd=REPO, capture_output=True,
+                           text=True, timeout=120)
+    assert max(len(x) for x in piped.stdout.splitlines()) > 80               # one line per item

@@ -48,8 +48,23 @@ def _fmt_counts(d: dict) -> str:
     return ", ".join(f"{k} {v}" for k, v in d.items()) or "none"
 
 
+def _echo_fit(line: str) -> None:
+    """One report line; on a terminal, wrapped between words to its width (continuation
+    lines indented), so an 80-column console stays readable.  Piped output keeps one
+    line per item, for grep."""
+    if not sys.stdout.isatty():
+        typer.echo(line)
+        return
+    import shutil
+    import textwrap
+    width = max(40, shutil.get_terminal_size((100, 24)).columns)
+    indent = len(line) - len(line.lstrip(" "))
+    typer.echo(textwrap.fill(line, width=width, subsequent_indent=" " * (indent + 4),
+                             break_long_words=False, break_on_hyphens=False) if len(line) > width else line)
+
+
 def _print_one(res: dict) -> None:
-    echo = typer.echo
+    echo = _echo_fit
     if res.get("error"):
         return
     v = res["verdict"]

@@ -49,8 +49,10 @@ def calibrate(
     sysid: Annotated[Optional[int], typer.Option("--sysid", help="The vehicle on a multi-vehicle log or link.")] = None,
     force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite an existing --out file.")] = False,
 ) -> None:
-    """Calibrate a vehicle from healthy flights: per-motor trim, hover throttle, and,
-    where the data support them, per-axis effectiveness and motor lag.
+    """Calibrate a vehicle from healthy flights (trims, hover, effectiveness, lag).
+
+    Identifies each motor's trim and the hover throttle and, where the data support
+    them, per-axis effectiveness and motor lag.
 
     \b
     Writes the pinned vehicle TOML plus a [calibration] table (source flights and

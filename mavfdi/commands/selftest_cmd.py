@@ -19,8 +19,10 @@ def selftest(
     seed: Annotated[int, typer.Option("--seed", help="Seed of the simulated flight.")] = 1,
     json_out: Annotated[bool, typer.Option("--json", metavar="", help="Print the result as one JSON object too.")] = False,
 ) -> None:
-    """Start the simulated vehicle and the monitor as separate processes on 127.0.0.1,
-    inject a motor fault over MAVLink and check the monitor's STATUSTEXT.
+    """Fly the simulated vehicle against the monitor on 127.0.0.1 and check its alert.
+
+    Starts the simulated vehicle and the monitor as separate processes on 127.0.0.1,
+    injects a motor fault over MAVLink and checks the monitor's STATUSTEXT.
 
     PASS (exit 0) when no alert came during the healthy phase and, within 1 s of
     the fault, the monitor sent a CRITICAL STATUSTEXT naming the motor with
