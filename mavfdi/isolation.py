@@ -532,10 +532,12 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         st.since_change = 0.0
     # A second loss must be as evident as a first: a rotor other than the named one
     # (and its ambiguous alternative) shows a loss beyond min_loss / 2 only when
-    # adding it to the named rotor's fit explains z_threshold^2 more of the averaged
+    # adding it to the named rotor's fit explains z_threshold^2, plus
+    # model_error_frac^2 of what the named rotor explains, more of the averaged
     # residual.  Otherwise the pair fit's noise (its columns are close to collinear
     # with the named rotor's) would swing a healthy rotor's f-hat to 0.4 while
-    # another one fails.
+    # another one fails.  This acts in healthy flight too (the leading rotor is then
+    # the best fit), which also lowers the healthy f-hat noise figure of bench.
     cap_second_losses(st.Gs, st.gs, named, st.alt_rotor, n, tn.z_threshold ** 2, tn.model_error_frac,
                       0.5 * tn.min_loss, st.th_slow)
     # f-hat in [0, 1.5]: clipping at 1 would bias the mean of a noisy healthy
