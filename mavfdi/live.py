@@ -67,7 +67,7 @@ from typing import Callable
 
 from .alerts import Alert
 from .isolation import STATUS_BY_CODE, Status
-from .live_vehicle import ParamRequests, VehicleModel, describe, new_detector, wanted_params
+from .live_vehicle import ParamRequests, VehicleModel, describe, follow_model, wanted_params
 from .jit import njit
 from .mavlink import (CRC_TABLE, GYRO_PRIORITY, MSG_ID as _MSG_IDS, MSG_NAME, MULTIROTOR_TYPES, SERVO_MESSAGE,
                       Link, MavEncoder, Message, VehicleStream, encode_packet, is_vehicle_heartbeat, parse_packets)
@@ -823,15 +823,13 @@ class LiveMonitor:
 
     def _check_model(self, fv: FollowedVehicle, now: float) -> None:
         """A new vehicle model from the parameters: applied while disarmed, else announced for the next disarm."""
-        st = fv.stream
-        ch = fv.model.check(st.params, st.texts, st.changes, st.armed, now)
-        if ch is None:
+        found = follow_model(fv.model, fv.stream, fv.detector, self.tuning, now)
+        if found is None:
             return
+        ch, what, det = found
         v = ch.vehicle
-        what = f"{v.frame}, {v.n_motors} motors, from {v.source} ({ch.detail})"
         if ch.applied:
-            last = fv.detector.last
-            fv.detector = new_detector(v, self.tuning, st.params, st.armed, last.t_s if last is not None else 0.0)
+            fv.detector = det
             fv.alerts_seen = 0
             fv.status_code = -1
             fv.model_note = f"model {what}" + (" (applied in flight: the monitor joined an armed vehicle with "

@@ -194,5 +194,22 @@ def new_detector(vehicle: Vehicle, tuning, params: dict, armed: bool | None, t_s
     return det
 
 
+def follow_model(model: VehicleModel, stream, detector, tuning, now: float):
+    """One look of a live host (the monitor, the MAVProxy module) at a vehicle's
+    parameters: None when the model stands, else ``(change, what, detector)``, with
+    ``what`` the new model in words and ``detector`` the one to use from now on (a
+    new one, which has heard the parameters and the armed state, when the change
+    applies now; else the same)."""
+    ch = model.check(stream.params, stream.texts, stream.changes, stream.armed, now)
+    if ch is None:
+        return None
+    v = ch.vehicle
+    what = f"{v.frame}, {v.n_motors} motors, from {v.source} ({ch.detail})"
+    if ch.applied:
+        last = detector.last
+        detector = new_detector(v, tuning, stream.params, stream.armed, last.t_s if last is not None else 0.0)
+    return ch, what, detector
+
+
 __all__ = ["ARDUPILOT_PARAMS", "Change", "PX4_PARAMS", "ParamRequests", "REQUEST_ATTEMPTS", "SETTLE_S",
-           "VehicleModel", "describe", "new_detector", "wanted_params"]
+           "VehicleModel", "describe", "follow_model", "new_detector", "wanted_params"]

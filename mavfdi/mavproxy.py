@@ -97,9 +97,9 @@ except ImportError:
 from .alerts import Alert
 from .calibration import describe_line
 from .errors import MavfdiError
-from .live_vehicle import VehicleModel, new_detector
+from .live_vehicle import VehicleModel, follow_model, new_detector
 from .monitor import Detector
-from .samples import GyroSample, ParamSample
+from .samples import GyroSample
 from .tuning import Tuning
 from .vehicle import DEFAULT_VEHICLE, Vehicle, load_vehicle
 
@@ -299,11 +299,8 @@ class FDIModule(mp_module.MPModule):
     def _new_detector(self, sysid: int, stream: VehicleStream | None = None,
                       vmodel: VehicleModel | None = None) -> Detector:
         veh = vmodel.vehicle if vmodel is not None else (self._model_for(sysid)[0] or load_vehicle(DEFAULT_VEHICLE))
-        det = Detector(veh, self.tuning, keep_history=False)
-        if stream is not None:  # MOT_* parameters already heard still apply
-            for name, value in stream.params.items():
-                det.feed(ParamSample(0.0, name, value))
-        return det
+        # MOT_* parameters already heard still apply
+        return new_detector(veh, self.tuning, stream.params if stream is not None else {}, None)
 
     def _follow(self, sysid: int, compid: int) -> Followed:
         vmodel = VehicleModel(self._model_for(sysid)[0])
@@ -398,15 +395,13 @@ class FDIModule(mp_module.MPModule):
                 fv.detector.feed(smp)
 
     def _check_model(self, fv: Followed, now: float) -> None:
-        st = fv.stream
-        ch = fv.vmodel.check(st.params, st.texts, st.changes, st.armed, now)
-        if ch is None:
+        found = follow_model(fv.vmodel, fv.stream, fv.detector, self.tuning, now)
+        if found is None:
             return
+        ch, what, det = found
         v = ch.vehicle
-        what = f"{v.frame}, {v.n_motors} motors, from {v.source} ({ch.detail})"
         if ch.applied:
-            last = fv.detector.last
-            fv.detector = new_detector(v, self.tuning, st.params, st.armed, last.t_s if last is not None else 0.0)
+            fv.detector = det
             fv.alerts_seen = 0
             fv.status = None
             fv.model = f"{v.name} ({v.frame}, {v.n_motors} motors)"
