@@ -58,7 +58,7 @@ import datetime as _dt
 import hashlib
 import math
 import os
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Iterable
 
@@ -66,7 +66,7 @@ import numpy as np
 
 from .errors import MavfdiError, VehicleError
 from .samples import SampleArrays
-from .tuning import Tuning
+from .tuning import Tuning, check_ranges
 from .vehicle import Vehicle
 
 AXES = ("roll", "pitch", "yaw")
@@ -152,11 +152,7 @@ class CalibrationConfig:
     filter_hz: float = 8.0
 
     def __post_init__(self):
-        for f in fields(self):
-            lo, hi = RANGES[f.name]
-            v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and lo <= v <= hi):
-                raise ValueError(f"calibration config {f.name} = {v!r} outside [{lo:g}, {hi:g}]")
+        check_ranges(self, RANGES, "calibration config")
 
 
 # ------------------------------------------------------------- the vehicle's table

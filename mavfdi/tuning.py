@@ -285,11 +285,7 @@ class Tuning:
     cmd_clear_s: float = 1.0
 
     def __post_init__(self):
-        for f in fields(self):
-            v = getattr(self, f.name)
-            lo, hi = RANGES.get(f.name, (0.0, math.inf))
-            if not isinstance(v, (int, float)) or not (lo <= v <= hi) or math.isnan(v):
-                raise ValueError(f"tuning {f.name} = {v!r} is outside its valid range [{lo:g}, {hi:g}]")
+        check_ranges(self, RANGES, "tuning", default=(0.0, math.inf))
 
     @property
     def eta_bar(self) -> float:
@@ -305,6 +301,18 @@ class Tuning:
         if bad:
             raise ValueError(f"unknown tuning key(s): {', '.join(sorted(bad))}")
         return replace(self, **changes)
+
+
+def check_ranges(obj, ranges: dict, label: str, default: tuple[float, float] | None = None) -> None:
+    """Reject a dataclass ``obj`` whose numeric field lies outside its inclusive range in
+    ``ranges`` (``default`` for fields not listed; None: every field must be listed):
+    one ValueError naming ``label``, the field, the value and the range.  NaN is outside
+    every range."""
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        lo, hi = ranges[f.name] if default is None else ranges.get(f.name, default)
+        if not (isinstance(v, (int, float)) and lo <= v <= hi):
+            raise ValueError(f"{label} {f.name} = {v!r} is outside its valid range [{lo:g}, {hi:g}]")
 
 
 TUNING_DTYPE = np.dtype([(f.name, "f8") for f in fields(Tuning)], align=True)
