@@ -23,13 +23,11 @@ and in the fault-free flights.  Seeds are disjoint from every other set's
 from __future__ import annotations
 
 from dataclasses import replace
-from functools import partial
 
 import numpy as np
 
-from .bench import (HEALTHY_FLIGHT_S, MANOEUVRES, RATE_PAIRS, Scenario, _draw, _map, _q, _r,
+from .bench import (_FAULT, HEALTHY_FLIGHT_S, MANOEUVRES, RATE_PAIRS, Scenario, _draw, _map, _q, _r,
                     flight_metrics, simulate)
-from .isolation import STATUS_CODES, Status
 from .monitor import Detector
 from .tuning import Tuning
 
@@ -41,15 +39,13 @@ FRAME_F_VALUES = (0.25, 0.5, 0.7, 0.8)
 FRAME_TARGETS = {"detection_rate": 0.99, "isolation_rate": 0.98, "false_alarms_fault_free": 0}
 FRAME_HEALTHY_FLIGHTS = 30          # x 120 s = 1 h
 _SEED0 = 3_000_000_000
-_FAULT = STATUS_CODES[Status.FAULT]
 
 
 def make_frame_scenarios(seed: int = 0, quick: bool = False, long: bool = False) -> list[Scenario]:
     """Every rotor of every frame of :data:`FRAME_SET` x f x rate pair, then the fault-free flights."""
     from .sim.frames import frame_vehicle
     out: list[Scenario] = []
-    base = _SEED0 + seed * 1_000_003
-    k = 0
+    base = _SEED0 + seed * 1_000_003          # flight k has seed base + k
     fs = (0.5, 0.8) if quick else FRAME_F_VALUES
     rate_sets = (None,) if quick else RATE_PAIRS
     for frame in FRAME_SET:
@@ -57,13 +53,11 @@ def make_frame_scenarios(seed: int = 0, quick: bool = False, long: bool = False)
         for rates in rate_sets:
             for f in fs:
                 for rotor in range(1, n + 1):
-                    out.append(_draw(len(out), base + k, frame, rotor, f, rates, None, None))
-                    k += 1
+                    out.append(_draw(len(out), base + len(out), frame, rotor, f, rates, None, None))
     n_healthy = 3 if quick else (10 * FRAME_HEALTHY_FLIGHTS if long else FRAME_HEALTHY_FLIGHTS)
     for i in range(n_healthy):
-        b = _draw(len(out), base + k, FRAME_SET[i % len(FRAME_SET)], None, 1.0, None, HEALTHY_FLIGHT_S, 0.0)
+        b = _draw(len(out), base + len(out), FRAME_SET[i % len(FRAME_SET)], None, 1.0, None, HEALTHY_FLIGHT_S, 0.0)
         out.append(replace(b, manoeuvre=MANOEUVRES[i % 3]))
-        k += 1
     return out
 
 
@@ -113,7 +107,7 @@ def summarise_frames(pairs: list[tuple[Scenario, dict]]) -> dict:
 def run_frame_faults(seed: int = 0, quick: bool = False, jobs: int = 2, progress=None, long: bool = False) -> dict:
     """The hexa/octa section of ``bench accuracy`` (the report's ``frame_faults``)."""
     scs = make_frame_scenarios(seed, quick, long)
-    pairs = _map(partial(run_frame_scenario), scs, jobs, progress)
+    pairs = _map(run_frame_scenario, scs, jobs, progress)
     pairs.sort(key=lambda p: p[0].index)
     out = summarise_frames(pairs)
     out["config"] = {"frames": list(FRAME_SET), "f_values": [0.5, 0.8] if quick else list(FRAME_F_VALUES),
