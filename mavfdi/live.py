@@ -66,7 +66,8 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from .alerts import Alert
-from .isolation import STATUS_BY_CODE, Status
+from .command_checks import command_pending
+from .isolation import S_AMBIG, S_SUSPECT, STATUS_BY_CODE, Status
 from .live_vehicle import ParamRequests, VehicleModel, describe, follow_model, wanted_params
 from .jit import njit
 from .mavlink import (CRC_TABLE, GYRO_PRIORITY, MSG_ID as _MSG_IDS, MSG_NAME, MULTIROTOR_TYPES, SERVO_MESSAGE,
@@ -112,6 +113,17 @@ BATCH_S = 0.01
 #: Live UDP: at most this many bytes / datagrams drained in one batch.
 BATCH_BYTES = 1 << 18
 BATCH_DATAGRAMS = 2000
+#: The periodic output (:meth:`LiveMonitor.tick`: heartbeat, values, waiting alerts,
+#: requests, blind checks) runs at least this often while messages stream, s.
+TICK_S = 0.05
+#: Live UDP: the wait between batches while every followed detector is settled (healthy,
+#: a declared fault, disarmed, on the ground: nothing about to be decided), s.  Each
+#: wake-up costs CPU; an alert can only follow a "suspect" status held for
+#: ``Tuning.persist_s`` (0.1 s) or a pinned output held for ``cmd_pin_s``, and from the
+#: first such sample on the monitor waits only BATCH_S, so its alerts are as prompt as
+#: with BATCH_S throughout (the settled wait delays only the status event that starts it).
+#: Never more than half of the shorter of those two holds.
+BATCH_SETTLED_S = 0.05
 #: Blind: the detector's inputs are too slow (below Tuning.min_gyro_hz /
 #: min_servo_hz) or silent (no gyro for ``FRESH_S``), held this long before the
 #: monitor says so, and good for as long before it says it sees again, s.
@@ -139,9 +151,11 @@ def _scan_batch(buf, ends, k, table, route_comp, route_gyro, route_layout, servo
     msgid, sysid, compid, class); class 1 / 2 when ``route_comp[sysid] == compid`` and the
     message is ``route_gyro[sysid]`` / SERVO_OUTPUT_RAW, and then its payload is decoded
     into that row of ``keep``, ``boot`` and ``xyz`` / ``pwm`` (:mod:`mavfdi.mavlink.decode`);
-    else class 0.  Returns (rows, good packets, what the link's ``bad`` count grows by:
-    a datagram's rejected candidates, or 1 for a datagram of garbage alone)."""
+    else class 0.  Returns (rows, rows of class 1 or 2, good packets, what the link's
+    ``bad`` count grows by: a datagram's rejected candidates, or 1 for a datagram of
+    garbage alone)."""
     nf = 0
+    nfast = 0
     good_all = 0
     bad_link = 0
     start = 0
@@ -180,6 +194,7 @@ def _scan_batch(buf, ends, k, table, route_comp, route_gyro, route_layout, servo
                     gyro_into(row, route_layout[sysid], scratch, keep, boot, xyz, nf)
                 else:
                     servo_into(row, servo_layout, keep, boot, pwm, nf)
+                nfast += 1
             frames[nf, 0] = j
             frames[nf, 1] = start + p
             frames[nf, 2] = mid
@@ -193,11 +208,22 @@ def _scan_batch(buf, ends, k, table, route_comp, route_gyro, route_layout, servo
             bad_link += 1
         good_all += good
         start = end
-    return nf, good_all, bad_link
+    return nf, nfast, good_all, bad_link
 
 
 #: Why :func:`_fast_rows` stopped.
 _R_OTHER, _R_DECLINE, _R_RESET, _R_EVENT = 0, 1, 2, 3
+
+
+@njit
+def _hurry(st, cf, tn):  # pragma: no cover - compiled
+    """Whether the detector is on its way to a decision that may raise an alert: a
+    test that holds but is not yet declared (``suspect``, ``ambiguous``), or an output
+    seen pinned but not yet confirmed stuck.  The monitor then handles datagrams
+    every :data:`BATCH_S`, else every :data:`BATCH_SETTLED_S`."""
+    if st.status == S_SUSPECT or st.status == S_AMBIG:
+        return True
+    return command_pending(st, cf, tn, st.t_gyro) >= 0
 
 
 @njit
@@ -213,7 +239,7 @@ def _fast_rows(frames, r, nf, sysid, gyro_mid, keep, boot, xyz, pwm, hdr, clk, S
     the detector not yet stepped), or after a gyro step that raised an alert or left
     ``prev_status`` (``_R_EVENT``: its code and time).  Returns (row, why, code or
     clock status, t, gyro steps, a gyro sample was placed, gyro rows and servo rows
-    passed, the row it stopped at excluded)."""
+    passed, the row it stopped at excluded, :func:`_hurry`)."""
     cs_ = clk[0]
     st, cf, tn = S[0], C[0], T[0]
     n = 0
@@ -223,7 +249,7 @@ def _fast_rows(frames, r, nf, sysid, gyro_mid, keep, boot, xyz, pwm, hdr, clk, S
     while r < nf:
         c = frames[r, 5]
         if c == 0 or frames[r, 3] != sysid or (c == 1 and frames[r, 2] != gyro_mid):
-            return r, _R_OTHER, 0, 0.0, n, gyro_seen, ng, r - r0 - ng
+            return r, _R_OTHER, 0, 0.0, n, gyro_seen, ng, r - r0 - ng, _hurry(st, cf, tn)
         if c == 1:
             ng += 1
         if not keep[r]:
@@ -240,11 +266,11 @@ def _fast_rows(frames, r, nf, sysid, gyro_mid, keep, boot, xyz, pwm, hdr, clk, S
         if cs == CLK_DECLINE:
             if c == 1:
                 ng -= 1
-            return r, _R_DECLINE, 0, 0.0, n, gyro_seen, ng, r - r0 - ng
+            return r, _R_DECLINE, 0, 0.0, n, gyro_seen, ng, r - r0 - ng, _hurry(st, cf, tn)
         if emitted:
             if c == 1:
                 ng -= 1
-            return r, _R_RESET, cs, t, n, gyro_seen, ng, r - r0 - ng
+            return r, _R_RESET, cs, t, n, gyro_seen, ng, r - r0 - ng, _hurry(st, cf, tn)
         if cs == CLK_DROPPED:
             r += 1
             continue
@@ -256,10 +282,10 @@ def _fast_rows(frames, r, nf, sysid, gyro_mid, keep, boot, xyz, pwm, hdr, clk, S
                 n += 1
                 steps[st.status] += 1
                 if code > 0 or st.status != prev_status:
-                    return r, _R_EVENT, code, t, n, gyro_seen, ng, r - r0 - ng
+                    return r, _R_EVENT, code, t, n, gyro_seen, ng, r - r0 - ng, _hurry(st, cf, tn)
         else:
             on_servo(st, cf, tn, t, pwm[r - 1])
-    return r, _R_OTHER, 0, 0.0, n, gyro_seen, ng, r - r0 - ng
+    return r, _R_OTHER, 0, 0.0, n, gyro_seen, ng, r - r0 - ng, _hurry(st, cf, tn)
 
 
 def _payload(data: bytes, p: int) -> bytes:
@@ -389,6 +415,7 @@ class FollowedVehicle:
     blind_candidate: str | None = None
     blind_since: float = 0.0
     status_code: int = -1          # the last step's status code
+    hurry: bool = True             # a decision may be near: handle datagrams every BATCH_S
     status_steps: list = field(default_factory=lambda: [0] * len(STATUS_BY_CODE))  # steps per status code
     model: VehicleModel = field(default_factory=VehicleModel)   # the detector's vehicle, from the parameters
     param_req: ParamRequests | None = None                       # PARAM_REQUEST_READ pacing (None: off)
@@ -511,6 +538,9 @@ class LiveMonitor:
         self._keep = np.zeros(cap, np.bool_)
         self._boot = np.zeros(cap, np.int64)
         self._batching = False                          # datagrams came in the last read
+        # the settled wait never exceeds half of the shortest hold that precedes an alert
+        self._settled_s = max(BATCH_S, min(BATCH_SETTLED_S, 0.5 * self.tuning.persist_s,
+                                           0.5 * self.tuning.cmd_pin_s))
         self._route_comp = np.full(256, -1, np.int64)   # followed compid per sysid
         self._route_gyro = np.full(256, -1, np.int64)   # its gyro message id in use
         self._route_layout = np.zeros((256, len(GYRO_LAYOUT["HIGHRES_IMU"])), np.int64)   # and its layout
@@ -583,6 +613,7 @@ class LiveMonitor:
     def _feed(self, fv: FollowedVehicle, samples: list, now: float) -> None:
         """Samples of one message into the vehicle's detector; status events only on change."""
         det = fv.detector
+        fv.hurry = True                  # the per-message path: until the next batch says otherwise
         for smp in samples:
             if type(smp) is GyroSample:
                 fv.last_gyro_wall = now
@@ -621,27 +652,25 @@ class LiveMonitor:
         PARAM_VALUE through pymavlink as :class:`Message`).
         """
         now = self.clock() if now is None else now
-        nf, good, bad = self._scan(k)
+        nf, nfast, good, bad = self._scan(k)
         if bad:
             self.link.bad += bad
         if nf == 0:
             return good
-        fr = self._frames[:nf]
-        cls = fr[:, 5]
-        if not cls.any():
-            for _dg, p, mid, sysid, compid, _c in fr.tolist():
+        rows = self._frames[:nf].tolist()
+        if nfast == 0:
+            for _dg, p, mid, sysid, compid, _c in rows:
                 self._frame(p, mid, sysid, compid, now)
             return good
-        self._fast_frames(fr, nf, now)
+        self._fast_frames(rows, nf, now)
         return good
 
-    def _scan(self, k: int) -> tuple[int, int, int]:
+    def _scan(self, k: int) -> tuple[int, int, int, int]:
         return _scan_batch(self._arr, self._ends, k, CRC_TABLE, self._route_comp, self._route_gyro,
                            self._route_layout, _SERVO_ID, SERVO_LAYOUT, self._frames, self._keep, self._boot,
                            self._xyz, self._pwm)
 
-    def _fast_frames(self, fr: np.ndarray, nf: int, now: float) -> None:
-        rows = fr.tolist()
+    def _fast_frames(self, rows: list, nf: int, now: float) -> None:
         r = 0
         while r < nf:
             _dg, p, mid, sysid, compid, c = rows[r]
@@ -662,9 +691,10 @@ class LiveMonitor:
                 r += 1
                 continue
             det = fv.detector
-            r, why, code, t, n, gyro_seen, ng, ns = _fast_rows(
+            r, why, code, t, n, gyro_seen, ng, ns, hurry = _fast_rows(
                 self._frames, r, nf, sysid, int(self._route_gyro[sysid]), self._keep, self._boot, self._xyz,
                 self._pwm, hdr, fv.clock_rec, det._s, det._c, det._t, fv.status_code, fv.status_steps)
+            fv.hurry = hurry
             if gyro_seen:
                 fv.last_gyro_wall = now
             self._count_fast(fv, ng, ns, now)
@@ -993,25 +1023,25 @@ class LiveMonitor:
         n = 0
         deadline = time.monotonic() + max(0.0, timeout_s)
         raw = getattr(self.link, "raw_datagrams", False)
-        last_tick = 0
+        next_tick = time.monotonic() + TICK_S
         while n < 2000:
             remaining = deadline - time.monotonic()
             if raw:
-                k = self.link.recv_batch(self._buf, self._ends, BATCH_DATAGRAMS)   # what is queued
-                if k == 0 and self._batching and remaining > 0:
+                if self._batching and remaining > 0:
                     # Woken per datagram, a monitor at 800 messages/s spends most of its CPU
                     # waking up: after a batch, let the next datagrams gather for BATCH_S
-                    # and handle them in one warm pass (at most BATCH_S of latency).
+                    # and handle them in one pass (at most BATCH_S of latency).  The socket
+                    # was just drained, so it is not read again before the wait.
                     self._batching = False
-                    time.sleep(min(BATCH_S, remaining))
-                    continue
+                    wait = BATCH_S if any(fv.hurry for fv in self.vehicles.values()) else self._settled_s
+                    time.sleep(min(wait, remaining))
+                k = self.link.recv_batch(self._buf, self._ends, BATCH_DATAGRAMS)   # what is queued
                 if k == 0:
-                    self._batching = False
                     self.link.wait_readable(max(0.0, min(remaining, 0.02)))   # wait for the next
                     k = self.link.recv_batch(self._buf, self._ends, BATCH_DATAGRAMS)
                 got = k > 0
                 if got:
-                    self._batching = True
+                    self._batching = self.link.drained     # else read on at once (a flood)
                     n += self.process_batch(k)
             else:
                 msg = self.link.recv(max(0.0, min(remaining, 0.02)))
@@ -1019,8 +1049,8 @@ class LiveMonitor:
                 if got:
                     self.process(msg)
                     n += 1
-            if not got or n - last_tick >= 50:
-                last_tick = n
+            if not got or time.monotonic() >= next_tick:
+                next_tick = time.monotonic() + TICK_S
                 self.tick()
             if remaining <= 0:
                 break

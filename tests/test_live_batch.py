@@ -180,3 +180,49 @@ def test_batches_are_the_per_message_path(tmp_path):
     assert dict(got.heard_total) == {k: v for k, v in ref.heard_total.items() if not k.startswith("UNKNOWN_")}
     assert got.link.bad > 0
     assert all(math.isfinite(v) for v in a.detector.f_hat)
+
+
+def _hurry_trace(tmp_path, sim: SimConfig, vehicle=VEH):
+    """A simulated flight fed as 50 ms batches (the settled wait): per batch, its time, the
+    vehicle's hurry flag after it and the CRITICAL alerts it raised."""
+    p = tmp_path / "h.tlog"
+    write_simulated_log(p, vehicle, sim, EmitterConfig(rates_hz={"HIGHRES_IMU": 200, "SERVO_OUTPUT_RAW": 100}),
+                        duration_s=16.0, force=True)
+    data = p.read_bytes()
+    recs = tlog_records(data)
+    dgs = [(r.t_us / 1e6, data[r.packet_start:r.end]) for r in recs]
+    events = []
+    mon = LiveMonitor(_Link(), vehicle, values_hz=0, on_event=events.append, clock=lambda: 0.0)
+    out, s = [], 0
+    t0 = dgs[0][0]
+    while s < len(dgs):
+        e = s
+        while e < len(dgs) and dgs[e][0] < dgs[s][0] + 0.05:
+            e += 1
+        off = 0
+        for k, (_t, d) in enumerate(dgs[s:e]):
+            mon._buf[off:off + len(d)] = d
+            off += len(d)
+            mon._ends[k] = off
+        n0 = len(events)
+        mon.process_batch(e - s, dgs[e - 1][0])
+        crit = [ev for ev in events[n0:] if ev["type"] == "alert" and ev["severity"] == "CRITICAL"]
+        fv = mon.vehicles.get(1)
+        out.append((dgs[e - 1][0] - t0, fv.hurry if fv else True, crit))
+        s = e
+    return out
+
+
+@pytest.mark.parametrize("kind", ["thrust", "stuck"])
+def test_the_monitor_hurries_before_an_alert_and_rests_when_settled(tmp_path, kind):
+    """The settled wait (BATCH_SETTLED_S) saves wake-ups only if it never delays an alert:
+    every batch that raises the first CRITICAL follows a batch that already asked for
+    BATCH_S (a held test, a pinned output), and healthy flight mostly rests."""
+    sim = (SimConfig(fault_rotor=2, fault_f=0.5, fault_onset_s=10.0, seed=3) if kind == "thrust" else
+           SimConfig(fault_rotor=3, fault_kind="output_stuck", stuck_us=1000.0, fault_onset_s=10.0, seed=3))
+    tr = _hurry_trace(tmp_path, sim)
+    first = next(i for i, (_t, _h, c) in enumerate(tr) if c)
+    assert 9.9 < tr[first][0] < 11.0
+    assert tr[first - 1][1], "the batch before the first CRITICAL did not ask for BATCH_S"
+    healthy = [h for t, h, _c in tr if 4.0 < t < 9.9]
+    assert sum(healthy) <= 0.1 * len(healthy), f"hurried in {sum(healthy)} of {len(healthy)} healthy batches"

@@ -182,6 +182,7 @@ class Link:
         self._datagram = isinstance(conn, mavutil.mavudp)
         self.rejected = 0  # packets dropped for missing / bad signature
         self.bad = 0  # packets dropped for bad CRC / garbage
+        self.drained = True  # the last recv_batch read the socket dry
         self.conn_str = getattr(conn, "address", None)
         mav = conn.mav
         mav.robust_parsing = True
@@ -216,7 +217,8 @@ class Link:
         """Every datagram queued on an unsigned UDP link, without waiting, into ``buf``:
         datagram ``k`` is ``buf[ends[k - 1]:ends[k]]`` (from 0 for the first).  Returns
         how many (0: none queued).  Stops before ``buf`` could overflow or at
-        ``max_datagrams``.  The link keeps track of its peers as :meth:`recv_raw` does
+        ``max_datagrams``; :attr:`drained` then says whether the socket ran dry (False:
+        more may be queued, read again at once).  The link keeps track of its peers as :meth:`recv_raw` does
         (pymavlink's ``mavudp.recv``), so replies still reach the sender."""
         conn = self._conn
         sock = conn.port
@@ -226,6 +228,7 @@ class Link:
         server = conn.udp_server
         addrs = set()
         last = None
+        self.drained = False
         try:
             while k < max_datagrams and room - off >= _UDP_MAX:
                 if server or conn.broadcast:
@@ -238,7 +241,7 @@ class Link:
                     ends[k] = off
                     k += 1
         except OSError:            # BlockingIOError: nothing more queued; ECONNREFUSED etc. as recv_raw
-            pass
+            self.drained = True
         if addrs:
             if server:
                 now = time.time()
