@@ -240,7 +240,11 @@ class Child:
         self.out = tempfile.TemporaryFile(mode="w+b")
         self.err = tempfile.TemporaryFile(mode="w+b")
         env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(cmd, stdout=self.out, stderr=self.err, stdin=subprocess.DEVNULL, env=env)
+        # SIGINT stops a child cleanly (its summary), so the child must not inherit it ignored,
+        # as it is under a shell's background job (`mavfdi selftest &`, nohup)
+        reset = (lambda: signal.signal(signal.SIGINT, signal.SIG_DFL)) if os.name == "posix" else None
+        self.proc = subprocess.Popen(cmd, stdout=self.out, stderr=self.err, stdin=subprocess.DEVNULL, env=env,
+                                     preexec_fn=reset)
 
     def alive(self) -> bool:
         return self.proc.poll() is None
