@@ -55,3 +55,12 @@ def test_live_load():
 
 def test_soak():
     run("benchmarks/soak.py", timeout_s=1200)
+
+
+def test_observer_curves(tmp_path):
+    js = tmp_path / "c.json"
+    run("benchmarks/observer_curves.py", "--json", str(js), timeout_s=1800)
+    res = json.loads(js.read_text())
+    assert {r["observer"] for r in res["rows"]} == {"adaptive-stw", "linear-eso", "fixed-stw"}
+    assert sum(r["shipped"] for r in res["rows"]) == 1
+    assert all(r["delay_median_s"] is not None for r in res["rows"])
