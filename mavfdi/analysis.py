@@ -58,6 +58,7 @@ from .errors import LogError, MavfdiError, VehicleError
 from .isolation import STATUS_CODES, Status
 from .mavlink import read_log
 from .monitor import Detector
+from .samples import BatterySample
 from .isolation import ROUGH_SOURCES
 from .report import plot_history, status_counts, verdict_window_mean
 from .tuning import Tuning
@@ -193,14 +194,23 @@ def hover_from_commands(vehicle: Vehicle, arrays) -> float | None:
     """Omega^2 per rotor in steady flight, (rad/s)^2, read from the commands of a
     recorded flight: the 75th percentile of the mean commanded Omega^2 over the
     servo samples with every motor above ``pwm_min`` (a flight log is mostly
-    flight; idling on the ground sits near 0).  None with too few samples."""
+    flight; idling on the ground sits near 0).  With ArduPilot's battery voltage
+    compensation on, each command is mapped at the battery voltage last heard
+    before it (as the detector maps it).  None with too few samples."""
     if len(arrays.servo_t) < 50:
         return None
     pwm = np.asarray(arrays.servo, dtype=float)[:, vehicle.servo_channels]
     ok = np.all((pwm > vehicle.esc.pwm_min) & (pwm < 2500.0), axis=1)
     if ok.sum() < 50:
         return None
-    h = float(np.percentile(vehicle.pwm_to_omega2(pwm[ok]).mean(axis=1), 75))
+    u = vehicle.pwm_to_omega2(pwm[ok])
+    bat = [(e.t_s, e.volts) for e in arrays.events if isinstance(e, BatterySample) and e.volts > 0]
+    if vehicle.esc.battery_compensation and bat:
+        bt, bv = np.array(bat).T
+        i = np.searchsorted(bt, np.asarray(arrays.servo_t)[ok], side="right") - 1
+        v = np.where(i >= 0, bv[np.maximum(i, 0)] / vehicle.esc.batt_voltage_max, 1.0)[:, None]
+        u = vehicle.omega_max_rad_s ** 2 * vehicle.esc.thrust_fraction_at_ratio(pwm[ok], v)
+    h = float(np.percentile(u.mean(axis=1), 75))
     return h if h > 0.05 * vehicle.omega_max_rad_s ** 2 else None
 
 
@@ -342,7 +352,26 @@ def _detect(data, tuning: Tuning, progress, batch: bool):
             det.feed(s)
             if progress is not None and i % every == 0:
                 progress(0.3 + 0.7 * i / max(1, n_total))
-    return det.history.arrays(), det.alerts, det.counters.as_dict(), det.hover_source
+    counters = det.counters.as_dict()
+    counters["battery_voltages"] = det.battery_voltages_used
+    return det.history.arrays(), det.alerts, counters, det.hover_source
+
+
+def battery_section(vehicle: Vehicle, arrays, used: int) -> dict:
+    """The report's ``vehicle.battery_compensation`` (present only when ``on``:
+    MOT_BAT_VOLT_MAX/MIN set):
+    ``applied`` (the thrust map took battery voltages: ``samples_used`` of
+    ``samples`` read), ``volt_max`` / ``volt_min`` (the parameters) and the range
+    of the voltages read."""
+    e = vehicle.esc
+    volts = np.array([ev.volts for ev in arrays.events if isinstance(ev, BatterySample)])
+    out = {"on": bool(e.battery_compensation), "applied": bool(e.battery_compensation and used > 0),
+           "samples": int(len(volts)), "samples_used": int(used)}
+    if e.battery_compensation:
+        out.update(volt_max=_r(e.batt_voltage_max, 3), volt_min=_r(e.batt_voltage_min, 3))
+    if len(volts):
+        out.update(volts_min=_r(float(volts.min()), 3), volts_max=_r(float(volts.max()), 3))
+    return out
 
 
 def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) -> dict:
@@ -366,6 +395,14 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
                           f"{[m.servo for m in data.vehicle.motors]}: check the frame (--vehicle)")
     arr = data.arrays
     hist, alerts, counters, hover_source = _detect(data, tuning, progress, batch=fast)
+    battery = battery_section(data.vehicle, arr, counters["battery_voltages"])
+    if battery["applied"]:
+        data.notes.append(f"battery compensation: thrust map at the log's battery voltage "
+                          f"({battery['volts_min']:g}..{battery['volts_max']:g} V of "
+                          f"MOT_BAT_VOLT_MAX {battery['volt_max']:g} V, {battery['samples_used']} readings)")
+    elif battery["on"]:
+        data.notes.append("battery compensation on (MOT_BAT_VOLT_MAX/MIN) but the log has no usable battery "
+                          "voltage: the thrust map assumes the battery at MOT_BAT_VOLT_MAX")
     detector = "batch" if fast else "per-sample"
     verdict = _verdict(hist, tuning, data)
     _name_cause(verdict, alerts, tuning)
@@ -401,6 +438,8 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
         "detector": detector,
         "observer_resets": counters["resets"],
     }
+    if battery["on"]:    # only with MOT_BAT_VOLT_MAX/MIN set: the section is unchanged without
+        result["vehicle"]["battery_compensation"] = battery
     # Preset inertia and coefficients: the detector treats its model as rough
     # (isolation: a thrust fault needs the body's own motion to corroborate it).
     rough = data.vehicle.source in ROUGH_SOURCES

@@ -73,6 +73,7 @@ from .jit import njit
 from .mavlink import (CRC_TABLE, GYRO_PRIORITY, MSG_ID as _MSG_IDS, MSG_NAME, MULTIROTOR_TYPES, SERVO_MESSAGE,
                       Link, MavEncoder, Message, VehicleStream, encode_packet, is_vehicle_heartbeat, parse_packets)
 from .mavlink.dialect import payload_decoder
+from .mavlink.stream import BATTERY_MESSAGE
 from .mavlink.framing import (CRC_LEN, INCOMPAT_SIGNED, MAGIC_V2, SIGNATURE_LEN, V1_HEADER_LEN, V2_HEADER_LEN,
                               next_frame)
 from .mavlink.clock import CLK_DECLINE, CLK_DROPPED, CLK_PLACED, CLOCK_DTYPE, clock_gyro, clock_servo, reset_reason
@@ -131,8 +132,9 @@ BLIND_HOLD_S = 2.0
 
 
 #: Live datagram path: messages decoded straight from their payload (the detector's
-#: inputs), and those that go through pymavlink (rare, and they need its checks).
-_DECODERS = {_MSG_IDS[n]: payload_decoder(n) for n in GYRO_PRIORITY + (SERVO_MESSAGE,)}
+#: inputs; SYS_STATUS for the battery voltage, ~1 Hz, by the per-frame path), and
+#: those that go through pymavlink (rare, and they need its checks).
+_DECODERS = {_MSG_IDS[n]: payload_decoder(n) for n in GYRO_PRIORITY + (SERVO_MESSAGE, BATTERY_MESSAGE)}
 _VIA_PYMAVLINK = frozenset({_MSG_IDS["HEARTBEAT"], _MSG_IDS["PARAM_VALUE"], _MSG_IDS["STATUSTEXT"]})
 
 

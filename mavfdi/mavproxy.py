@@ -109,7 +109,7 @@ from .vehicle import DEFAULT_VEHICLE, Vehicle, load_vehicle
 # mavfdi.mavlink leaves MAVProxy's pymavlink dialect alone (MAVProxy imported pymavlink first).
 from .mavlink import (GYRO_PRIORITY, MULTIROTOR_TYPES, SERVO_MESSAGE, VehicleStream,  # noqa: E402
                       is_vehicle_heartbeat, message_from_pymavlink)
-from .mavlink.stream import PARAMS_KEPT  # noqa: E402
+from .mavlink.stream import BATTERY_MESSAGE, PARAMS_KEPT  # noqa: E402
 from .live import (FRESH_S, MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID, REQUEST_RETRY_S,  # noqa: E402
                    SEVERITY, RateMeter, TokenBucket, queue_replacing)
 
@@ -118,8 +118,9 @@ from .live import (FRESH_S, MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID, REQUEST_RETRY_
 REQUEST_ATTEMPTS = 3
 #: What the module registers as: the name MAVProxy loads it by.
 MODULE_NAME = "mavfdi.mavproxy"
-#: The only message types it looks at.
-WANTED = frozenset(GYRO_PRIORITY) | {SERVO_MESSAGE, "HEARTBEAT", "PARAM_VALUE", "STATUSTEXT"}
+#: The only message types it looks at (SYS_STATUS: the battery voltage, for
+#: ArduPilot's battery voltage compensation of the thrust map).
+WANTED = frozenset(GYRO_PRIORITY) | {SERVO_MESSAGE, "HEARTBEAT", "PARAM_VALUE", "STATUSTEXT", BATTERY_MESSAGE}
 #: ``FDI`` values (graph, status) per vehicle, Hz.
 VALUES_HZ = 10.0
 #: Blind checks, rate requests, status line: every this many seconds.

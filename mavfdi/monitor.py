@@ -64,7 +64,8 @@ from .isolation import (S_AMBIG, S_DISARMED, S_FAULT, S_GROUND, S_LEARNING, S_LO
 from .jit import NMAX, new_record, njit, record_dtype, warm_up
 from .observer import (OBSERVER_KINDS, ObserverGains, fixed_config, linear_config, observer_clear,
                        observer_gain_k, observer_gain_l, observer_start, observer_update)
-from .samples import ArmedSample, ClockReset, GyroSample, ParamSample, Sample, SampleArrays, ServoSample
+from .samples import (ArmedSample, BatterySample, ClockReset, GyroSample, ParamSample, Sample, SampleArrays,
+                      ServoSample)
 from .tuning import Tuning, tuning_record
 from .vehicle import Vehicle
 
@@ -81,8 +82,8 @@ ESC_INDEX = {name: i for i, name in enumerate(ESC_PARAMS)}
 
 #: Event kinds of :func:`run_batch`: HEARTBEAT armed (value 0/1), clock reset, an
 #: ESC parameter (key = ESC_INDEX, value), an output's function (key = output
-#: 0-based, value = SERVOn_FUNCTION).
-EV_ARMED, EV_CLOCK_RESET, EV_ESC_PARAM, EV_OUTPUT_FUNCTION = 0, 1, 2, 3
+#: 0-based, value = SERVOn_FUNCTION), a battery voltage (value V).
+EV_ARMED, EV_CLOCK_RESET, EV_ESC_PARAM, EV_OUTPUT_FUNCTION, EV_BATTERY = 0, 1, 2, 3, 4
 
 
 def param_event(name: str) -> tuple[int, int] | None:
@@ -119,6 +120,8 @@ STATE_FIELDS = [
     ("gyro_prev", *_V3), ("has_gprev", "b1"), ("acc_f", *_V3), ("has_accf", "b1"),
     ("airborne", "b1"), ("low_s", "f8"),
     ("esc", "f8", (5,)),     # pwm_min, pwm_max, spin_min, spin_max, thrust_expo (MOT_* may change them)
+    # battery: voltage ratio V / MOT_BAT_VOLT_MAX of the last good voltage, its time, has one, voltages used
+    ("batt_v", "f8"), ("t_batt", "f8"), ("has_batt", "b1"), ("n_batt", "i8"),
     # counters: gyro steps, servo samples, gyro dropped non-finite / out of order, observer resets
     ("n_gyro", "i8"), ("n_servo", "i8"), ("n_nonfinite", "i8"), ("n_order", "i8"), ("n_resets", "i8"),
     ("status", "i8"),
@@ -129,10 +132,11 @@ STATE_FIELDS = [
 ]
 #: The orchestrator's constants: output index of each motor, Omega_max^2
 #: (rad/s)^2, motor time constant s, inertia (3,) kg m^2, airborne gate (mean
-#: Omega^2), the ESC map at start.  The record also holds the observer's and
-#: isolation's constants.
+#: Omega^2), the ESC map at start, MOT_BAT_VOLT_MAX V when ArduPilot's battery
+#: voltage compensation is on (0: off, the voltage is not used).  The record
+#: also holds the observer's and isolation's constants.
 CONFIG_FIELDS = [("servo_idx", "i8", (NMAX,)), ("om2", "f8"), ("tau_m", "f8"), ("J", *_V3), ("ground_u", "f8"),
-                 ("esc0", "f8", (5,))]
+                 ("esc0", "f8", (5,)), ("batt_vmax", "f8")]
 
 STATE_DTYPE = record_dtype(STATE_FIELDS, _obs.STATE_FIELDS, _iso.STATE_FIELDS, _al.STATE_FIELDS, _cc.STATE_FIELDS)
 CONFIG_DTYPE = record_dtype(CONFIG_FIELDS, _obs.CONFIG_FIELDS, _iso.CONFIG_FIELDS)
@@ -179,7 +183,8 @@ def detector_config(vehicle: Vehicle, tuning: Tuning, observer: str = "adaptive-
     hover, _ = hover_of(vehicle, tuning, hover_omega2)
     vals = {"servo_idx": idx, "om2": vehicle.omega_max_rad_s ** 2, "tau_m": vehicle.time_constant_s,
             "J": vehicle.J, "ground_u": tuning.airborne_frac * hover,
-            "esc0": [getattr(e, k) for k in _ESC_KEYS]}
+            "esc0": [getattr(e, k) for k in _ESC_KEYS],
+            "batt_vmax": e.batt_voltage_max if e.battery_compensation else 0.0}
     vals.update(isolation_config(vehicle, tuning, hover))
     vals.update(observer_config(tuning, observer, params))
     return new_record(CONFIG_DTYPE, vals)
@@ -187,13 +192,15 @@ def detector_config(vehicle: Vehicle, tuning: Tuning, observer: str = "adaptive-
 
 # ------------------------------------------------------------- compiled steps
 @njit
-def thrust_omega2(pwm, esc, om2):
+def thrust_omega2(pwm, esc, om2, v):
     """ESC map (ArduPilot's MOT_THST_EXPO, inverted): PWM us -> Omega^2 (rad/s)^2.
 
     a = (pwm - pwm_min) / (pwm_max - pwm_min); r = clip((a - spin_min) /
-    (spin_max - spin_min), 0, 1); Omega^2 = om2 ((1 - expo) r + expo r^2)."""
+    (spin_max - spin_min), 0, 1) v; Omega^2 = om2 ((1 - expo) r + expo r^2).
+    ``v`` = V / MOT_BAT_VOLT_MAX with ArduPilot's battery voltage compensation
+    (the motors see the battery: :class:`~mavfdi.vehicle.EscMap`), 1.0 without."""
     a = (pwm - esc[0]) / (esc[1] - esc[0])
-    r = min(max((a - esc[2]) / (esc[3] - esc[2]), 0.0), 1.0)
+    r = min(max((a - esc[2]) / (esc[3] - esc[2]), 0.0), 1.0) * v
     e = esc[4]
     return om2 * ((1.0 - e) * r + e * r * r)
 
@@ -237,6 +244,8 @@ def detector_init(st, cf):
     command_init(st)
     for i in range(5):
         st.esc[i] = cf.esc0[i]
+    st.batt_v = 1.0
+    st.has_batt = False
     st.armed = True
     st.has_ucmd = st.has_ulag = st.pwm_valid = False
     st.has_tg = st.has_ts = st.has_gprev = st.has_accf = st.airborne = False
@@ -256,6 +265,34 @@ def detector_reset(st):
     st.has_ulag = False
     st.has_gprev = False
     st.has_accf = False
+
+
+@njit
+def battery_ratio(st, tn, t):
+    """The thrust map's voltage ratio at ``t``: the last good voltage's V /
+    MOT_BAT_VOLT_MAX while it is at most ``battery_stale_s`` old, else 1.0 (the
+    battery taken to be at MOT_BAT_VOLT_MAX, as without compensation)."""
+    if st.has_batt and t - st.t_batt <= tn.battery_stale_s:
+        return st.batt_v
+    return 1.0
+
+
+@njit
+def on_battery(st, cf, tn, t, volts):
+    """A battery voltage (V) at ``t``; True if the thrust map will use it.  Only with
+    ArduPilot's compensation on (``cf.batt_vmax`` > 0); a non-finite, non-positive
+    or implausible voltage (ratio outside battery_ratio_min..max, e.g. SYS_STATUS's
+    65.535 V "unknown") is ignored and the last good one held."""
+    if cf.batt_vmax <= 0.0 or not math.isfinite(volts) or volts <= 0.0:
+        return False
+    r = volts / cf.batt_vmax
+    if r < tn.battery_ratio_min or r > tn.battery_ratio_max:
+        return False
+    st.batt_v = r
+    st.t_batt = t
+    st.has_batt = True
+    st.n_batt += 1
+    return True
 
 
 @njit
@@ -283,8 +320,9 @@ def on_servo(st, cf, tn, t, pwm_all):
     st.t_servo = t
     st.has_ts = True
     if valid:
+        v = battery_ratio(st, tn, t)
         for i in range(n):
-            st.u_cmd[i] = thrust_omega2(float(pwm_all[cf.servo_idx[i]]), st.esc, cf.om2)
+            st.u_cmd[i] = thrust_omega2(float(pwm_all[cf.servo_idx[i]]), st.esc, cf.om2, v)
         st.has_ucmd = True
     command_servo(st, cf, tn, t, pwm_all)
 
@@ -308,6 +346,7 @@ def on_output_function(st, cf, output, value):
 def on_clock_reset(st):
     detector_reset(st)
     command_reset(st)
+    st.has_batt = False          # its time is on the old clock: wait for the next voltage
     st.has_tg = False
     st.has_ts = False
     _meter_reset(st.g_meter)
@@ -501,7 +540,8 @@ def run_batch(S, C, T, gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val, out,
     """Feed a whole log through the same steps, in the order of
     :meth:`SampleArrays.iter_samples` (events first on ties, then gyro before
     servo).  Events (EV_*): kind 0 armed (value 0/1), 1 clock reset, 2 ESC parameter
-    (key, value), 3 output function (output 0-based, SERVOn_FUNCTION).  Writes one history row per step into ``out`` and one
+    (key, value), 3 output function (output 0-based, SERVOn_FUNCTION), 4 battery
+    voltage (V).  Writes one history row per step into ``out`` and one
     (t, alert code, status, rotor, alt, f) row per alert into ``alerts_out``;
     returns (rows, alerts) counts (alerts may exceed ``alerts_out``'s length:
     then the caller runs again with a larger buffer)."""
@@ -524,6 +564,8 @@ def run_batch(S, C, T, gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val, out,
                 on_clock_reset(st)
             elif k == EV_ESC_PARAM:
                 on_param(st, int(ev_val[ei, 0]), ev_val[ei, 1])
+            elif k == EV_BATTERY:
+                on_battery(st, cf, tn, te, ev_val[ei, 0])
             else:
                 on_output_function(st, cf, int(ev_val[ei, 0]), ev_val[ei, 1])
             ei += 1
@@ -586,6 +628,11 @@ def _output_function(S, C, output, value):
     return on_output_function(S[0], C[0], output, value)
 
 
+@njit
+def _battery(S, C, T, t, volts):
+    return on_battery(S[0], C[0], T[0], t, volts)
+
+
 def compile_steps(S: np.ndarray, C: np.ndarray, T: np.ndarray) -> None:
     """Call every compiled entry point once on a copy of ``S`` (with the argument
     types of real use), so that compilation, or loading it from the cache,
@@ -597,6 +644,7 @@ def compile_steps(S: np.ndarray, C: np.ndarray, T: np.ndarray) -> None:
     _armed(s, True)
     _param(s, 0, 1000.0)
     _output_function(s, C, 0, 33.0)
+    _battery(s, C, T, 0.02, 16.0)
     _clock_reset(s)
     run_batch(s, C, T, np.zeros(1), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 16)), np.zeros(0),
               np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((1, ROW_FIXED + NMAX)), np.zeros((1, 6)))
@@ -729,6 +777,8 @@ def _events(events: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             t.append(ev.t_s), k.append(EV_ARMED), v.append((1.0 if ev.armed else 0.0, 0.0))
         elif isinstance(ev, ClockReset):
             t.append(ev.t_s), k.append(EV_CLOCK_RESET), v.append((0.0, 0.0))
+        elif isinstance(ev, BatterySample):
+            t.append(ev.t_s), k.append(EV_BATTERY), v.append((float(ev.volts), 0.0))
         elif isinstance(ev, ParamSample):
             kk = param_event(ev.name)
             if kk is None:
@@ -862,6 +912,20 @@ class Detector:
         """One servo sample: outputs 1..16 (us), float array (16,)."""
         _servo(self._s, self._c, self._t, t_s, pwm_us)
 
+    def feed_battery(self, t_s: float, volts: float) -> bool:
+        """One battery voltage (V); True if the thrust map uses it (see :func:`on_battery`)."""
+        return bool(_battery(self._s, self._c, self._t, float(t_s), float(volts)))
+
+    @property
+    def battery_compensation(self) -> bool:
+        """True when the thrust map takes the battery voltage (MOT_BAT_VOLT_MAX/MIN set)."""
+        return float(self._c["batt_vmax"][0]) > 0.0
+
+    @property
+    def battery_voltages_used(self) -> int:
+        """How many battery voltages the thrust map has taken so far."""
+        return int(self._s["n_batt"][0])
+
     def steps_taken(self, n: int, code: int, t_s: float) -> None:
         """Account for ``n`` gyro steps that compiled code ran on this detector's state
         (the live monitor's batches, through the same step functions), the last at
@@ -887,6 +951,8 @@ class Detector:
             _armed(self._s, bool(sample.armed))
         elif isinstance(sample, ParamSample):
             self.set_param(sample.name, sample.value)
+        elif isinstance(sample, BatterySample):
+            self.feed_battery(sample.t_s, sample.volts)
         elif isinstance(sample, ClockReset):
             _clock_reset(self._s)
         return None

@@ -46,6 +46,17 @@ class ParamSample:
 
 
 @dataclass(slots=True)
+class BatterySample:
+    """Battery voltage, V (SYS_STATUS voltage_battery, dataflash BAT.Volt / CURR.Volt).
+
+    NaN when the source says "unknown" (SYS_STATUS's UINT16_MAX); the detector
+    ignores such values (:func:`mavfdi.monitor.on_battery`)."""
+
+    t_s: float
+    volts: float
+
+
+@dataclass(slots=True)
 class ClockReset:
     """The source's clock went backwards or jumped (reboot, wrap, bad record)."""
 
@@ -53,7 +64,7 @@ class ClockReset:
     reason: str
 
 
-Sample = GyroSample | ServoSample | ArmedSample | ParamSample | ClockReset
+Sample = GyroSample | ServoSample | ArmedSample | ParamSample | BatterySample | ClockReset
 
 
 @dataclass

@@ -35,6 +35,8 @@ RANGES = {
     "cmd_frozen_samples": (2.0, 1000.0),
     # rough models (issue 10)
     "corroborate_z": (0.0, 100.0), "corroborate_s": (0.0, 60.0),
+    # battery voltage compensation (issue 10)
+    "battery_stale_s": _POS, "battery_ratio_min": (0.01, 1.0), "battery_ratio_max": (1.0, 10.0),
 }
 
 
@@ -163,6 +165,21 @@ class Tuning:
     landed_frac: float = 0.5
     #: A PWM at or above this is no command (65535 = "not used" in MAVLink), us.
     pwm_invalid_us: float = 2500.0
+    #: With ArduPilot's battery voltage compensation on (MOT_BAT_VOLT_MAX/MIN
+    #: set), a battery voltage older than this is no longer used: the thrust
+    #: map falls back to the battery at MOT_BAT_VOLT_MAX (v = 1), s.  ArduPilot
+    #: streams SYS_STATUS at 1-2 Hz (SR_EXT_STAT) and logs BAT / CURR at
+    #: 10 Hz; 5 s rides out several lost messages, and a pack sags ~1 V over
+    #: minutes, so a voltage 5 s old is still right to a fraction of a percent.
+    battery_stale_s: float = 5.0
+    #: Plausible battery voltages, as a ratio V / MOT_BAT_VOLT_MAX; one outside
+    #: is a bad reading (a sense line off, a misconfigured divider, a value
+    #: from another pack) and is ignored.  ArduPilot clamps its own estimate at
+    #: 0.6; a loaded pack dips below that only when nearly empty, so 0.5.  A
+    #: full pack reads at most ~1.05 of a MOT_BAT_VOLT_MAX set at 4.2 V/cell;
+    #: 1.2 leaves room for a MOT_BAT_VOLT_MAX set low and sensor error.
+    battery_ratio_min: float = 0.5
+    battery_ratio_max: float = 1.2
     #: Time constant of the sample-rate meters (EWMA of the interval), s.
     rate_tau_s: float = 1.0
     #: Within this many f_tau_s of the last restart of the slow f-hat average the

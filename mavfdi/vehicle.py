@@ -250,7 +250,8 @@ class EscMap:
     the motors see the actual voltage, not ArduPilot's resting estimate, so it is
     not clamped.  Without a voltage, or with compensation off (no reference
     voltage), the map is the plain one above (the battery assumed at
-    MOT_BAT_VOLT_MAX).  The detector does not pass a voltage yet.
+    MOT_BAT_VOLT_MAX).  The detector applies it per servo sample with the last
+    battery voltage heard (:func:`mavfdi.monitor.on_battery`, docs/how-it-works.md).
     """
 
     pwm_min: float = 1000.0
@@ -286,12 +287,16 @@ class EscMap:
         ``voltage``: battery voltage (V) for the compensated map (see the class
         docstring); T is then the fraction of full thrust at MOT_BAT_VOLT_MAX.
         """
+        return self.thrust_fraction_at_ratio(pwm, self.voltage_ratio(voltage))
+
+    def thrust_fraction_at_ratio(self, pwm: np.ndarray, ratio) -> np.ndarray:
+        """:meth:`pwm_to_thrust_fraction` at the voltage ratio ``ratio`` = V /
+        MOT_BAT_VOLT_MAX (a number, or an array broadcasting against ``pwm``)."""
         pwm = np.asarray(pwm, dtype=float)
         a = (pwm - self.pwm_min) / (self.pwm_max - self.pwm_min)
         r = np.clip((a - self.spin_min) / (self.spin_max - self.spin_min), 0.0, 1.0)
-        v = self.voltage_ratio(voltage)
-        if v != 1.0:
-            r = r * v
+        if np.any(np.asarray(ratio) != 1.0):
+            r = r * ratio
         e = self.thrust_expo
         return (1.0 - e) * r + e * r * r
 

@@ -419,7 +419,7 @@ def vehicle_from_params(params: Mapping[str, float], base: Vehicle | None = None
                                                         "default vehicle's") + " map")
     if esc.battery_compensation:
         notes.append(f"ESC: battery compensation on ({esc.batt_voltage_min:g}..{esc.batt_voltage_max:g} V); "
-                     "the thrust map needs the battery voltage (Vehicle.pwm_to_omega2(pwm, voltage))")
+                     "the detector's thrust map follows the battery voltage (SYS_STATUS, dataflash BAT / CURR)")
 
     # ------------------------------------------------ coefficients, mass
     kq = base.torque_coeff

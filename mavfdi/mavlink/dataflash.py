@@ -6,7 +6,7 @@ from collections import Counter
 from pathlib import Path
 
 from ..errors import LogError
-from .decoded import GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, TEXT_COLS, Decoded, to_table
+from .decoded import BATT_COLS, GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, TEXT_COLS, Decoded, to_table
 from .enums import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_MODE_FLAG_SAFETY_ARMED, MAV_TYPE_QUADROTOR
 from .stream import PARAMS_KEPT, is_frame_text
 
@@ -21,7 +21,9 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
     message of old logs), RCOU C1..C14 (or old Ch1..), PARM Name/Value (the
     parameters of :data:`~mavfdi.mavlink.stream.PARAMS_KEPT`), MSG Message (only
     ArduPilot's "Frame: ..." line), armed from EV (Id 10 armed, 11 disarmed) or
-    ARM.ArmState.  Time: TimeUS
+    ARM.ArmState; the battery voltage from BAT.Volt (V, ArduPilot 3.6+/4.x; instance 0
+    only) or, in logs without BAT, CURR.Volt (ArduCopter 3.x: an integer in
+    centivolts, e.g. 1654 = 16.54 V; a float in V in later CURR formats).  Time: TimeUS
     (or old TimeMS), the boot clock; no wrap.
     """
     from .dialect import DFReader   # here: a .tlog is read without pymavlink
@@ -34,6 +36,8 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
     except Exception as exc:  # noqa: BLE001
         raise LogError(f"{path}: not a readable dataflash log ({type(exc).__name__}: {exc})".splitlines()[0]) from None
     g_rows, s_rows, h_rows, p_rows, t_rows = [], [], [], [], []
+    bat_rows: list = []
+    curr_rows: list = []
     counts: Counter = Counter()
     clock_name = None
     n = 0
@@ -44,7 +48,7 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
     while True:
         boot_ev = None
         try:
-            m = r.recv_match(type=["IMU", "RCOU", "PARM", "EV", "ARM", "MSG"])
+            m = r.recv_match(type=["IMU", "RCOU", "PARM", "EV", "ARM", "MSG", "BAT", "CURR"])
         except Exception as exc:  # noqa: BLE001
             dec.notes.append(f"dataflash reader stopped: {type(exc).__name__}: {exc}".splitlines()[0])
             break
@@ -100,6 +104,13 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
             if m.Id in (EV_ARMED, EV_DISARMED):
                 h_rows.append((n, (boot if boot is not None else boot_ev) / 1e6, 0, 0)
                               + (armed_hb if m.Id == EV_ARMED else disarmed_hb))
+        elif name == "BAT" or name == "CURR":
+            volts = getattr(m, "Volt", None)
+            if boot is None or volts is None or getattr(m, "Inst", getattr(m, "Instance", 0)) != 0:
+                continue
+            if name == "CURR" and isinstance(volts, int):
+                volts = volts / 100.0            # ArduCopter 3.x: int16 centivolts
+            (bat_rows if name == "BAT" else curr_rows).append((n, boot / 1e6, 0, 0, float(volts)))
         elif name == "ARM":
             h_rows.append((n, (boot if boot is not None else boot_ev) / 1e6, 0, 0)
                           + (armed_hb if m.ArmState else disarmed_hb))
@@ -111,6 +122,7 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
     dec.heartbeat = to_table(h_rows, *HB_COLS)
     dec.param = to_table(p_rows, *PARAM_COLS)
     dec.text = to_table(t_rows, *TEXT_COLS)
+    dec.battery = to_table(bat_rows or curr_rows, *BATT_COLS)  # BAT when the log has it
     dec.time_source = f"dataflash {clock_name or 'TimeUS'} (vehicle boot clock)"
     if dec.t0 is None:
         dec.t0 = 0.0

@@ -12,10 +12,11 @@ from .stream import GYRO_PRIORITY
 class Decoded:
     """Wanted records of a log, as tables of equal-length columns (the same from every decoder).
 
-    ``gyro[source]`` / ``servo`` / ``heartbeat`` / ``param`` / ``text``: every table has
+    ``gyro[source]`` / ``servo`` / ``heartbeat`` / ``param`` / ``text`` / ``battery``: every table has
     ``ofs`` (record order), ``hdr`` (reception time, s), ``sysid``, ``compid``
     and its own columns (:data:`GYRO_COLS`, ...).  ``text`` holds only the
-    "Frame: ..." texts (STATUSTEXT / MSG).
+    "Frame: ..." texts (STATUSTEXT / MSG); ``battery`` the battery voltage in V
+    (SYS_STATUS, dataflash BAT / CURR; NaN = unknown).
     """
 
     def __init__(self) -> None:
@@ -24,6 +25,7 @@ class Decoded:
         self.heartbeat: dict | None = None
         self.param: dict | None = None
         self.text: dict | None = None
+        self.battery: dict | None = None
         self.counts: dict[str, int] = {}
         self.skipped: Counter = Counter()
         self.t0: float | None = None
@@ -56,3 +58,5 @@ PARAM_COLS = (("ofs", "hdr", "sysid", "compid", "name", "value"),
               (np.int64, np.float64, np.int64, np.int64, object, np.float64))
 TEXT_COLS = (("ofs", "hdr", "sysid", "compid", "text"),
              (np.int64, np.float64, np.int64, np.int64, object))
+BATT_COLS = (("ofs", "hdr", "sysid", "compid", "volts"),
+             (np.int64, np.float64, np.int64, np.int64, np.float64))

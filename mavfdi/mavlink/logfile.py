@@ -175,10 +175,11 @@ _NO_FLOAT = np.zeros(0)
 
 
 def assemble_samples(st: VehicleStream, g: dict | None, s: dict | None, h: dict | None,
-                     p: dict | None, t0: float) -> tuple[SampleArrays, Counter]:
+                     p: dict | None, t0: float, b: dict | None = None) -> tuple[SampleArrays, Counter]:
     """One vehicle's records (tables in file order) -> samples, through the clock's array
     form and ``st``'s event conversion: the same samples as feeding every record, in
-    file order, to ``st.feed_gyro`` / ``feed_servo`` / ``feed_heartbeat`` / ``feed_param``."""
+    file order, to ``st.feed_gyro`` / ``feed_servo`` / ``feed_heartbeat`` / ``feed_param``
+    / ``feed_battery`` (``b``: the battery voltages, V)."""
     skipped: Counter = Counter()
     if g is not None and len(g["ofs"]):
         fin = np.isfinite(g["x"]) & np.isfinite(g["y"]) & np.isfinite(g["z"])
@@ -198,6 +199,8 @@ def assemble_samples(st: VehicleStream, g: dict | None, s: dict | None, h: dict 
         recs += [(o, 1, i) for i, o in enumerate(h["ofs"].tolist())]
     if p is not None:
         recs += [(o, 2, i) for i, o in enumerate(p["ofs"].tolist())]
+    if b is not None:
+        recs += [(o, 3, i) for i, o in enumerate(b["ofs"].tolist())]
     recs.sort()
     ev: list = []
     for o, kind, i in recs:
@@ -209,6 +212,8 @@ def assemble_samples(st: VehicleStream, g: dict | None, s: dict | None, h: dict 
         st.clock.last_out = tr.last_out_before(o)
         if kind == 1:
             ev += st.feed_heartbeat(float(h["hdr"][i]) - t0, int(h["base_mode"][i]))
+        elif kind == 3:
+            ev += st.feed_battery(float(b["hdr"][i]) - t0, float(b["volts"][i]))
         else:
             ev += st.feed_param(float(p["hdr"][i]) - t0, p["name"][i], float(p["value"][i]))
     gk = tr.gyro_keep
@@ -249,9 +254,10 @@ def _finish(path: Path, kind: str, dec: Decoded, vehicle: Vehicle, sysid: int | 
         s = _select(dec.servo, key)
         h = _select(dec.heartbeat, key)
         p = _select(dec.param, key)
+        b = _select(dec.battery, key)
         st = VehicleStream(key[0], key[1], gyro_source=gyro_source or "none", servo_wraps=dec.servo_wraps)
         t0 = dec.t0 if dec.t0 is not None else 0.0
-        arrays, sk = assemble_samples(st, g, s, h, p, t0)
+        arrays, sk = assemble_samples(st, g, s, h, p, t0, b)
         skipped.update(sk)
         params = dict(st.params)
         tx = _select(dec.text, key)

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any, Iterable
 
 import numpy as np
 
-from ..samples import ArmedSample, ClockReset, GyroSample, ParamSample, ServoSample
+from ..samples import ArmedSample, BatterySample, ClockReset, GyroSample, ParamSample, ServoSample
 from ..vehicle import Vehicle
 from .clock import BootClock
 from .enums import MAV_AUTOPILOT_INVALID, MAV_MODE_FLAG_SAFETY_ARMED, MULTIROTOR_TYPES, NOT_VEHICLE_TYPES
@@ -29,8 +29,13 @@ GYRO_PRIORITY: tuple[str, ...] = ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "S
 SERVO_MESSAGE = "SERVO_OUTPUT_RAW"
 #: Text messages: only ArduPilot's "Frame: QUAD/X" line is kept (it names the frame class).
 TEXT_MESSAGE = "STATUSTEXT"
+#: The battery voltage: SYS_STATUS ``voltage_battery`` (mV, UINT16_MAX = unknown).
+BATTERY_MESSAGE = "SYS_STATUS"
 #: The only message types the readers decode.
-WANTED: tuple[str, ...] = GYRO_PRIORITY + (SERVO_MESSAGE, "HEARTBEAT", "PARAM_VALUE", TEXT_MESSAGE)
+WANTED: tuple[str, ...] = GYRO_PRIORITY + (SERVO_MESSAGE, "HEARTBEAT", "PARAM_VALUE", TEXT_MESSAGE,
+                                           BATTERY_MESSAGE)
+#: SYS_STATUS ``voltage_battery``'s "unknown" (UINT16_MAX mV).
+VOLTAGE_UNKNOWN_MV = 65535
 
 #: ArduPilot MOT_* parameter -> EscMap field.
 MOT_PARAMS = {
@@ -55,7 +60,10 @@ PARAMS_KEPT = frozenset(
                         "CA_AIRFRAME", "CA_ROTOR_COUNT", "PWM_MIN", "PWM_MAX", "THR_MDL_FAC", "MPC_THR_HOVER"]
     + [f"SERVO{n}_FUNCTION" for n in range(1, 17)]
     + [f"CA_ROTOR{i}_{k}" for i in range(12) for k in ("PX", "PY", "PZ", "KM", "CT", "AX", "AY", "AZ")]
-    + [f"PWM_MAIN_{k}{n}" for n in range(1, 17) for k in ("FUNC", "MIN", "MAX")])
+    + [f"PWM_MAIN_{k}{n}" for n in range(1, 17) for k in ("FUNC", "MIN", "MAX")]
+    + ["MOT_THST_BAT_MAX", "MOT_THST_BAT_MIN"])  # ArduCopter 3.x's MOT_BAT_VOLT_MAX/MIN
+#: ArduCopter 3.x parameter names -> their 4.x names (the same meaning and unit).
+LEGACY_PARAMS = {"MOT_THST_BAT_MAX": "MOT_BAT_VOLT_MAX", "MOT_THST_BAT_MIN": "MOT_BAT_VOLT_MIN"}
 #: The parameters that give the frame (geometry, spin, motor numbering, outputs).
 FRAME_PARAMS = frozenset(k for k in PARAMS_KEPT if k.startswith(("FRAME", "SERVO", "CA_", "PWM_MAIN_FUNC")))
 SERVO_FIELDS = tuple(f"servo{i}_raw" for i in range(1, 17))
@@ -110,6 +118,12 @@ def servo_record(m: Any) -> tuple[int, tuple[int, ...]] | None:
     if m.port != 0:
         return None
     return int(m.time_usec), _servo_values(m)
+
+
+def sys_status_volts(mv: int | float) -> float:
+    """SYS_STATUS ``voltage_battery`` (mV) -> V; NaN for UINT16_MAX ("unknown")."""
+    mv = float(mv)
+    return math.nan if mv == VOLTAGE_UNKNOWN_MV else mv / 1000.0
 
 
 def is_frame_text(text: str) -> bool:
@@ -250,11 +264,21 @@ class VehicleStream:
         return [ArmedSample(self._ev_t(hdr_s), armed)]
 
     def feed_param(self, hdr_s: float, name: str, value: float) -> list:
-        if name not in PARAMS_KEPT or self.params.get(name) == value:
+        """A parameter value; ArduCopter 3.x names (:data:`LEGACY_PARAMS`) become the 4.x ones."""
+        if name not in PARAMS_KEPT:
+            return []
+        name = LEGACY_PARAMS.get(name, name)
+        if self.params.get(name) == value:
             return []
         self.params[name] = value
         self.changes += 1
         return [ParamSample(self._ev_t(hdr_s), name, value)]
+
+    def feed_battery(self, hdr_s: float, volts: float) -> list:
+        """A battery voltage (V; NaN or <= 0 = unknown: no sample)."""
+        if not (math.isfinite(volts) and volts > 0.0):
+            return []
+        return [BatterySample(self._ev_t(hdr_s), float(volts))]
 
     def feed_text(self, text: str) -> list:
         """A STATUSTEXT / MSG text: kept when it is the "Frame:" line (no sample)."""
@@ -293,6 +317,8 @@ class VehicleStream:
             return self.feed_param(hdr, _text(m.param_id), float(m.param_value))
         if name == TEXT_MESSAGE:
             return self.feed_text(_text(m.text))
+        if name == BATTERY_MESSAGE:
+            return self.feed_battery(hdr, sys_status_volts(m.voltage_battery))
         return []
 
     def esc_overrides(self) -> tuple[dict[str, float], list[str]]:

@@ -34,11 +34,11 @@ import numpy as np
 
 from ..errors import LogError
 from . import framing as fr
-from .decoded import GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, TEXT_COLS, Decoded, to_table
+from .decoded import BATT_COLS, GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, TEXT_COLS, Decoded, to_table
 from .msgdefs import MSG_ID, MSG_NAME, id_tables, payload_dtype
 from .decode import gyro_columns, servo_columns
-from .stream import (GYRO_PRIORITY, PARAMS_KEPT, SERVO_MESSAGE, TEXT_MESSAGE, WANTED, gyro_record,
-                     is_frame_text, servo_record)
+from .stream import (BATTERY_MESSAGE, GYRO_PRIORITY, PARAMS_KEPT, SERVO_MESSAGE, TEXT_MESSAGE,
+                     VOLTAGE_UNKNOWN_MV, WANTED, gyro_record, is_frame_text, servo_record, sys_status_volts)
 
 TIME_SOURCE = "message fields (time_usec / time_boot_ms, vehicle boot clock)"
 
@@ -73,7 +73,7 @@ def decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None) 
                     dec.t0 = fr.tlog_time_us(f.read(fr.TLOG_HEADER_LEN), 0) * 1.0e-6
         stream_counts: Counter = Counter()
         g_rows: dict[str, list] = {n: [] for n in GYRO_PRIORITY}
-        s_rows, h_rows, p_rows, t_rows = [], [], [], []
+        s_rows, h_rows, p_rows, t_rows, b_rows = [], [], [], [], []
         total = max(1, os.path.getsize(path))
         n = 0
         while True:
@@ -114,6 +114,8 @@ def decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None) 
             elif name == TEXT_MESSAGE:
                 if is_frame_text(m.text):
                     t_rows.append((ofs, hdr, sysid, compid, m.text))
+            elif name == BATTERY_MESSAGE:
+                b_rows.append((ofs, hdr, sysid, compid, sys_status_volts(m.voltage_battery)))
     finally:
         conn.close()
     if streaming:
@@ -123,6 +125,7 @@ def decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None) 
     dec.heartbeat = to_table(h_rows, *HB_COLS)
     dec.param = to_table(p_rows, *PARAM_COLS)
     dec.text = to_table(t_rows, *TEXT_COLS)
+    dec.battery = to_table(b_rows, *BATT_COLS)
     dec.time_source = TIME_SOURCE
     return dec
 
@@ -332,6 +335,10 @@ def decode_tlog_fast(path: Path, progress) -> Decoded | None:
             t = {k: v[keep] for k, v in base.items()}
             t["text"] = [b.split(b"\x00", 1)[0].decode("ascii", errors="replace") for b in pl["text"][keep].tolist()]
             dec.text = t
+        elif name == BATTERY_MESSAGE:
+            mv = pl["voltage_battery"].astype(np.float64)
+            base["volts"] = np.where(mv == VOLTAGE_UNKNOWN_MV, np.nan, mv / 1000.0)
+            dec.battery = base
         else:  # PARAM_VALUE
             pid = [b.split(b"\x00", 1)[0].decode("ascii", errors="replace") for b in pl["param_id"].tolist()]
             keep = np.array([x in PARAMS_KEPT for x in pid], bool)
@@ -347,4 +354,6 @@ def decode_tlog_fast(path: Path, progress) -> Decoded | None:
         dec.param = to_table([], *PARAM_COLS)
     if dec.text is None:
         dec.text = to_table([], *TEXT_COLS)
+    if dec.battery is None:
+        dec.battery = to_table([], *BATT_COLS)
     return dec
