@@ -13,7 +13,10 @@ reads them with pymavlink's DFReader, as it reads a real log):
   at the flight's sample times;
 * ``PARM`` again at a parameter set in flight: an output removal (the plant's
   ``output_removed`` fault) is ``SERVOn_FUNCTION`` = 1 at its onset, and any
-  other ``events`` given.
+  other ``events`` given;
+* with a battery model (``SimConfig.battery_v_start``), ``BAT`` (TimeUS, Inst,
+  Volt in V) at 10 Hz, or ArduCopter 3.x's ``CURR`` (Volt in centivolts) with
+  ``battery_record="CURR"``.
 
 Time is the boot clock: TimeUS = (simulated time + ``boot0_s``) in us.
 """
@@ -29,13 +32,16 @@ from ..vehicle import Vehicle
 from .emitter import frame_text, vehicle_params
 from .plant import SimResult
 
-_CH = {"Q": "Q", "f": "f", "H": "H", "N": "16s", "B": "B", "n": "4s", "Z": "64s"}
+_CH = {"Q": "Q", "f": "f", "H": "H", "h": "h", "N": "16s", "B": "B", "n": "4s", "Z": "64s"}
 #: RCOU carries outputs 1..14 (ArduPilot 4.x; 15..18 go to RCO2).
 N_RCOU = 14
 _RCOU_FMT = "Q" + "H" * N_RCOU
 _HEAD = b"\xa3\x95"
 #: record type ids
-FMT, PARM, IMU, RCOU, MSG = 128, 129, 130, 131, 132
+FMT, PARM, IMU, RCOU, MSG, BAT = 128, 129, 130, 131, 132, 133
+#: Battery record formats: ArduPilot 4.x BAT (Volt float, V) or ArduCopter 3.x CURR
+#: (Volt int16, centivolts).
+BATTERY_RECORDS = {"BAT": ("QBf", "TimeUS,Inst,Volt"), "CURR": ("Qhh", "TimeUS,Throttle,Volt")}
 #: boot time of simulated t = 0, s (a log starts some seconds after boot)
 BOOT0_S = 5.0
 
@@ -55,16 +61,22 @@ def _msg(us: int, text: str) -> bytes:
 
 
 def dataflash_bytes(res: SimResult, params: dict[str, float], events=(), texts=(),
-                    boot0_s: float = BOOT0_S) -> bytes:
+                    boot0_s: float = BOOT0_S, battery_record: str = "BAT") -> bytes:
     """``res`` as dataflash bytes: ``params`` (name -> value) and ``texts`` (MSG) at boot
-    1 ms, then IMU / RCOU at their times and ``events`` ((t_s simulated, name, value))
-    as PARM records at theirs."""
+    1 ms, then IMU / RCOU at their times, ``events`` ((t_s simulated, name, value))
+    as PARM records at theirs and the battery voltage (when ``res`` has one) as
+    ``battery_record`` records (:data:`BATTERY_RECORDS`)."""
+    has_batt = res.battery_t is not None
+    if battery_record not in BATTERY_RECORDS:
+        raise ValueError(f"battery record must be one of {', '.join(BATTERY_RECORDS)}, got {battery_record!r}")
     out = bytearray()
     out += _fmt(FMT, "FMT", "BBnNZ", "Type,Length,Name,Format,Columns")
     out += _fmt(PARM, "PARM", "QNf", "TimeUS,Name,Value")
     out += _fmt(IMU, "IMU", "QBfff", "TimeUS,I,GyrX,GyrY,GyrZ")
     out += _fmt(RCOU, "RCOU", _RCOU_FMT, "TimeUS," + ",".join(f"C{i + 1}" for i in range(N_RCOU)))
     out += _fmt(MSG, "MSG", "QZ", "TimeUS,Message")
+    if has_batt:
+        out += _fmt(BAT, battery_record, *BATTERY_RECORDS[battery_record])
     for k, v in params.items():
         out += _parm(1000, k, v)
     for text in texts:
@@ -72,7 +84,8 @@ def dataflash_bytes(res: SimResult, params: dict[str, float], events=(), texts=(
     events = list(events)
     order = sorted([(t, 0, i) for i, t in enumerate(res.gyro_t.tolist())]
                    + [(t, 1, i) for i, t in enumerate(res.servo_t.tolist())]
-                   + [(t, 2, i) for i, (t, _, _) in enumerate(events)])
+                   + [(t, 2, i) for i, (t, _, _) in enumerate(events)]
+                   + ([(t, 3, i) for i, t in enumerate(res.battery_t.tolist())] if has_batt else []))
     gyro = np.asarray(res.gyro, dtype=float)
     servo = np.asarray(res.servo)[:, :N_RCOU].astype(np.int64)
     imu = struct.Struct("<QBfff")
@@ -83,9 +96,15 @@ def dataflash_bytes(res: SimResult, params: dict[str, float], events=(), texts=(
             out += _HEAD + bytes([IMU]) + imu.pack(us, 0, *gyro[i])
         elif kind == 1:
             out += _HEAD + bytes([RCOU]) + rcou.pack(us, *servo[i].tolist())
-        else:
+        elif kind == 2:
             _, name, value = events[i]
             out += _parm(us, name, value)
+        else:
+            volts = float(res.battery_volts[i])
+            if battery_record == "BAT":
+                out += _HEAD + bytes([BAT]) + struct.pack("<QBf", us, 0, volts)
+            else:
+                out += _HEAD + bytes([BAT]) + struct.pack("<Qhh", us, 0, int(round(volts * 100.0)))
     return bytes(out)
 
 
@@ -98,14 +117,14 @@ def flight_events(vehicle: Vehicle, truth: dict) -> list[tuple[float, str, float
 
 
 def write_bin(path: str | Path, res: SimResult, params: dict[str, float] | None = None, events=None,
-              texts=None, boot0_s: float = BOOT0_S) -> Path:
+              texts=None, boot0_s: float = BOOT0_S, battery_record: str = "BAT") -> Path:
     """Write ``res`` as a dataflash log at ``path``: by default with the flown vehicle's
     parameters and "Frame:" text, and the PARM of an output removal.  Returns the path."""
     params = vehicle_params(res.vehicle) if params is None else params
     texts = [t for t in [frame_text(params)] if t] if texts is None else texts
     events = flight_events(res.vehicle, res.truth) if events is None else events
     p = Path(path)
-    p.write_bytes(dataflash_bytes(res, params, events, texts, boot0_s))
+    p.write_bytes(dataflash_bytes(res, params, events, texts, boot0_s, battery_record))
     return p
 
 

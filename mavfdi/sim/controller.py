@@ -187,6 +187,30 @@ def thrust_to_pwm(t, pwm_min, pwm_max, spin_min, spin_max, expo):
 
 
 @njit(cache=True)
+def thrust_to_pwm_batt(t, lift_max, v, pwm_min, pwm_max, spin_min, spin_max, expo):
+    """ArduPilot's ``apply_thrust_curve_and_volt_scaling`` then PWM: the mixer's thrust
+    ``t`` (already divided by ``lift_max``) times ``lift_max`` through the inverse
+    thrust curve, the actuator divided by the voltage ratio ``v``, clipped to [0, 1]."""
+    t = min(max(t * lift_max, 0.0), 1.0)
+    if expo <= 0.0:
+        act = t
+    else:
+        act = ((expo - 1.0) + np.sqrt((1.0 - expo) ** 2 + 4.0 * expo * t)) / (2.0 * expo)
+    act = min(max(act / v, 0.0), 1.0)
+    a = spin_min + (spin_max - spin_min) * act
+    return pwm_min + (pwm_max - pwm_min) * a
+
+
+@njit(cache=True)
+def pwm_to_thrust_batt(pwm, v, pwm_min, pwm_max, spin_min, spin_max, expo):
+    """The motor at battery voltage ratio ``v`` (V / the voltage of full thrust): the
+    actuator ``r`` gives the thrust of ``r v`` at full voltage (``EscMap``'s model)."""
+    a = (pwm - pwm_min) / (pwm_max - pwm_min)
+    r = min(max((a - spin_min) / (spin_max - spin_min), 0.0), 1.0) * v
+    return (1.0 - expo) * r + expo * r * r
+
+
+@njit(cache=True)
 def pwm_to_thrust(pwm, pwm_min, pwm_max, spin_min, spin_max, expo):
     """The ESC's inverse map, scalar (same as ``EscMap.pwm_to_thrust_fraction``)."""
     a = (pwm - pwm_min) / (pwm_max - pwm_min)

@@ -247,7 +247,9 @@ class Emitter:
                         custom_mode=_COPTER_ALT_HOLD, system_status=MAV_STATE_ACTIVE, mavlink_version=3)
         if name == "SYS_STATUS":
             frac = min(p.t / p.cfg.battery_duration_s, 1.0)
-            volts = 16.4 - 1.6 * frac - 2.0 * p.cfg.battery_sag * frac
+            volts = p.battery_volts()      # the battery model's, when the flight has one
+            if volts is None:
+                volts = 16.4 - 1.6 * frac - 2.0 * p.cfg.battery_sag * frac
             amps = p.thrust_n() * 1.0
             sensors = 0x1 | 0x2 | 0x4 | 0x8 | 0x20 | 0x400 | 0x800 | 0x1000 | 0x8000
             return dict(onboard_control_sensors_present=sensors, onboard_control_sensors_enabled=sensors,
@@ -525,6 +527,8 @@ def write_simulated_log(path, vehicle, sim_cfg, em_cfg: EmitterConfig | None = N
                   "rates_hz": {k: v for k, v in em_cfg.resolved_rates().items() if v > 0}})
     if sim_cfg.battery_sag:
         truth["battery_sag"] = sim_cfg.battery_sag
+    if sim_cfg.battery_v_start:
+        truth["battery_v"] = [sim_cfg.battery_v_start, sim_cfg.battery_v_end]
     if any(sim_cfg.cg_offset_m):
         truth["cg_offset_m"] = list(sim_cfg.cg_offset_m)
     if file_vehicle is not None:

@@ -52,7 +52,8 @@ from .controller import (
     G_ANG_P_RP, G_ANG_P_YAW, G_DTERM_HZ, G_GYRO_HZ, G_IMAX_RP, G_IMAX_YAW, G_POSZ_P,
     G_RATE_D_RP, G_RATE_I_RP, G_RATE_I_YAW, G_RATE_P_RP, G_RATE_P_YAW, G_RMAX_RP,
     G_RMAX_YAW, G_VELZ_I, G_VELZ_MAX, G_VELZ_P, G_YAW_HEADROOM, ControllerGains,
-    mix, mix_saturating, mixer_factors, njit, pwm_to_thrust, thrust_to_pwm,
+    mix, mix_saturating, mixer_factors, njit, pwm_to_thrust, pwm_to_thrust_batt, thrust_to_pwm,
+    thrust_to_pwm_batt,
 )
 from .manoeuvres import Manoeuvre
 
@@ -87,6 +88,13 @@ class SimConfig:
     cg_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # FRD, CG minus geometric centre
     battery_sag: float = 0.0           # common thrust loss reached at battery_duration_s (0.1 = 10 %)
     battery_duration_s: float = 600.0  # s over which battery_sag builds up linearly
+    #: A battery whose voltage sags linearly from battery_v_start to battery_v_end (V)
+    #: over battery_duration_s (0 = no battery model): the motors lose speed with it
+    #: (EscMap's model, full thrust at the vehicle's MOT_BAT_VOLT_MAX, or at
+    #: battery_v_start without one) and, with MOT_BAT_VOLT_MAX/MIN set on the
+    #: vehicle, the mixer compensates as ArduPilot does; the emitter reports it.
+    battery_v_start: float = 0.0
+    battery_v_end: float = 0.0
     mismatch: bool = False             # true kT/kQ/expo/lag differ from the vehicle file
     manoeuvre: str = "hover"           # hover | moderate | aggressive
     seed: int = 0
@@ -114,6 +122,8 @@ class SimConfig:
             raise ValueError("noise and disturbance must be >= 0")
         if not 0.0 <= self.battery_sag < 1.0:
             raise ValueError(f"battery sag must be in [0, 1), got {self.battery_sag}")
+        if self.battery_v_start < 0 or self.battery_v_end < 0 or (self.battery_v_start > 0) != (self.battery_v_end > 0):
+            raise ValueError("battery start and end voltages must both be > 0 (or both 0: no battery model)")
         if not 0.0 < self.dt_s <= 0.002:
             raise ValueError(f"internal step must be in (0, 0.002] s (>= 500 Hz), got {self.dt_s}")
         Manoeuvre(self.manoeuvre)  # raises on an unknown name
@@ -161,7 +171,7 @@ _CS_LEN = 16
 @njit(cache=True)
 def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_norm,
             esc_file, esc_true, om2max_true, a_motor, fault, sag, bias,
-            sp, dist, noise, out_w, out_q, out_u, out_pwm, out_z, ofault, mixer):
+            sp, dist, noise, out_w, out_q, out_u, out_pwm, out_z, ofault, mixer, batt):
     """Advance ``n`` internal steps in place; write per-step outputs.
 
     ofault (7,): output fault rotor (0-based, -1 none), kind (1 removed, 2 stuck),
@@ -171,6 +181,10 @@ def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_
     q (4,) body->NED quaternion [w, x, y, z]; w (3,) rad/s FRD; u (nm,) Omega^2;
     xz (2,) z down (m), vz down (m/s); sp (n, 4) roll, pitch, yaw-rate, z targets;
     dist (n, 3) N m; noise (n, 3) rad/s (controller's gyro noise).
+
+    batt (7,): on (0/1: no battery model), V start, V end, duration s, V of full
+    thrust, ArduPilot's compensation MOT_BAT_VOLT_MAX (0 = off), its lower clamp
+    max(MOT_BAT_VOLT_MIN, 0.6 MOT_BAT_VOLT_MAX).
     """
     nm = u.shape[0]
     g = 9.80665
@@ -239,6 +253,20 @@ def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_
         a_down = gains[G_VELZ_P] * ev + cs[_CS_IVZ]
         thr = mass * (g - a_down) / max(rzz, 0.5) / hover_norm
         thr = min(max(thr, 0.0), 1.0)
+        vp = 1.0      # the motors' voltage ratio
+        vc = 1.0      # the controller's (ArduPilot's) voltage ratio estimate
+        lm = 1.0      # its lift_max
+        if batt[0] != 0.0:
+            volts = batt[1] + (batt[2] - batt[1]) * min(t / batt[3], 1.0)
+            vp = volts / batt[4]
+            if batt[5] > 0.0:
+                # ArduPilot: compensation_gain = 1 / lift_max scales every mixer input
+                vc = min(max(volts, batt[6]), batt[5]) / batt[5]
+                lm = (1.0 - esc_file[4]) * vc + esc_file[4] * vc * vc
+                thr = thr / lm
+                outs[0] = outs[0] / lm
+                outs[1] = outs[1] / lm
+                outs[2] = outs[2] / lm
         if mixer == 1:
             limit = mix_saturating(thr, outs[0], outs[1], outs[2], fac, thr_out)
         else:
@@ -256,13 +284,21 @@ def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_
         # ---------------- ESC and motors
         thrust = 0.0
         for i in range(nm):
-            pwm = math.floor(thrust_to_pwm(thr_out[i], esc_file[0], esc_file[1], esc_file[2],
-                                           esc_file[3], esc_file[4]) + 0.5)
+            if batt[0] != 0.0:
+                pwm = math.floor(thrust_to_pwm_batt(thr_out[i], lm, vc, esc_file[0], esc_file[1], esc_file[2],
+                                                    esc_file[3], esc_file[4]) + 0.5)
+            else:
+                pwm = math.floor(thrust_to_pwm(thr_out[i], esc_file[0], esc_file[1], esc_file[2],
+                                               esc_file[3], esc_file[4]) + 0.5)
             if i == int(ofault[0]) and t >= ofault[2]:
                 pwm = _output_fault_pwm(ofault, t, pwm, esc_file[0])
             out_pwm[k, i] = pwm
-            ucmd = om2max_true * sagm * pwm_to_thrust(pwm, esc_true[0], esc_true[1], esc_true[2],
-                                                      esc_true[3], esc_true[4])
+            if batt[0] != 0.0:
+                ucmd = om2max_true * sagm * pwm_to_thrust_batt(pwm, vp, esc_true[0], esc_true[1], esc_true[2],
+                                                               esc_true[3], esc_true[4])
+            else:
+                ucmd = om2max_true * sagm * pwm_to_thrust(pwm, esc_true[0], esc_true[1], esc_true[2],
+                                                          esc_true[3], esc_true[4])
             u[i] += a_motor * (ucmd - u[i])
             ue[i] = u[i] * (fm if i == rot else 1.0)
             thrust += kT_true * ue[i]
@@ -377,6 +413,13 @@ class Plant:
         self._a_motor = 1.0 if tp.time_constant_s <= 0 else 1.0 - math.exp(-self.dt / tp.time_constant_s)
         self._hover_norm = vehicle.n_motors * vehicle.thrust_coeff * vehicle.omega_max_rad_s ** 2
         self._sag = np.array([cfg.battery_sag, max(cfg.battery_duration_s, 1e-9)])
+        self._batt = np.zeros(7)
+        if cfg.battery_v_start > 0:
+            comp = e.battery_compensation
+            vmax = e.batt_voltage_max if comp else 0.0
+            self._batt[:] = (1.0, cfg.battery_v_start, cfg.battery_v_end, max(cfg.battery_duration_s, 1e-9),
+                             e.batt_voltage_max if e.batt_voltage_max > 0 else cfg.battery_v_start, vmax,
+                             max(e.batt_voltage_min, 0.6 * vmax))
         self._bias = np.array(cfg.gyro_bias_rad_s, dtype=float)
         self._mixer = MIXERS.index(cfg.mixer)
         self.set_output_fault(None)
@@ -485,7 +528,7 @@ class Plant:
                 self._fac, self.B_true, self.vehicle.J, self.true.thrust_coeff, self.vehicle.mass_kg,
                 self._hover_norm, self._esc_file, self._esc_true, self._om2max, self._a_motor,
                 self._fault, self._sag, self._bias, sp, dist, noise,
-                rec.omega, rec.quat, rec.u_omega2, rec.pwm_us, rec.z_m, self._ofault, self._mixer)
+                rec.omega, rec.quat, rec.u_omega2, rec.pwm_us, rec.z_m, self._ofault, self._mixer, self._batt)
         self.k += n
         self.pwm_us = rec.pwm_us[-1].copy()
         return rec
@@ -494,6 +537,14 @@ class Plant:
         """Step until simulated time first reaches or passes ``t_s`` (whole steps)."""
         n = max(0, int(math.ceil(t_s / self.dt - 1e-6)) - self.k)
         return self.step(n)
+
+    def battery_volts(self, t_s: float | None = None) -> float | None:
+        """The battery voltage at ``t_s`` (default now), V; None without a battery model."""
+        b = self._batt
+        if b[0] == 0.0:
+            return None
+        t = self.t if t_s is None else t_s
+        return float(b[1] + (b[2] - b[1]) * min(t / b[3], 1.0))
 
     def fault_multiplier(self, t_s: float | None = None) -> np.ndarray:
         """Per-rotor thrust multiplier F at ``t_s`` (default now), shape (n,)."""
@@ -560,6 +611,8 @@ class SimResult:
     truth: dict
     true_params: TrueParams
     B_true: np.ndarray
+    battery_t: np.ndarray | None = None       # s, battery voltage sample times (None: no battery model)
+    battery_volts: np.ndarray | None = None   # V at battery_t
 
 
 def sample_times(duration_s: float, rate_hz: float, jitter_s: float, loss: float,
@@ -607,6 +660,11 @@ def simulate_flight(vehicle: Vehicle, cfg: SimConfig | None = None, duration_s: 
     gyro = omega[gi] + np.asarray(cfg.gyro_bias_rad_s) + rng.normal(0.0, cfg.gyro_noise_rad_s, (gi.size, 3))
     servo = np.zeros((si.size, N_SERVO), dtype=np.int64)
     servo[:, vehicle.servo_channels] = pwm[si].astype(np.int64)
+    bt = bv = None
+    if cfg.battery_v_start > 0:   # BAT at 10 Hz, as ArduPilot logs it
+        bt = np.arange(int(math.floor(duration_s * 10.0)) + 1) / 10.0
+        bv = np.array([plant.battery_volts(x) for x in bt])
     return SimResult(vehicle=vehicle, config=cfg, gyro_t=gyro_t, gyro=gyro, servo_t=servo_t, servo=servo,
                      t=t, omega=omega, quat=quat, euler=quat_to_euler(quat), u_omega2=u, pwm_us=pwm, z_m=z,
-                     truth=plant.truth(), true_params=plant.true, B_true=plant.B_true)
+                     truth=plant.truth(), true_params=plant.true, B_true=plant.B_true,
+                     battery_t=bt, battery_volts=bv)
