@@ -79,21 +79,28 @@ ESC_PARAMS = {
 }
 _ESC_KEYS = tuple(ESC_PARAMS.values())
 ESC_INDEX = {name: i for i, name in enumerate(ESC_PARAMS)}
+#: MOT_BAT_VOLT_* parameter -> EscMap field, in the order of the state's ``batt_par`` vector
+BATT_PARAMS = {"MOT_BAT_VOLT_MAX": "batt_voltage_max", "MOT_BAT_VOLT_MIN": "batt_voltage_min"}
+BATT_INDEX = {name: i for i, name in enumerate(BATT_PARAMS)}
 
 #: Event kinds of :func:`run_batch`: HEARTBEAT armed (value 0/1), clock reset, an
 #: ESC parameter (key = ESC_INDEX, value), an output's function (key = output
-#: 0-based, value = SERVOn_FUNCTION), a battery voltage (value V).
-EV_ARMED, EV_CLOCK_RESET, EV_ESC_PARAM, EV_OUTPUT_FUNCTION, EV_BATTERY = 0, 1, 2, 3, 4
+#: 0-based, value = SERVOn_FUNCTION), a battery voltage (value V), a battery
+#: compensation parameter (key = BATT_INDEX, value V).
+EV_ARMED, EV_CLOCK_RESET, EV_ESC_PARAM, EV_OUTPUT_FUNCTION, EV_BATTERY, EV_BATT_PARAM = 0, 1, 2, 3, 4, 5
 
 
 def param_event(name: str) -> tuple[int, int] | None:
     """(event kind, key) of a parameter the compiled steps use, None for any other:
-    MOT_* -> (EV_ESC_PARAM, its ESC_INDEX), SERVOn_FUNCTION (n = 1..16) ->
-    (EV_OUTPUT_FUNCTION, n - 1).  The one place both the live Detector and the
-    batch runner read parameter names."""
+    MOT_* -> (EV_ESC_PARAM, its ESC_INDEX), MOT_BAT_VOLT_MAX/MIN -> (EV_BATT_PARAM,
+    its BATT_INDEX), SERVOn_FUNCTION (n = 1..16) -> (EV_OUTPUT_FUNCTION, n - 1).
+    The one place both the live Detector and the batch runner read parameter names."""
     key = ESC_INDEX.get(name)
     if key is not None:
         return EV_ESC_PARAM, key
+    key = BATT_INDEX.get(name)
+    if key is not None:
+        return EV_BATT_PARAM, key
     out = output_of_param(name)
     if out is not None:
         return EV_OUTPUT_FUNCTION, out
@@ -120,8 +127,9 @@ STATE_FIELDS = [
     ("gyro_prev", *_V3), ("has_gprev", "b1"), ("acc_f", *_V3), ("has_accf", "b1"),
     ("airborne", "b1"), ("low_s", "f8"),
     ("esc", "f8", (5,)),     # pwm_min, pwm_max, spin_min, spin_max, thrust_expo (MOT_* may change them)
-    # battery: voltage ratio V / MOT_BAT_VOLT_MAX of the last good voltage, its time, has one, voltages used
-    ("batt_v", "f8"), ("t_batt", "f8"), ("has_batt", "b1"), ("n_batt", "i8"),
+    # battery: MOT_BAT_VOLT_MAX, MOT_BAT_VOLT_MIN (V; the parameters may change them), the last
+    # good voltage (V), its time, has one, voltages used
+    ("batt_par", "f8", (2,)), ("batt_volts", "f8"), ("t_batt", "f8"), ("has_batt", "b1"), ("n_batt", "i8"),
     # counters: gyro steps, servo samples, gyro dropped non-finite / out of order, observer resets
     ("n_gyro", "i8"), ("n_servo", "i8"), ("n_nonfinite", "i8"), ("n_order", "i8"), ("n_resets", "i8"),
     ("status", "i8"),
@@ -132,11 +140,11 @@ STATE_FIELDS = [
 ]
 #: The orchestrator's constants: output index of each motor, Omega_max^2
 #: (rad/s)^2, motor time constant s, inertia (3,) kg m^2, airborne gate (mean
-#: Omega^2), the ESC map at start, MOT_BAT_VOLT_MAX V when ArduPilot's battery
-#: voltage compensation is on (0: off, the voltage is not used).  The record
+#: Omega^2), the ESC map at start, MOT_BAT_VOLT_MAX / MIN at start (V; ArduPilot's
+#: battery voltage compensation is on when max > 0 and min < max).  The record
 #: also holds the observer's and isolation's constants.
 CONFIG_FIELDS = [("servo_idx", "i8", (NMAX,)), ("om2", "f8"), ("tau_m", "f8"), ("J", *_V3), ("ground_u", "f8"),
-                 ("esc0", "f8", (5,)), ("batt_vmax", "f8")]
+                 ("esc0", "f8", (5,)), ("batt0", "f8", (2,))]
 
 STATE_DTYPE = record_dtype(STATE_FIELDS, _obs.STATE_FIELDS, _iso.STATE_FIELDS, _al.STATE_FIELDS, _cc.STATE_FIELDS)
 CONFIG_DTYPE = record_dtype(CONFIG_FIELDS, _obs.CONFIG_FIELDS, _iso.CONFIG_FIELDS)
@@ -184,7 +192,7 @@ def detector_config(vehicle: Vehicle, tuning: Tuning, observer: str = "adaptive-
     vals = {"servo_idx": idx, "om2": vehicle.omega_max_rad_s ** 2, "tau_m": vehicle.time_constant_s,
             "J": vehicle.J, "ground_u": tuning.airborne_frac * hover,
             "esc0": [getattr(e, k) for k in _ESC_KEYS],
-            "batt_vmax": e.batt_voltage_max if e.battery_compensation else 0.0}
+            "batt0": [e.batt_voltage_max, e.batt_voltage_min]}
     vals.update(isolation_config(vehicle, tuning, hover))
     vals.update(observer_config(tuning, observer, params))
     return new_record(CONFIG_DTYPE, vals)
@@ -244,7 +252,8 @@ def detector_init(st, cf):
     command_init(st)
     for i in range(5):
         st.esc[i] = cf.esc0[i]
-    st.batt_v = 1.0
+    st.batt_par[0] = cf.batt0[0]
+    st.batt_par[1] = cf.batt0[1]
     st.has_batt = False
     st.armed = True
     st.has_ucmd = st.has_ulag = st.pwm_valid = False
@@ -268,27 +277,34 @@ def detector_reset(st):
 
 
 @njit
+def battery_compensated(st):
+    """ArduPilot's battery voltage compensation is on: MOT_BAT_VOLT_MAX > 0 and MIN < MAX."""
+    return st.batt_par[0] > 0.0 and st.batt_par[1] < st.batt_par[0]
+
+
+@njit
 def battery_ratio(st, tn, t):
-    """The thrust map's voltage ratio at ``t``: the last good voltage's V /
-    MOT_BAT_VOLT_MAX while it is at most ``battery_stale_s`` old, else 1.0 (the
-    battery taken to be at MOT_BAT_VOLT_MAX, as without compensation)."""
-    if st.has_batt and t - st.t_batt <= tn.battery_stale_s:
-        return st.batt_v
+    """The thrust map's voltage ratio at ``t``: with compensation on, the last good
+    voltage / MOT_BAT_VOLT_MAX while it is at most ``battery_stale_s`` old, else 1.0
+    (the battery taken to be at MOT_BAT_VOLT_MAX, as without compensation)."""
+    if st.has_batt and battery_compensated(st) and t - st.t_batt <= tn.battery_stale_s:
+        return st.batt_volts / st.batt_par[0]
     return 1.0
 
 
 @njit
 def on_battery(st, cf, tn, t, volts):
     """A battery voltage (V) at ``t``; True if the thrust map will use it.  Only with
-    ArduPilot's compensation on (``cf.batt_vmax`` > 0); a non-finite, non-positive
-    or implausible voltage (ratio outside battery_ratio_min..max, e.g. SYS_STATUS's
-    65.535 V "unknown") is ignored and the last good one held."""
-    if cf.batt_vmax <= 0.0 or not math.isfinite(volts) or volts <= 0.0:
+    ArduPilot's compensation on (:func:`battery_compensated`); a non-finite,
+    non-positive or implausible voltage (V / MOT_BAT_VOLT_MAX outside
+    battery_ratio_min..max, e.g. SYS_STATUS's 65.535 V "unknown") is ignored and the
+    last good one held."""
+    if not battery_compensated(st) or not math.isfinite(volts) or volts <= 0.0:
         return False
-    r = volts / cf.batt_vmax
+    r = volts / st.batt_par[0]
     if r < tn.battery_ratio_min or r > tn.battery_ratio_max:
         return False
-    st.batt_v = r
+    st.batt_volts = volts
     st.t_batt = t
     st.has_batt = True
     st.n_batt += 1
@@ -364,6 +380,16 @@ def on_param(st, key, value):
     if st.esc[1] <= st.esc[0] or st.esc[3] <= st.esc[2]:
         st.esc[key] = old
         return False
+    return True
+
+
+@njit
+def on_batt_param(st, key, value):
+    """MOT_BAT_VOLT_MAX (``key`` 0) or MOT_BAT_VOLT_MIN (1), V; True if applied.  A
+    voltage heard before keeps counting (it is a voltage, not a ratio)."""
+    if not math.isfinite(value) or value < 0.0 or st.batt_par[key] == value:
+        return False
+    st.batt_par[key] = value
     return True
 
 
@@ -541,7 +567,7 @@ def run_batch(S, C, T, gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val, out,
     :meth:`SampleArrays.iter_samples` (events first on ties, then gyro before
     servo).  Events (EV_*): kind 0 armed (value 0/1), 1 clock reset, 2 ESC parameter
     (key, value), 3 output function (output 0-based, SERVOn_FUNCTION), 4 battery
-    voltage (V).  Writes one history row per step into ``out`` and one
+    voltage (V), 5 battery compensation parameter (key, value V).  Writes one history row per step into ``out`` and one
     (t, alert code, status, rotor, alt, f) row per alert into ``alerts_out``;
     returns (rows, alerts) counts (alerts may exceed ``alerts_out``'s length:
     then the caller runs again with a larger buffer)."""
@@ -566,6 +592,8 @@ def run_batch(S, C, T, gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val, out,
                 on_param(st, int(ev_val[ei, 0]), ev_val[ei, 1])
             elif k == EV_BATTERY:
                 on_battery(st, cf, tn, te, ev_val[ei, 0])
+            elif k == EV_BATT_PARAM:
+                on_batt_param(st, int(ev_val[ei, 0]), ev_val[ei, 1])
             else:
                 on_output_function(st, cf, int(ev_val[ei, 0]), ev_val[ei, 1])
             ei += 1
@@ -633,6 +661,11 @@ def _battery(S, C, T, t, volts):
     return on_battery(S[0], C[0], T[0], t, volts)
 
 
+@njit
+def _batt_param(S, key, value):
+    return on_batt_param(S[0], key, value)
+
+
 def compile_steps(S: np.ndarray, C: np.ndarray, T: np.ndarray) -> None:
     """Call every compiled entry point once on a copy of ``S`` (with the argument
     types of real use), so that compilation, or loading it from the cache,
@@ -645,6 +678,7 @@ def compile_steps(S: np.ndarray, C: np.ndarray, T: np.ndarray) -> None:
     _param(s, 0, 1000.0)
     _output_function(s, C, 0, 33.0)
     _battery(s, C, T, 0.02, 16.0)
+    _batt_param(s, 0, 16.8)
     _clock_reset(s)
     run_batch(s, C, T, np.zeros(1), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 16)), np.zeros(0),
               np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((1, ROW_FIXED + NMAX)), np.zeros((1, 6)))
@@ -859,7 +893,8 @@ class Detector:
 
     # ----------------------------------------------------------- inputs
     def set_param(self, name: str, value: float) -> bool:
-        """Apply a parameter the steps use: MOT_* (True if it changed the ESC map),
+        """Apply a parameter the steps use: MOT_* (True if it changed the ESC map;
+        MOT_BAT_VOLT_MAX/MIN switch the battery voltage compensation),
         MOT_THST_HOVER (the hover thrust of a vehicle whose file gives no mass) or
         SERVOn_FUNCTION (True if it moved one of the vehicle's motor outputs away
         from, or back to, a motor function)."""
@@ -872,6 +907,10 @@ class Detector:
         if kind == EV_OUTPUT_FUNCTION:
             if not _output_function(self._s, self._c, key, float(value)):
                 return False
+        elif kind == EV_BATT_PARAM:
+            if not _batt_param(self._s, key, float(value)):
+                return False
+            self.vehicle = self.vehicle.with_esc(**{BATT_PARAMS[name]: float(value)})
         else:
             if not _param(self._s, key, float(value)):
                 return False
@@ -919,7 +958,8 @@ class Detector:
     @property
     def battery_compensation(self) -> bool:
         """True when the thrust map takes the battery voltage (MOT_BAT_VOLT_MAX/MIN set)."""
-        return float(self._c["batt_vmax"][0]) > 0.0
+        vmax, vmin = self._s["batt_par"][0]
+        return bool(vmax > 0.0 and vmin < vmax)
 
     @property
     def battery_voltages_used(self) -> int:

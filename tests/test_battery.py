@@ -26,7 +26,7 @@ from mavfdi.analysis import analyze_file
 from mavfdi.live import LiveMonitor
 from mavfdi.mavlink import MavEncoder, read_log, tlog_records
 from mavfdi.monitor import Detector
-from mavfdi.samples import BatterySample, SampleArrays
+from mavfdi.samples import BatterySample, ParamSample, SampleArrays
 from mavfdi.sim.binlog import write_bin
 from mavfdi.sim.emitter import EmitterConfig, vehicle_params, write_simulated_log
 from mavfdi.sim.plant import SimConfig, simulate_flight
@@ -113,7 +113,7 @@ def test_on_battery_ignores_bad_values_holds_the_last_and_drops_a_stale_one():
     assert det.feed_battery(0.0, 15.12)
     for bad in (math.nan, math.inf, 0.0, -3.0, 65.535, 5.0):       # 65.535: SYS_STATUS unknown
         assert not det.feed_battery(0.5, bad)
-    assert det.state("batt_v") == pytest.approx(15.12 / VMAX) and det.battery_voltages_used == 1
+    assert det.state("batt_volts") == 15.12 and det.battery_voltages_used == 1
     det.feed_servo(1.0, pwm)
     np.testing.assert_allclose(det.state("u_cmd")[:4], veh.pwm_to_omega2(pwm[veh.servo_channels], 15.12),
                                rtol=1e-12)
@@ -135,6 +135,29 @@ def test_no_compensation_no_voltage_used():
     pwm[veh.servo_channels] = 1500
     det.feed_servo(0.1, pwm)
     np.testing.assert_allclose(det.state("u_cmd")[:4], veh.pwm_to_omega2(pwm[veh.servo_channels]), rtol=1e-12)
+
+
+def test_parameters_switch_compensation_on_in_live_and_batch_alike():
+    """MOT_BAT_VOLT_MAX/MIN heard as parameters (a live vehicle whose frame matches the
+    placeholder model, or a log analysed with a vehicle file that leaves them out)
+    switch the compensation on through the same compiled step, per sample and batch."""
+    from tests.test_monitor import compare
+
+    veh = load_vehicle("quad-x-450")
+    r = simulate_flight(veh.with_esc(batt_voltage_max=VMAX, batt_voltage_min=VMIN),
+                        SimConfig(**SAG, battery_duration_s=10.0, seed=3, fault_rotor=1, fault_f=0.5,
+                                  fault_onset_s=7.0), duration_s=10.0)
+    a = SampleArrays(r.gyro_t, r.gyro.copy(), r.servo_t, r.servo.copy())
+    a.events = sorted([ParamSample(0.5, "MOT_BAT_VOLT_MAX", VMAX), ParamSample(0.5, "MOT_BAT_VOLT_MIN", VMIN)]
+                      + [BatterySample(t, v) for t, v in zip(r.battery_t, r.battery_volts)], key=lambda e: e.t_s)
+    ref, live = compare(veh, a)
+    assert live.battery_compensation and live.battery_voltages_used == 96       # 0.5 s .. 10 s at 10 Hz
+    assert live.params_applied == {"MOT_BAT_VOLT_MAX": VMAX, "MOT_BAT_VOLT_MIN": VMIN}
+    assert live.vehicle.esc.battery_compensation
+    assert any(x.severity == "CRITICAL" and x.rotor == 1 for x in live.alerts)
+    assert not Detector(veh).battery_compensation
+    live.set_param("MOT_BAT_VOLT_MAX", 0.0)                                    # off again
+    assert not live.battery_compensation and not live.feed_battery(11.0, 15.0)
 
 
 # --------------------------------------------------------------- simulator
@@ -266,3 +289,57 @@ def test_the_voltage_removes_the_sag_bias_of_healthy_f_hat(tmp_path):
     with_v, without_v = means
     assert abs(1.0 - with_v) < 0.006
     assert without_v < with_v - 0.003
+
+
+# ----------------------------------------------------------------- MAVProxy
+def test_mavproxy_module_feeds_sys_status_to_the_detector(tmp_path):
+    """The real MAVProxy module in process (the harness of test_mavproxy): SYS_STATUS
+    reaches the same compiled on_battery step; the vehicle's MOT_BAT_VOLT_MAX/MIN come
+    from its parameters."""
+    pytest.importorskip("MAVProxy")
+    before = set(sys.modules)
+    try:
+        _mavproxy_run(tmp_path)
+    finally:   # leave no MAVProxy import behind (test_mavproxy checks the import without it)
+        for k in set(sys.modules) - before:
+            del sys.modules[k]
+
+
+def _mavproxy_run(tmp_path):
+    from mavfdi.mavlink import parse_packets
+    from mavfdi.sim.emitter import split_tlog
+    from tests.test_mavproxy import Clock, FakeMPState, _feed, _load
+
+    path = tmp_path / "mp.tlog"
+    write_simulated_log(path, comp_vehicle(), SimConfig(**SAG, battery_duration_s=12.0, seed=1),
+                        EmitterConfig(rates_hz={"SYS_STATUS": 2}, send_params_at_start=True), 12.0,
+                        vehicle_file=False)
+    recs = split_tlog(path.read_bytes())
+    msgs = [(t - recs[0][0], m.raw) for t, pkt in recs for m in parse_packets(pkt)]
+    mp, clock = FakeMPState(streamrate=-1), Clock()
+    fdi = _load(mp, clock)
+    _feed(mp, clock, msgs)
+    det = fdi.vehicles[1].detector
+    assert det.battery_compensation and det.battery_voltages_used >= 10
+    assert det.state("batt_volts") == pytest.approx(16.8 - 2.0 * 11.5 / 12.0, abs=0.15)
+
+
+def test_simulate_cli_battery_volts(tmp_path):
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    veh_file = tmp_path / "comp.toml"
+    veh_file.write_text(comp_vehicle().to_toml())
+
+    def sim(*args):
+        return subprocess.run([sys.executable, "-m", "mavfdi", "simulate", *map(str, args)], env=env,
+                              capture_output=True, text=True, timeout=300)
+
+    bad = sim("--out", tmp_path / "x.tlog", "--battery-volts", "16.8")
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "START:END" in bad.stderr
+    assert "Traceback" not in bad.stderr and not (tmp_path / "x.tlog").exists()
+    ok = sim("--vehicle", veh_file, "--out", tmp_path / "s.bin", "--duration", "6", "--battery-volts", "16.8:14.8")
+    assert ok.returncode == 0, ok.stderr
+    truth = json.loads((tmp_path / "s.truth.json").read_text())
+    assert truth["battery_v"] == [16.8, 14.8] and truth["messages"]["BAT"] == 61
+    ev = battery_events(read_log(tmp_path / "s.bin", comp_vehicle()).arrays)
+    assert ev[0].volts == pytest.approx(16.8, abs=1e-5) and ev[-1].volts == pytest.approx(14.8, abs=1e-5)

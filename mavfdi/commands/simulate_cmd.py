@@ -116,6 +116,11 @@ def simulate(
     cg_offset: Annotated[str, typer.Option("--cg-offset", help="CG offset X,Y,Z from the frame centre, m (FRD).")] = "0,0,0",
     battery_sag: Annotated[float, typer.Option(
         "--battery-sag", help="Common thrust loss reached at the end of the flight, e.g. 0.1 = 10 %.")] = 0.0,
+    battery_volts: Annotated[Optional[str], typer.Option(
+        "--battery-volts", metavar="START:END",
+        help="A battery sagging linearly from START to END volts over the flight (e.g. 16.8:14.8): the motors "
+             "slow with it, SYS_STATUS / BAT report it, and with esc.batt_voltage_max/min in the vehicle file "
+             "(MOT_BAT_VOLT_MAX/MIN) the mixer compensates as ArduPilot does.")] = None,
     gyro_msg: Annotated[str, typer.Option(
         "--gyro-msg", help="Gyro message: highres (HIGHRES_IMU), scaled (SCALED_IMU) or scaled2 (SCALED_IMU2).")] = "highres",
     rate: Annotated[Optional[list[str]], typer.Option(
@@ -172,12 +177,22 @@ def simulate(
     if remove_output:
         (rotor, onset), kind = parse_removal(remove_output), "output_removed"
     rates = dict(parse_rate(r) for r in (rate or []))
+    v_start = v_end = 0.0
+    if battery_volts is not None:
+        try:
+            v_start, v_end = (float(x) for x in battery_volts.split(":"))
+        except ValueError:
+            raise MavfdiError(f"--battery-volts must be START:END in volts (e.g. 16.8:14.8), got {battery_volts!r}") \
+                from None
+        if not (math.isfinite(v_start) and math.isfinite(v_end) and v_start > 0 and v_end > 0):
+            raise MavfdiError(f"--battery-volts must be two voltages > 0, got {battery_volts!r}")
     veh = simulated_vehicle(vehicle)
     try:
         cfg = SimConfig(fault_rotor=rotor, fault_f=f, fault_onset_s=onset, fault_ramp_s=ramp, fault_kind=kind,
                         gyro_noise_rad_s=noise, gyro_bias_rad_s=_vector(gyro_bias, "--gyro-bias"),
                         disturbance_nm=disturbance, cg_offset_m=_vector(cg_offset, "--cg-offset"),
                         battery_sag=battery_sag, battery_duration_s=duration if duration > 0 else 600.0,
+                        battery_v_start=v_start, battery_v_end=v_end,
                         mismatch=mismatch, manoeuvre=manoeuvre, seed=seed)
         cfg.validate(veh.n_motors)
         if out is not None and rotor is not None and onset >= duration:

@@ -158,6 +158,9 @@ def write_simulated_bin(path, vehicle: Vehicle, sim_cfg, duration_s: float = 30.
                   "disturbance_nm": sim_cfg.disturbance_nm, "rates_hz": {"IMU": gyro_hz, "RCOU": servo_hz},
                   "messages": {"PARM": len(params), "MSG": 1 if frame_text(params) else 0, "IMU": n_gyro,
                                "RCOU": n_servo}})
+    if res.battery_t is not None:
+        truth["battery_v"] = [sim_cfg.battery_v_start, sim_cfg.battery_v_end]
+        truth["messages"]["BAT"] = len(res.battery_t)
     if file_vehicle is not None:
         truth["true_vehicle"] = {"thrust_coeff": vehicle.thrust_coeff, "torque_coeff": vehicle.torque_coeff,
                                  "ixx": vehicle.ixx, "iyy": vehicle.iyy, "izz": vehicle.izz,
