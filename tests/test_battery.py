@@ -24,7 +24,7 @@ import pytest
 
 from mavfdi.analysis import analyze_file
 from mavfdi.live import LiveMonitor
-from mavfdi.mavlink import MavEncoder, read_log, tlog_records
+from mavfdi.mavlink import MavEncoder, read_log
 from mavfdi.monitor import Detector
 from mavfdi.samples import BatterySample, ParamSample, SampleArrays
 from mavfdi.sim.binlog import write_bin
@@ -33,6 +33,7 @@ from mavfdi.sim.plant import SimConfig, simulate_flight
 from mavfdi.tuning import Tuning
 from mavfdi.vehicle import load_vehicle
 
+from tests.support.batches import BatchLink, feed_batches, tlog_datagrams
 from tests.support.battery import VMAX, VMIN, battery_events, comp_vehicle, sys_status_packet, without_battery
 from tests.support.flights import T_UNIX0, flight, write_tlog
 
@@ -198,21 +199,6 @@ def test_emitter_sends_the_battery_voltage(tmp_path):
 
 
 # -------------------------------------------------------- live and batch
-def _datagrams(path):
-    data = Path(path).read_bytes()
-    return [(r.t_us / 1e6, data[r.packet_start:r.end]) for r in tlog_records(data)]
-
-
-class _Link:
-    raw_datagrams = True
-
-    def __init__(self):
-        self.bad = 0
-
-    def send_bytes(self, b):
-        pass
-
-
 def test_live_and_batch_agree_on_a_sagging_battery_flight(tmp_path):
     veh = comp_vehicle()
     p = tmp_path / "sag.tlog"
@@ -229,20 +215,9 @@ def test_live_and_batch_agree_on_a_sagging_battery_flight(tmp_path):
     assert batch.battery_voltages_used == per.battery_voltages_used == len(battery_events(data.arrays)) >= 40
     # the live monitor, fed the log's packets as 50 ms datagram batches
     events = []
-    mon = LiveMonitor(_Link(), veh, values_hz=0, on_event=events.append, clock=lambda: 0.0)
-    dgs = _datagrams(p)
-    s = 0
-    while s < len(dgs):
-        e = s
-        while e < len(dgs) and dgs[e][0] < dgs[s][0] + 0.05:
-            e += 1
-        off = 0
-        for k, (_t, d) in enumerate(dgs[s:e]):
-            mon._buf[off:off + len(d)] = d
-            off += len(d)
-            mon._ends[k] = off
-        mon.process_batch(e - s, dgs[e - 1][0])
-        s = e
+    mon = LiveMonitor(BatchLink(), veh, values_hz=0, on_event=events.append, clock=lambda: 0.0)
+    for _t in feed_batches(mon, tlog_datagrams(p), 0.05):
+        pass
     live = mon.vehicles[1].detector
     assert live.battery_compensation and live.battery_voltages_used >= 40
     crit_b = [a for a in batch.alerts if a.severity == "CRITICAL"]

@@ -26,6 +26,7 @@ from mavfdi.sim.plant import SimConfig
 from mavfdi.mavlink import tlog_records
 from mavfdi.vehicle import load_vehicle
 
+from tests.support.batches import BatchLink, feed_batches, tlog_datagrams
 from tests.support.flights import gyro_packet, hb, servo_packet
 
 VEH = load_vehicle("quad-x-450")
@@ -86,17 +87,6 @@ def test_compiled_servo_decoder_is_servo_record():
             assert (int(r), tuple(int(v) for v in pw)) == rec
 
 
-class _Link:
-    raw_datagrams = True
-
-    def __init__(self):
-        self.bad = 0
-        self.sent = []
-
-    def send_bytes(self, b):
-        self.sent.append(bytes(b))
-
-
 def _mixed_flight(tmp_path):
     """A simulated flight with a motor fault, plus a reboot, foreign systems, corrupt packets
     and a better gyro message appearing half way (datagrams, in arrival order)."""
@@ -134,7 +124,7 @@ def _mixed_flight(tmp_path):
 
 def _run(datagrams, batch: int | None):
     events = []
-    mon = LiveMonitor(_Link(), VEH, values_hz=0, on_event=events.append, clock=lambda: 0.0)
+    mon = LiveMonitor(BatchLink(), VEH, values_hz=0, on_event=events.append, clock=lambda: 0.0)
     if batch is None:
         for t, d in datagrams:
             for m in parse_packets(d):
@@ -188,28 +178,15 @@ def _hurry_trace(tmp_path, sim: SimConfig, vehicle=VEH):
     p = tmp_path / "h.tlog"
     write_simulated_log(p, vehicle, sim, EmitterConfig(rates_hz={"HIGHRES_IMU": 200, "SERVO_OUTPUT_RAW": 100}),
                         duration_s=16.0, force=True)
-    data = p.read_bytes()
-    recs = tlog_records(data)
-    dgs = [(r.t_us / 1e6, data[r.packet_start:r.end]) for r in recs]
+    dgs = tlog_datagrams(p)
     events = []
-    mon = LiveMonitor(_Link(), vehicle, values_hz=0, on_event=events.append, clock=lambda: 0.0)
-    out, s = [], 0
-    t0 = dgs[0][0]
-    while s < len(dgs):
-        e = s
-        while e < len(dgs) and dgs[e][0] < dgs[s][0] + 0.05:
-            e += 1
-        off = 0
-        for k, (_t, d) in enumerate(dgs[s:e]):
-            mon._buf[off:off + len(d)] = d
-            off += len(d)
-            mon._ends[k] = off
-        n0 = len(events)
-        mon.process_batch(e - s, dgs[e - 1][0])
+    mon = LiveMonitor(BatchLink(), vehicle, values_hz=0, on_event=events.append, clock=lambda: 0.0)
+    out, n0 = [], 0
+    for t_last in feed_batches(mon, dgs, 0.05):
         crit = [ev for ev in events[n0:] if ev["type"] == "alert" and ev["severity"] == "CRITICAL"]
+        n0 = len(events)
         fv = mon.vehicles.get(1)
-        out.append((dgs[e - 1][0] - t0, fv.hurry if fv else True, crit))
-        s = e
+        out.append((t_last - dgs[0][0], fv.hurry if fv else True, crit))
     return out
 
 
