@@ -43,7 +43,7 @@ This module generalises that to any frame a vehicle file describes:
   ``z_slow_threshold``; raised while the baseline is young, ``warm_s``) *and*
   a loss above ``min_loss`` is "suspect"; held for ``persist_s`` it is a
   "fault".  The hold does not grow while the servo command the model runs on
-  is older than ``cmd_gap_factor`` servo intervals (a dropped or late
+  is older than ``servo_gap_factor`` servo intervals (a dropped or late
   SERVO_OUTPUT_RAW: in a hard manoeuvre the stale command leaves a residual
   that is the model's, not a loss).  When the second-best rotor explains nearly as much
   (``ambiguity_ratio``) *and* the data do not tell the two apart (the best
@@ -151,9 +151,9 @@ STATE_FIELDS = [
     # a held ambiguity the data now resolve: how long, s; another check (a command
     # fault) owns the verdict this step: nothing declared, held or learned
     ("amb_res_s", "f8"), ("iso_defer", "b1"),
-    # the servo command the model runs on is older than cmd_gap_factor of the servo
+    # the servo command the model runs on is older than servo_gap_factor of the servo
     # interval (a dropped or late sample): the test neither builds nor clears persistence
-    ("cmd_gap", "b1"),
+    ("servo_gap", "b1"),
     # the direct residual J (omega' - f0) from the gyro's own derivative (no slew limit):
     # last gyro, low-passed residual, its roll/pitch normal equation per rotor, has-last
     ("dr_om", *_V3), ("dr_f", *_V3), ("dr_u", *_VN), ("has_dr", "b1"), ("hd", *_VN), ("dd_d", *_VN),
@@ -637,7 +637,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         st.res_status = st.iso_state
         st.res_rotor = best if over else -1
         return
-    if over and st.cmd_gap:
+    if over and st.servo_gap:
         pass                     # a stale command: the residual may be the model's; hold
     elif over:
         st.over_s += dt

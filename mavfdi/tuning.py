@@ -34,7 +34,7 @@ RANGES = {
     "cmd_frozen_move_us": (1.0, 1000.0), "cmd_clear_s": (0.0, 60.0), "cmd_stopped_band_us": (0.0, 500.0),
     "cmd_frozen_samples": (2.0, 1000.0),
     # rough models (issue 10)
-    "corroborate_z": (0.0, 100.0), "corroborate_s": (0.0, 60.0), "cmd_gap_factor": (0.0, 100.0),
+    "corroborate_z": (0.0, 100.0), "corroborate_s": (0.0, 60.0), "servo_gap_factor": (0.0, 100.0),
     # battery voltage compensation (issue 10)
     "battery_stale_s": _POS, "battery_ratio_min": (0.01, 1.0), "battery_ratio_max": (1.0, 10.0),
 }
@@ -125,7 +125,7 @@ class Tuning:
     #: A servo command older than this many servo intervals (a dropped or late
     #: SERVO_OUTPUT_RAW) holds the test's persistence: in a hard manoeuvre the model
     #: then runs on a stale command, and the residual it leaves is no loss.  0: off.
-    cmd_gap_factor: float = 1.5
+    servo_gap_factor: float = 1.5
     #: Below the threshold this long clears a fault, s.
     clear_s: float = 1.0
     #: Second-best rotor explaining at least this share of the best rotor's

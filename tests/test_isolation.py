@@ -112,7 +112,7 @@ def test_a_dropped_servo_sample_holds_the_test_and_a_loss_is_still_found():
     is missing, the model runs on a command two intervals old, and in a hard manoeuvre
     the residual that leaves held long enough to be declared a loss of motor 3 (a false
     alarm of bench's 10 h set, seed 13).  Holding the persistence while the command is
-    stale (Tuning.cmd_gap_factor) removes it, and a real loss in the same conditions is
+    stale (Tuning.servo_gap_factor) removes it, and a real loss in the same conditions is
     found as fast as before."""
     from dataclasses import replace
 
@@ -120,10 +120,10 @@ def test_a_dropped_servo_sample_holds_the_test_and_a_loss_is_still_found():
     sc = next(s for s in make_scenarios(13, long=True) if s.seed == 13000339)
     assert (sc.gyro_hz, sc.servo_hz, sc.loss, sc.manoeuvre, sc.rotor) == (25.0, 10.0, 0.05, "aggressive", None)
     veh, arrays = simulate(sc)
-    assert len(_alarm_onsets(veh, arrays, Tuning(cmd_gap_factor=0.0))) == 1    # the false alarm
+    assert len(_alarm_onsets(veh, arrays, Tuning(servo_gap_factor=0.0))) == 1    # the false alarm
     assert len(_alarm_onsets(veh, arrays, Tuning())) == 0
     faulty = replace(sc, rotor=2, f=0.6, onset_s=40.0, duration_s=50.0)
     veh, arrays = simulate(faulty)
-    t_off, t_on = (_alarm_onsets(veh, arrays, Tuning(cmd_gap_factor=g)) for g in (0.0, 1.5))
+    t_off, t_on = (_alarm_onsets(veh, arrays, Tuning(servo_gap_factor=g)) for g in (0.0, 1.5))
     assert len(t_on) and t_on[0] >= 40.0
     assert t_on[0] - t_off[0] <= 0.05
