@@ -86,7 +86,8 @@ def _plain_help_everywhere(t: typer.Typer) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Console-script entry point."""
+    """Run one command (``argv``, default the process's); ends with SystemExit, as a
+    command line does.  :func:`console_main` is the process's entry point."""
     _register(_command_in(sys.argv[1:] if argv is None else list(argv)))
     try:
         app(args=argv, standalone_mode=True)
@@ -101,3 +102,27 @@ def main(argv: list[str] | None = None) -> None:
             raise
         typer.echo(f"mavfdi: internal error: {type(exc).__name__}: {exc} (set MAVFDI_DEBUG=1 for details)", err=True)
         sys.exit(3)
+
+
+def console_main() -> None:
+    """The ``mavfdi`` command and ``python -m mavfdi``: :func:`main`, then out of the
+    process without the interpreter's teardown.  By then every output is written and
+    closed and every worker pool joined; what is left is freeing the analysis's arrays
+    and unloading numba, which took 0.25-0.35 s after a 60-minute log (a tenth of
+    ``mavfdi analyze``'s time) and does nothing for the user.  Standard output and
+    error are flushed first; the exit code is main's."""
+    code = 0
+    try:
+        main()
+    except SystemExit as exc:
+        if isinstance(exc.code, str):
+            sys.stderr.write(exc.code + "\n")
+            code = 1
+        else:
+            code = exc.code or 0
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):   # a closed pipe: nothing more can reach it
+            pass
+    os._exit(code)
