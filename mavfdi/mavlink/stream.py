@@ -120,10 +120,12 @@ def servo_record(m: Any) -> tuple[int, tuple[int, ...]] | None:
     return int(m.time_usec), _servo_values(m)
 
 
-def sys_status_volts(mv: int | float) -> float:
-    """SYS_STATUS ``voltage_battery`` (mV) -> V; NaN for UINT16_MAX ("unknown")."""
-    mv = float(mv)
-    return math.nan if mv == VOLTAGE_UNKNOWN_MV else mv / 1000.0
+def sys_status_volts(mv):
+    """SYS_STATUS ``voltage_battery`` (mV) -> V; NaN for UINT16_MAX ("unknown").  A
+    number gives a float, an array (the fast tlog reader's column) an array."""
+    mv = np.asarray(mv, dtype=np.float64)
+    v = np.where(mv == VOLTAGE_UNKNOWN_MV, np.nan, mv / 1000.0)
+    return float(v) if v.ndim == 0 else v
 
 
 def is_frame_text(text: str) -> bool:

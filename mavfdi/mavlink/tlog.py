@@ -38,7 +38,7 @@ from .decoded import BATT_COLS, GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, TEXT
 from .msgdefs import MSG_ID, MSG_NAME, id_tables, payload_dtype
 from .decode import gyro_columns, servo_columns
 from .stream import (BATTERY_MESSAGE, GYRO_PRIORITY, PARAMS_KEPT, SERVO_MESSAGE, TEXT_MESSAGE,
-                     VOLTAGE_UNKNOWN_MV, WANTED, gyro_record, is_frame_text, servo_record, sys_status_volts)
+                     WANTED, gyro_record, is_frame_text, servo_record, sys_status_volts)
 
 TIME_SOURCE = "message fields (time_usec / time_boot_ms, vehicle boot clock)"
 
@@ -336,8 +336,7 @@ def decode_tlog_fast(path: Path, progress) -> Decoded | None:
             t["text"] = [b.split(b"\x00", 1)[0].decode("ascii", errors="replace") for b in pl["text"][keep].tolist()]
             dec.text = t
         elif name == BATTERY_MESSAGE:
-            mv = pl["voltage_battery"].astype(np.float64)
-            base["volts"] = np.where(mv == VOLTAGE_UNKNOWN_MV, np.nan, mv / 1000.0)
+            base["volts"] = sys_status_volts(pl["voltage_battery"])
             dec.battery = base
         else:  # PARAM_VALUE
             pid = [b.split(b"\x00", 1)[0].decode("ascii", errors="replace") for b in pl["param_id"].tolist()]
