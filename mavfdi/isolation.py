@@ -35,14 +35,17 @@ This module generalises that to any frame a vehicle file describes:
   named rotor's own loss is sized from the roll and pitch rows (yaw is the
   least well modelled axis).  The normal equations are averaged exponentially
   over ``f_tau_s`` (fast) and, for the reported f-hat, over up to
-  ``f_slow_tau_s`` since the last change (restarted when the two disagree).
+  ``f_slow_tau_s`` since the last change (restarted when the two disagree:
+  at once while a decision is near, after ``f_change_hold_s`` of disagreement
+  in a steady state, where a manoeuvre's model error parts them briefly).
 * **Test (generalised eq 23) with persistence.**  Two residuals are tested,
   low-passed over ``residual_tau_s`` (fast, large losses) and ``slow_tau_s``
   (small losses, against that residual's own learned level).  The best
   rotor's :math:`z = \sqrt{\chi^2}` over its threshold (``z_threshold``,
   ``z_slow_threshold``; raised while the baseline is young, ``warm_s``) *and*
   a loss above ``min_loss`` is "suspect"; held for ``persist_s`` it is a
-  "fault".  The hold does not grow while the servo command the model runs on
+  "fault" (the hold counts z / threshold times real time, at most
+  ``persist_rate_max``, so strong evidence is declared sooner).  The hold does not grow while the servo command the model runs on
   is older than ``servo_gap_factor`` servo intervals (a dropped or late
   SERVO_OUTPUT_RAW: in a hard manoeuvre the stale command leaves a residual
   that is the model's, not a loss).  When the second-best rotor explains nearly as much
@@ -146,7 +149,7 @@ STATE_FIELDS = [
     # since the last (re)start
     ("t_run", "f8"), ("r_f", *_V3), ("r_s", *_V3), ("has_rf", "b1"), ("over_s", "f8"), ("under_s", "f8"),
     ("G", *_MN), ("g", *_VN), ("Gs", *_MN), ("gs", *_VN), ("dd", *_VN), ("hh", *_VN), ("dds", *_VN),
-    ("hhs", *_VN), ("has_G", "b1"), ("since_change", "f8"),
+    ("hhs", *_VN), ("has_G", "b1"), ("since_change", "f8"), ("apart_s", "f8"), ("held_s", "f8"), ("ev_s", "f8"),
     ("iso_state", "i8"), ("fault_rotor", "i8"), ("alt_rotor", "i8"),
     # a held ambiguity the data now resolve: how long, s; another check (a command
     # fault) owns the verdict this step: nothing declared, held or learned
@@ -315,9 +318,12 @@ def isolation_reset(st):
     st.t_run = 0.0
     st.has_rf = False
     st.over_s = 0.0
+    st.ev_s = 0.0
     st.under_s = 0.0
     st.has_G = False
     st.since_change = 0.0
+    st.apart_s = 0.0
+    st.held_s = 0.0
     st.iso_state = S_LEARNING
     st.fault_rotor = -1
     st.alt_rotor = -1
@@ -527,7 +533,20 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     # A change: the estimates part by f_change, or, within 4 f_tau_s of the last
     # restart (the fast one may still be converging), by half of it.
     lim = tn.f_change if st.since_change > tn.f_settle_taus * tn.f_tau_s else 0.5 * tn.f_change
-    if abs(st.th_fast[named] - st.th_slow[named]) > lim:
+    gap = abs(st.th_fast[named] - st.th_slow[named])
+    if gap > lim:
+        st.apart_s += dt
+    else:
+        st.apart_s = 0.0
+    # While a decision is near (suspect, ambiguous, a fault just declared) a change
+    # restarts the slow average at once, so the alert is sized by the new loss.  In a
+    # steady state (healthy, a standing fault) a manoeuvre's model error parts the
+    # two for a few f_tau_s: only a disagreement held for f_change_hold_s, or one of
+    # f_change_now times lim, is a change.
+    near = (st.iso_state == S_SUSPECT or st.iso_state == S_AMBIG
+            or (st.iso_state == S_FAULT and st.held_s < tn.f_change_hold_s))
+    if gap > lim and (near or st.apart_s >= tn.f_change_hold_s or gap > tn.f_change_now * lim):
+        st.apart_s = 0.0
         for i in range(n):
             st.gs[i] = st.g[i]
             st.dds[i] = st.dd[i]
@@ -629,6 +648,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         # Nothing is declared, held or learned; when it ends, a thrust fault needs its
         # full persistence again.
         st.over_s = 0.0
+        st.ev_s = 0.0
         st.under_s = 0.0
         st.amb_res_s = 0.0
         st.iso_state = S_SUSPECT if over else S_HEALTHY
@@ -641,10 +661,14 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         pass                     # a stale command: the residual may be the model's; hold
     elif over:
         st.over_s += dt
+        # the hold (ev_s) grows faster on strong evidence: z / threshold, 1 to persist_rate_max
+        ratio = max(z_f / (tn.z_threshold * warm), (z_s / (tn.z_slow_threshold * warm)) if slow_ready else 0.0)
+        st.ev_s += dt * min(max(ratio, 1.0), tn.persist_rate_max)
         st.under_s = 0.0
     else:
         st.under_s += dt
         st.over_s = 0.0
+        st.ev_s = 0.0
     # Ambiguous: the second rotor explains nearly as much (ratio) *and* the data do not
     # tell them apart (the best fit beats the second's by less than
     # ambiguity_margin_z sigmas).  A strong fault is named even when an axis
@@ -669,7 +693,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
                 st.amb_res_s = 0.0
         elif ambiguous and st.over_s < tn.persist_s + tn.ambiguity_wait_s:
             st.iso_state = S_SUSPECT     # a moment for the data to name one of the pair
-        elif st.over_s >= tn.persist_s and (not cf.rough or _corroborated(st, tn, best)
+        elif st.ev_s >= tn.persist_s and (not cf.rough or _corroborated(st, tn, best)
                                             or (ambiguous and _corroborated(st, tn, second))):
             st.iso_state = S_AMBIG if ambiguous else S_FAULT
             st.fault_rotor = best
@@ -713,6 +737,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
                 st.tau0[j] = min(max(st.tau0[j], c0 - band), c0 + band)
 
     s = st.iso_state
+    st.held_s = st.held_s + dt if (s == S_FAULT or s == S_AMBIG) and held else 0.0
     st.res_status = s
     if s == S_FAULT or s == S_AMBIG:
         st.res_rotor = st.fault_rotor

@@ -120,7 +120,8 @@ TICK_S = 0.05
 #: Live UDP: the wait between batches while every followed detector is settled (healthy,
 #: a declared fault, disarmed, on the ground: nothing about to be decided), s.  Each
 #: wake-up costs CPU; an alert can only follow a "suspect" status held for
-#: ``Tuning.persist_s`` (0.1 s) or a pinned output held for ``cmd_pin_s``, and from the
+#: ``Tuning.persist_s`` (0.1 s; down to persist_s / persist_rate_max on strong evidence)
+#: or a pinned output held for ``cmd_pin_s``, and from the
 #: first such sample on the monitor waits only BATCH_S, so its alerts are as prompt as
 #: with BATCH_S throughout (the settled wait delays only the status event that starts it).
 #: Never more than half of the shorter of those two holds.
@@ -541,7 +542,7 @@ class LiveMonitor:
         self._boot = np.zeros(cap, np.int64)
         self._batching = False                          # datagrams came in the last read
         # the settled wait never exceeds half of the shortest hold that precedes an alert
-        self._settled_s = max(BATCH_S, min(BATCH_SETTLED_S, 0.5 * self.tuning.persist_s,
+        self._settled_s = max(BATCH_S, min(BATCH_SETTLED_S, 0.5 * self.tuning.persist_s / self.tuning.persist_rate_max,
                                            0.5 * self.tuning.cmd_pin_s))
         self._route_comp = np.full(256, -1, np.int64)   # followed compid per sysid
         self._route_gyro = np.full(256, -1, np.int64)   # its gyro message id in use

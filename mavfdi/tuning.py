@@ -35,6 +35,8 @@ RANGES = {
     "cmd_frozen_samples": (2.0, 1000.0),
     # rough models (issue 10)
     "corroborate_z": (0.0, 100.0), "corroborate_s": (0.0, 60.0), "servo_gap_factor": (0.0, 100.0),
+    # issue 14: the f-hat restart hold and the evidence-weighted persistence
+    "f_change_hold_s": (0.0, 10.0), "f_change_now": (1.0, 100.0), "persist_rate_max": (1.0, 10.0),
     # battery voltage compensation (issue 10)
     "battery_stale_s": _POS, "battery_ratio_min": (0.01, 1.0), "battery_ratio_max": (1.0, 10.0),
 }
@@ -96,6 +98,17 @@ class Tuning:
     #: Difference between the fast and the slow loss estimate that counts as a
     #: change (restarts the slow average).
     f_change: float = 0.08
+    #: In a steady state (healthy, or a fault standing for longer than this) a
+    #: disagreement must last this long to restart the slow f-hat average, s.  A
+    #: manoeuvre's model error (lag, expo, coefficients) parts the fast estimate
+    #: from the slow one for one to three f_tau_s; restarting on it copied that
+    #: swing into the reported f-hat (+-0.1 for 0.3 s in aggressive flights, the
+    #: tail of |f-hat - f|).  2.5 f_tau_s.  While a decision is near (suspect,
+    #: ambiguous, a fault younger than this) a change restarts at once.
+    f_change_hold_s: float = 0.3
+    #: ... unless the two differ by this many times f_change: a step that large is
+    #: a change (a second loss, a total loss), restarted at once.
+    f_change_now: float = 3.0
     #: Low-pass time constant of the second, slow residual test, s.  Gusts are
     #: band-limited (~2 Hz): over 1 s they average down several times more
     #: than a step does, so a 20 % loss in strong gusts is still found (later).
@@ -122,6 +135,12 @@ class Tuning:
     min_loss: float = 0.1
     #: The test must hold this long before "fault" (persistence), s.
     persist_s: float = 0.1
+    #: Strong evidence shortens the hold: the persistence grows at z / threshold
+    #: times real time, at most this fast (1: a fixed hold).  A false alarm's z sits
+    #: just over its threshold and waits the whole persist_s; a 50 % loss, at 3-10x
+    #: the threshold, is declared after persist_s / persist_rate_max.  1.5 (0.067 s):
+    #: on the design sets 2 gained only 5 ms more.
+    persist_rate_max: float = 1.5
     #: A servo command older than this many servo intervals (a dropped or late
     #: SERVO_OUTPUT_RAW) holds the test's persistence: in a hard manoeuvre the model
     #: then runs on a stale command, and the residual it leaves is no loss.  0: off.

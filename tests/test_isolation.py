@@ -127,3 +127,56 @@ def test_a_dropped_servo_sample_holds_the_test_and_a_loss_is_still_found():
     t_off, t_on = (_alarm_onsets(veh, arrays, Tuning(servo_gap_factor=g)) for g in (0.0, 1.5))
     assert len(t_on) and t_on[0] >= 40.0
     assert t_on[0] - t_off[0] <= 0.05
+
+
+def test_a_manoeuvre_does_not_swing_the_reported_loss_of_a_standing_fault():
+    """A 50 % loss of motor 2 on a QUAD + in aggressive flight at 200/50 Hz (bench's full
+    set, seed 5): the manoeuvre's model error parts the fast loss estimate from the slow,
+    reported one for a few f_tau_s.  Restarting the slow average on every such
+    disagreement (f_change_hold_s = 0) copied the swing into f-hat (+-0.1 for ~0.3 s);
+    in a standing fault only a disagreement held for f_change_hold_s restarts it."""
+    from mavfdi.bench import make_scenarios, simulate
+    sc = next(s for s in make_scenarios(5) if s.seed == 5000096)
+    assert (sc.frame, sc.rotor, sc.f, sc.manoeuvre, sc.gyro_hz) == ("quad-plus-450", 2, 0.5, "aggressive", 200.0)
+    veh, arrays = simulate(sc)
+
+    def late_error(tuning):
+        h = Detector(veh, tuning).run_arrays(arrays).history.arrays()
+        late = h["t_s"] >= sc.onset_s + 1.0
+        assert (h["rotor"][late] == sc.rotor).all()
+        return np.abs(h["f_hat"][late, sc.rotor - 1] - sc.f)
+
+    held, restarted = late_error(Tuning()), late_error(Tuning(f_change_hold_s=0.0))
+    assert restarted.max() > 0.08
+    assert held.max() < 0.05 and np.percentile(held, 95) < 0.035
+
+
+def test_strong_evidence_is_declared_sooner_and_weak_evidence_waits_the_whole_hold():
+    """The persistence counts z / threshold times real time, up to persist_rate_max: a 50 %
+    loss (z far over its threshold) is declared ~persist_s / persist_rate_max after the
+    test first trips; with persist_rate_max = 1 it waits the whole persist_s."""
+    v = load_vehicle("quad-x-450")
+
+    def suspect_to_fault(tuning):
+        case = PaperCase("t", 1, 0.5, "")
+        t, omega, u = simulate_open_loop(v, case, 3, 200.0, 5.0, disturbance_nm=0.03)
+        pwm = np.zeros(16)
+        pwm[v.servo_channels] = v.omega2_to_pwm(u)
+        det = Detector(v, tuning)
+        for i, (ti, om) in enumerate(zip(t, omega)):
+            if i % 4 == 0:
+                det.feed(ServoSample(float(ti), pwm))
+            det.feed(GyroSample(float(ti), om))
+        h = det.history.arrays()
+        st, ts = h["status"], h["t_s"]
+        first = np.flatnonzero(st == STATUS_CODES[Status.SUSPECT])[0]
+        fault = np.flatnonzero(st == STATUS_CODES[Status.FAULT])[0]
+        assert ts[first] >= ONSET
+        return ts[fault] - ts[first]
+
+    dt = 1.0 / 200.0
+    tn = Tuning()
+    fixed = suspect_to_fault(Tuning(persist_rate_max=1.0))
+    fast = suspect_to_fault(tn)
+    assert fixed >= tn.persist_s - dt
+    assert tn.persist_s / tn.persist_rate_max - dt <= fast < fixed - 2 * dt
