@@ -44,8 +44,9 @@ This module generalises that to any frame a vehicle file describes:
   rotor's :math:`z = \sqrt{\chi^2}` over its threshold (``z_threshold``,
   ``z_slow_threshold``; raised while the baseline is young, ``warm_s``) *and*
   a loss above ``min_loss`` is "suspect"; held for ``persist_s`` it is a
-  "fault" (the hold counts z / threshold times real time, at most
-  ``persist_rate_max``, so strong evidence is declared sooner).  The hold does not grow while the servo command the model runs on
+  "fault" (the hold counts z / (``persist_rate_from`` x threshold) times real
+  time, between 1 and ``persist_rate_max``, never less than one servo interval:
+  strong evidence is declared sooner).  The hold does not grow while the servo command the model runs on
   is older than ``servo_gap_factor`` servo intervals (a dropped or late
   SERVO_OUTPUT_RAW: in a hard manoeuvre the stale command leaves a residual
   that is the model's, not a loss).  When the second-best rotor explains nearly as much
@@ -157,6 +158,8 @@ STATE_FIELDS = [
     # the servo command the model runs on is older than servo_gap_factor of the servo
     # interval (a dropped or late sample): the test neither builds nor clears persistence
     ("servo_gap", "b1"),
+    # the measured servo interval, s (0: not yet known): the shortest hold of a fault
+    ("servo_dt", "f8"),
     # the direct residual J (omega' - f0) from the gyro's own derivative (no slew limit):
     # last gyro, low-passed residual, its roll/pitch normal equation per rotor, has-last
     ("dr_om", *_V3), ("dr_f", *_V3), ("dr_u", *_VN), ("has_dr", "b1"), ("hd", *_VN), ("dd_d", *_VN),
@@ -661,9 +664,10 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         pass                     # a stale command: the residual may be the model's; hold
     elif over:
         st.over_s += dt
-        # the hold (ev_s) grows faster on strong evidence: z / threshold, 1 to persist_rate_max
+        # the hold (ev_s) grows faster on strong evidence: z / (persist_rate_from x threshold),
+        # 1 to persist_rate_max
         ratio = max(z_f / (tn.z_threshold * warm), (z_s / (tn.z_slow_threshold * warm)) if slow_ready else 0.0)
-        st.ev_s += dt * min(max(ratio, 1.0), tn.persist_rate_max)
+        st.ev_s += dt * min(max(ratio / tn.persist_rate_from, 1.0), tn.persist_rate_max)
         st.under_s = 0.0
     else:
         st.under_s += dt
@@ -693,8 +697,11 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
                 st.amb_res_s = 0.0
         elif ambiguous and st.over_s < tn.persist_s + tn.ambiguity_wait_s:
             st.iso_state = S_SUSPECT     # a moment for the data to name one of the pair
-        elif st.ev_s >= tn.persist_s and (not cf.rough or _corroborated(st, tn, best)
-                                            or (ambiguous and _corroborated(st, tn, second))):
+        elif (st.ev_s >= tn.persist_s and st.over_s >= min(tn.persist_s, st.servo_dt)
+              and (not cf.rough or _corroborated(st, tn, best)
+                   or (ambiguous and _corroborated(st, tn, second)))):
+            # (never shorter than one servo interval: within it the model has run on
+            # one command, which a lagged or late sample makes a brief residual)
             st.iso_state = S_AMBIG if ambiguous else S_FAULT
             st.fault_rotor = best
             st.alt_rotor = second if ambiguous else -1

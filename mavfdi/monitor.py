@@ -532,6 +532,7 @@ def on_gyro(st, cf, tn, t, wx, wy, wz):
             st.iso_defer = st.armed and st.cc_kind != CC_NONE     # a standing command fault decides
             st.servo_gap = (tn.servo_gap_factor > 0 and st.s_meter[3] != 0.0
                           and t - st.t_servo > tn.servo_gap_factor * st.s_meter[2])
+            st.servo_dt = st.s_meter[2] if st.s_meter[3] != 0.0 else 0.0
             isolation_update(st, cf, tn, dt, st.jw, st.u_lag, st.tau_cmd, st.tau_act)
             status = st.res_status
             running = True

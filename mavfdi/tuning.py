@@ -37,6 +37,7 @@ RANGES = {
     "corroborate_z": (0.0, 100.0), "corroborate_s": (0.0, 60.0), "servo_gap_factor": (0.0, 100.0),
     # issue 14: the f-hat restart hold and the evidence-weighted persistence
     "f_change_hold_s": (0.0, 10.0), "f_change_now": (1.0, 100.0), "persist_rate_max": (1.0, 10.0),
+    "persist_rate_from": (1.0, 100.0),
     # battery voltage compensation (issue 10)
     "battery_stale_s": _POS, "battery_ratio_min": (0.01, 1.0), "battery_ratio_max": (1.0, 10.0),
 }
@@ -135,12 +136,18 @@ class Tuning:
     min_loss: float = 0.1
     #: The test must hold this long before "fault" (persistence), s.
     persist_s: float = 0.1
-    #: Strong evidence shortens the hold: the persistence grows at z / threshold
-    #: times real time, at most this fast (1: a fixed hold).  A false alarm's z sits
-    #: just over its threshold and waits the whole persist_s; a 50 % loss, at 3-10x
-    #: the threshold, is declared after persist_s / persist_rate_max.  1.5 (0.067 s):
-    #: on the design sets 2 gained only 5 ms more.
+    #: Strong evidence shortens the hold: the persistence grows at
+    #: z / (persist_rate_from x threshold) times real time, at least 1 and at most
+    #: this fast (1: a fixed hold), and never ends within one servo interval (the
+    #: model has then run on one command, which a lagged or late sample makes a brief
+    #: residual).  A 50 % loss, at 3-10x the threshold, is declared after
+    #: persist_s / persist_rate_max.  1.5 (0.067 s): on the design sets 2 gained only
+    #: 5 ms more.
     persist_rate_max: float = 1.5
+    #: Evidence must exceed this many thresholds before it shortens the hold.  A false
+    #: alarm's z sits just over its threshold: with 1, a z 7 % over it moved one
+    #: hexa's 5-sample hold (50 Hz) into a false alarm.
+    persist_rate_from: float = 1.5
     #: A servo command older than this many servo intervals (a dropped or late
     #: SERVO_OUTPUT_RAW) holds the test's persistence: in a hard manoeuvre the model
     #: then runs on a stale command, and the residual it leaves is no loss.  0: off.
