@@ -127,8 +127,10 @@ def alert_update(st, tn, t, status, rotor, alt, f):
             early = t - st.al_fault_t0 <= tn.alert_converge_s
             interval = tn.alert_refine_interval_s if early else tn.alert_late_interval_s
             df = tn.alert_converge_df if early else tn.alert_refine_df
-            # the first sized value after a "losing thrust" goes out at once
-            if st.al_f == st.al_f and (abs(f - st.al_f) < df or t - st.al_t < interval):
+            # the first sized value after a "losing thrust" goes out at once, and so does
+            # the first that says the motor is gone (alert_total_f)
+            gone = f <= tn.alert_total_f and not st.al_f <= tn.alert_total_f
+            if st.al_f == st.al_f and not gone and (abs(f - st.al_f) < df or t - st.al_t < interval):
                 return A_NONE
         else:
             st.al_fault_t0 = t

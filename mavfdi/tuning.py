@@ -37,7 +37,7 @@ RANGES = {
     "corroborate_z": (0.0, 100.0), "corroborate_s": (0.0, 60.0), "servo_gap_factor": (0.0, 100.0),
     # issue 14: the f-hat restart hold and the evidence-weighted persistence
     "f_change_hold_s": (0.0, 10.0), "f_change_now": (1.0, 100.0), "persist_rate_max": (1.0, 10.0),
-    "persist_rate_from": (1.0, 100.0),
+    "persist_rate_from": (1.0, 100.0), "alert_total_f": (0.0, 0.5),
     # battery voltage compensation (issue 10)
     "battery_stale_s": _POS, "battery_ratio_min": (0.01, 1.0), "battery_ratio_max": (1.0, 10.0),
 }
@@ -226,6 +226,10 @@ class Tuning:
     alert_refine_interval_s: float = 0.2
     alert_refine_df: float = 0.05
     alert_late_interval_s: float = 5.0
+    #: The first f-hat at or below this (the motor is gone) goes out at once,
+    #: whatever the refine interval: the one refinement a pilot must not wait for.
+    #: 0.05, bench's "sized" criterion for a total loss.
+    alert_total_f: float = 0.05
     #: At most one "suspect" WARNING per this many seconds (a flapping status
     #: must not flood the link), s.
     alert_suspect_interval_s: float = 5.0
