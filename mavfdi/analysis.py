@@ -354,6 +354,7 @@ def _detect(data, tuning: Tuning, progress, batch: bool):
                 progress(0.3 + 0.7 * i / max(1, n_total))
     counters = det.counters.as_dict()
     counters["battery_voltages"] = det.battery_voltages_used
+    counters["start_trim"] = det.start_trim
     return det.history.arrays(), det.alerts, counters, det.hover_source
 
 
@@ -438,6 +439,16 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
         "detector": detector,
         "observer_resets": counters["resets"],
     }
+    # A loss already there when the analysis starts: the baseline learns it as normal, so
+    # the verdict cannot see it; the trim it learned can (isolation.start_trim_fit).
+    result["start_trim"] = counters["start_trim"]
+    st = counters["start_trim"]
+    if st is not None and st["motor"] is not None:
+        result["notes"].append(
+            f"motor {st['motor']} looks weak from the start: the trim learned in the first "
+            f"{tuning.settle_s + tuning.learn_s:g} s reads f = {st['f']:.2f} (roll/pitch), {st['f_yaw']:.2f} (yaw). "
+            "A loss there before the start is learned as normal, so the verdict cannot see it; "
+            "a CG offset plus a tilted motor can look the same")
     if battery["on"]:    # only with MOT_BAT_VOLT_MAX/MIN set: the section is unchanged without
         result["vehicle"]["battery_compensation"] = battery
     # Preset inertia and coefficients: the detector treats its model as rough
@@ -482,6 +493,10 @@ def verdict_line(res: dict) -> str:
         return f"no verdict: {v['reason']}"
     if v.get("status") == "ambiguous":
         return "ambiguous: motors " + " or ".join(str(r) for r in v.get("candidates", [])) + " (no single rotor)"
+    st = res.get("start_trim") or {}
+    if st.get("motor") is not None:
+        return (f"no thrust loss found since the start, but motor {st['motor']} looks weak from the start "
+                f"(trim f = {st['f']:.2f})")
     return "healthy: no thrust loss found"
 
 

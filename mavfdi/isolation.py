@@ -169,6 +169,10 @@ STATE_FIELDS = [
     # a calibrated vehicle: the mean rotor input the calibrated trim is scaled by (sum while
     # learning, then the tracked mean), (rad/s)^2
     ("s_um", "f8"), ("um0", "f8"),
+    # the trim at the end of the first learning, read as a loss that was there before the
+    # detector started (start_trim_fit): per-rotor input sums, the rotor (0-based, -1 none),
+    # its loss from roll/pitch and from yaw, done
+    ("s_u", *_VN), ("trim_rotor", "i8"), ("trim_theta", "f8"), ("trim_theta_yaw", "f8"), ("trim_done", "b1"),
     # scratch of one step
     ("C", *_M3N), ("CW", *_M3N), ("theta", *_VN), ("chi2", *_VN), ("theta_s", *_VN), ("chi2_s", *_VN),
     ("th_fast", *_VN), ("th_slow", *_VN), ("inv_var", *_V3), ("inv_var_s", *_V3),
@@ -312,6 +316,10 @@ def isolation_init(st, cf):
         st.kxy[j] = 0.0
         st.kxx[j] = 0.0
         st.kappa[j] = 0.0
+    st.trim_rotor = -1
+    st.trim_theta = 0.0
+    st.trim_theta_yaw = 0.0
+    st.trim_done = False
     isolation_reset(st)
 
 
@@ -337,6 +345,8 @@ def isolation_reset(st):
     for i in range(NMAX):
         st.t_corr[i] = -np.inf
     st.s_um = 0.0
+    for i in range(NMAX):
+        st.s_u[i] = 0.0
     for j in range(3):
         st.s_actsq[j] = 0.0
         st.s_cmdsq[j] = 0.0
@@ -404,6 +414,62 @@ def _kappa(st, cf, j):
     k = st.kxy[j] / (st.kxx[j] + cf.sigma_floor[j] ** 2)
     st.kappa[j] = min(max(k, 0.0), 1.5)
     return st.kappa[j]
+
+
+@njit
+def start_trim_fit(st, cf, tn, n):
+    """A loss that was there before the detector started (issue 10): the baseline learns
+    the trim torque tau0 as "normal", so a rotor weak from take-off never shows in the
+    test.  At the end of the first learning, read tau0 (less the calibrated trim, if
+    any) as a single-rotor loss, r = -c_i theta with c_i = B_i u_i at the learning's
+    mean input.  A CG offset makes a roll/pitch trim and no yaw; a tilted motor makes a
+    yaw trim and hardly any roll/pitch; a weak rotor makes both, in its own direction
+    and in proportion.  So rotor i is named only when the loss read from yaw alone and
+    the loss read from roll/pitch alone both exceed ``trim_min_loss``, agree within a
+    factor ``trim_ratio``, and the roll/pitch trim points along rotor i's column
+    (cos^2 >= ``trim_cos2``).  Its loss is the roll/pitch one (yaw is the least well
+    modelled axis).  A CG offset and a tilted motor that happen to line up look the
+    same, which is why this is reported as a reading of the trim, not as an alarm."""
+    st.trim_done = True
+    st.trim_rotor = -1
+    nl = st.nl
+    if nl <= 0:
+        return
+    t0 = np.zeros(3)
+    for j in range(3):
+        t0[j] = st.s_sum[j] / nl
+        if cf.cal_on:
+            t0[j] -= cf.cal_tau0n[j] * st.um0
+    rp2t = t0[0] * t0[0] + t0[1] * t0[1]
+    # the trim is a mean over the learning window: gusts with content down to DC leave
+    # it uncertain by sigma_j sqrt(trim_corr_s / T) per axis; a loss reading must stand
+    # trim_z of that above zero on both readings
+    tl = max(tn.learn_s, 1e-3)
+    se = np.zeros(3)
+    for j in range(3):
+        se[j] = math.sqrt((st.var_d[j] + cf.sigma_floor[j] ** 2) * min(tn.trim_corr_s / tl, 1.0))
+    best_cos = -1.0
+    for i in range(n):
+        ui = st.s_u[i] / nl
+        c0 = cf.B[0, i] * ui
+        c1 = cf.B[1, i] * ui
+        c2 = cf.B[2, i] * ui
+        rp2 = c0 * c0 + c1 * c1
+        if rp2 <= 0.0 or c2 == 0.0 or rp2t <= 0.0:
+            continue
+        th_rp = -(c0 * t0[0] + c1 * t0[1]) / rp2
+        th_y = -t0[2] / c2
+        cos2 = (c0 * t0[0] + c1 * t0[1]) ** 2 / (rp2 * rp2t)
+        se_rp = math.sqrt(c0 * c0 * se[0] ** 2 + c1 * c1 * se[1] ** 2) / rp2
+        se_y = se[2] / abs(c2)
+        if (th_rp >= tn.trim_min_loss and th_y >= tn.trim_min_loss
+                and th_rp >= tn.trim_z * se_rp and th_y >= tn.trim_z * se_y
+                and th_y <= tn.trim_ratio * th_rp and th_rp <= tn.trim_ratio * th_y
+                and cos2 >= tn.trim_cos2 and cos2 > best_cos):
+            best_cos = cos2
+            st.trim_rotor = i
+            st.trim_theta = min(th_rp, 1.0)
+            st.trim_theta_yaw = th_y
 
 
 @njit
@@ -589,6 +655,8 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         # tau0 is still 0 here, so r and rs are the filtered J w itself.
         st.nl += 1
         st.s_um += _mean_u(u, n)
+        for i in range(n):
+            st.s_u[i] += u[i]
         for j in range(3):
             st.s_sum[j] += r[j]
             st.s_sumsq[j] += r[j] * r[j]
@@ -618,6 +686,9 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
                 # a calibrated vehicle starts from its calibrated trim (scaled by this
                 # flight's thrust level), not from whatever it flies with at take-off
                 st.um0 = st.s_um / nl
+            if not st.trim_done:
+                start_trim_fit(st, cf, tn, n)
+            if cf.cal_on:
                 for j in range(3):
                     st.tau0[j] = cf.cal_tau0n[j] * st.um0
             for j in range(3):

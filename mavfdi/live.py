@@ -427,6 +427,7 @@ class FollowedVehicle:
     clock_rec: np.ndarray = field(default_factory=lambda: new_record(CLOCK_DTYPE))  # the clock, compiled form
     clock_in_rec: bool = False     # the record holds the clock's state now (not stream.clock)
     fast_clock: bool = True        # False once its times left what the compiled clock takes
+    trim_told: bool = False        # the start trim's reading (Detector.start_trim) was looked at
 
     def clock_to_python(self) -> None:
         """Give the clock's state back to ``stream.clock`` (before Python code uses it)."""
@@ -464,6 +465,7 @@ class FollowedVehicle:
             "status": self.shown_status(), "blind": self.blind,
             "rotor": (last.rotor or None) if last is not None and seeing else None,
             "f_hat": None if last is None or not seeing else [round(float(x), 4) for x in last.f_hat],
+            "start_trim": d.start_trim,
             "gyro_source": self.stream.gyro_source,
             "rates_hz": {k: round(v, 1) for k, v in sorted(self.meter.rates(now).items())},
             "alerts_sent": len(self.alerts_sent), "alerts_dropped": self.alerts_dropped,
@@ -756,8 +758,21 @@ class LiveMonitor:
                         "t_s": round(t, 3), "status": fv.status.value,
                         "rotor": int(det.last_row[2]) or None,
                         "f_hat": [round(float(x), 4) for x in det.f_hat]})
+            if not fv.trim_told:
+                self._tell_start_trim(fv, now)
         if code > 0:
             self._new_alerts(fv, now)
+
+    def _tell_start_trim(self, fv: FollowedVehicle, now: float) -> None:
+        """Once the first learning has ended: a motor that was weak before the monitor
+        started (the baseline learns it as normal) is said once, as a WARNING."""
+        tr = fv.detector.start_trim
+        if tr is None:
+            return
+        fv.trim_told = True
+        if tr["motor"] is not None:
+            self._operator(fv, "WARNING", f"FDI: motor {tr['motor']} weak from start (trim f={tr['f']:.2f})", now,
+                           {"type": "start_trim", **tr})
 
     def _new_alerts(self, fv: FollowedVehicle, now: float) -> None:
         alerts = fv.detector.alerts

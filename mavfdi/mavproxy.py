@@ -214,6 +214,7 @@ class Followed:
     last_gyro_wall: float | None = None
     status: str | None = None
     alerts_seen: int = 0                                   # index into detector.alerts
+    trim_told: bool = False                                # Detector.start_trim looked at
     alerts_shown: int = 0
     last_alert: Alert | None = None
     spoken: tuple | None = None                            # (rotor, t_wall) of the last spoken CRITICAL
@@ -286,6 +287,14 @@ class FDIModule(mp_module.MPModule):
             if step is not None and step.status.value != fv.status:
                 fv.status = step.status.value
                 self._status_line()
+                if not fv.trim_told and det.start_trim is not None:
+                    # a motor weak before the start (the baseline learns it as normal): once
+                    fv.trim_told = True
+                    tr = det.start_trim
+                    if tr["motor"] is not None:
+                        self._on_alert(fv, Alert(step.t_s, "WARNING",
+                                                 f"FDI: motor {tr['motor']} weak from start (trim f={tr['f']:.2f})",
+                                                 fv.status, tr["motor"], tr["f"]), now)
             alerts = det.alerts
             while fv.alerts_seen < len(alerts):
                 self._on_alert(fv, alerts[fv.alerts_seen], now)

@@ -884,6 +884,21 @@ class Detector:
         return self._row[5:5 + self.n]
 
     @property
+    def start_trim(self) -> dict | None:
+        """The trim learned at the start read as a loss that was already there
+        (:func:`mavfdi.isolation.start_trim_fit`): ``None`` until the first learning
+        ends; then ``{"motor": None}`` or the motor (1-based) and its f from the roll/pitch
+        trim and from the yaw trim."""
+        s = self._s[0]
+        if not bool(s["trim_done"]):
+            return None
+        i = int(s["trim_rotor"])
+        if i < 0:
+            return {"motor": None}
+        return {"motor": i + 1, "f": round(1.0 - float(s["trim_theta"]), 3),
+                "f_yaw": round(1.0 - float(s["trim_theta_yaw"]), 3)}
+
+    @property
     def counters(self) -> Counters:
         s = self._s[0]
         return Counters(int(s["n_gyro"]), int(s["n_servo"]), int(s["n_nonfinite"]), int(s["n_order"]),

@@ -38,6 +38,8 @@ RANGES = {
     # issue 14: the f-hat restart hold and the evidence-weighted persistence
     "f_change_hold_s": (0.0, 10.0), "f_change_now": (1.0, 100.0), "persist_rate_max": (1.0, 10.0),
     "persist_rate_from": (1.0, 100.0), "alert_total_f": (0.0, 0.5),
+    "trim_min_loss": (0.0, 1.0), "trim_ratio": (1.0, 100.0), "trim_cos2": (0.0, 1.0),
+    "trim_z": (0.0, 100.0), "trim_corr_s": _POS,
     # battery voltage compensation (issue 10)
     "battery_stale_s": _POS, "battery_ratio_min": (0.01, 1.0), "battery_ratio_max": (1.0, 10.0),
 }
@@ -230,6 +232,28 @@ class Tuning:
     #: whatever the refine interval: the one refinement a pilot must not wait for.
     #: 0.05, bench's "sized" criterion for a total loss.
     alert_total_f: float = 0.05
+
+    # ------------------------------------------------ a loss before the start (issue 10)
+    #: The trim learned at the start is read as a rotor that was already weak
+    #: (isolation.start_trim_fit) only when the loss it implies, read from yaw alone
+    #: and from roll/pitch alone, is at least this in both: below it, model error
+    #: (kQ 15 %, kT 8 %) and a CG offset of a few mm are as large.
+    trim_min_loss: float = 0.2
+    #: ... and the two readings agree within this factor (a CG offset plus a yaw trim
+    #: from motor-to-motor kQ spread rarely agree in both direction and size; with 2,
+    #: 2 of 30 healthy hexa/octa flights of the design set were read as a weak rotor,
+    #: with 1.5 none).
+    trim_ratio: float = 1.5
+    #: ... and the roll/pitch trim points along the rotor's column: cos^2 of the angle
+    #: at least this (0.9: within ~18 degrees).
+    trim_cos2: float = 0.9
+    #: ... and both readings stand this many standard errors above zero.  The trim is a
+    #: mean over learn_s of a residual whose gusts have content down to DC; its standard
+    #: error per axis is sigma sqrt(trim_corr_s / learn_s).
+    trim_z: float = 2.0
+    #: Correlation time of the residual's disturbance for that standard error, s
+    #: (gusts band-limited to ~2 Hz).
+    trim_corr_s: float = 0.25
     #: At most one "suspect" WARNING per this many seconds (a flapping status
     #: must not flood the link), s.
     alert_suspect_interval_s: float = 5.0

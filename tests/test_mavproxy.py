@@ -506,3 +506,20 @@ def test_mavproxy_default_streamrate_makes_fdi_say_blind(tmp_path):
     finally:
         mp.close()
         sim.close()
+
+
+@needs_mavproxy
+def test_in_process_a_motor_weak_from_take_off_is_said_once(tmp_path):
+    """The module's detector learns a loss there before it started as normal; the trim it
+    learned (Detector.start_trim) names the motor once on MAVProxy's console, as a WARNING,
+    and nothing CRITICAL follows."""
+    msgs = _flight(tmp_path, "weak", 10.0, fault_rotor=3, fault_f=0.5, fault_onset_s=0.0, manoeuvre="moderate")
+    mp, clock = FakeMPState(streamrate=-1), Clock()
+    _load(mp, clock)
+    _feed(mp, clock, msgs)
+    lines = [s for _, s in mp.console.lines]
+    weak = [s for s in lines if "weak from start" in s]
+    assert len(weak) == 1 and weak[0].startswith("FDI: motor 3 weak from start (trim f="), weak
+    assert abs(float(weak[0].split("f=")[1].rstrip(")")) - 0.5) <= 0.05
+    assert not [s for s in lines if "thrust" in s and s.startswith("FDI: motor")]
+    assert mp.said == []

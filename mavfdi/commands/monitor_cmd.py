@@ -52,6 +52,12 @@ def _table(mon):
         st = fv.shown_status() or "waiting"
         seeing = fv.blind is None and last is not None
         f = [f"{x:.2f}" for x in last.f_hat[:8]] if seeing else ["-"] * min(fv.detector.n, 8)
+        trim = fv.detector.start_trim or {}
+        m = trim.get("motor")
+        if seeing and m is not None and m <= 8:
+            # weak before the start: the baseline learned it as normal, so f-hat is relative
+            # to it; the column shows it against the nominal rotor instead (marked *)
+            f[m - 1] = f"[yellow]{last.f_hat[m - 1] * trim['f']:.2f}*[/]"
         f += [""] * (min(n, 8) - len(f))
         rates = fv.meter.rates(now)
         g = rates.get(fv.stream.gyro_source or "", 0.0)
@@ -69,6 +75,11 @@ def _table(mon):
         line = f"{tw - mon.t_start:6.1f}s {sysid:>3} {a.severity[:4]:<4} {a.text}"
         lines.append(Text(line[:WIDTH], style=style))
     lines += [Text(f"sysid {fv.sysid}: {fv.model_note}"[:WIDTH]) for fv in mon.vehicles.values() if fv.model_note]
+    for fv in mon.vehicles.values():
+        trim = fv.detector.start_trim or {}
+        if trim.get("motor") is not None:
+            lines.append(Text(f"sysid {fv.sysid}: * motor {trim['motor']} weak from the start (trim f={trim['f']:.2f}): "
+                              f"its column is f-hat x {trim['f']:.2f}"[:WIDTH], style="yellow"))
     blind = [f"sysid {fv.sysid}: FDI blind: {fv.blind}" for fv in mon.vehicles.values() if fv.blind]
     lines += [Text(b[:WIDTH], style="bold magenta") for b in blind]
     return Group(t, *lines)
@@ -201,6 +212,10 @@ def _print_summary(s: dict) -> None:
         blind = f" ({v['blind']})" if v.get("blind") else ""
         _echo_wrapped(f"sysid {v['sysid']}: {v['status']}{blind}, rotor {v['rotor'] or '-'}, f-hat [{f}], "
                       f"{v['alerts_sent']} alerts sent, gyro {v['gyro_source']}", "  ")
+        tr = v.get("start_trim") or {}
+        if tr.get("motor") is not None:
+            _echo_wrapped(f"motor {tr['motor']} weak from the start: the trim learned first reads "
+                          f"f = {tr['f']:.2f} (f-hat above is relative to it)", "    ")
         m = v.get("vehicle") or {}
         if m:
             _echo_wrapped(f"model {m['frame']}, {m['motors']} motors, from {m['from']} ({m['detail']})", "    ")
