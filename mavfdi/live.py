@@ -427,7 +427,8 @@ class FollowedVehicle:
     clock_rec: np.ndarray = field(default_factory=lambda: new_record(CLOCK_DTYPE))  # the clock, compiled form
     clock_in_rec: bool = False     # the record holds the clock's state now (not stream.clock)
     fast_clock: bool = True        # False once its times left what the compiled clock takes
-    trim_told: bool = False        # the start trim's reading (Detector.start_trim) was looked at
+    trim_told: bool = False        # this detector's start-trim reading (Detector.start_trim) was looked at
+    trim_motor: int | None = None  # the motor it named (a new detector naming it again says nothing)
 
     def clock_to_python(self) -> None:
         """Give the clock's state back to ``stream.clock`` (before Python code uses it)."""
@@ -770,7 +771,8 @@ class LiveMonitor:
         if tr is None:
             return
         fv.trim_told = True
-        if tr["motor"] is not None:
+        if tr["motor"] is not None and tr["motor"] != fv.trim_motor:
+            fv.trim_motor = tr["motor"]
             self._operator(fv, "WARNING", f"FDI: motor {tr['motor']} weak from start (trim f={tr['f']:.2f})", now,
                            {"type": "start_trim", **tr})
 
@@ -880,6 +882,7 @@ class LiveMonitor:
             fv.detector = det
             fv.alerts_seen = 0
             fv.status_code = -1
+            fv.trim_told = False          # the new detector learns, and reads its trim, afresh
             fv.model_note = f"model {what}" + (" (applied in flight: the monitor joined an armed vehicle with "
                                                 "only the built-in default)" if ch.in_flight else "")
         else:

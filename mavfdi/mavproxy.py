@@ -214,7 +214,8 @@ class Followed:
     last_gyro_wall: float | None = None
     status: str | None = None
     alerts_seen: int = 0                                   # index into detector.alerts
-    trim_told: bool = False                                # Detector.start_trim looked at
+    trim_told: bool = False                                # this detector's Detector.start_trim looked at
+    trim_motor: int | None = None                          # the motor it named (not said twice)
     alerts_shown: int = 0
     last_alert: Alert | None = None
     spoken: tuple | None = None                            # (rotor, t_wall) of the last spoken CRITICAL
@@ -291,7 +292,8 @@ class FDIModule(mp_module.MPModule):
                     # a motor weak before the start (the baseline learns it as normal): once
                     fv.trim_told = True
                     tr = det.start_trim
-                    if tr["motor"] is not None:
+                    if tr["motor"] is not None and tr["motor"] != fv.trim_motor:
+                        fv.trim_motor = tr["motor"]
                         self._on_alert(fv, Alert(step.t_s, "WARNING",
                                                  f"FDI: motor {tr['motor']} weak from start (trim f={tr['f']:.2f})",
                                                  fv.status, tr["motor"], tr["f"]), now)
@@ -414,6 +416,7 @@ class FDIModule(mp_module.MPModule):
             fv.detector = det
             fv.alerts_seen = 0
             fv.status = None
+            fv.trim_told = False
             fv.model = f"{v.name} ({v.frame}, {v.n_motors} motors)"
             self.console.writeln(f"{self._tag(fv)}FDI: vehicle model {what}"
                                  + (" (applied in flight: only the built-in default was known)" if ch.in_flight
@@ -653,6 +656,7 @@ class FDIModule(mp_module.MPModule):
                 fv.model = name
                 fv.alerts_seen = 0
                 fv.status = None
+                fv.trim_told = False
                 restarted.append(s)
         print(f"FDI: vehicle model {name} ({veh.n_motors} motors) for "
               + ("every vehicle" if sysid is None else f"sysid {sysid}")
