@@ -180,3 +180,32 @@ def test_strong_evidence_is_declared_sooner_and_weak_evidence_waits_the_whole_ho
     fast = suspect_to_fault(tn)
     assert fixed >= tn.persist_s - dt
     assert tn.persist_s / tn.persist_rate_max - dt <= fast < fixed - 2 * dt
+
+
+def test_the_adaptive_gains_rise_at_a_fault_and_stay_bounded_and_l_barely_moves():
+    """Issue 14's pipeline check, as far as the paper's law allows: a total loss of motor 1
+    (bench seed 5, quad X, moderate flight, 200/50 Hz) drives eps out of the dead zone, so
+    eq (12)'s eta grows and eq (13) raises k on roll and pitch, >= 10x what healthy flight
+    reached, while yaw's stays put; once w has caught up the growth slows (bounded).  With
+    the paper's delta = 0.01, eq (14) raises l by 1/delta = 100 times less: l stays within
+    0.05 % of its floor lambda/2 (docs/paper.md, section 5), which is why l's floor, not its
+    adaptation, sets the observer's speed."""
+    from mavfdi.bench import make_scenarios, simulate
+    sc = next(s for s in make_scenarios(5) if s.seed == 5000015)
+    assert (sc.frame, sc.rotor, sc.f, sc.manoeuvre) == ("quad-x-450", 1, 0.0, "moderate")
+    veh, arrays = simulate(sc)
+    tn = Tuning()
+    h = Detector(veh, tn).run_arrays(arrays).history.arrays()
+    t, k, l = h["t_s"], h["k"], h["l"]
+    pre = (t > 3.0) & (t < sc.onset_s)
+    at = lambda dt: min(np.searchsorted(t, sc.onset_s + dt), len(t) - 1)   # noqa: E731
+    k_floor = 2 * tn.delta + 8 * tn.delta ** 3 / tn.lam                       # eq (13), eta = 0
+    assert k[pre].min() >= k_floor - 1e-12
+    healthy = k[pre].max(axis=0)
+    assert np.all(k[at(1.0), :2] >= 10 * healthy[:2])                      # roll, pitch
+    assert k[at(1.0), 2] < 2 * healthy[2]                                   # yaw: no fault there
+    grow_early = k[at(1.0), :2] - k[at(0.0), :2]
+    grow_late = k[at(5.0), :2] - k[at(4.0), :2]
+    assert np.all(grow_late < 0.3 * grow_early)                             # bounded: slows down
+    l_floor = tn.lam / 2 + 8 * tn.delta ** 4 / tn.lam + 4 * tn.delta ** 2   # eq (14), eta = 0
+    assert np.all(l[-1] > l[at(0.0)]) and np.all(l <= l_floor * 1.0005)
