@@ -46,11 +46,11 @@ This module generalises that to any frame a vehicle file describes:
   a loss above ``min_loss`` is "suspect"; held for ``persist_s`` it is a
   "fault" (the hold counts z / (``persist_rate_from`` x threshold) times real
   time, between 1 and ``persist_rate_max``, never less than one servo interval:
-  strong evidence is declared sooner).  The hold does not grow while the servo command the model runs on
-  is older than ``servo_gap_factor`` servo intervals (a dropped or late
-  SERVO_OUTPUT_RAW: in a hard manoeuvre the stale command leaves a residual
-  that is the model's, not a loss).  When the second-best rotor explains nearly as much
-  (``ambiguity_ratio``) *and* the data do not tell the two apart (the best
+  strong evidence is declared sooner).  The hold does not grow while the servo
+  command the model runs on is older than ``servo_gap_factor`` servo intervals
+  (a dropped or late SERVO_OUTPUT_RAW: in a hard manoeuvre the stale command
+  leaves a residual that is the model's, not a loss).  When the second-best
+  rotor explains nearly as much (``ambiguity_ratio``) *and* the data do not tell the two apart (the best
   fit beats the second by less than ``ambiguity_margin_z`` sigmas) the status
   is "ambiguous", and the pair is held until the data name one of them.  The
   margin matters after a total loss: the controller saturates, the manoeuvre
@@ -426,8 +426,10 @@ def start_trim_fit(st, cf, tn, n):
     yaw trim and hardly any roll/pitch; a weak rotor makes both, in its own direction
     and in proportion.  So rotor i is named only when the loss read from yaw alone and
     the loss read from roll/pitch alone both exceed ``trim_min_loss``, agree within a
-    factor ``trim_ratio``, and the roll/pitch trim points along rotor i's column
-    (cos^2 >= ``trim_cos2``).  Its loss is the roll/pitch one (yaw is the least well
+    factor ``trim_ratio``, stand ``trim_z`` standard errors above zero (the trim is a
+    mean over ``learn_s`` of a residual with gusts down to DC), and the roll/pitch trim
+    points along rotor i's column (cos^2 >= ``trim_cos2``).  Its loss is the roll/pitch
+    one (yaw is the least well
     modelled axis).  A CG offset and a tilted motor that happen to line up look the
     same, which is why this is reported as a reading of the trim, not as an alarm."""
     st.trim_done = True
@@ -469,7 +471,7 @@ def start_trim_fit(st, cf, tn, n):
             best_cos = cos2
             st.trim_rotor = i
             st.trim_theta = min(th_rp, 1.0)
-            st.trim_theta_yaw = th_y
+            st.trim_theta_yaw = min(th_y, 1.0)
 
 
 @njit
