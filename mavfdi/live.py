@@ -124,7 +124,8 @@ TICK_S = 0.05
 #: or a pinned output held for ``cmd_pin_s``, and from the
 #: first such sample on the monitor waits only BATCH_S, so its alerts are as prompt as
 #: with BATCH_S throughout (the settled wait delays only the status event that starts it).
-#: Never more than half of the shorter of those two holds.
+#: Never more than the shortest of those holds less one BATCH_S, so the monitor is on
+#: BATCH_S batches before the sample that completes the hold arrives.
 BATCH_SETTLED_S = 0.05
 #: Blind: the detector's inputs are too slow (below Tuning.min_gyro_hz /
 #: min_servo_hz) or silent (no gyro for ``FRESH_S``), held this long before the
@@ -544,9 +545,10 @@ class LiveMonitor:
         self._keep = np.zeros(cap, np.bool_)
         self._boot = np.zeros(cap, np.int64)
         self._batching = False                          # datagrams came in the last read
-        # the settled wait never exceeds half of the shortest hold that precedes an alert
-        self._settled_s = max(BATCH_S, min(BATCH_SETTLED_S, 0.5 * self.tuning.persist_s / self.tuning.persist_rate_max,
-                                           0.5 * self.tuning.cmd_pin_s))
+        # the settled wait ends, with one BATCH_S to spare, before the shortest hold that
+        # precedes an alert can: 0.1 s / 1.5 - 0.01 s with the defaults, so 50 ms holds
+        hold = min(self.tuning.persist_s / self.tuning.persist_rate_max, self.tuning.cmd_pin_s)
+        self._settled_s = max(BATCH_S, min(BATCH_SETTLED_S, hold - BATCH_S))
         self._route_comp = np.full(256, -1, np.int64)   # followed compid per sysid
         self._route_gyro = np.full(256, -1, np.int64)   # its gyro message id in use
         self._route_layout = np.zeros((256, len(GYRO_LAYOUT["HIGHRES_IMU"])), np.int64)   # and its layout
