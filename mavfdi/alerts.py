@@ -171,6 +171,13 @@ def make_alert(code: int, t_s: float, status_code: int, rotor: int, alt: int, f:
     raise ValueError(f"unknown alert code {code}")
 
 
+def start_trim_text(trim: dict) -> str:
+    """The WARNING for a motor weak before the detector started
+    (:attr:`mavfdi.monitor.Detector.start_trim` with a motor), as the live monitor and
+    the MAVProxy module both say it."""
+    return f"FDI: motor {trim['motor']} weak from start (trim f={trim['f']:.2f})"[:MAX_TEXT]
+
+
 def command_text(code: int, rotor: int, pwm_us: float | None) -> str:
     """The text of a command-fault alert (``pwm_us`` the output's PWM, us)."""
     if code == A_OUTPUT_REMOVED:

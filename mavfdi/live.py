@@ -65,7 +65,7 @@ import numpy as np
 from dataclasses import dataclass, field
 from typing import Callable
 
-from .alerts import Alert
+from .alerts import Alert, start_trim_text
 from .command_checks import command_pending
 from .isolation import S_AMBIG, S_SUSPECT, STATUS_BY_CODE, Status
 from .live_vehicle import ParamRequests, VehicleModel, describe, follow_model, wanted_params
@@ -775,8 +775,7 @@ class LiveMonitor:
         fv.trim_told = True
         if tr["motor"] is not None and tr["motor"] != fv.trim_motor:
             fv.trim_motor = tr["motor"]
-            self._operator(fv, "WARNING", f"FDI: motor {tr['motor']} weak from start (trim f={tr['f']:.2f})", now,
-                           {"type": "start_trim", **tr})
+            self._operator(fv, "WARNING", start_trim_text(tr), now, {"type": "start_trim", **tr})
 
     def _new_alerts(self, fv: FollowedVehicle, now: float) -> None:
         alerts = fv.detector.alerts

@@ -94,7 +94,7 @@ except ImportError:
         "(pip install MAVProxy) and load the module inside MAVProxy with 'module load mavfdi.mavproxy'. "
         "The rest of mavfdi does not need MAVProxy.", name="MAVProxy") from None
 
-from .alerts import Alert
+from .alerts import Alert, start_trim_text
 from .calibration import describe_line
 from .errors import MavfdiError
 from .live_vehicle import VehicleModel, follow_model, new_detector
@@ -294,9 +294,8 @@ class FDIModule(mp_module.MPModule):
                     tr = det.start_trim
                     if tr["motor"] is not None and tr["motor"] != fv.trim_motor:
                         fv.trim_motor = tr["motor"]
-                        self._on_alert(fv, Alert(step.t_s, "WARNING",
-                                                 f"FDI: motor {tr['motor']} weak from start (trim f={tr['f']:.2f})",
-                                                 fv.status, tr["motor"], tr["f"]), now)
+                        self._on_alert(fv, Alert(step.t_s, "WARNING", start_trim_text(tr), fv.status,
+                                                 tr["motor"], tr["f"]), now)
             alerts = det.alerts
             while fv.alerts_seen < len(alerts):
                 self._on_alert(fv, alerts[fv.alerts_seen], now)

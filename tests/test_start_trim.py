@@ -3,12 +3,10 @@ makes as "normal", so the change test cannot see it; the trim itself can
 (isolation.start_trim_fit).  Through the real readers and the CLI, and live over UDP."""
 
 import json
-import socket
 import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
 
 from mavfdi.analysis import analyze_file, verdict_line
