@@ -192,10 +192,10 @@ def _lines(child):
 @pytest.mark.parametrize("requests", [True, False])
 def test_monitor_takes_the_hexa_frame_by_param_request_read_and_sends_none_when_told(requests):
     with RecordingHub() as hub:
-        sim = Child(simulate_cmd(hub.conn_str, sysid=1, seed=9, duration_s=30, extra=("--vehicle", "hexa-x")),
+        sim = Child(simulate_cmd(hub.conn_str, sysid=1, seed=9, duration_s=60, extra=("--vehicle", "hexa-x")),
                     "vehicle")
         extra = () if requests else ("--no-param-requests",)
-        mon = Child(monitor_cmd(hub.conn_str, duration_s=30, extra=extra), "monitor")
+        mon = Child(monitor_cmd(hub.conn_str, duration_s=60, extra=extra), "monitor")
         try:
             deadline = time.monotonic() + 25
             got = None
@@ -205,6 +205,10 @@ def test_monitor_takes_the_hexa_frame_by_param_request_read_and_sends_none_when_
                 if not requests and hub.messages(lambda h: h.msg.name == "NAMED_VALUE_FLOAT" and h.msg.compid == 191):
                     time.sleep(4.0)      # publishing for a while: it had every chance to ask
                     break
+            # the new model's detector has estimated (on a loaded machine that can take a while)
+            while requests and got is not None and time.monotonic() < deadline + 15 and not any(
+                    e.get("type") == "values" and len(e.get("f_hat") or ()) == 6 for e in _lines(mon)):
+                time.sleep(0.5)
             mon.stop(signal.SIGINT)
             reads = hub.messages(lambda h: h.msg.name == "PARAM_REQUEST_READ")
             lines = _lines(mon)
