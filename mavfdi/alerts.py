@@ -116,6 +116,12 @@ def command_alert_update(st, t, kind, rotor, value):
 
 
 @njit
+def _shown(f):
+    """f as the alert's text shows it (two decimals)."""
+    return np.floor(100.0 * f + 0.5) / 100.0
+
+
+@njit
 def alert_update(st, tn, t, status, rotor, alt, f):
     """One detector step's status (code), rotor and alternative (1-based) and the
     rotor's f-hat at time ``t`` -> the alert code to send (A_NONE for none)."""
@@ -128,8 +134,11 @@ def alert_update(st, tn, t, status, rotor, alt, f):
             interval = tn.alert_refine_interval_s if early else tn.alert_late_interval_s
             df = tn.alert_converge_df if early else tn.alert_refine_df
             # the first sized value after a "losing thrust" goes out at once, and so does
-            # the first that says the motor is gone (alert_total_f)
-            gone = f <= tn.alert_total_f and not st.al_f <= tn.alert_total_f
+            # the first that says the motor is gone (alert_total_f), as the text shows it
+            # (two decimals): a refinement that would read as the last one is no news
+            if st.al_f == st.al_f and _shown(f) == _shown(st.al_f):
+                return A_NONE
+            gone = _shown(f) <= tn.alert_total_f and not _shown(st.al_f) <= tn.alert_total_f
             if st.al_f == st.al_f and not gone and (abs(f - st.al_f) < df or t - st.al_t < interval):
                 return A_NONE
         else:

@@ -768,10 +768,13 @@ class LiveMonitor:
 
     def _tell_start_trim(self, fv: FollowedVehicle, now: float) -> None:
         """Once the first learning has ended: a motor that was weak before the monitor
-        started (the baseline learns it as normal) is said once, as a WARNING."""
+        started (the baseline learns it as normal) is said once, as a WARNING.  Not read
+        on the built-in placeholder model while the vehicle's frame is still being asked
+        for (a monitor that joins a hexa in flight would read a hexa through a quad):
+        the model the parameters give reads its own trim."""
         tr = fv.detector.start_trim
-        if tr is None:
-            return
+        if tr is None or (fv.model.placeholder and fv.param_req is not None):
+            return      # not learned yet, or still the placeholder model while the frame is asked for
         fv.trim_told = True
         if tr["motor"] is not None and tr["motor"] != fv.trim_motor:
             fv.trim_motor = tr["motor"]
@@ -869,7 +872,7 @@ class LiveMonitor:
         for name in fv.param_req.due(fv.stream.params, now):
             self._send(fv.identity, "PARAM_REQUEST_READ", target_system=fv.sysid, target_component=fv.compid,
                        param_id=name, param_index=-1)
-        if fv.param_req.done:
+        if fv.param_req.done(fv.stream.params):
             fv.param_req = None
 
     def _check_model(self, fv: FollowedVehicle, now: float) -> None:
@@ -927,6 +930,8 @@ class LiveMonitor:
                 self._request_rates(fv, now)
             self._request_params(fv, now)
             self._check_model(fv, now)
+            if not fv.trim_told:
+                self._tell_start_trim(fv, now)
 
     def blind_reason(self, fv: FollowedVehicle, now: float) -> str | None:
         """Why the detector cannot see this vehicle now, or None."""

@@ -92,9 +92,9 @@ class ParamRequests:
             out.append(name)
         return out
 
-    @property
-    def done(self) -> bool:
-        return all(self.attempts.get(n, 0) >= REQUEST_ATTEMPTS for n in self.names)
+    def done(self, have) -> bool:
+        """Every name heard (``have``) or asked for :data:`REQUEST_ATTEMPTS` times."""
+        return all(n in have or self.attempts.get(n, 0) >= REQUEST_ATTEMPTS for n in self.names)
 
 
 def describe(vehicle: Vehicle) -> dict:

@@ -228,7 +228,8 @@ class Tuning:
     alert_refine_interval_s: float = 0.2
     alert_refine_df: float = 0.05
     alert_late_interval_s: float = 5.0
-    #: The first f-hat at or below this (the motor is gone) goes out at once,
+    #: The first f-hat at or below this (the motor is gone), as the text shows it
+    #: (two decimals), goes out at once,
     #: whatever the refine interval: the one refinement a pilot must not wait for.
     #: 0.05, bench's "sized" criterion for a total loss.
     alert_total_f: float = 0.05

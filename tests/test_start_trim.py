@@ -88,3 +88,75 @@ def test_live_monitor_says_a_weak_rotor_from_the_start_once_over_udp(tmp_path):
     assert len(trim) == 1 and trim[0]["motor"] == 2 and trim[0]["f"] == pytest.approx(0.6, abs=0.06), trim
     assert trim[0]["severity"] == "WARNING" and "motor 2 weak from start" in trim[0]["text"]
     assert not [e for e in events if e.get("severity") == "CRITICAL"]
+
+
+def _tlog_packets(path):
+    """(log time s, raw MAVLink frame) of a .tlog (8-byte big-endian us stamp, then the frame)."""
+    data, out, i = path.read_bytes(), [], 0
+    while i + 8 < len(data):
+        t = int.from_bytes(data[i:i + 8], "big") / 1e6
+        magic, n = data[i + 8], data[i + 9]
+        size = n + (12 + (13 if data[i + 10] & 1 else 0) if magic == 0xFD else 8)
+        out.append((t, data[i + 8:i + 8 + size]))
+        i += 8 + size
+    return out
+
+
+def test_live_trim_waits_for_the_frame_when_the_monitor_joins_a_hexa_in_flight(tmp_path):
+    """A hexa flying with motor 5 at 50 % from take-off, over real UDP into the live monitor,
+    which asks for the frame; the vehicle answers only 8 s into the flight. Until then the
+    monitor runs its built-in quad placeholder, and does not read the trim through it (while
+    the frame is still asked for); the hexa model the parameters give, applied in flight,
+    learns afresh and reads the trim once, naming motor 5 at its size.  (On these flights the
+    quad placeholder's trim fit names nothing anyway: its checks reject a hexa's trim.)"""
+    import socket
+
+    from mavfdi.live import LiveMonitor
+    from mavfdi.mavlink import MavEncoder, encode_packet, open_link
+    from mavfdi.sim.emitter import EmitterConfig
+    from mavfdi.vehicle_params import params_for_vehicle
+
+    v = frame_vehicle("hexa-x")
+    p = tmp_path / "hexa.tlog"
+    write_simulated_log(p, v, SimConfig(fault_rotor=5, fault_f=0.5, fault_onset_s=0.0, seed=4, manoeuvre="moderate"),
+                        EmitterConfig(send_params_at_start=False, seed=4), duration_s=18.0, vehicle_file=False)
+    packets = _tlog_packets(p)
+    t0 = packets[0][0]
+    port = free_udp_port()
+    link = open_link(f"udpin:127.0.0.1:{port}")
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    events = []
+    mon = LiveMonitor(link, None, on_event=events.append, param_requests=True)
+
+    def play(pkts):
+        for k, (_, raw) in enumerate(pkts):
+            sock.sendto(raw, ("127.0.0.1", port))
+            if k % 20 == 19:
+                mon.poll(0.0)
+        mon.poll(0.05)
+
+    def wait(seconds):
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            mon.poll(0.05)
+
+    try:
+        play([q for q in packets if q[0] - t0 < 8.0])
+        assert not [e for e in events if e["type"] == "vehicle_model"]
+        enc = MavEncoder(1, 1)
+        hexa = params_for_vehicle(v)
+        for i, (k, val) in enumerate(hexa.items()):
+            sock.sendto(encode_packet(enc, "PARAM_VALUE", param_id=k, param_value=float(val), param_type=9,
+                                      param_count=len(hexa), param_index=i), ("127.0.0.1", port))
+        wait(1.6)                                  # the parameters settle (1 s), the hexa model applies
+        play([q for q in packets if q[0] - t0 >= 8.0])
+    finally:
+        link.close()
+        sock.close()
+    kinds = [e["type"] for e in events]
+    assert "vehicle_model" in kinds, kinds
+    model = kinds.index("vehicle_model")
+    assert events[model]["frame"] == "hexa-x" and events[model]["in_flight"]
+    trims = [(i, e) for i, e in enumerate(events) if e["type"] == "start_trim"]
+    assert len(trims) == 1 and trims[0][0] > model, trims        # none read through the quad placeholder
+    assert trims[0][1]["motor"] == 5 and trims[0][1]["f"] == pytest.approx(0.5, abs=0.06), trims

@@ -37,10 +37,12 @@ def test_total_loss_is_named_and_sized_within_half_a_second(tmp_path, frame, mix
         ok = (h["status"] == FAULT) & (h["rotor"] == rotor) & (h["f_hat"][:, rotor - 1] <= 0.05) & (t >= 0)
         assert ok.any() and t[ok][0] <= 0.5, (rotor, t[ok][:1])
         worst = max(worst, t[ok][0])
-        # the operator reads it too: a CRITICAL naming the rotor with f <= 0.05 within 0.5 s
+        # the operator reads it too: a CRITICAL naming the rotor with f <= 0.05 (as its text
+        # shows it) within 0.5 s, and no CRITICAL that reads as the one before it
         crit = [a for a in det.alerts if a.t_s >= onset and a.severity == "CRITICAL"]
         assert all(a.rotor == rotor for a in crit)
-        assert any(a.f is not None and a.f <= 0.05 and a.t_s - onset <= 0.5 for a in crit), crit
+        assert all(a.text != b.text for a, b in zip(crit, crit[1:])), [a.text for a in crit]
+        assert any(a.f is not None and round(a.f, 2) <= 0.05 and a.t_s - onset <= 0.5 for a in crit), crit
     print(f"{frame} {mixer} {fmt}: f-hat <= 0.05 by {worst:.3f} s at the latest")
 
 
