@@ -23,7 +23,7 @@ and each raises a CRITICAL naming the motor:
   side is not checked when the mixer's limit is within ``cmd_pin_gap_us`` of
   the output's (MOT_SPIN_MIN = 0: idle and pinned are the same PWM).
 * **frozen** -- an output that has not moved by more than
-  ``cmd_frozen_tol_us`` for ``cmd_frozen_s`` (and ``cmd_frozen_samples``), strictly
+  ``cmd_frozen_tol_us`` (0.5 us: the same integer PWM) for ``cmd_frozen_s`` (and ``cmd_frozen_samples``), strictly
   inside the mixer's range, while *every* other motor moved by at least
   ``cmd_frozen_move_us`` and the vehicle is airborne.  Outputs are sums of the
   collective, roll, pitch and yaw demands; one holding still while all others

@@ -11,7 +11,11 @@ This module generalises that to any frame a vehicle file describes:
   offset or one stronger motor gives a constant torque from take-off.  While
   the vehicle flies healthy we learn the trim torque :math:`\tau_0` and the
   disturbance level :math:`\sigma_j` per axis (``settle_s + learn_s`` after a
-  (re)start: 3 s by default), and test :math:`r = J w - \tau_0`.  A
+  (re)start: 3 s by default), and test :math:`r = J w - \tau_0 \bar u / \bar u_0`:
+  the trim scales with the thrust (mean rotor input :math:`\bar u`, learned at
+  :math:`\bar u_0`; ``trim_thrust_share``), as a CG offset's or a tilted motor's
+  torque does, so a hard manoeuvre's thrust cut does not leave the trim behind as a
+  residual.  A
   calibrated vehicle (:mod:`mavfdi.calibration`) starts :math:`\tau_0` from its
   calibrated trim instead, scaled by this flight's mean rotor input, so a rotor
   that was weak before take-off shows from the first test; the trim learning
@@ -316,6 +320,7 @@ def isolation_init(st, cf):
         st.kxy[j] = 0.0
         st.kxx[j] = 0.0
         st.kappa[j] = 0.0
+    st.um0 = 0.0
     st.trim_rotor = -1
     st.trim_theta = 0.0
     st.trim_theta_yaw = 0.0
@@ -357,6 +362,28 @@ def isolation_reset(st):
         st.s_sumsq_s[j] = 0.0
         st.s_act[j] = 0.0
         st.s_cmd[j] = 0.0
+
+
+@njit
+def _trim_scale(st, tn, um):
+    """The factor on the learned trim tau0 at mean rotor input ``um``: 1 - s + s um / um0,
+    s = ``trim_thrust_share`` (1 before the trim is learned)."""
+    if not st.baseline_ready or st.um0 <= 0.0:
+        return 1.0
+    return 1.0 - tn.trim_thrust_share + tn.trim_thrust_share * um / st.um0
+
+
+@njit
+def _thrust_u(st, u, n):
+    """Mean rotor input the rotors turn into thrust, (rad/s)^2: the rotor named (a fault,
+    an ambiguity, a suspect) counts at its f-hat of the last step.  After a loss the
+    controller raises every command to hold the weight, but the thrust, and so a CG
+    offset's torque, stays: scaled by the commands the trim would grow with the loss."""
+    k = st.fault_rotor if st.fault_rotor >= 0 else (st.res_rotor if st.iso_state == S_SUSPECT else -1)
+    s = 0.0
+    for i in range(n):
+        s += u[i] * (min(max(st.f_hat[i], 0.0), 1.0) if i == k else 1.0)
+    return s / n
 
 
 @njit
@@ -515,8 +542,14 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     st.t_run += dt
     a = _ew(dt, tn.residual_tau_s)
     a_s = _ew(dt, tn.slow_tau_s)
+    # The trim torque at this step's thrust: a CG offset, a tilted motor, a rotor that
+    # was weak from take-off all make a torque in proportion to the thrust, so the
+    # share trim_thrust_share of tau0 (learned at the mean rotor input um0) scales
+    # with this step's mean rotor input.  A constant trim read through a thrust cut
+    # in a hard manoeuvre is otherwise a residual as large as a rotor's loss.
+    ts = _trim_scale(st, tn, _thrust_u(st, u, n))
     for j in range(3):
-        r_raw = Jw[j] - st.tau0[j]
+        r_raw = Jw[j] - st.tau0[j] * ts
         if not st.has_rf:
             st.r_f[j] = r_raw
             st.r_s[j] = r_raw
@@ -558,6 +591,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         # the slow average is a running mean since its last restart, up to f_slow_tau_s
         st.since_change += dt
         afs = max(afs, dt / (tn.f_tau_s + st.since_change))
+    tds = _trim_scale(st, tn, _thrust_u(st, st.dr_u, n))     # the direct residual's low-passed input
     for i in range(n):
         gci = -(CW[0, i] * r[0] + CW[1, i] * r[1] + CW[2, i] * r[2])
         dci = CW[0, i] * C[0, i] + CW[1, i] * C[1, i]
@@ -570,7 +604,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         w1 = 1.0 / (st.var_d[1] + cf.sigma_floor[1] ** 2)
         cd0 = cf.B[0, i] * st.dr_u[i]
         cd1 = cf.B[1, i] * st.dr_u[i]
-        hdi = -(w0 * cd0 * (st.dr_f[0] - st.tau0[0]) + w1 * cd1 * (st.dr_f[1] - st.tau0[1]))
+        hdi = -(w0 * cd0 * (st.dr_f[0] - st.tau0[0] * tds) + w1 * cd1 * (st.dr_f[1] - st.tau0[1] * tds))
         ddi = w0 * cd0 * cd0 + w1 * cd1 * cd1
         if not st.has_G:
             st.g[i] = st.gs[i] = gci
@@ -684,10 +718,9 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
                 st.var_a[j] = max(syy - 2.0 * k * st.kxy[j] + k * k * st.kxx[j], 0.0)
                 st.var_d[j] = max(st.s_sumsq[j] / nl - mean ** 2, 0.0)
                 st.var_s[j] = max(st.s_sumsq_s[j] / nl - mean_s ** 2, 0.0)
-            if cf.cal_on:
-                # a calibrated vehicle starts from its calibrated trim (scaled by this
-                # flight's thrust level), not from whatever it flies with at take-off
-                st.um0 = st.s_um / nl
+            # the mean rotor input the trim was learned at (a calibrated vehicle starts
+            # from its calibrated trim scaled by it, not from what it flies with at take-off)
+            st.um0 = st.s_um / nl
             if not st.trim_done:
                 start_trim_fit(st, cf, tn, n)
             if cf.cal_on:
@@ -796,7 +829,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         bm = 1.0 - math.exp(-dt / tn.baseline_tau_s)
         bv = max(bm, dt / (tn.learn_s + st.learned_s))
         for j in range(3):
-            st.tau0[j] += bm * r[j]
+            st.tau0[j] += bm * r[j] * ts      # r's gradient in tau0 is -ts
             da = tau_act[j] - st.act0[j]
             dc = tau_cmd[j] - st.cmd0[j]
             e = da - st.kappa[j] * dc
@@ -808,9 +841,9 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
             st.cmd0[j] += bm * (tau_cmd[j] - st.cmd0[j])
             st.var_d[j] += bv * (r[j] * r[j] - st.var_d[j])
             st.var_s[j] += bv * (rs[j] * rs[j] - st.var_s[j])
+        st.um0 += bm * (_mean_u(u, n) - st.um0)
         if cf.cal_on:
             # the trim may follow a CG change, but only within the calibrated band
-            st.um0 += bm * (_mean_u(u, n) - st.um0)
             for j in range(3):
                 c0 = cf.cal_tau0n[j] * st.um0
                 band = cf.cal_bandn[j] * st.um0

@@ -39,7 +39,7 @@ RANGES = {
     "f_change_hold_s": (0.0, 10.0), "f_change_now": (1.0, 100.0), "persist_rate_max": (1.0, 10.0),
     "persist_rate_from": (1.0, 100.0), "alert_total_f": (0.0, 0.5),
     "trim_min_loss": (0.0, 1.0), "trim_ratio": (1.0, 100.0), "trim_cos2": (0.0, 1.0),
-    "trim_z": (0.0, 100.0), "trim_corr_s": _POS,
+    "trim_z": (0.0, 100.0), "trim_corr_s": _POS, "trim_thrust_share": (0.0, 1.0),
     # battery voltage compensation (issue 10)
     "battery_stale_s": _POS, "battery_ratio_min": (0.01, 1.0), "battery_ratio_max": (1.0, 10.0),
 }
@@ -234,6 +234,14 @@ class Tuning:
     #: 0.05, bench's "sized" criterion for a total loss.
     alert_total_f: float = 0.05
 
+    #: Share of the learned trim torque that scales with the mean rotor input (the
+    #: thrust): 1, all of it (a CG offset, a tilted or weak motor make a torque in
+    #: proportion to the thrust); 0, a constant trim.  With a constant trim a hard
+    #: manoeuvre's thrust cut (every motor near MOT_SPIN_MIN for half a second) left a
+    #: CG offset's trim as a residual as large as a total loss of the rotor beside it:
+    #: most false alarms of the 10-hour runs (aggressive flights with a 1-2 cm CG offset).
+    trim_thrust_share: float = 1.0
+
     # ------------------------------------------------ a loss before the start (issue 10)
     #: The trim learned at the start is read as a rotor that was already weak
     #: (isolation.start_trim_fit) only when the loss it implies, read from yaw alone
@@ -337,13 +345,17 @@ class Tuning:
     #: means its command no longer reaches it.
     cmd_frozen_s: float = 0.4
     #: ... and in at least this many servo samples in a row, samples: at 10 Hz,
-    #: 0.4 s is four samples, and four within +-2 us while the others move
-    #: happened by chance once in the fault-free hour of aggressive flights; ten
+    #: 0.4 s is four samples, and four within +-2 us (the tolerance then) while the
+    #: others move happened by chance once in the fault-free hour of aggressive flights; ten
     #: (1 s at 10 Hz, still 0.4 s at 25 Hz and up) did not.
     cmd_frozen_samples: float = 10.0
-    #: "Has not moved": within this of the value it stopped at, us (integer PWM
-    #: rounding, one count of log quantisation).
-    cmd_frozen_tol_us: float = 2.0
+    #: "Has not moved": within this of the value it stopped at, us.  0.5: the same
+    #: integer PWM in every sample (SERVO_OUTPUT_RAW and RCOU carry whole
+    #: microseconds, and an output whose command no longer reaches it repeats its
+    #: value exactly).  With 2 us (one count either side) a controller output that
+    #: merely hovered at 1481-1483 us for 0.4 s while the others moved, by chance in
+    #: aggressive flight, was "frozen": 3 of the false alarms in 60 fault-free hours.
+    cmd_frozen_tol_us: float = 0.5
     #: Each other motor's range (max - min) since the frozen one stopped must be
     #: at least this, us: a calm hover moves every output by only a few us, and
     #: then a still output says nothing.

@@ -259,3 +259,22 @@ def test_every_new_tuning_field_has_a_range():
         lo, hi = RANGES[name]
         with pytest.raises(ValueError, match=name):
             Tuning().with_(**{name: hi * 2 + 1 if np.isfinite(hi) else -1.0})
+
+
+def test_an_output_that_only_hovers_within_a_count_is_not_frozen():
+    """A controller output that wanders by one count (1482/1483 us, as one did by chance in
+    an aggressive flight) while the others move is alive; the same output repeating one
+    value exactly is frozen.  The tolerance is the same integer (cmd_frozen_tol_us 0.5)."""
+    res = simulate_flight(QUAD, SimConfig(seed=6, manoeuvre="moderate"), 12.0, 200.0, 50.0)
+    hold = (res.servo_t > 6.0) & (res.servo_t < 7.5)
+    wander = arrays(res)
+    wander.servo[hold, 3] = 1482 + (np.arange(hold.sum()) % 2)
+    moved = np.ptp(wander.servo[hold, :3], axis=0)
+    assert moved.min() >= Tuning().cmd_frozen_move_us, moved      # the others do move
+    assert command_alerts(Detector(QUAD).run_arrays(wander)) == []
+    still = arrays(res)
+    still.servo[hold, 3] = 1482
+    texts = [a.text for a in command_alerts(Detector(QUAD).run_arrays(still))]
+    assert texts and texts[0] == "FDI: motor 4 output frozen at 1482 us", texts
+    # the previous tolerance, one count either side, called the wandering output frozen
+    assert command_alerts(Detector(QUAD, Tuning(cmd_frozen_tol_us=2.0)).run_arrays(wander))

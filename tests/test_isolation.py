@@ -147,7 +147,7 @@ def test_a_manoeuvre_does_not_swing_the_reported_loss_of_a_standing_fault():
         return np.abs(h["f_hat"][late, sc.rotor - 1] - sc.f)
 
     held, restarted = late_error(Tuning()), late_error(Tuning(f_change_hold_s=0.0))
-    assert restarted.max() > 0.08
+    assert restarted.max() > 0.065      # 0.109 with a constant trim, 0.072 with it scaled by thrust
     assert held.max() < 0.05 and np.percentile(held, 95) < 0.035
 
 
@@ -209,3 +209,24 @@ def test_the_adaptive_gains_rise_at_a_fault_and_stay_bounded_and_l_barely_moves(
     assert np.all(grow_late < 0.3 * grow_early)                             # bounded: slows down
     l_floor = tn.lam / 2 + 8 * tn.delta ** 4 / tn.lam + 4 * tn.delta ** 2   # eq (14), eta = 0
     assert np.all(l[-1] > l[at(0.0)]) and np.all(l <= l_floor * 1.0005)
+
+
+def test_a_cg_offsets_trim_scales_with_thrust_through_a_hard_manoeuvre():
+    """A healthy hexa with a 2.7 cm CG offset in aggressive flight (bench seed 31, flight
+    3031000317, a design flight): twice all six motors fall to near MOT_SPIN_MIN for half a
+    second.  Its trim torque falls with the thrust; learned as a constant it was left behind
+    as a residual that read as a total loss of motor 3 (two CRITICALs "thrust 0%").  With
+    the trim scaled by the mean rotor input (trim_thrust_share 1) the flight stays healthy."""
+    from mavfdi.bench import simulate
+    from mavfdi.bench_frames import make_frame_scenarios
+
+    sc = next(s for s in make_frame_scenarios(31, long=True) if s.seed == 3031000317)
+    assert sc.rotor is None and sc.manoeuvre == "aggressive" and np.hypot(*sc.cg_offset_m[:2]) > 0.025
+    veh, arrays = simulate(sc)
+    fault = STATUS_CODES[Status.FAULT]
+    scaled = Detector(veh).run_arrays(arrays)
+    assert not np.any(scaled.history.arrays()["status"] == fault)
+    assert [a for a in scaled.alerts if a.severity == "CRITICAL"] == []
+    constant = Detector(veh, Tuning(trim_thrust_share=0.0)).run_arrays(arrays)
+    crit = [a for a in constant.alerts if a.severity == "CRITICAL"]
+    assert crit and crit[0].rotor == 3, crit
