@@ -24,7 +24,7 @@ and each raises a CRITICAL naming the motor:
   the output's (MOT_SPIN_MIN = 0: idle and pinned are the same PWM).
 * **frozen** -- an output that has not moved by more than
   ``cmd_frozen_tol_us`` (0.5 us: the same integer PWM) for ``cmd_frozen_s`` (and ``cmd_frozen_samples``), strictly
-  inside the mixer's range, while *every* other motor moved by at least
+  inside the mixer's range (more than ``cmd_frozen_edge_us`` from its limits), while *every* other motor moved by at least
   ``cmd_frozen_move_us`` and the vehicle is airborne.  Outputs are sums of the
   collective, roll, pitch and yaw demands; one holding still while all others
   move means its command no longer reaches it.  Every other motor: in a pure
@@ -180,7 +180,7 @@ def command_servo(st, cf, tn, t, pwm_all):
         st.cc_has_pwm = False
         return
     lo_thr, hi_thr, floor, ceil = _limits(st, tn)
-    margin = tn.cmd_frozen_tol_us + 1.0
+    margin = tn.cmd_frozen_edge_us
     for i in range(n):
         p = float(pwm_all[cf.servo_idx[i]])
         st.cc_pwm[i] = p

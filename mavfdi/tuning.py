@@ -32,7 +32,7 @@ RANGES = {
     "cmd_pin_s": (0.0, 10.0), "cmd_min_samples": (1.0, 1000.0), "cmd_pin_frac": (0.01, 1.0),
     "cmd_pin_gap_us": (0.0, 500.0), "cmd_frozen_s": (0.01, 60.0), "cmd_frozen_tol_us": (0.0, 100.0),
     "cmd_frozen_move_us": (1.0, 1000.0), "cmd_clear_s": (0.0, 60.0), "cmd_stopped_band_us": (0.0, 500.0),
-    "cmd_frozen_samples": (2.0, 1000.0),
+    "cmd_frozen_samples": (2.0, 1000.0), "cmd_frozen_edge_us": (0.0, 200.0),
     # rough models (issue 10)
     "corroborate_z": (0.0, 100.0), "corroborate_s": (0.0, 60.0), "servo_gap_factor": (0.0, 100.0),
     # issue 14: the f-hat restart hold and the evidence-weighted persistence
@@ -356,6 +356,11 @@ class Tuning:
     #: merely hovered at 1481-1483 us for 0.4 s while the others moved, by chance in
     #: aggressive flight, was "frozen": 3 of the false alarms in 60 fault-free hours.
     cmd_frozen_tol_us: float = 0.5
+    #: "Inside the mixer's range": more than this from the limits computed from the
+    #: parameters (MOT_SPIN_MIN/MAX over MOT_PWM_MIN/MAX), us.  The autopilot's own limit
+    #: can sit a few us off that: ArduCopter 3.3 (real log171) held a motor saturated at
+    #: 1853 us for 11 s after its crash, against 1855 computed, and that is no frozen output.
+    cmd_frozen_edge_us: float = 5.0
     #: Each other motor's range (max - min) since the frozen one stopped must be
     #: at least this, us: a calm hover moves every output by only a few us, and
     #: then a still output says nothing.

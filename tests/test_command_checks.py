@@ -278,3 +278,20 @@ def test_an_output_that_only_hovers_within_a_count_is_not_frozen():
     assert texts and texts[0] == "FDI: motor 4 output frozen at 1482 us", texts
     # the previous tolerance, one count either side, called the wandering output frozen
     assert command_alerts(Detector(QUAD, Tuning(cmd_frozen_tol_us=2.0)).run_arrays(wander))
+
+
+def test_an_output_held_a_few_us_inside_the_computed_ceiling_is_saturated_not_frozen():
+    """The autopilot's own ceiling can sit a few us off the one computed from the parameters
+    (ArduCopter 3.3 held a motor at 1853 us, 1855 computed, for 11 s after a crash): an output
+    still at 2 us inside it is at the limit; 10 us inside it is inside the range, and frozen."""
+    e = QUAD.esc
+    ceil = e.pwm_min + e.spin_max * (e.pwm_max - e.pwm_min)
+    res = simulate_flight(QUAD, SimConfig(seed=6, manoeuvre="moderate"), 12.0, 200.0, 50.0)
+    hold = (res.servo_t > 6.0) & (res.servo_t < 8.0)
+    texts = {}
+    for inside_us in (2, 10):
+        a = arrays(res)
+        a.servo[hold, 1] = ceil - inside_us
+        texts[inside_us] = [x.text for x in command_alerts(Detector(QUAD).run_arrays(a))]
+    assert texts[2] == [], texts
+    assert texts[10] and texts[10][0] == f"FDI: motor 2 output frozen at {round(ceil - 10)} us", texts
