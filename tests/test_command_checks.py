@@ -253,7 +253,7 @@ def test_command_alert_texts():
 
 def test_every_new_tuning_field_has_a_range():
     new = [f.name for f in fields(Tuning) if f.name.startswith("cmd_")] + ["total_loss_theta", "ambiguity_margin_z"]
-    assert len(new) == 12
+    assert len(new) == 13
     for name in new:
         assert name in RANGES, name
         lo, hi = RANGES[name]
