@@ -49,8 +49,9 @@ This module generalises that to any frame a vehicle file describes:
   ``z_slow_threshold``; raised while the baseline is young, ``warm_s``) *and*
   a loss above ``min_loss`` is "suspect"; held for ``persist_s`` it is a
   "fault" (the hold counts z / (``persist_rate_from`` x threshold) times real
-  time, between 1 and ``persist_rate_max``, never less than one servo interval:
-  strong evidence is declared sooner).  The hold does not grow while the servo
+  time, between 1 and ``persist_rate_max``, never less than one servo interval,
+  no step counting for more than ``persist_step_frac`` of it: strong evidence is
+  declared sooner, one sample after a gap is not enough).  The hold does not grow while the servo
   command the model runs on is older than ``servo_gap_factor`` servo intervals
   (a dropped or late SERVO_OUTPUT_RAW: in a hard manoeuvre the stale command
   leaves a residual that is the model's, not a loss).  When the second-best
@@ -769,11 +770,15 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     if over and st.servo_gap:
         pass                     # a stale command: the residual may be the model's; hold
     elif over:
-        st.over_s += dt
+        # No one step holds more than persist_step_frac of the persistence: the first gyro
+        # sample after lost ones spans the gap (0.12 s at 25 Hz with two lost), and the
+        # observer's step over it is a transient that would otherwise be a fault at once.
+        hold_dt = min(dt, tn.persist_step_frac * tn.persist_s)
+        st.over_s += hold_dt
         # the hold (ev_s) grows faster on strong evidence: z / (persist_rate_from x threshold),
         # 1 to persist_rate_max
         ratio = max(z_f / (tn.z_threshold * warm), (z_s / (tn.z_slow_threshold * warm)) if slow_ready else 0.0)
-        st.ev_s += dt * min(max(ratio / tn.persist_rate_from, 1.0), tn.persist_rate_max)
+        st.ev_s += hold_dt * min(max(ratio / tn.persist_rate_from, 1.0), tn.persist_rate_max)
         st.under_s = 0.0
     else:
         st.under_s += dt

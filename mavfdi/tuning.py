@@ -37,7 +37,7 @@ RANGES = {
     "corroborate_z": (0.0, 100.0), "corroborate_s": (0.0, 60.0), "servo_gap_factor": (0.0, 100.0),
     # issue 14: the f-hat restart hold and the evidence-weighted persistence
     "f_change_hold_s": (0.0, 10.0), "f_change_now": (1.0, 100.0), "persist_rate_max": (1.0, 10.0),
-    "persist_rate_from": (1.0, 100.0), "alert_total_f": (0.0, 0.5),
+    "persist_rate_from": (1.0, 100.0), "persist_step_frac": (0.01, 1.0), "alert_total_f": (0.0, 0.5),
     "trim_min_loss": (0.0, 1.0), "trim_ratio": (1.0, 100.0), "trim_cos2": (0.0, 1.0),
     "trim_z": (0.0, 100.0), "trim_corr_s": _POS, "trim_thrust_share": (0.0, 1.0),
     # battery voltage compensation (issue 10)
@@ -150,6 +150,12 @@ class Tuning:
     #: alarm's z sits just over its threshold: with 1, a z 7 % over it moved one
     #: hexa's 5-sample hold (50 Hz) into a false alarm.
     persist_rate_from: float = 1.5
+    #: No single detector step counts for more than this share of persist_s in the hold.
+    #: The first gyro sample after lost ones spans the gap (0.12 s at 25 Hz with two
+    #: lost) and carries the observer's transient over it; counted at its full dt, with
+    #: the evidence rate, it alone filled the hold: a fault on one sample (25/10 Hz
+    #: aggressive flights with 5 % message loss).  0.5: at least two steps.
+    persist_step_frac: float = 0.5
     #: A servo command older than this many servo intervals (a dropped or late
     #: SERVO_OUTPUT_RAW) holds the test's persistence: in a hard manoeuvre the model
     #: then runs on a stale command, and the residual it leaves is no loss.  0: off.

@@ -230,3 +230,21 @@ def test_a_cg_offsets_trim_scales_with_thrust_through_a_hard_manoeuvre():
     constant = Detector(veh, Tuning(trim_thrust_share=0.0)).run_arrays(arrays)
     crit = [a for a in constant.alerts if a.severity == "CRITICAL"]
     assert crit and crit[0].rotor == 3, crit
+
+
+def test_one_gyro_sample_after_lost_ones_cannot_fill_the_hold():
+    """A healthy quad + in aggressive flight at 25/10 Hz with 5 % of messages lost (bench
+    seed 37, flight 37000256): at 99.0 s two gyro samples are lost, and the one after the
+    gap (dt 0.124 s) carries the observer's transient over it, z 5.8 for that one sample.
+    Counted at its full dt it filled the hold alone (a CRITICAL "motor 2 losing thrust");
+    no step counts for more than half of persist_s (persist_step_frac), so it takes two."""
+    from mavfdi.bench import make_scenarios, simulate
+
+    sc = next(s for s in make_scenarios(37, long=True) if s.seed == 37000256)
+    assert sc.rotor is None and (sc.gyro_hz, sc.servo_hz, sc.loss) == (25.0, 10.0, 0.05)
+    veh, arrays = simulate(sc)
+    crit = [a for a in Detector(veh).run_arrays(arrays).alerts if a.severity == "CRITICAL"]
+    assert crit == []
+    whole = [a for a in Detector(veh, Tuning(persist_step_frac=1.0)).run_arrays(arrays).alerts
+             if a.severity == "CRITICAL"]
+    assert whole and whole[0].rotor == 2 and abs(whole[0].t_s - 99.0) < 0.05, whole
