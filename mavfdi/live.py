@@ -68,7 +68,7 @@ from typing import Callable
 from .alerts import Alert, start_trim_text
 from .command_checks import command_pending
 from .isolation import S_AMBIG, S_SUSPECT, STATUS_BY_CODE, Status
-from .live_vehicle import ParamRequests, VehicleModel, describe, follow_model, wanted_params
+from .live_vehicle import ParamRequests, StartTrimTeller, VehicleModel, describe, follow_model, wanted_params
 from .jit import njit
 from .mavlink import (CRC_TABLE, GYRO_PRIORITY, MSG_ID as _MSG_IDS, MSG_NAME, MULTIROTOR_TYPES, SERVO_MESSAGE,
                       Link, MavEncoder, Message, VehicleStream, encode_packet, is_vehicle_heartbeat, parse_packets)
@@ -428,8 +428,7 @@ class FollowedVehicle:
     clock_rec: np.ndarray = field(default_factory=lambda: new_record(CLOCK_DTYPE))  # the clock, compiled form
     clock_in_rec: bool = False     # the record holds the clock's state now (not stream.clock)
     fast_clock: bool = True        # False once its times left what the compiled clock takes
-    trim_told: bool = False        # this detector's start-trim reading (Detector.start_trim) was looked at
-    trim_motor: int | None = None  # the motor it named (a new detector naming it again says nothing)
+    trim: StartTrimTeller = field(default_factory=StartTrimTeller)   # the start-trim WARNING, once
 
     def clock_to_python(self) -> None:
         """Give the clock's state back to ``stream.clock`` (before Python code uses it)."""
@@ -761,8 +760,7 @@ class LiveMonitor:
                         "t_s": round(t, 3), "status": fv.status.value,
                         "rotor": int(det.last_row[2]) or None,
                         "f_hat": [round(float(x), 4) for x in det.f_hat]})
-            if not fv.trim_told:
-                self._tell_start_trim(fv, now)
+            self._tell_start_trim(fv, now)
         if code > 0:
             self._new_alerts(fv, now)
 
@@ -772,12 +770,10 @@ class LiveMonitor:
         on the built-in placeholder model while the vehicle's frame is still being asked
         for (a monitor that joins a hexa in flight would read a hexa through a quad):
         the model the parameters give reads its own trim."""
-        tr = fv.detector.start_trim
-        if tr is None or (fv.model.placeholder and fv.param_req is not None):
-            return      # not learned yet, or still the placeholder model while the frame is asked for
-        fv.trim_told = True
-        if tr["motor"] is not None and tr["motor"] != fv.trim_motor:
-            fv.trim_motor = tr["motor"]
+        if fv.model.placeholder and fv.param_req is not None:
+            return      # still the placeholder model while the frame is asked for
+        tr = fv.trim.news(fv.detector.start_trim)
+        if tr is not None:
             self._operator(fv, "WARNING", start_trim_text(tr), now, {"type": "start_trim", **tr})
 
     def _new_alerts(self, fv: FollowedVehicle, now: float) -> None:
@@ -886,7 +882,7 @@ class LiveMonitor:
             fv.detector = det
             fv.alerts_seen = 0
             fv.status_code = -1
-            fv.trim_told = False          # the new detector learns, and reads its trim, afresh
+            fv.trim.new_detector()
             fv.model_note = f"model {what}" + (" (applied in flight: the monitor joined an armed vehicle with "
                                                 "only the built-in default)" if ch.in_flight else "")
         else:
@@ -930,8 +926,7 @@ class LiveMonitor:
                 self._request_rates(fv, now)
             self._request_params(fv, now)
             self._check_model(fv, now)
-            if not fv.trim_told:
-                self._tell_start_trim(fv, now)
+            self._tell_start_trim(fv, now)
 
     def blind_reason(self, fv: FollowedVehicle, now: float) -> str | None:
         """Why the detector cannot see this vehicle now, or None."""

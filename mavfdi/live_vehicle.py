@@ -97,6 +97,32 @@ class ParamRequests:
         return all(n in have or self.attempts.get(n, 0) >= REQUEST_ATTEMPTS for n in self.names)
 
 
+@dataclass
+class StartTrimTeller:
+    """When a live host (the monitor, the MAVProxy module) says the start-trim reading
+    (:attr:`mavfdi.monitor.Detector.start_trim`): once per detector, after its first
+    learning, and never the same motor twice (a new detector, after a model change,
+    that names the motor again says nothing new)."""
+
+    looked: bool = False             # this detector's reading was looked at
+    motor: int | None = None         # the motor last said
+
+    def news(self, trim: dict | None) -> dict | None:
+        """The reading to say now (a WARNING), or None: not learned yet, looked at
+        already, no motor, or the motor said before."""
+        if self.looked or trim is None:
+            return None
+        self.looked = True
+        if trim["motor"] is None or trim["motor"] == self.motor:
+            return None
+        self.motor = trim["motor"]
+        return trim
+
+    def new_detector(self) -> None:
+        """A new detector learns, and reads its trim, afresh."""
+        self.looked = False
+
+
 def describe(vehicle: Vehicle) -> dict:
     """The model as the monitor reports it: name, frame, motors, from."""
     return {"name": vehicle.name, "frame": vehicle.frame, "motors": vehicle.n_motors, "from": vehicle.source}
@@ -212,4 +238,4 @@ def follow_model(model: VehicleModel, stream, detector, tuning, now: float):
 
 
 __all__ = ["ARDUPILOT_PARAMS", "Change", "PX4_PARAMS", "ParamRequests", "REQUEST_ATTEMPTS", "SETTLE_S",
-           "VehicleModel", "describe", "follow_model", "new_detector", "wanted_params"]
+           "StartTrimTeller", "VehicleModel", "describe", "follow_model", "new_detector", "wanted_params"]

@@ -97,7 +97,7 @@ except ImportError:
 from .alerts import Alert, start_trim_text
 from .calibration import describe_line
 from .errors import MavfdiError
-from .live_vehicle import VehicleModel, follow_model, new_detector
+from .live_vehicle import StartTrimTeller, VehicleModel, follow_model, new_detector
 from .monitor import Detector
 from .samples import GyroSample
 from .tuning import Tuning
@@ -214,8 +214,7 @@ class Followed:
     last_gyro_wall: float | None = None
     status: str | None = None
     alerts_seen: int = 0                                   # index into detector.alerts
-    trim_told: bool = False                                # this detector's Detector.start_trim looked at
-    trim_motor: int | None = None                          # the motor it named (not said twice)
+    trim: StartTrimTeller = field(default_factory=StartTrimTeller)   # the start-trim WARNING, once
     alerts_shown: int = 0
     last_alert: Alert | None = None
     spoken: tuple | None = None                            # (rotor, t_wall) of the last spoken CRITICAL
@@ -288,14 +287,11 @@ class FDIModule(mp_module.MPModule):
             if step is not None and step.status.value != fv.status:
                 fv.status = step.status.value
                 self._status_line()
-                if not fv.trim_told and det.start_trim is not None:
-                    # a motor weak before the start (the baseline learns it as normal): once
-                    fv.trim_told = True
-                    tr = det.start_trim
-                    if tr["motor"] is not None and tr["motor"] != fv.trim_motor:
-                        fv.trim_motor = tr["motor"]
-                        self._on_alert(fv, Alert(step.t_s, "WARNING", start_trim_text(tr), fv.status,
-                                                 tr["motor"], tr["f"]), now)
+                # a motor weak before the start (the baseline learns it as normal): once
+                tr = fv.trim.news(det.start_trim)
+                if tr is not None:
+                    self._on_alert(fv, Alert(step.t_s, "WARNING", start_trim_text(tr), fv.status,
+                                             tr["motor"], tr["f"]), now)
             alerts = det.alerts
             while fv.alerts_seen < len(alerts):
                 self._on_alert(fv, alerts[fv.alerts_seen], now)
@@ -415,7 +411,7 @@ class FDIModule(mp_module.MPModule):
             fv.detector = det
             fv.alerts_seen = 0
             fv.status = None
-            fv.trim_told = False
+            fv.trim.new_detector()
             fv.model = f"{v.name} ({v.frame}, {v.n_motors} motors)"
             self.console.writeln(f"{self._tag(fv)}FDI: vehicle model {what}"
                                  + (" (applied in flight: only the built-in default was known)" if ch.in_flight
@@ -655,7 +651,7 @@ class FDIModule(mp_module.MPModule):
                 fv.model = name
                 fv.alerts_seen = 0
                 fv.status = None
-                fv.trim_told = False
+                fv.trim.new_detector()
                 restarted.append(s)
         print(f"FDI: vehicle model {name} ({veh.n_motors} motors) for "
               + ("every vehicle" if sysid is None else f"sysid {sysid}")
