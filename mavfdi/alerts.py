@@ -133,14 +133,15 @@ def alert_update(st, tn, t, status, rotor, alt, f):
             early = t - st.al_fault_t0 <= tn.alert_converge_s
             interval = tn.alert_refine_interval_s if early else tn.alert_late_interval_s
             df = tn.alert_converge_df if early else tn.alert_refine_df
-            # the first sized value after a "losing thrust" goes out at once, and so does
-            # the first that says the motor is gone (alert_total_f), as the text shows it
-            # (two decimals): a refinement that would read as the last one is no news
-            if st.al_f == st.al_f and _shown(f) == _shown(st.al_f):
-                return A_NONE
-            gone = _shown(f) <= tn.alert_total_f and not _shown(st.al_f) <= tn.alert_total_f
-            if st.al_f == st.al_f and not gone and (abs(f - st.al_f) < df or t - st.al_t < interval):
-                return A_NONE
+            # the first sized value after a "losing thrust" (al_f NaN) goes out at once, and
+            # so does the first that says the motor is gone (alert_total_f), as the text
+            # shows it (two decimals); a refinement that would read as the last one is no news
+            if st.al_f == st.al_f:
+                if _shown(f) == _shown(st.al_f):
+                    return A_NONE
+                gone = _shown(f) <= tn.alert_total_f and not _shown(st.al_f) <= tn.alert_total_f
+                if not gone and (abs(f - st.al_f) < df or t - st.al_t < interval):
+                    return A_NONE
         else:
             st.al_fault_t0 = t
         return _emit(st, A_FAULT, rotor, 0, f if sized else np.nan, t)

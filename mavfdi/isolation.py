@@ -171,12 +171,12 @@ STATE_FIELDS = [
     # learning sums
     ("nl", "i8"), ("s_sum", *_V3), ("s_sumsq", *_V3), ("s_sum_s", *_V3), ("s_sumsq_s", *_V3),
     ("s_act", *_V3), ("s_cmd", *_V3), ("s_actsq", *_V3), ("s_cmdsq", *_V3), ("s_xy", *_V3),
-    # a calibrated vehicle: the mean rotor input the calibrated trim is scaled by (sum while
-    # learning, then the tracked mean), (rad/s)^2
-    ("s_um", "f8"), ("um0", "f8"),
-    # the trim at the end of the first learning, read as a loss that was there before the
-    # detector started (start_trim_fit): per-rotor input sums, the rotor (0-based, -1 none),
-    # its loss from roll/pitch and from yaw, done
+    # the mean rotor input the trim was learned at, then tracked with it, (rad/s)^2 (a
+    # calibrated vehicle's trim is scaled by it too)
+    ("um0", "f8"),
+    # per-rotor input sums while learning (um0 and the start trim's columns); the trim at the
+    # end of the first learning, read as a loss that was there before the detector started
+    # (start_trim_fit): the rotor (0-based, -1 none), its loss from roll/pitch and from yaw, done
     ("s_u", *_VN), ("trim_rotor", "i8"), ("trim_theta", "f8"), ("trim_theta_yaw", "f8"), ("trim_done", "b1"),
     # scratch of one step
     ("C", *_M3N), ("CW", *_M3N), ("theta", *_VN), ("chi2", *_VN), ("theta_s", *_VN), ("chi2_s", *_VN),
@@ -350,7 +350,6 @@ def isolation_reset(st):
     st.nl = 0
     for i in range(NMAX):
         st.t_corr[i] = -np.inf
-    st.s_um = 0.0
     for i in range(NMAX):
         st.s_u[i] = 0.0
     for j in range(3):
@@ -691,7 +690,6 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     if not st.baseline_ready:
         # tau0 is still 0 here, so r and rs are the filtered J w itself.
         st.nl += 1
-        st.s_um += _mean_u(u, n)
         for i in range(n):
             st.s_u[i] += u[i]
         for j in range(3):
@@ -721,7 +719,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
                 st.var_s[j] = max(st.s_sumsq_s[j] / nl - mean_s ** 2, 0.0)
             # the mean rotor input the trim was learned at (a calibrated vehicle starts
             # from its calibrated trim scaled by it, not from what it flies with at take-off)
-            st.um0 = st.s_um / nl
+            st.um0 = _mean_u(st.s_u, n) / nl
             if not st.trim_done:
                 start_trim_fit(st, cf, tn, n)
             if cf.cal_on:
