@@ -64,9 +64,12 @@ Baseline tuning (honest)
 evaluation's) and picks the linear ESO's bandwidth omega_o and the fixed STW's
 Levant scale L by bisection on a log scale so that each baseline's healthy
 f-hat noise equals the adaptive observer's on those flights.  The evaluation
-then compares detection delay and accuracy at equal healthy noise.  If a
-baseline cannot be made as quiet within its range, the bound is used and the
-report says so.
+then compares detection delay and accuracy at equal healthy noise.  Noise grows
+with either parameter from the observer's quietest setting upwards, but an
+observer too slow to follow the body is noisy again at the bottom of its range:
+when the lowest setting is already noisier than the target, the search starts
+from the quietest of a log-spaced scan (:func:`match_noise`).  If no setting is
+as quiet, the quietest is used and the report says so.
 """
 
 from __future__ import annotations
@@ -271,11 +274,48 @@ def healthy_noise(results: list[dict], method: str) -> float:
     return math.sqrt(ss / n) if n else float("nan")
 
 
+#: Log-spaced settings scanned for the quietest one when a baseline's lowest setting is
+#: already noisier than the target (its noise is then not monotone in the parameter).
+TUNE_GRID = 9
+
+
+def match_noise(noise, lo: float, hi: float, target: float, iterations: int = 7,
+                grid: int = TUNE_GRID) -> tuple[float, float, str]:
+    """The largest parameter in [lo, hi] whose noise(p) is at most ``target``, by
+    log-bisection: (p, noise(p), note).  The bisection assumes noise grows with p, as it
+    does from an observer's quietest setting upwards.  Below that, an observer too slow
+    to follow the body is noisy again (its f-hat then carries the torque it cannot
+    track), so when even ``lo`` is noisier than the target, ``grid`` log-spaced settings
+    are scanned first and the bisection starts from the quietest; if none reaches the
+    target, the quietest is used and the note says so."""
+    a, b = math.log(lo), math.log(hi)
+    n_lo = noise(lo)
+    note = ""
+    if n_lo >= target:
+        pts = [math.exp(a + (b - a) * k / (grid - 1)) for k in range(1, grid)]
+        scan = [(n_lo, lo)] + [(noise(p), p) for p in pts]
+        n_q, p_q = min(scan)
+        if n_q >= target:
+            return p_q, n_q, ("quietest setting, noisier than the target" if p_q > lo
+                              else "at lower bound (noisier)")
+        a, n_lo, lo, note = math.log(p_q), n_q, p_q, "bisected up from the quietest setting"
+    best = (lo, n_lo)
+    for _ in range(iterations):
+        mid = 0.5 * (a + b)
+        nm = noise(math.exp(mid))
+        if nm > target:
+            b = mid
+        else:
+            a = mid
+            best = (math.exp(mid), nm)
+    return best[0], best[1], note
+
+
 def tune_baselines(seed: int = 0, jobs: int = 2, iterations: int = 7, n_flights: int = 6) -> dict:
     """Match each baseline's healthy f-hat noise to the adaptive observer's on tuning flights.
 
-    Log-bisection of omega_o in :data:`LINEAR_RANGE` and L in :data:`FIXED_RANGE`;
-    noise grows with either.  Returns the parameters, the noises reached and the target.
+    Log-bisection of omega_o in :data:`LINEAR_RANGE` and L in :data:`FIXED_RANGE`
+    (:func:`match_noise`).  Returns the parameters, the noises reached and the target.
     """
     scs = tuning_scenarios(seed, n_flights)
     base = _map(partial(run_scenario, params={}, methods=("adaptive-stw",)), scs, jobs)
@@ -287,21 +327,10 @@ def tune_baselines(seed: int = 0, jobs: int = 2, iterations: int = 7, n_flights:
         def noise(p):
             rs = _map(partial(run_scenario, params={key: p}, methods=(method,)), scs, jobs)
             return healthy_noise([r for _, r in rs], method)
-        a, b = math.log(lo), math.log(hi)
-        n_lo = noise(lo)
-        if n_lo >= target:          # even the slowest setting is noisier: use it, say so
-            out[key], out[method + "_noise"], out[method + "_note"] = lo, n_lo, "at lower bound (noisier)"
-            continue
-        best = (lo, n_lo)
-        for _ in range(iterations):
-            mid = 0.5 * (a + b)
-            nm = noise(math.exp(mid))
-            if nm > target:
-                b = mid
-            else:
-                a = mid
-                best = (math.exp(mid), nm)
-        out[key], out[method + "_noise"] = best
+        p, n_p, note = match_noise(noise, lo, hi, target, iterations)
+        out[key], out[method + "_noise"] = p, n_p
+        if note:
+            out[method + "_note"] = note
     return out
 
 
@@ -450,8 +479,10 @@ def markdown(report: dict) -> str:
     tu = report["tuning"]
     lines += ["", f"Baselines tuned on {len(tu['tuning_seeds'])} separate healthy tuning flights so that their healthy "
               f"f̂ noise equals the adaptive observer's ({_fmt(tu['target_noise'], 4)}): linear ESO ω_o = "
-              f"{_fmt(tu['linear_omega_o'], 2)} rad/s (noise {_fmt(tu.get('linear-eso_noise'), 4)}), fixed STW "
-              f"L = {_fmt(tu['fixed_L'], 1)} (noise {_fmt(tu.get('fixed-stw_noise'), 4)}).", ""]
+              f"{_fmt(tu['linear_omega_o'], 2)} rad/s (noise {_fmt(tu.get('linear-eso_noise'), 4)}"
+              + (f", {tu['linear-eso_note']}" if tu.get("linear-eso_note") else "") + "), fixed STW "
+              f"L = {_fmt(tu['fixed_L'], 1)} (noise {_fmt(tu.get('fixed-stw_noise'), 4)}"
+              + (f", {tu['fixed-stw_note']}" if tu.get("fixed-stw_note") else "") + ").", ""]
     v = report["verdict"]
     lines.append("**Noise/speed verdict:** the adaptive observer "
                  + "; ".join(f"{res} the {b}" for b, res in v.items())

@@ -94,3 +94,34 @@ def test_scenario_metrics_are_those_of_the_live_detector():
         slow = bench.flight_metrics(sc, det.history.arrays())
         assert fast[m]["detected"] and fast[m]["delay_s"] == slow["delay_s"]
         np.testing.assert_array_equal(fast[m]["f_err"], slow["f_err"])
+
+
+def test_noise_matching_bisects_a_monotone_curve_as_before():
+    """noise grows with the parameter from the lower bound: plain log-bisection, no note."""
+    calls = []
+
+    def noise(p):
+        calls.append(p)
+        return 0.01 * p ** 0.5
+
+    p, n, note = bench.match_noise(noise, 1.0, 10000.0, 0.2, iterations=12)
+    assert note == "" and abs(p - 400.0) / 400.0 < 0.01 and n <= 0.2
+    assert len(calls) == 13                      # the lower bound, then one per iteration
+
+
+def test_noise_matching_starts_from_the_quietest_setting_when_the_lowest_is_noisy():
+    """An observer too slow to follow the body is noisy again at the bottom of its range
+    (seed 43's tuning flights: the linear ESO at omega_o = 2 rad/s was noisier than the
+    target, and the old search then took that slowest setting, a 0.72 s median delay).
+    The search now scans for the quietest setting and bisects upwards from it."""
+    import math
+
+    def noise(p):                               # minimum 0.01 at p = 100, log-parabola
+        return 0.01 + 0.004 * (math.log10(p) - 2.0) ** 2
+
+    p, n, note = bench.match_noise(noise, 1.0, 10000.0, 0.014, iterations=12)
+    assert abs(p - 1000.0) / 1000.0 < 0.02 and n <= 0.014, (p, n)
+    assert note == "bisected up from the quietest setting"
+    # a target below the curve's minimum: the quietest setting, said so
+    p, n, note = bench.match_noise(noise, 1.0, 10000.0, 0.005)
+    assert abs(math.log10(p) - 2.0) < 0.3 and note == "quietest setting, noisier than the target"
