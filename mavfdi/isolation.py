@@ -47,7 +47,9 @@ This module generalises that to any frame a vehicle file describes:
   (small losses, against that residual's own learned level).  The best
   rotor's :math:`z = \sqrt{\chi^2}` over its threshold (``z_threshold``,
   ``z_slow_threshold``; raised while the baseline is young, ``warm_s``) *and*
-  a loss above ``min_loss`` is "suspect"; held for ``persist_s`` it is a
+  a loss above ``min_loss`` is "suspect".  A third test sums the slow one's
+  signed statistic per rotor over time (a CUSUM, ``cusum_h``): a small loss
+  lasts, a gust averages out.  Held for ``persist_s`` a suspect is a
   "fault" (the hold counts z / (``persist_rate_from`` x threshold) times real
   time, between 1 and ``persist_rate_max``, never less than one servo interval,
   no step counting for more than ``persist_step_frac`` of it: strong evidence is
@@ -154,6 +156,12 @@ STATE_FIELDS = [
     ("kxy", *_V3), ("kxx", *_V3), ("kappa", *_V3), ("var_a", *_V3), ("t_corr", *_VN),
     # since the last (re)start
     ("t_run", "f8"), ("r_f", *_V3), ("r_s", *_V3), ("has_rf", "b1"), ("over_s", "f8"), ("under_s", "f8"),
+    # per rotor: the CUSUM of the slow test's signed statistic (cusum_h), sigmas x slow_tau_s
+    ("cu", *_VN),
+    # the fault held now was declared by the CUSUM alone (so the CUSUM may hold it): a loss
+    # declared by the fast or slow test is held by them, and clears as it did before the
+    # CUSUM (which sees a recovered loss's decaying residual for seconds longer)
+    ("cu_hold", "b1"),
     ("G", *_MN), ("g", *_VN), ("Gs", *_MN), ("gs", *_VN), ("dd", *_VN), ("hh", *_VN), ("dds", *_VN),
     ("hhs", *_VN), ("has_G", "b1"), ("since_change", "f8"), ("apart_s", "f8"), ("held_s", "f8"), ("ev_s", "f8"),
     ("iso_state", "i8"), ("fault_rotor", "i8"), ("alt_rotor", "i8"),
@@ -350,6 +358,8 @@ def isolation_reset(st):
     st.nl = 0
     for i in range(NMAX):
         st.t_corr[i] = -np.inf
+        st.cu[i] = 0.0
+    st.cu_hold = False
     for i in range(NMAX):
         st.s_u[i] = 0.0
     for j in range(3):
@@ -674,7 +684,9 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     # estimate downwards; a value above 1 reads "stronger than the model".
     for i in range(n):
         st.f_hat[i] = 1.0 - min(max(st.th_slow[i], -0.5), 1.0)
-    st.z = max(z_f, z_s)
+    # the strongest test in the fast test's units: z_threshold is the detection line
+    # of each (the slow test's z and the CUSUM scaled to it)
+    st.z = max(z_f, z_s * tn.z_threshold / tn.z_slow_threshold)
     den_best = 0.0
     for j in range(3):
         den_best += C[j, best_f] ** 2 * st.inv_var[j]
@@ -744,11 +756,35 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     # averaged over two of its time constants, as its learned level assumes.
     slow_ready = st.t_run >= tn.settle_s + 2.0 * tn.slow_tau_s
     over_sl = slow_ready and z_s > tn.z_slow_threshold * warm and st.theta_s[best_s] > tn.min_loss
-    over = over_f or over_sl
-    if over_f or not over_sl:
+    # A small loss is a step that stays; a gust is band-limited and averages out.  A
+    # CUSUM per rotor of the slow test's signed statistic (the weighted projection of
+    # the slow residual on the rotor's column, sigmas) accumulates a lasting offset:
+    # its drift is half a min_loss loss's statistic (the classic k = shift / 2), never
+    # under cusum_k, and it counts in units of slow_tau_s (about one independent
+    # sample of the slow residual).
+    best_c = 0
+    if tn.cusum_h > 0 and slow_ready:
+        for i in range(n):
+            den = 0.0
+            for j in range(3):
+                den += C[j, i] * C[j, i] * st.inv_var_s[j]
+            sd = math.sqrt(den)
+            k = max(tn.cusum_k, 0.5 * tn.min_loss * sd)
+            st.cu[i] = min(max(st.cu[i] + dt / tn.slow_tau_s * (st.theta_s[i] * sd / warm - k), 0.0),
+                           tn.cusum_cap * tn.cusum_h)
+        best_c = argmax_last(st.cu, n, -1)
+    prev = st.iso_state
+    held = prev == S_FAULT or prev == S_AMBIG
+    over_cu = tn.cusum_h > 0 and st.cu[best_c] > tn.cusum_h and (st.cu_hold or not held)
+    if tn.cusum_h > 0:
+        st.z = max(st.z, tn.z_threshold * st.cu[best_c] / tn.cusum_h)
+    over = over_f or over_sl or over_cu
+    if over_f or not (over_sl or over_cu):
         best, th_b, ch = best_f, st.theta, st.chi2
-    else:
+    elif over_sl:
         best, th_b, ch = best_s, st.theta_s, st.chi2_s
+    else:
+        best, th_b, ch = best_c, st.theta_s, st.chi2_s
     second = argmax_last(ch, n, best) if n > 1 else -1
     if st.iso_defer:
         # A command fault (mavfdi.command_checks) owns the verdict: its motor's command,
@@ -761,6 +797,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         st.amb_res_s = 0.0
         st.iso_state = S_SUSPECT if over else S_HEALTHY
         st.fault_rotor = -1
+        st.cu_hold = False
         st.alt_rotor = -1
         st.res_status = st.iso_state
         st.res_rotor = best if over else -1
@@ -790,8 +827,6 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     ambiguous = (second >= 0 and ch[second] >= tn.ambiguity_ratio * ch[best]
                  and th_b[second] > tn.min_loss
                  and ch[best] - ch[second] < tn.ambiguity_margin_z * tn.ambiguity_margin_z)
-    prev = st.iso_state
-    held = prev == S_FAULT or prev == S_AMBIG
     if over:
         if held:
             # a declared fault keeps its rotor until it clears; a held ambiguity is
@@ -814,6 +849,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
             st.iso_state = S_AMBIG if ambiguous else S_FAULT
             st.fault_rotor = best
             st.alt_rotor = second if ambiguous else -1
+            st.cu_hold = not (over_f or over_sl)
         else:
             st.iso_state = S_SUSPECT
     elif not (held and st.under_s < tn.clear_s):   # a fault holds until clear for clear_s
@@ -821,13 +857,21 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         st.fault_rotor = -1
         st.alt_rotor = -1
         st.amb_res_s = 0.0
+        if held:
+            # a cleared fault starts the CUSUM afresh: what it summed was the fault's
+            # (a loss the fast or slow test found and held; its residual decays for
+            # seconds after a recovery, above the CUSUM's drift)
+            for i in range(n):
+                st.cu[i] = 0.0
+        st.cu_hold = False
 
     # Baseline and disturbance levels keep tracking while healthy and the residual
     # is unremarkable (both tests under learn_gate of their thresholds): a loss too
     # small to trip the test must not be learned into the baseline.  The trims
     # follow slowly (baseline_tau_s); the levels are a running mean until warm.
     if (st.iso_state == S_HEALTHY and z_f < tn.learn_gate * tn.z_threshold
-            and z_s < tn.learn_gate * tn.z_slow_threshold):
+            and z_s < tn.learn_gate * tn.z_slow_threshold
+            and (tn.cusum_h <= 0 or st.cu[best_c] < tn.learn_gate * tn.cusum_h)):
         st.learned_s += dt
         bm = 1.0 - math.exp(-dt / tn.baseline_tau_s)
         bv = max(bm, dt / (tn.learn_s + st.learned_s))

@@ -38,6 +38,8 @@ RANGES = {
     # issue 14: the f-hat restart hold and the evidence-weighted persistence
     "f_change_hold_s": (0.0, 10.0), "f_change_now": (1.0, 100.0), "persist_rate_max": (1.0, 10.0),
     "persist_rate_from": (1.0, 100.0), "persist_step_frac": (0.01, 1.0), "alert_total_f": (0.0, 0.5),
+    # round 2, session 7: the slow test's CUSUM
+    "cusum_h": (0.0, 100.0), "cusum_k": (0.1, 10.0), "cusum_cap": (1.0, 10.0),
     "trim_min_loss": (0.0, 1.0), "trim_ratio": (1.0, 100.0), "trim_cos2": (0.0, 1.0),
     "trim_z": (0.0, 100.0), "trim_corr_s": _POS, "trim_thrust_share": (0.0, 1.0),
     # battery voltage compensation (issue 10)
@@ -136,6 +138,21 @@ class Tuning:
     #: Smallest thrust loss (1 - f) reported as a fault: below 10 % model error
     #: (coefficients 10-20 % off, expo, lag) and a fault cannot be told apart.
     min_loss: float = 0.1
+    #: Threshold of the third test, a CUSUM per rotor of the slow test's signed
+    #: statistic, in sigmas x slow_tau_s (0: off).  A 10 % loss in strong gusts sits at
+    #: 2-3 sigma of the slow residual for the seconds it lasts, under z_slow_threshold
+    #: most of the time; the CUSUM adds up what lies over its drift.  Chosen on the
+    #: design seeds (29-34): 4 found 109 and 3 found 119 of 144 f = 0.9 flights with the
+    #: same one false alarm in 60 h as no CUSUM (93 found), 2 found 129 with 5.
+    cusum_h: float = 3.0
+    #: Least drift of the CUSUM, sigmas.  The drift is half the statistic of a
+    #: min_loss loss (a CUSUM's classic k = shift / 2), which in calm air is large
+    #: (the other tests find such losses first); in strong gusts this floor keeps a
+    #: gust's zero-mean excursions from adding up.
+    cusum_k: float = 1.0
+    #: The CUSUM is held under this many cusum_h, so that a fault it holds clears
+    #: within (cusum_cap - 1) cusum_h / cusum_k slow_tau_s of the loss ending.
+    cusum_cap: float = 1.5
     #: The test must hold this long before "fault" (persistence), s.
     persist_s: float = 0.1
     #: Strong evidence shortens the hold: the persistence grows at
