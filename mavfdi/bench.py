@@ -62,14 +62,14 @@ Baseline tuning (honest)
 ------------------------
 :func:`tune_baselines` runs *tuning* flights (healthy, seeds disjoint from the
 evaluation's) and picks the linear ESO's bandwidth omega_o and the fixed STW's
-Levant scale L by bisection on a log scale so that each baseline's healthy
-f-hat noise equals the adaptive observer's on those flights.  The evaluation
-then compares detection delay and accuracy at equal healthy noise.  Noise grows
-with either parameter from the observer's quietest setting upwards, but an
-observer too slow to follow the body is noisy again at the bottom of its range:
-when the lowest setting is already noisier than the target, the search starts
-from the quietest of a log-spaced scan (:func:`match_noise`).  If no setting is
-as quiet, the quietest is used and the report says so.
+Levant scale L: the fastest setting whose healthy f-hat noise is within
+``MATCH_TOL`` (2 %) of the adaptive observer's on those flights.  The evaluation
+then compares detection delay and accuracy at equal healthy noise, each baseline at
+its own best setting.  Noise is not always monotone in the setting: an observer too
+slow to follow the body is noisy again at the bottom of its range, and on some
+flights a baseline's noise has a hump in the middle.  So :func:`match_noise` scans a
+log-spaced grid and bisects where the fastest match ends.  If no setting is as quiet,
+the quietest is used and the report says so.
 """
 
 from __future__ import annotations
@@ -274,36 +274,48 @@ def healthy_noise(results: list[dict], method: str) -> float:
     return math.sqrt(ss / n) if n else float("nan")
 
 
-#: Log-spaced settings scanned for the quietest one when a baseline's lowest setting is
-#: already noisier than the target (its noise is then not monotone in the parameter).
+#: Log-spaced settings of a baseline scanned for the fastest one that matches the noise
+#: target (a baseline's noise is not always monotone in its setting).
 TUNE_GRID = 9
+#: halvings of the log interval in which the fastest match ends (a ninth of the log range:
+#: 5 give 1-2 % in the setting)
+MATCH_ITERATIONS = 5
+#: "equal noise": within this share above the adaptive observer's (the verdict allows 5 %)
+MATCH_TOL = 0.02
 
 
-def match_noise(noise, lo: float, hi: float, target: float, iterations: int = 7,
-                grid: int = TUNE_GRID) -> tuple[float, float, str]:
-    """The largest parameter in [lo, hi] whose noise(p) is at most ``target``, by
-    log-bisection: (p, noise(p), note).  The bisection assumes noise grows with p, as it
-    does from an observer's quietest setting upwards.  Below that, an observer too slow
-    to follow the body is noisy again (its f-hat then carries the torque it cannot
-    track), so when even ``lo`` is noisier than the target, ``grid`` log-spaced settings
-    are scanned first and the bisection starts from the quietest; if none reaches the
-    target, the quietest is used and the note says so."""
+def match_noise(noise, lo: float, hi: float, target: float, iterations: int = MATCH_ITERATIONS,
+                grid: int = TUNE_GRID, tol: float = MATCH_TOL) -> tuple[float, float, str]:
+    """The fastest setting in [lo, hi] whose noise(p) is at most ``target`` x (1 + ``tol``):
+    (p, noise(p), note).  Each baseline keeps its own best setting at equal noise, and a
+    faster observer is the better one at equal noise.
+
+    Noise does not always grow with the setting.  An observer too slow to follow the body is
+    noisy again at the bottom of its range (seed 43's tuning flights). On seed 45's flights
+    the linear ESO was quieter than the target up to 6.3 rad/s, noisier in the middle, and
+    within 0.3 % of it from 136 rad/s up. A bisection over the whole range can take any of
+    these crossings. So ``grid`` log-spaced settings are scanned, and the bisection runs
+    (``iterations`` halvings, in log) in the interval where the fastest match ends.  If no
+    setting matches, the quietest is used and the note says so."""
     a, b = math.log(lo), math.log(hi)
-    n_lo = noise(lo)
-    note = ""
-    if n_lo >= target:
-        pts = [math.exp(a + (b - a) * k / (grid - 1)) for k in range(1, grid)]
-        scan = [(n_lo, lo)] + [(noise(p), p) for p in pts]
-        n_q, p_q = min(scan)
-        if n_q >= target:
-            return p_q, n_q, ("quietest setting, noisier than the target" if p_q > lo
-                              else "at lower bound (noisier)")
-        a, n_lo, lo, note = math.log(p_q), n_q, p_q, "bisected up from the quietest setting"
-    best = (lo, n_lo)
+    pts = [math.exp(a + (b - a) * k / (grid - 1)) for k in range(grid)]
+    pts[0], pts[-1] = lo, hi
+    scan = [noise(p) for p in pts]
+    limit = target * (1.0 + tol)
+    ok = [k for k in range(grid) if scan[k] <= limit]
+    if not ok:
+        k = min(range(grid), key=lambda i: scan[i])
+        return pts[k], scan[k], ("quietest setting, noisier than the target" if k > 0 else "at lower bound (noisier)")
+    k = ok[-1]
+    note = "" if ok == list(range(len(ok))) else "fastest of the settings that match (noise is not monotone)"
+    if k == grid - 1:
+        return hi, scan[k], (note + "; " if note else "") + "at upper bound"
+    best = (pts[k], scan[k])
+    a, b = math.log(pts[k]), math.log(pts[k + 1])
     for _ in range(iterations):
         mid = 0.5 * (a + b)
         nm = noise(math.exp(mid))
-        if nm > target:
+        if nm > limit:
             b = mid
         else:
             a = mid
@@ -311,23 +323,26 @@ def match_noise(noise, lo: float, hi: float, target: float, iterations: int = 7,
     return best[0], best[1], note
 
 
-def tune_baselines(seed: int = 0, jobs: int = 2, iterations: int = 7, n_flights: int = 6) -> dict:
+def tune_baselines(seed: int = 0, jobs: int = 2, iterations: int = MATCH_ITERATIONS, n_flights: int = 6,
+                   grid: int = TUNE_GRID) -> dict:
     """Match each baseline's healthy f-hat noise to the adaptive observer's on tuning flights.
 
-    Log-bisection of omega_o in :data:`LINEAR_RANGE` and L in :data:`FIXED_RANGE`
-    (:func:`match_noise`).  Returns the parameters, the noises reached and the target.
+    The fastest omega_o in :data:`LINEAR_RANGE` and L in :data:`FIXED_RANGE` whose noise is
+    within :data:`MATCH_TOL` of the target (:func:`match_noise`).  Returns the parameters, the
+    noises reached and the target.
     """
     scs = tuning_scenarios(seed, n_flights)
     base = _map(partial(run_scenario, params={}, methods=("adaptive-stw",)), scs, jobs)
     target = healthy_noise([r for _, r in base], "adaptive-stw")
     out = {"target_noise": target, "tuning_seeds": [s.seed for s in scs],
-           "criterion": "healthy f-hat noise equal to adaptive-stw's on the tuning flights"}
+           "criterion": "the fastest setting whose healthy f-hat noise is within match_tolerance of "
+                        "adaptive-stw's on the tuning flights", "match_tolerance": MATCH_TOL}
     for method, key, (lo, hi) in (("linear-eso", "linear_omega_o", LINEAR_RANGE),
                                   ("fixed-stw", "fixed_L", FIXED_RANGE)):
         def noise(p):
             rs = _map(partial(run_scenario, params={key: p}, methods=(method,)), scs, jobs)
             return healthy_noise([r for _, r in rs], method)
-        p, n_p, note = match_noise(noise, lo, hi, target, iterations)
+        p, n_p, note = match_noise(noise, lo, hi, target, iterations, grid)
         out[key], out[method + "_noise"] = p, n_p
         if note:
             out[method + "_note"] = note
@@ -412,7 +427,8 @@ def run_accuracy(quick: bool = False, long: bool = False, seed: int = 0, jobs: i
                  progress=None, params: dict | None = None) -> dict:
     """The whole benchmark: tune the baselines, run the evaluation set, summarise (pinned JSON)."""
     t0 = time.perf_counter()
-    tuned = params or tune_baselines(seed, jobs, iterations=6 if quick else 8)
+    tuned = params or tune_baselines(seed, jobs, iterations=3 if quick else MATCH_ITERATIONS,
+                                     grid=5 if quick else TUNE_GRID)
     scs = make_scenarios(seed, quick, long)
     pairs = _map(partial(run_scenario, params=tuned), scs, jobs, progress)
     pairs.sort(key=lambda p: p[0].index)
@@ -477,8 +493,10 @@ def markdown(report: dict) -> str:
     for rp in M["adaptive-stw"]["per_rate"]:
         lines.append(f"| {rp} | " + " | ".join(_fmt(M[n]["per_rate"][rp]["delay_median_s"]) for n in METHODS) + " |")
     tu = report["tuning"]
-    lines += ["", f"Baselines tuned on {len(tu['tuning_seeds'])} separate healthy tuning flights so that their healthy "
-              f"f̂ noise equals the adaptive observer's ({_fmt(tu['target_noise'], 4)}): linear ESO ω_o = "
+    lines += ["", f"Baselines tuned on {len(tu['tuning_seeds'])} separate healthy tuning flights, each at its "
+              + (f"fastest setting whose healthy f̂ noise is within {_fmt(100 * tu['match_tolerance'], 0)} % of "
+                 if "match_tolerance" in tu else "setting whose healthy f̂ noise equals ")
+              + f"the adaptive observer's ({_fmt(tu['target_noise'], 4)}): linear ESO ω_o = "
               f"{_fmt(tu['linear_omega_o'], 2)} rad/s (noise {_fmt(tu.get('linear-eso_noise'), 4)}"
               + (f", {tu['linear-eso_note']}" if tu.get("linear-eso_note") else "") + "), fixed STW "
               f"L = {_fmt(tu['fixed_L'], 1)} (noise {_fmt(tu.get('fixed-stw_noise'), 4)}"

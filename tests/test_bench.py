@@ -96,32 +96,60 @@ def test_scenario_metrics_are_those_of_the_live_detector():
         np.testing.assert_array_equal(fast[m]["f_err"], slow["f_err"])
 
 
-def test_noise_matching_bisects_a_monotone_curve_as_before():
-    """noise grows with the parameter from the lower bound: plain log-bisection, no note."""
+def test_noise_matching_finds_the_crossing_of_a_monotone_curve():
+    """noise grows with the parameter: the setting where it reaches the target x (1 + tol),
+    found by bisecting the grid interval it lies in; no note."""
     calls = []
 
     def noise(p):
         calls.append(p)
         return 0.01 * p ** 0.5
 
-    p, n, note = bench.match_noise(noise, 1.0, 10000.0, 0.2, iterations=12)
-    assert note == "" and abs(p - 400.0) / 400.0 < 0.01 and n <= 0.2
-    assert len(calls) == 13                      # the lower bound, then one per iteration
+    p, n, note = bench.match_noise(noise, 1.0, 10000.0, 0.2, iterations=10, tol=0.02)
+    assert note == "" and abs(p - 416.16) / 416.16 < 0.01 and n <= 0.2 * 1.02, (p, n)
+    assert len(calls) == bench.TUNE_GRID + 10       # the grid, then one per halving
+    # the same curve with no tolerance: the exact crossing
+    p, n, _ = bench.match_noise(noise, 1.0, 10000.0, 0.2, iterations=10, tol=0.0)
+    assert abs(p - 400.0) / 400.0 < 0.01 and n <= 0.2
 
 
-def test_noise_matching_starts_from_the_quietest_setting_when_the_lowest_is_noisy():
+def test_noise_matching_takes_the_upper_branch_when_the_lowest_setting_is_noisy():
     """An observer too slow to follow the body is noisy again at the bottom of its range
     (seed 43's tuning flights: the linear ESO at omega_o = 2 rad/s was noisier than the
-    target, and the old search then took that slowest setting, a 0.72 s median delay).
-    The search now scans for the quietest setting and bisects upwards from it."""
+    target, and the old search then took that slowest setting, a 0.72 s median delay)."""
     import math
 
     def noise(p):                               # minimum 0.01 at p = 100, log-parabola
         return 0.01 + 0.004 * (math.log10(p) - 2.0) ** 2
 
-    p, n, note = bench.match_noise(noise, 1.0, 10000.0, 0.014, iterations=12)
+    p, n, note = bench.match_noise(noise, 1.0, 10000.0, 0.014, iterations=12, tol=0.0)
     assert abs(p - 1000.0) / 1000.0 < 0.02 and n <= 0.014, (p, n)
-    assert note == "bisected up from the quietest setting"
+    assert note == "fastest of the settings that match (noise is not monotone)"
     # a target below the curve's minimum: the quietest setting, said so
     p, n, note = bench.match_noise(noise, 1.0, 10000.0, 0.005)
     assert abs(math.log10(p) - 2.0) < 0.3 and note == "quietest setting, noisier than the target"
+
+
+def test_noise_matching_takes_the_fastest_match_past_a_hump():
+    """Seed 45's tuning flights (the linear ESO, omega_o 2-200 rad/s): quieter than the
+    target up to 6.3 rad/s, up to 7 % noisier at 14 rad/s, within 0.3 % of it from 136
+    rad/s up.  The old bisection took 6.56 rad/s, a 0.335 s median delay against the
+    adaptive observer's 0.157 s: a comparison with a baseline at its worst, not its best."""
+    import math
+
+    curve = [(2.0, 0.02297), (2.94, 0.02457), (4.31, 0.0261), (6.32, 0.02723), (9.28, 0.02827),
+             (13.63, 0.02935), (20.0, 0.02909), (29.36, 0.02861), (43.09, 0.02817), (63.25, 0.02784),
+             (92.83, 0.02761), (136.26, 0.02755), (200.0, 0.02747)]
+    xs = np.log([c[0] for c in curve])
+    ys = [c[1] for c in curve]
+
+    def noise(p):
+        return float(np.interp(math.log(p), xs, ys))
+
+    target = 0.0274
+    p, n, note = bench.match_noise(noise, 2.0, 200.0, target)
+    assert p == 200.0 and n <= target * (1 + bench.MATCH_TOL)
+    assert "fastest of the settings" in note and "at upper bound" in note
+    # with no tolerance nothing above 6.3 rad/s matches: the slow crossing, the fastest there is
+    p, n, note = bench.match_noise(noise, 2.0, 200.0, target, tol=0.0)
+    assert 6.0 < p < 7.0 and n <= target
