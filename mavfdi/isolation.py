@@ -190,7 +190,8 @@ STATE_FIELDS = [
     ("C", *_M3N), ("CW", *_M3N), ("theta", *_VN), ("chi2", *_VN), ("theta_s", *_VN), ("chi2_s", *_VN),
     ("th_fast", *_VN), ("th_slow", *_VN), ("inv_var", *_V3), ("inv_var_s", *_V3),
     # the step's result: status code, rotor and alternative (0-based, -1 none),
-    # f-hat (n,), test statistic z (sigmas), per-axis |r|/sigma, 1-sigma of the rotor's f-hat
+    # f-hat (n,), the strongest test's z (sigmas, the slow test and the CUSUM scaled so that
+    # z_threshold is each one's line), per-axis |r|/sigma, 1-sigma of the rotor's f-hat
     ("res_status", "i8"), ("res_rotor", "i8"), ("res_alt", "i8"), ("f_hat", *_VN), ("z", "f8"),
     ("z_axis", *_V3), ("f_sigma", "f8"),
 ]

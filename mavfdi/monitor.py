@@ -729,7 +729,7 @@ class Step:
     k: np.ndarray         # (3,) eq (13)
     l: np.ndarray         # (3,) eq (14)
     eps: np.ndarray       # (3,) rad/s
-    z: float              # test statistic, sigmas
+    z: float              # the strongest test, in sigmas of the fast test's scale (z_threshold = its line)
     z_axis: np.ndarray    # (3,) per-axis normalised residual
     f_sigma: float        # 1-sigma uncertainty of the faulty rotor's f-hat
     alt_rotor: int = 0    # 1-based second candidate when ambiguous
