@@ -11,6 +11,7 @@ matplotlib Figure (for tests and notebooks); ``plot_*`` write the PNG.
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,8 @@ AXES = ("roll (x)", "pitch (y)", "yaw (z)")
 
 #: Figures are written at this resolution (a 10 x 9 in analysis figure is 1000 x 900 px).
 DPI = 100
+#: a figure title's lines are wrapped at this many characters (a 10-inch figure's width)
+TITLE_WIDTH_CHARS = 100
 #: The statuses in which the detector tests the residual.  In the others
 #: (learning, stale, disarmed, on the ground, low rate) the residual and f-hat
 #: are not compared with anything, so the figures shade those spans and do not
@@ -272,7 +275,8 @@ def history_figure(hist: dict, *, title: str = "", verdict: str = "", vehicle: s
     head = f"{title}: {verdict}" if title and verdict else (title or verdict)
     lines = [x for x in (head, f"vehicle: {vehicle}" if vehicle else "") if x]
     if lines:
-        fig.suptitle("\n".join(lines))
+        # wrapped: a vehicle line naming the log's parameters runs past the figure's edge
+        fig.suptitle("\n".join(textwrap.fill(x, TITLE_WIDTH_CHARS) for x in lines))
     return fig
 
 
