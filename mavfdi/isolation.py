@@ -188,6 +188,7 @@ STATE_FIELDS = [
     ("s_u", *_VN), ("trim_rotor", "i8"), ("trim_theta", "f8"), ("trim_theta_yaw", "f8"), ("trim_done", "b1"),
     # scratch of one step
     ("C", *_M3N), ("CW", *_M3N), ("theta", *_VN), ("chi2", *_VN), ("theta_s", *_VN), ("chi2_s", *_VN),
+    ("sd_f", *_VN), ("sd_s", *_VN),
     ("th_fast", *_VN), ("th_slow", *_VN), ("inv_var", *_V3), ("inv_var_s", *_V3),
     # the step's result: status code, rotor and alternative (0-based, -1 none),
     # f-hat (n,), the strongest test's z (sigmas, the slow test and the CUSUM scaled so that
@@ -234,12 +235,14 @@ def pair_estimate(B: np.ndarray, u: np.ndarray, Jw: np.ndarray, pair: tuple[int,
 
 # ----------------------------------------------------------------- compiled steps
 @njit
-def single_rotor_fit_into(C, r, inv_var, n, theta, chi2):
+def single_rotor_fit_into(C, r, inv_var, n, theta, chi2, sd):
     """Weighted single-column least squares for every rotor (generalised eqs 25/28).
 
     ``C`` (3, >=n): column i is ``B[:, i] * u_i`` (N m per unit loss); ``r`` (3,)
     residual torque N m; ``inv_var`` (3,) 1/N^2 m^2.  Writes ``theta`` (loss,
-    unclipped) and ``chi2`` (0 where theta <= 0) for rotors 0..n-1.
+    unclipped), ``chi2`` (0 where theta <= 0) and ``sd`` = sqrt(c_i^T W c_i), the
+    sigmas of a whole loss (0 for a column of zeros; theta x sd is the fit's signed
+    statistic) for rotors 0..n-1.
     """
     for i in range(n):
         num = 0.0
@@ -249,6 +252,7 @@ def single_rotor_fit_into(C, r, inv_var, n, theta, chi2):
             num += cw * r[j]
             den += cw * C[j, i]                      # c_i^T W c_i
         num = -num                                   # -c_i^T W r
+        sd[i] = math.sqrt(den) if den > 0 else 0.0
         if not den > 0:
             den = np.inf
         theta[i] = num / den
@@ -585,8 +589,8 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     # Two tests of the generalised eq (23): fast (residual_tau_s) for large
     # losses, slow (slow_tau_s, against the slow residual's own learned level)
     # for small ones, which band-limited gusts would otherwise hide.
-    single_rotor_fit_into(C, r, st.inv_var, n, st.theta, st.chi2)
-    single_rotor_fit_into(C, rs, st.inv_var_s, n, st.theta_s, st.chi2_s)
+    single_rotor_fit_into(C, r, st.inv_var, n, st.theta, st.chi2, st.sd_f)
+    single_rotor_fit_into(C, rs, st.inv_var_s, n, st.theta_s, st.chi2_s, st.sd_s)
     best_f = argmax_last(st.chi2, n, -1)
     best_s = argmax_last(st.chi2_s, n, -1)
     z_f = math.sqrt(st.chi2[best_f])
@@ -766,10 +770,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     best_c = 0
     if tn.cusum_h > 0 and slow_ready:
         for i in range(n):
-            den = 0.0
-            for j in range(3):
-                den += C[j, i] * C[j, i] * st.inv_var_s[j]
-            sd = math.sqrt(den)
+            sd = st.sd_s[i]
             k = max(tn.cusum_k, 0.5 * tn.min_loss * sd)
             st.cu[i] = min(max(st.cu[i] + dt / tn.slow_tau_s * (st.theta_s[i] * sd / warm - k), 0.0),
                            tn.cusum_cap * tn.cusum_h)
@@ -932,9 +933,9 @@ def single_rotor_fit(C: np.ndarray, r: np.ndarray, inv_var: np.ndarray) -> tuple
     """:func:`single_rotor_fit_into` for arrays: ``C`` (3, n), ``r`` (3,), ``inv_var`` (3,);
     returns ``theta`` (n,) and ``chi2`` (n,)."""
     n = C.shape[1]
-    theta, chi2 = np.zeros(n), np.zeros(n)
+    theta, chi2, sd = np.zeros(n), np.zeros(n), np.zeros(n)
     single_rotor_fit_into(np.ascontiguousarray(C, dtype=float), np.asarray(r, dtype=float),
-                          np.asarray(inv_var, dtype=float), n, theta, chi2)
+                          np.asarray(inv_var, dtype=float), n, theta, chi2, sd)
     return theta, chi2
 
 
