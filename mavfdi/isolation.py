@@ -44,7 +44,8 @@ This module generalises that to any frame a vehicle file describes:
   in a steady state, where a manoeuvre's model error parts them briefly).
 * **Test (generalised eq 23) with persistence.**  Two residuals are tested,
   low-passed over ``residual_tau_s`` (fast, large losses) and ``slow_tau_s``
-  (small losses, against that residual's own learned level).  The best
+  (small losses, against that residual's own learned level, which starts
+  from its spread in the learning window plus the trim's standard error).  The best
   rotor's :math:`z = \sqrt{\chi^2}` over its threshold (``z_threshold``,
   ``z_slow_threshold``; raised while the baseline is young, ``warm_s``) *and*
   a loss above ``min_loss`` is "suspect".  A third test sums the slow one's
@@ -733,7 +734,16 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
                 k = _kappa(st, cf, j)
                 st.var_a[j] = max(syy - 2.0 * k * st.kxy[j] + k * k * st.kxx[j], 0.0)
                 st.var_d[j] = max(st.s_sumsq[j] / nl - mean ** 2, 0.0)
-                st.var_s[j] = max(st.s_sumsq_s[j] / nl - mean_s ** 2, 0.0)
+                # The slow residual varies little within a window of two of its time
+                # constants, so its spread about the window's own mean misses what the
+                # test will see next: rs - tau0 also carries the trim's error, the
+                # standard error of a mean over learn_s of a residual with gusts down to
+                # DC, sigma^2 trim_corr_s / learn_s (as in start_trim_fit).  Without it
+                # the slow level starts 2-3 times too low and a gust at the end of the
+                # warm-up reads as a small loss.
+                se2 = 0.0 if cf.cal_on else (st.var_d[j] + cf.sigma_floor[j] ** 2) * min(
+                    tn.trim_corr_s / max(tn.learn_s, 1e-3), 1.0)
+                st.var_s[j] = max(st.s_sumsq_s[j] / nl - mean_s ** 2, 0.0) + se2
             # the mean rotor input the trim was learned at (a calibrated vehicle starts
             # from its calibrated trim scaled by it, not from what it flies with at take-off)
             st.um0 = _mean_u(st.s_u, n) / nl

@@ -284,7 +284,11 @@ class Tuning:
     #: error per axis is sigma sqrt(trim_corr_s / learn_s).
     trim_z: float = 2.0
     #: Correlation time of the residual's disturbance for that standard error, s
-    #: (gusts band-limited to ~2 Hz).
+    #: (gusts band-limited to ~2 Hz).  The same error is part of the slow test's level
+    #: learned at take-off: the slow residual hardly varies within learn_s, so its spread
+    #: about the window's mean is 2-3 times too small, and what the test meets next,
+    #: rs - tau0, carries the trim's error too (the median ratio of the learned sigma to
+    #: the one 40 s later was 0.5-0.65 without it, 0.85-1.1 with it).
     trim_corr_s: float = 0.25
     #: At most one "suspect" WARNING per this many seconds (a flapping status
     #: must not flood the link), s.

@@ -10,8 +10,9 @@ from mavfdi.tuning import Tuning
 
 from .test_monitor import codes, flight
 
-ONSET = 8.0
-KW = dict(seed=3, disturbance_nm=0.12, manoeuvre="hover", fault_onset_s=ONSET, duration=22.0)
+ONSET = 12.0                   # the slow test's level has settled (tests/test_warmup.py)
+RECOVER = ONSET + 7.0
+KW = dict(seed=3, disturbance_nm=0.12, manoeuvre="hover", fault_onset_s=ONSET, duration=26.0)
 
 
 def alarm_runs(h: dict) -> list[tuple[float, float, int]]:
@@ -41,7 +42,7 @@ def test_the_cusum_finds_a_ten_percent_loss_that_the_slow_test_misses(flights):
     assert len(runs) == 1, runs                       # one alarm, held to the end of the flight
     start, end, motor = runs[0]
     assert motor == 2
-    assert ONSET < start < ONSET + 4.0
+    assert ONSET < start < ONSET + 5.0
     assert end == pytest.approx(h["t_s"][-1])
     # sized as the loss it is, half a second after the alarm
     i = np.searchsorted(h["t_s"], start + 0.5)
@@ -60,17 +61,17 @@ def test_the_cusum_raises_nothing_on_the_same_flight_without_the_loss(flights):
 def test_a_loss_the_cusum_declared_clears_when_the_rotor_recovers(flights):
     veh, faulty, healthy = flights
     a = faulty.__class__(faulty.gyro_t, faulty.gyro.copy(), faulty.servo_t, faulty.servo.copy())
-    m = a.gyro_t >= 15.0                             # the rotor recovers at 15 s
+    m = a.gyro_t >= RECOVER                          # the rotor recovers
     a.gyro[m] = healthy.gyro[m]
-    a.servo[a.servo_t >= 15.0] = healthy.servo[healthy.servo_t >= 15.0]
+    a.servo[a.servo_t >= RECOVER] = healthy.servo[healthy.servo_t >= RECOVER]
     runs = alarm_runs(Detector(veh, Tuning()).run_arrays(a).history.arrays())
     assert len(runs) == 1, runs                       # cleared once, not raised again
     start, end, motor = runs[0]
-    assert motor == 2 and start < 15.0
+    assert motor == 2 and start < RECOVER
     # the CUSUM falls from its cap to its threshold at its drift, then clear_s
     tn = Tuning()
     bound = (tn.cusum_cap - 1.0) * tn.cusum_h / tn.cusum_k * tn.slow_tau_s + 2.0 * tn.slow_tau_s + tn.clear_s
-    assert 15.0 < end < 15.0 + bound
+    assert RECOVER < end < RECOVER + bound
 
 
 @pytest.mark.parametrize("key, bad", [("cusum_k", 0.0), ("cusum_cap", 0.5), ("cusum_h", -1.0)])
