@@ -57,7 +57,10 @@ This module generalises that to any frame a vehicle file describes:
   declared sooner, one sample after a gap is not enough).  The hold does not grow while the servo
   command the model runs on is older than ``servo_gap_factor`` servo intervals
   (a dropped or late SERVO_OUTPUT_RAW: in a hard manoeuvre the stale command
-  leaves a residual that is the model's, not a loss).  When the second-best
+  leaves a residual that is the model's, not a loss).  When an output of the
+  command the test went over on was at a limit of its range (``servo_limit_frac``)
+  the fault waits for ``persist_servo_samples`` newer samples: a clipped output
+  can leave its limit between samples.  When the second-best
   rotor explains nearly as much (``ambiguity_ratio``) *and* the data do not tell the two apart (the best
   fit beats the second by less than ``ambiguity_margin_z`` sigmas) the status
   is "ambiguous", and the pair is held until the data name one of them.  The
@@ -174,6 +177,12 @@ STATE_FIELDS = [
     ("servo_gap", "b1"),
     # the measured servo interval, s (0: not yet known): the shortest hold of a fault
     ("servo_dt", "f8"),
+    # the time of the servo sample the model runs on (set by the caller, s); the one
+    # seen last by the hold, and how many have arrived since the test went over
+    ("servo_t", "f8"), ("sv_seen", "f8"), ("sv_over", "i8"),
+    # an output of that sample is at a limit of its range (set by the caller), and was
+    # when the test went over
+    ("servo_lim", "b1"), ("sv_lim", "b1"),
     # the direct residual J (omega' - f0) from the gyro's own derivative (no slew limit):
     # last gyro, low-passed residual, its roll/pitch normal equation per rotor, has-last
     ("dr_om", *_V3), ("dr_f", *_V3), ("dr_u", *_VN), ("has_dr", "b1"), ("hd", *_VN), ("dd_d", *_VN),
@@ -821,6 +830,13 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         # sample after lost ones spans the gap (0.12 s at 25 Hz with two lost), and the
         # observer's step over it is a transient that would otherwise be a fault at once.
         hold_dt = min(dt, tn.persist_step_frac * tn.persist_s)
+        if st.over_s == 0.0:
+            st.sv_over = 0              # the samples that arrive from now on are counted
+            st.sv_seen = st.servo_t
+            st.sv_lim = st.servo_lim
+        elif st.servo_t != st.sv_seen:
+            st.sv_over += 1
+            st.sv_seen = st.servo_t
         st.over_s += hold_dt
         # the hold (ev_s) grows faster on strong evidence: z / (persist_rate_from x threshold),
         # 1 to persist_rate_max
@@ -854,10 +870,14 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         elif ambiguous and st.over_s < tn.persist_s + tn.ambiguity_wait_s:
             st.iso_state = S_SUSPECT     # a moment for the data to name one of the pair
         elif (st.ev_s >= tn.persist_s and st.over_s >= min(tn.persist_s, st.servo_dt)
+              and (not st.sv_lim or st.sv_over >= tn.persist_servo_samples)
               and (not cf.rough or _corroborated(st, tn, best)
                    or (ambiguous and _corroborated(st, tn, second)))):
             # (never shorter than one servo interval: within it the model has run on
-            # one command, which a lagged or late sample makes a brief residual)
+            # one command, which a lagged or late sample makes a brief residual; and
+            # only once persist_servo_samples fresh commands have not explained the
+            # residual away: between samples the body follows commands the model has
+            # not seen yet, and an output leaving a limit moves it hard)
             st.iso_state = S_AMBIG if ambiguous else S_FAULT
             st.fault_rotor = best
             st.alt_rotor = second if ambiguous else -1

@@ -333,6 +333,15 @@ def on_servo(st, cf, tn, t, pwm_all):
             flying = True
     valid = valid and flying
     st.pwm_valid = valid
+    # an output at a limit of its range (spin_min, spin_max): the mixer's wish for it is
+    # cut off, and the next sample may move it by any amount
+    lim = False
+    for i in range(n):
+        a = (float(pwm_all[cf.servo_idx[i]]) - st.esc[0]) / (st.esc[1] - st.esc[0])
+        r = (a - st.esc[2]) / (st.esc[3] - st.esc[2])
+        if r <= tn.servo_limit_frac or r >= 1.0 - tn.servo_limit_frac:
+            lim = True
+    st.servo_lim = lim
     st.t_servo = t
     st.has_ts = True
     if valid:
@@ -533,6 +542,7 @@ def on_gyro(st, cf, tn, t, wx, wy, wz):
             st.servo_gap = (tn.servo_gap_factor > 0 and st.s_meter[3] != 0.0
                           and t - st.t_servo > tn.servo_gap_factor * st.s_meter[2])
             st.servo_dt = st.s_meter[2] if st.s_meter[3] != 0.0 else 0.0
+            st.servo_t = st.t_servo
             isolation_update(st, cf, tn, dt, st.jw, st.u_lag, st.tau_cmd, st.tau_act)
             status = st.res_status
             running = True

@@ -37,7 +37,7 @@ RANGES = {
     "corroborate_z": (0.0, 100.0), "corroborate_s": (0.0, 60.0), "servo_gap_factor": (0.0, 100.0),
     # issue 14: the f-hat restart hold and the evidence-weighted persistence
     "f_change_hold_s": (0.0, 10.0), "f_change_now": (1.0, 100.0), "persist_rate_max": (1.0, 10.0),
-    "persist_rate_from": (1.0, 100.0), "persist_step_frac": (0.01, 1.0), "alert_total_f": (0.0, 0.5),
+    "persist_rate_from": (1.0, 100.0), "persist_step_frac": (0.01, 1.0), "persist_servo_samples": (0.0, 10.0), "servo_limit_frac": (0.0, 0.5), "alert_total_f": (0.0, 0.5),
     # round 2, session 7: the slow test's CUSUM
     "cusum_h": (0.0, 100.0), "cusum_k": (0.1, 10.0), "cusum_cap": (1.0, 10.0),
     "trim_min_loss": (0.0, 1.0), "trim_ratio": (1.0, 100.0), "trim_cos2": (0.0, 1.0),
@@ -177,6 +177,17 @@ class Tuning:
     #: SERVO_OUTPUT_RAW) holds the test's persistence: in a hard manoeuvre the model
     #: then runs on a stale command, and the residual it leaves is no loss.  0: off.
     servo_gap_factor: float = 1.5
+    #: A fault is declared only after this many servo samples, arrived after the test
+    #: went over, have left the residual standing.  Between samples the model runs on
+    #: the last command while the body follows the newer ones it has not seen; when an
+    #: output leaves a limit (a saturating mixer, 10 Hz SERVO_OUTPUT_RAW) that leaves a
+    #: residual of z 6-10 that the next sample takes away.  2: at 50 Hz the hold spans
+    #: more samples anyway, at 25 Hz it adds at most 13 ms to the shortest hold, at 10 Hz
+    #: up to one interval.  0: off.
+    persist_servo_samples: float = 2.0
+    #: An output this close to either end of its range (a fraction of spin_min..spin_max)
+    #: is at a limit.
+    servo_limit_frac: float = 0.02
     #: Below the threshold this long clears a fault, s.
     clear_s: float = 1.0
     #: Second-best rotor explaining at least this share of the best rotor's
