@@ -245,6 +245,7 @@ def test_one_gyro_sample_after_lost_ones_cannot_fill_the_hold():
     veh, arrays = simulate(sc)
     crit = [a for a in Detector(veh).run_arrays(arrays).alerts if a.severity == "CRITICAL"]
     assert crit == []
-    whole = [a for a in Detector(veh, Tuning(persist_step_frac=1.0)).run_arrays(arrays).alerts
-             if a.severity == "CRITICAL"]
+    # (the limit rule off: an output at spin_min there would also hold it back)
+    tn = Tuning(persist_step_frac=1.0, persist_servo_samples=0.0)
+    whole = [a for a in Detector(veh, tn).run_arrays(arrays).alerts if a.severity == "CRITICAL"]
     assert whole and whole[0].rotor == 2 and abs(whole[0].t_s - 99.0) < 0.05, whole
