@@ -39,7 +39,8 @@ This module generalises that to any frame a vehicle file describes:
   named rotor's own loss is sized from the roll and pitch rows (yaw is the
   least well modelled axis).  The normal equations are averaged exponentially
   over ``f_tau_s`` (fast) and, for the reported f-hat, over up to
-  ``f_slow_tau_s`` since the last change (restarted when the two disagree:
+  ``f_slow_tau_s`` since the last change, against a trim of its own (a running
+  mean of the quiet healthy steps, ``trim_f_gate``) (restarted when the two disagree:
   at once while a decision is near, after ``f_change_hold_s`` of disagreement
   in a steady state, where a manoeuvre's model error parts them briefly).
 * **Test (generalised eq 23) with persistence.**  Two residuals are tested,
@@ -153,6 +154,9 @@ STATE_FIELDS = [
     # the learned disturbance variances of the fast and slow residuals (kept across resets)
     ("baseline_ready", "b1"), ("learned_s", "f8"), ("tau0", *_V3), ("act0", *_V3), ("cmd0", *_V3),
     ("var_d", *_V3), ("var_s", *_V3),
+    # the trim f-hat is sized against: the same mean as tau0, but a running mean (every
+    # healthy second counts equally) until baseline_tau_s, like the levels
+    ("tau0_f", *_V3), ("learned_f_s", "f8"),
     # rough models: per axis the learned second moments of the commanded (x) and the
     # actual (y) torque about their trims, the effectiveness kappa = E[xy] / E[xx],
     # the variance of the unexplained actual torque e = y - kappa x; per rotor the
@@ -334,8 +338,10 @@ def isolation_init(st, cf):
     """A new detector: no baseline, disturbance variances at their floor."""
     st.baseline_ready = False
     st.learned_s = 0.0
+    st.learned_f_s = 0.0
     for j in range(3):
         st.tau0[j] = 0.0
+        st.tau0_f[j] = 0.0
         st.act0[j] = 0.0
         st.cmd0[j] = 0.0
         st.var_d[j] = cf.sigma_floor[j] ** 2
@@ -617,10 +623,18 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         st.since_change += dt
         afs = max(afs, dt / (tn.f_tau_s + st.since_change))
     tds = _trim_scale(st, tn, _thrust_u(st, st.dr_u, n))     # the direct residual's low-passed input
+    # f-hat is sized against tau0_f.  The test's tau0 follows over baseline_tau_s from
+    # the first learn_s, so that a loss too small to trip the test is not learned as
+    # normal; but a mean of learn_s in strong gusts is off by sigma sqrt(trim_corr_s /
+    # learn_s) (~0.02 N m), a tenth of a 30 % loss's torque, and that error stays in
+    # f-hat for the whole fault.
+    q0 = r[0] + (st.tau0[0] - st.tau0_f[0]) * ts
+    q1 = r[1] + (st.tau0[1] - st.tau0_f[1]) * ts
+    q2 = r[2] + (st.tau0[2] - st.tau0_f[2]) * ts
     for i in range(n):
-        gci = -(CW[0, i] * r[0] + CW[1, i] * r[1] + CW[2, i] * r[2])
+        gci = -(CW[0, i] * q0 + CW[1, i] * q1 + CW[2, i] * q2)
         dci = CW[0, i] * C[0, i] + CW[1, i] * C[1, i]
-        hci = -(CW[0, i] * r[0] + CW[1, i] * r[1])
+        hci = -(CW[0, i] * q0 + CW[1, i] * q1)
         # The same roll/pitch normal equation on the direct residual (total_loss_theta),
         # weighted by the learned disturbance level only: the manoeuvre term of the
         # weights falls as a total loss spins the vehicle up, and would let the first
@@ -629,7 +643,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         w1 = 1.0 / (st.var_d[1] + cf.sigma_floor[1] ** 2)
         cd0 = cf.B[0, i] * st.dr_u[i]
         cd1 = cf.B[1, i] * st.dr_u[i]
-        hdi = -(w0 * cd0 * (st.dr_f[0] - st.tau0[0] * tds) + w1 * cd1 * (st.dr_f[1] - st.tau0[1] * tds))
+        hdi = -(w0 * cd0 * (st.dr_f[0] - st.tau0_f[0] * tds) + w1 * cd1 * (st.dr_f[1] - st.tau0_f[1] * tds))
         ddi = w0 * cd0 * cd0 + w1 * cd1 * cd1
         if not st.has_G:
             st.g[i] = st.gs[i] = gci
@@ -764,8 +778,10 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
             for j in range(3):
                 st.r_f[j] = r[j] - st.tau0[j]
                 st.r_s[j] = rs[j] - st.tau0[j]
+                st.tau0_f[j] = st.tau0[j]
             st.baseline_ready = True
             st.learned_s = 0.0
+            st.learned_f_s = 0.0
         return
 
     # --- generalised eq (23) with persistence.  Until the baseline has seen warm_s
@@ -907,7 +923,18 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         st.learned_s += dt
         bm = 1.0 - math.exp(-dt / tn.baseline_tau_s)
         bv = max(bm, dt / (tn.learn_s + st.learned_s))
+        # f-hat's trim learns from the quietest steps only (trim_f_gate): its running mean
+        # weights a young trim's steps heavily, and a loss not yet declared (a 20 %
+        # loss in strong gusts can take 2 s) would be averaged into it
+        quiet = (z_f < tn.trim_f_gate * tn.z_threshold and z_s < tn.trim_f_gate * tn.z_slow_threshold
+                 and (tn.cusum_h <= 0 or st.cu[best_c] < tn.trim_f_gate * tn.cusum_h))
+        if quiet:
+            st.learned_f_s += dt
+        bf = max(bm, dt / (tn.learn_s + st.learned_f_s))
         for j in range(3):
+            # (the residual against tau0_f is r + (tau0 - tau0_f) ts)
+            if quiet:
+                st.tau0_f[j] += bf * (r[j] + (st.tau0[j] - st.tau0_f[j]) * ts) * ts
             st.tau0[j] += bm * r[j] * ts      # r's gradient in tau0 is -ts
             da = tau_act[j] - st.act0[j]
             dc = tau_cmd[j] - st.cmd0[j]
@@ -927,6 +954,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
                 c0 = cf.cal_tau0n[j] * st.um0
                 band = cf.cal_bandn[j] * st.um0
                 st.tau0[j] = min(max(st.tau0[j], c0 - band), c0 + band)
+                st.tau0_f[j] = min(max(st.tau0_f[j], c0 - band), c0 + band)
 
     s = st.iso_state
     st.held_s = st.held_s + dt if (s == S_FAULT or s == S_AMBIG) and held else 0.0

@@ -21,7 +21,7 @@ _POS = (1e-9, math.inf)
 RANGES = {
     "delta": _POS, "lam": _POS, "gyro_noise_rad_s": (0.0, 1.0), "eta_bar_sigmas": (0.0, 100.0),
     "eta_max": _POS, "baseline_tau_s": _POS, "f_tau_s": _POS, "f_slow_tau_s": _POS,
-    "slow_tau_s": _POS, "learn_gate": (0.0, 1.0), "warm_s": (0.0, 3600.0), "z_threshold": _POS,
+    "slow_tau_s": _POS, "learn_gate": (0.0, 1.0), "trim_f_gate": (0.0, 1.0), "warm_s": (0.0, 3600.0), "z_threshold": _POS,
     "z_slow_threshold": _POS, "min_loss": (0.0, 1.0), "ambiguity_ratio": (0.0, 1.0),
     "model_error_frac": (0.0, 10.0), "sigma_floor_frac": (1e-6, 10.0), "stale_s": _POS,
     "airborne_frac": (0.0, 2.0), "landed_frac": (0.0, 1.0), "pwm_invalid_us": (1.0, 65536.0),
@@ -121,6 +121,14 @@ class Tuning:
     #: The baseline and disturbance levels learn only from steps whose test
     #: statistics are under this fraction of z_threshold.
     learn_gate: float = 0.8
+    #: f-hat is sized against its own trim, the same mean as the test's but a running mean
+    #: until baseline_tau_s (every healthy second counts equally), learned only from steps
+    #: whose statistics are under this fraction of their thresholds.  The test's trim
+    #: follows slowly so that a small loss is not learned as normal; sized against it, a
+    #: fault carries the error of a learn_s mean in strong gusts (~0.02 N m, a tenth of a
+    #: 30 % loss's torque) for as long as it lasts.  0.5: with learn_gate (0.8) a 20 %
+    #: loss that took 2 s to declare was partly averaged into the running mean.
+    trim_f_gate: float = 0.5
     #: Fewest observer steps the first baseline is learned from (a variance
     #: from fewer samples is meaningless), steps.
     learn_min_samples: float = 5.0

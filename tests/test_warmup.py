@@ -73,3 +73,21 @@ def test_a_loss_in_the_same_gusts_is_still_found(kw):
     start, _, motor = runs[0]
     assert motor == 3
     assert 6.0 <= start <= 6.5
+
+
+def test_f_hat_is_sized_against_the_trim_of_the_whole_healthy_flight():
+    # a 30 % loss of motor 2 in 0.136 N m gusts, 2.7 s after learning ended (a flight of
+    # bench accuracy's long set at 25/10 Hz).  The test's trim is still mostly the mean
+    # of the first learn_s, 0.03 N m off in roll; f-hat's own trim is the running mean of
+    # every quiet healthy second
+    sc = Scenario(index=0, seed=30000151, frame="quad-x-450", rotor=2, f=0.7, onset_s=5.693536326996607,
+                  duration_s=11.693536326996607, gyro_hz=25.0, servo_hz=10.0, gyro_noise=0.01,
+                  disturbance_nm=0.13618141098328282, lag_s=0.031994615027399614, manoeuvre="moderate", loss=0.0,
+                  jitter_s=0.0, cg_offset_m=(0.0, 0.0, 0.0), mismatch=False, battery_sag=0.0)
+    veh, arrays = simulate(sc)
+    err = {}
+    for gate in (0.0, Tuning().trim_f_gate):      # 0: f-hat's trim held at the first learn_s
+        h = Detector(veh, Tuning(trim_f_gate=gate)).run_arrays(arrays).history.arrays()
+        late = h["t_s"] >= sc.onset_s + 1.0
+        err[gate] = abs(float(h["f_hat"][late, 1].mean()) - sc.f)
+    assert err[Tuning().trim_f_gate] < 0.022 < err[0.0], err
