@@ -39,10 +39,11 @@ This module generalises that to any frame a vehicle file describes:
   named rotor's own loss is sized from the roll and pitch rows (yaw is the
   least well modelled axis).  The normal equations are averaged exponentially
   over ``f_tau_s`` (fast) and, for the reported f-hat, over up to
-  ``f_slow_tau_s`` since the last change, against a trim of its own (a running
-  mean of the quiet healthy steps, ``trim_f_gate``) (restarted when the two disagree:
+  ``f_slow_tau_s`` since the last change (restarted when the two disagree:
   at once while a decision is near, after ``f_change_hold_s`` of disagreement
-  in a steady state, where a manoeuvre's model error parts them briefly).
+  in a steady state, where a manoeuvre's model error parts them briefly).  f-hat
+  is sized against a trim of its own, a running mean of the quiet healthy steps
+  (``trim_f_gate``).
 * **Test (generalised eq 23) with persistence.**  Two residuals are tested,
   low-passed over ``residual_tau_s`` (fast, large losses) and ``slow_tau_s``
   (small losses, against that residual's own learned level, which starts

@@ -21,7 +21,7 @@ _POS = (1e-9, math.inf)
 RANGES = {
     "delta": _POS, "lam": _POS, "gyro_noise_rad_s": (0.0, 1.0), "eta_bar_sigmas": (0.0, 100.0),
     "eta_max": _POS, "baseline_tau_s": _POS, "f_tau_s": _POS, "f_slow_tau_s": _POS,
-    "slow_tau_s": _POS, "learn_gate": (0.0, 1.0), "trim_f_gate": (0.0, 1.0), "warm_s": (0.0, 3600.0), "z_threshold": _POS,
+    "slow_tau_s": _POS, "learn_gate": (0.0, 1.0), "warm_s": (0.0, 3600.0), "z_threshold": _POS,
     "z_slow_threshold": _POS, "min_loss": (0.0, 1.0), "ambiguity_ratio": (0.0, 1.0),
     "model_error_frac": (0.0, 10.0), "sigma_floor_frac": (1e-6, 10.0), "stale_s": _POS,
     "airborne_frac": (0.0, 2.0), "landed_frac": (0.0, 1.0), "pwm_invalid_us": (1.0, 65536.0),
@@ -37,9 +37,11 @@ RANGES = {
     "corroborate_z": (0.0, 100.0), "corroborate_s": (0.0, 60.0), "servo_gap_factor": (0.0, 100.0),
     # issue 14: the f-hat restart hold and the evidence-weighted persistence
     "f_change_hold_s": (0.0, 10.0), "f_change_now": (1.0, 100.0), "persist_rate_max": (1.0, 10.0),
-    "persist_rate_from": (1.0, 100.0), "persist_step_frac": (0.01, 1.0), "persist_servo_samples": (0.0, 10.0), "servo_limit_frac": (0.0, 0.5), "alert_total_f": (0.0, 0.5),
+    "persist_rate_from": (1.0, 100.0), "persist_step_frac": (0.01, 1.0), "alert_total_f": (0.0, 0.5),
     # round 2, session 7: the slow test's CUSUM
     "cusum_h": (0.0, 100.0), "cusum_k": (0.1, 10.0), "cusum_cap": (1.0, 10.0),
+    # round 2, session 8: the limit rule and f-hat's own trim
+    "persist_servo_samples": (0.0, 10.0), "servo_limit_frac": (0.0, 0.5), "trim_f_gate": (0.0, 1.0),
     "trim_min_loss": (0.0, 1.0), "trim_ratio": (1.0, 100.0), "trim_cos2": (0.0, 1.0),
     "trim_z": (0.0, 100.0), "trim_corr_s": _POS, "trim_thrust_share": (0.0, 1.0),
     # battery voltage compensation (issue 10)
@@ -185,13 +187,14 @@ class Tuning:
     #: SERVO_OUTPUT_RAW) holds the test's persistence: in a hard manoeuvre the model
     #: then runs on a stale command, and the residual it leaves is no loss.  0: off.
     servo_gap_factor: float = 1.5
-    #: A fault is declared only after this many servo samples, arrived after the test
-    #: went over, have left the residual standing.  Between samples the model runs on
-    #: the last command while the body follows the newer ones it has not seen; when an
-    #: output leaves a limit (a saturating mixer, 10 Hz SERVO_OUTPUT_RAW) that leaves a
-    #: residual of z 6-10 that the next sample takes away.  2: at 50 Hz the hold spans
-    #: more samples anyway, at 25 Hz it adds at most 13 ms to the shortest hold, at 10 Hz
-    #: up to one interval.  0: off.
+    #: When the command the test went over on had an output at a limit of its range
+    #: (servo_limit_frac), a fault is declared only after this many newer servo samples
+    #: have left the residual standing.  Between samples the model runs on the last
+    #: command while the body follows newer ones; a clipped output can leave its limit
+    #: at any moment, and at 10 Hz SERVO_OUTPUT_RAW with a saturating mixer that left a
+    #: residual of z 6-10 that the next sample took away.  Applied to every fault, 2 cost
+    #: 0.12 s of median delay at 25/10 Hz; at a limit only, the medians did not move
+    #: (design seeds 29-30).  0: off.
     persist_servo_samples: float = 2.0
     #: An output this close to either end of its range (a fraction of spin_min..spin_max)
     #: is at a limit.
