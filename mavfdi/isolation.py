@@ -419,6 +419,20 @@ def _thrust_u(st, u, n):
 
 
 @njit
+def trim_var(st, cf, tn, j):
+    """The squared standard error of the trim on axis j: a mean over learn_s of a residual
+    whose gusts have content down to DC, sigma_j^2 min(trim_corr_s / learn_s, 1)."""
+    return (st.var_d[j] + cf.sigma_floor[j] ** 2) * min(tn.trim_corr_s / max(tn.learn_s, 1e-3), 1.0)
+
+
+@njit
+def _under(tn, z_f, z_s, cu, frac):
+    """Every test's statistic under ``frac`` of its threshold (the CUSUM's too, when on)."""
+    return (z_f < frac * tn.z_threshold and z_s < frac * tn.z_slow_threshold
+            and (tn.cusum_h <= 0 or cu < frac * tn.cusum_h))
+
+
+@njit
 def _mean_u(u, n):
     """Mean rotor input of the ``n`` motors, (rad/s)^2."""
     s = 0.0
@@ -505,10 +519,9 @@ def start_trim_fit(st, cf, tn, n):
     # the trim is a mean over the learning window: gusts with content down to DC leave
     # it uncertain by sigma_j sqrt(trim_corr_s / T) per axis; a loss reading must stand
     # trim_z of that above zero on both readings
-    tl = max(tn.learn_s, 1e-3)
     se = np.zeros(3)
     for j in range(3):
-        se[j] = math.sqrt((st.var_d[j] + cf.sigma_floor[j] ** 2) * min(tn.trim_corr_s / tl, 1.0))
+        se[j] = math.sqrt(trim_var(st, cf, tn, j))
     best_cos = -1.0
     for i in range(n):
         ui = st.s_u[i] / nl
@@ -762,11 +775,10 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
                 # constants, so its spread about the window's own mean misses what the
                 # test will see next: rs - tau0 also carries the trim's error, the
                 # standard error of a mean over learn_s of a residual with gusts down to
-                # DC, sigma^2 trim_corr_s / learn_s (as in start_trim_fit).  Without it
+                # DC, sigma^2 trim_corr_s / learn_s (trim_var, as start_trim_fit).  Without it
                 # the slow level starts 2-3 times too low and a gust at the end of the
                 # warm-up reads as a small loss.
-                se2 = 0.0 if cf.cal_on else (st.var_d[j] + cf.sigma_floor[j] ** 2) * min(
-                    tn.trim_corr_s / max(tn.learn_s, 1e-3), 1.0)
+                se2 = 0.0 if cf.cal_on else trim_var(st, cf, tn, j)
                 st.var_s[j] = max(st.s_sumsq_s[j] / nl - mean_s ** 2, 0.0) + se2
             # the mean rotor input the trim was learned at (a calibrated vehicle starts
             # from its calibrated trim scaled by it, not from what it flies with at take-off)
@@ -918,17 +930,14 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     # is unremarkable (both tests under learn_gate of their thresholds): a loss too
     # small to trip the test must not be learned into the baseline.  The trims
     # follow slowly (baseline_tau_s); the levels are a running mean until warm.
-    if (st.iso_state == S_HEALTHY and z_f < tn.learn_gate * tn.z_threshold
-            and z_s < tn.learn_gate * tn.z_slow_threshold
-            and (tn.cusum_h <= 0 or st.cu[best_c] < tn.learn_gate * tn.cusum_h)):
+    if st.iso_state == S_HEALTHY and _under(tn, z_f, z_s, st.cu[best_c], tn.learn_gate):
         st.learned_s += dt
         bm = 1.0 - math.exp(-dt / tn.baseline_tau_s)
         bv = max(bm, dt / (tn.learn_s + st.learned_s))
         # f-hat's trim learns from the quietest steps only (trim_f_gate): its running mean
         # weights a young trim's steps heavily, and a loss not yet declared (a 20 %
         # loss in strong gusts can take 2 s) would be averaged into it
-        quiet = (z_f < tn.trim_f_gate * tn.z_threshold and z_s < tn.trim_f_gate * tn.z_slow_threshold
-                 and (tn.cusum_h <= 0 or st.cu[best_c] < tn.trim_f_gate * tn.cusum_h))
+        quiet = _under(tn, z_f, z_s, st.cu[best_c], tn.trim_f_gate)
         if quiet:
             st.learned_f_s += dt
         bf = max(bm, dt / (tn.learn_s + st.learned_f_s))

@@ -200,6 +200,14 @@ def detector_config(vehicle: Vehicle, tuning: Tuning, observer: str = "adaptive-
 
 # ------------------------------------------------------------- compiled steps
 @njit
+def esc_actuator(pwm, esc):
+    """The actuator fraction of a PWM, unclipped: ((pwm - pwm_min) / (pwm_max - pwm_min)
+    - spin_min) / (spin_max - spin_min); 0 at spin_min, 1 at spin_max."""
+    a = (pwm - esc[0]) / (esc[1] - esc[0])
+    return (a - esc[2]) / (esc[3] - esc[2])
+
+
+@njit
 def thrust_omega2(pwm, esc, om2, v):
     """ESC map (ArduPilot's MOT_THST_EXPO, inverted): PWM us -> Omega^2 (rad/s)^2.
 
@@ -207,8 +215,7 @@ def thrust_omega2(pwm, esc, om2, v):
     (spin_max - spin_min), 0, 1) v; Omega^2 = om2 ((1 - expo) r + expo r^2).
     ``v`` = V / MOT_BAT_VOLT_MAX with ArduPilot's battery voltage compensation
     (the motors see the battery: :class:`~mavfdi.vehicle.EscMap`), 1.0 without."""
-    a = (pwm - esc[0]) / (esc[1] - esc[0])
-    r = min(max((a - esc[2]) / (esc[3] - esc[2]), 0.0), 1.0) * v
+    r = min(max(esc_actuator(pwm, esc), 0.0), 1.0) * v
     e = esc[4]
     return om2 * ((1.0 - e) * r + e * r * r)
 
@@ -337,8 +344,7 @@ def on_servo(st, cf, tn, t, pwm_all):
     # cut off, and the next sample may move it by any amount
     lim = False
     for i in range(n):
-        a = (float(pwm_all[cf.servo_idx[i]]) - st.esc[0]) / (st.esc[1] - st.esc[0])
-        r = (a - st.esc[2]) / (st.esc[3] - st.esc[2])
+        r = esc_actuator(float(pwm_all[cf.servo_idx[i]]), st.esc)
         if r <= tn.servo_limit_frac or r >= 1.0 - tn.servo_limit_frac:
             lim = True
     st.servo_lim = lim
