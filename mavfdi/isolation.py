@@ -61,8 +61,11 @@ This module generalises that to any frame a vehicle file describes:
   (a dropped or late SERVO_OUTPUT_RAW: in a hard manoeuvre the stale command
   leaves a residual that is the model's, not a loss).  When an output of the
   command the test went over on was at a limit of its range (``servo_limit_frac``)
-  the fault waits for ``persist_servo_samples`` newer samples: a clipped output
-  can leave its limit between samples.  When the second-best
+  or the mixer was swinging (``servo_swing_frac``), the fault waits for
+  ``persist_servo_samples`` newer samples: a clipped output can leave its limit
+  between samples, and a swinging one passes through commands the model never
+  sees.  Evidence of ``limit_waive_ratio`` times the threshold does not wait (a total
+  loss).  When the second-best
   rotor explains nearly as much (``ambiguity_ratio``) *and* the data do not tell the two apart (the best
   fit beats the second by less than ``ambiguity_margin_z`` sigmas) the status
   is "ambiguous", and the pair is held until the data name one of them.  The
@@ -188,6 +191,8 @@ STATE_FIELDS = [
     # an output of that sample is at a limit of its range (set by the caller), and was
     # when the test went over
     ("servo_lim", "b1"), ("sv_lim", "b1"),
+    # the largest evidence ratio (z over its threshold) since the test went over
+    ("over_ratio", "f8"),
     # the direct residual J (omega' - f0) from the gyro's own derivative (no slew limit):
     # last gyro, low-passed residual, its roll/pitch normal equation per rotor, has-last
     ("dr_om", *_V3), ("dr_f", *_V3), ("dr_u", *_VN), ("has_dr", "b1"), ("hd", *_VN), ("dd_d", *_VN),
@@ -852,6 +857,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         st.res_status = st.iso_state
         st.res_rotor = best if over else -1
         return
+    ratio = max(z_f / (tn.z_threshold * warm), (z_s / (tn.z_slow_threshold * warm)) if slow_ready else 0.0)
     if over and st.servo_gap:
         pass                     # a stale command: the residual may be the model's; hold
     elif over:
@@ -863,13 +869,14 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
             st.sv_over = 0              # the samples that arrive from now on are counted
             st.sv_seen = st.servo_t
             st.sv_lim = st.servo_lim
+            st.over_ratio = 0.0
         elif st.servo_t != st.sv_seen:
             st.sv_over += 1
             st.sv_seen = st.servo_t
         st.over_s += hold_dt
+        st.over_ratio = max(st.over_ratio, ratio)
         # the hold (ev_s) grows faster on strong evidence: z / (persist_rate_from x threshold),
         # 1 to persist_rate_max
-        ratio = max(z_f / (tn.z_threshold * warm), (z_s / (tn.z_slow_threshold * warm)) if slow_ready else 0.0)
         st.ev_s += hold_dt * min(max(ratio / tn.persist_rate_from, 1.0), tn.persist_rate_max)
         st.under_s = 0.0
     else:
@@ -899,14 +906,17 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         elif ambiguous and st.over_s < tn.persist_s + tn.ambiguity_wait_s:
             st.iso_state = S_SUSPECT     # a moment for the data to name one of the pair
         elif (st.ev_s >= tn.persist_s and st.over_s >= min(tn.persist_s, st.servo_dt)
-              and (not st.sv_lim or st.sv_over >= tn.persist_servo_samples)
+              and (not st.sv_lim or st.sv_over >= tn.persist_servo_samples
+                   or st.over_ratio >= tn.limit_waive_ratio)
               and (not cf.rough or _corroborated(st, tn, best)
                    or (ambiguous and _corroborated(st, tn, second)))):
             # (never shorter than one servo interval: within it the model has run on
             # one command, which a lagged or late sample makes a brief residual; and
             # only once persist_servo_samples fresh commands have not explained the
             # residual away: between samples the body follows commands the model has
-            # not seen yet, and an output leaving a limit moves it hard)
+            # not seen yet, and an output leaving a limit or a swinging mixer moves it
+            # hard; evidence of limit_waive_ratio times the threshold since the test went
+            # over does not wait)
             st.iso_state = S_AMBIG if ambiguous else S_FAULT
             st.fault_rotor = best
             st.alt_rotor = second if ambiguous else -1

@@ -122,6 +122,9 @@ _VN = ("f8", (NMAX,))
 STATE_FIELDS = [
     ("u_cmd", *_VN), ("has_ucmd", "b1"), ("u_lag", *_VN), ("has_ulag", "b1"), ("pwm_valid", "b1"),
     ("armed", "b1"), ("t_gyro", "f8"), ("has_tg", "b1"), ("t_servo", "f8"), ("has_ts", "b1"),
+    # each motor's actuator fraction at the last servo sample, has one; whether that
+    # sample came on a big step (servo_swing_frac) and had an output at a limit
+    ("act_prev", *_VN), ("has_act_prev", "b1"), ("step_prev", "b1"), ("lim_prev", "b1"),
     # rate meters: last time, has last, mean interval, has mean
     ("g_meter", "f8", (4,)), ("s_meter", "f8", (4,)),
     ("gyro_prev", *_V3), ("has_gprev", "b1"), ("acc_f", *_V3), ("has_accf", "b1"),
@@ -280,6 +283,9 @@ def detector_reset(st):
     isolation_reset(st)
     st.has_ulag = False
     st.has_gprev = False
+    st.has_act_prev = False      # a step from before the gap is no swing
+    st.step_prev = False
+    st.lim_prev = False
     st.has_accf = False
 
 
@@ -341,12 +347,23 @@ def on_servo(st, cf, tn, t, pwm_all):
     valid = valid and flying
     st.pwm_valid = valid
     # an output at a limit of its range (spin_min, spin_max): the mixer's wish for it is
-    # cut off, and the next sample may move it by any amount
-    lim = False
+    # cut off, and the next sample may move it by any amount.  A swinging mixer counts
+    # too (servo_swing_frac): the step into the sample before was big, or this step
+    # is big and the sample before had an output at a limit.  Between samples the body
+    # follows commands the model does not see, by as much as such steps.
+    at_lim = False
+    big = False
     for i in range(n):
         r = esc_actuator(float(pwm_all[cf.servo_idx[i]]), st.esc)
         if r <= tn.servo_limit_frac or r >= 1.0 - tn.servo_limit_frac:
-            lim = True
+            at_lim = True
+        if st.has_act_prev and abs(r - st.act_prev[i]) >= tn.servo_swing_frac:
+            big = True
+        st.act_prev[i] = r
+    lim = at_lim or st.step_prev or (big and st.lim_prev)
+    st.lim_prev = at_lim
+    st.step_prev = big
+    st.has_act_prev = True
     st.servo_lim = lim
     st.t_servo = t
     st.has_ts = True

@@ -40,8 +40,9 @@ RANGES = {
     "persist_rate_from": (1.0, 100.0), "persist_step_frac": (0.01, 1.0), "alert_total_f": (0.0, 0.5),
     # round 2, session 7: the slow test's CUSUM
     "cusum_h": (0.0, 100.0), "cusum_k": (0.1, 10.0), "cusum_cap": (1.0, 10.0),
-    # round 2, session 8: the limit rule and f-hat's own trim
+    # round 2, session 8: the limit rule and f-hat's own trim; session 9: the swing and the waiver
     "persist_servo_samples": (0.0, 10.0), "servo_limit_frac": (0.0, 0.5), "trim_f_gate": (0.0, 1.0),
+    "servo_swing_frac": (0.05, 2.0), "limit_waive_ratio": (1.0, 100.0),
     "trim_min_loss": (0.0, 1.0), "trim_ratio": (1.0, 100.0), "trim_cos2": (0.0, 1.0),
     "trim_z": (0.0, 100.0), "trim_corr_s": _POS, "trim_thrust_share": (0.0, 1.0),
     # battery voltage compensation (issue 10)
@@ -199,6 +200,19 @@ class Tuning:
     #: An output this close to either end of its range (a fraction of spin_min..spin_max)
     #: is at a limit.
     servo_limit_frac: float = 0.02
+    #: A sample also counts as at a limit when the mixer is swinging: an output moved
+    #: this fraction of its range (spin_min..spin_max) into the sample before, or moves
+    #: it into this one after a sample at a limit.  The model's hold error between
+    #: samples is then of the size of the steps.  One big step from steady flight (a
+    #: fault's first correction) is not a swing.  0.3: the 10 Hz aliasing alarms of
+    #: aggressive saturating flights (2052000569, 2061000584) came on steps of 0.3-0.45
+    #: of the range.  Over 1: off.
+    servo_swing_frac: float = 0.3
+    #: Evidence this many times the threshold (the largest ratio since the test went
+    #: over) is a fault at once, not held by the limit rule: the hold error of a swing
+    #: reached 2.7 times the threshold (2050000779), while a total loss in the same
+    #: flights reaches 5.  100: never waived.
+    limit_waive_ratio: float = 3.0
     #: Below the threshold this long clears a fault, s.
     clear_s: float = 1.0
     #: Second-best rotor explaining at least this share of the best rotor's
