@@ -55,12 +55,12 @@ from . import alerts as _al
 from . import command_checks as _cc
 from . import isolation as _iso
 from . import observer as _obs
-from .alerts import Alert, alert_init, alert_update, command_alert_update, make_alert
+from .alerts import A_NONE, A_SUSPECT, Alert, alert_init, alert_update, command_alert_update, make_alert
 from .command_checks import (CC_NONE, command_forget, command_function, command_init, command_pending, command_reset,
                              command_servo, command_update, output_of_param)
-from .isolation import (S_AMBIG, S_DISARMED, S_FAULT, S_GROUND, S_LEARNING, S_LOW_RATE, S_STALE, S_SUSPECT, STATUS_BY_CODE, STATUS_CODES,
-                        Status, direct_residual_update, isolation_config, isolation_init, isolation_reset,
-                        isolation_update)
+from .isolation import (S_AMBIG, S_DISARMED, S_FAULT, S_GROUND, S_HEALTHY, S_LEARNING, S_LOW_RATE, S_STALE,
+                        S_SUSPECT, STATUS_BY_CODE, STATUS_CODES, Status, direct_residual_update, isolation_config,
+                        isolation_init, isolation_reset, isolation_update)
 from .jit import NMAX, new_record, njit, record_dtype, warm_up
 from .observer import (OBSERVER_KINDS, ObserverGains, fixed_config, linear_config, observer_clear,
                        observer_gain_k, observer_gain_l, observer_start, observer_update)
@@ -592,6 +592,11 @@ def on_gyro(st, cf, tn, t, wx, wy, wz):
             return alert_update(st, tn, t, status, pend + 1, 0, st.row[5 + pend])
     st.status = status
     _write_row(st, cf, status, running)
+    if status == S_HEALTHY and st.al_kind == A_SUSPECT and command_pending(st, cf, tn, t) >= 0:
+        # A thrust suspect that an output just seen pinned now explains is not "cleared,
+        # motors nominal": the servo sample showing the pin has moved the residual into
+        # the model, and the output's own check decides (stuck, or nothing once it moves).
+        return A_NONE
     rotor = int(st.row[2])
     f = st.row[4 + rotor] if rotor > 0 else 1.0
     return alert_update(st, tn, t, status, rotor, int(st.row[5 + cf.n + 15]), f)

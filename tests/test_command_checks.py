@@ -229,6 +229,29 @@ def test_a_stuck_output_that_recovers_clears_after_cmd_clear_s():
     assert [x.text for x in det.alerts if x.severity == "CRITICAL"] == ["FDI: motor 3 output stuck at 1000 us"]
 
 
+def test_a_thrust_suspect_that_a_pinned_output_explains_is_not_cleared_meanwhile():
+    """A faster observer (lambda 2000) sees the stuck output's lost thrust before the servo
+    sample that shows the pin: "suspect motor 3".  That sample then explains the residual,
+    but the motor is not "nominal": the output's own check decides, and its CRITICAL is
+    the next alert, not a "cleared"."""
+    from mavfdi.sim.plant import Plant
+    p = Plant(QUAD, SimConfig(fault_rotor=3, fault_kind="output_stuck", stuck_us=1000.0, fault_onset_s=6.0, seed=7))
+    a = p.step(6300)
+    p.set_output_fault(None)
+    b = p.step(7700)
+    t = np.r_[a.t, b.t]
+    om, pwm = np.vstack([a.omega, b.omega]), np.vstack([a.pwm_us, b.pwm_us])
+    rng = np.random.default_rng(0)
+    gi, si = np.arange(4, t.size, 5), np.arange(19, t.size, 20)          # 200 Hz gyro, 50 Hz servo
+    servo = np.zeros((si.size, 16))
+    servo[:, QUAD.servo_channels] = pwm[si]
+    arrays = SampleArrays(t[gi], om[gi] + rng.normal(0, 0.005, (gi.size, 3)), t[si], servo)
+    det = Detector(QUAD, Tuning(lam=2000.0, delta=0.005, eta_bar_sigmas=5.0)).run_arrays(arrays)
+    texts = [x.text for x in det.alerts]
+    assert texts[:2] == ["FDI: suspect motor 3", "FDI: motor 3 output stuck at 1000 us"], det.alerts
+    assert texts[2:] == ["FDI: cleared, motors nominal"] and det.alerts[2].t_s > 6.3 + Tuning().cmd_clear_s
+
+
 def test_no_pinned_check_where_the_mixer_reaches_the_output_limit():
     """MOT_SPIN_MIN = 0: a flying mixer idles at MOT_PWM_MIN itself; pinned and idle are the same PWM."""
     v = QUAD.with_esc(spin_min=0.0)
