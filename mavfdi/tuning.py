@@ -209,9 +209,9 @@ class Tuning:
     #: of the range.  Over 1: off.
     servo_swing_frac: float = 0.3
     #: Evidence this many times the threshold (the largest ratio since the test went
-    #: over) is a fault at once, not held by the limit rule: the hold error of a swing
-    #: reached 2.7 times the threshold (2050000779), while a total loss in the same
-    #: flights reaches 5.  100: never waived.
+    #: over) is a fault at once, not held by the limit rule: the hold error at a limit or
+    #: in a swing reached 1.6-2.7 times the threshold (2.7 in 2050000779), while a total
+    #: loss in the same aggressive saturating flights reached 4.8.  100: never waived.
     limit_waive_ratio: float = 3.0
     #: Below the threshold this long clears a fault, s.
     clear_s: float = 1.0

@@ -78,8 +78,8 @@ def test_the_detector_marks_a_swinging_mixer_but_not_one_step_from_steady_flight
             (0.0, [1500] * 4, False),
             (0.1, [1500] * 4, False),
             (0.2, [1500 + step, 1500, 1500 - step, 1500], False),   # one big step: a correction
-            (0.3, [1500, 1500, 1500, 1500], True),                  # the step before was big
-            (0.4, [1500, 1500, 1500, 1500], True),                  # ... and it was big again
+            (0.3, [1500, 1500, 1500, 1500], True),                  # the step into 0.2 was big
+            (0.4, [1500, 1500, 1500, 1500], True),                  # the step into 0.3 was too
             (0.5, [1500, 1500, 1500, 1500], False),                 # steady again
             (0.6, [1500, 1500, 1500, lo], True),                    # at a limit
             (0.7, [1500, 1500, 1500, lo + step], True),             # a big step off the limit
