@@ -346,12 +346,28 @@ def statustexts_from(hub: Hub, compid: int = MAV_COMP_ID_ONBOARD_COMPUTER) -> li
             for h in hub.messages(lambda h: h.msg.name == "STATUSTEXT" and h.msg.compid == compid)]
 
 
+def _warm_compiled_code() -> None:
+    """Compile (or, with a warm cache, load) the detector's and the simulator's steps here,
+    once, before the children start.  On a cold cache (the first run after an install) the
+    monitor child would otherwise spend ~16 s of the start-up timeout compiling, beside the
+    simulator compiling its own, and the run failed with "no message from the monitor".
+    The compiled code is cached, so the children then load it in ~0.1 s; the notice
+    "compiling the detector" shows here, where the user sees it."""
+    from .monitor import Detector
+    from .sim.plant import Plant, SimConfig
+    from .vehicle import load_vehicle
+    vehicle = load_vehicle("quad-x-450")
+    Detector(vehicle, keep_history=False)
+    Plant(vehicle, SimConfig(seed=0)).step(1)
+
+
 def run_selftest(rotor: int = 3, f_true: float = 0.6, healthy_s: float = 8.0, window_s: float = 1.0,
                  tol_f: float = 0.05, seed: int = 1, startup_timeout_s: float = 12.0,
                  log: Callable[[str], None] | None = None) -> SelftestResult:
     """Run the loopback self-test (see the module docstring); never raises for a failed check."""
     say = log or (lambda s: None)
     t0 = time.monotonic()
+    _warm_compiled_code()
     hub = Hub().start()
     sim = mon = None
     base = {"rotor": rotor, "f_true": f_true}

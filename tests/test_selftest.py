@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -25,6 +26,19 @@ def test_selftest_passes_end_to_end_in_under_30_s():
     assert float(m.group(4)) <= 1.0
     assert elapsed < 30.0
     print(r.stdout)   # the figures, with pytest -s
+
+
+def test_selftest_passes_on_a_cold_cache_the_first_run_after_an_install(tmp_path):
+    # an empty cache: the detector and the simulator compile first (~20 s on 2 cores), and
+    # the monitor child must still be heard within the start-up timeout
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path)}
+    env.pop("NUMBA_CACHE_DIR", None)
+    r = subprocess.run([sys.executable, "-m", "mavfdi", "selftest"], capture_output=True, text=True,
+                       timeout=180, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "selftest: PASS" in r.stdout
+    assert "compiling the detector" in r.stderr
+    assert any((tmp_path / "mavfdi").iterdir())          # the cache the children loaded from
 
 
 def test_judge_uses_the_latest_critical_within_the_window():
