@@ -206,9 +206,9 @@ def test_one_output_at_pwm_min_is_a_stopped_motor_not_a_disarm():
     assert command_alerts(det)[0].pwm_us == 1000.0
 
 
-def test_a_stuck_output_that_recovers_clears_after_cmd_clear_s():
-    """Stuck at 1000 us for 0.3 s, then the mixer's again (a loose connector): the alarm names
-    the motor, holds while the output is pinned, and clears cmd_clear_s after it recovered."""
+def _stuck_for_0_3_s_then_recovered() -> SampleArrays:
+    """Motor 3's output stuck at 1000 us at 6.0 s for 0.3 s, then the mixer's again; 200 Hz
+    gyro with 0.005 rad/s noise, 50 Hz servo."""
     from mavfdi.sim.plant import Plant
     p = Plant(QUAD, SimConfig(fault_rotor=3, fault_kind="output_stuck", stuck_us=1000.0, fault_onset_s=6.0, seed=7))
     a = p.step(6300)
@@ -217,10 +217,16 @@ def test_a_stuck_output_that_recovers_clears_after_cmd_clear_s():
     t = np.r_[a.t, b.t]
     om, pwm = np.vstack([a.omega, b.omega]), np.vstack([a.pwm_us, b.pwm_us])
     rng = np.random.default_rng(0)
-    gi, si = np.arange(4, t.size, 5), np.arange(19, t.size, 20)          # 200 Hz gyro, 50 Hz servo
+    gi, si = np.arange(4, t.size, 5), np.arange(19, t.size, 20)
     servo = np.zeros((si.size, 16))
     servo[:, QUAD.servo_channels] = pwm[si]
-    det = Detector(QUAD).run_arrays(SampleArrays(t[gi], om[gi] + rng.normal(0, 0.005, (gi.size, 3)), t[si], servo))
+    return SampleArrays(t[gi], om[gi] + rng.normal(0, 0.005, (gi.size, 3)), t[si], servo)
+
+
+def test_a_stuck_output_that_recovers_clears_after_cmd_clear_s():
+    """Stuck at 1000 us for 0.3 s, then the mixer's again (a loose connector): the alarm names
+    the motor, holds while the output is pinned, and clears cmd_clear_s after it recovered."""
+    det = Detector(QUAD).run_arrays(_stuck_for_0_3_s_then_recovered())
     h = det.history.arrays()
     assert first_alarm(h, 6.0)[1:] == (FAULT, 3) and first_alarm(h, 6.0)[0] < 0.2
     tn = Tuning()
@@ -234,22 +240,11 @@ def test_a_thrust_suspect_that_a_pinned_output_explains_is_not_cleared_meanwhile
     sample that shows the pin: "suspect motor 3".  That sample then explains the residual,
     but the motor is not "nominal": the output's own check decides, and its CRITICAL is
     the next alert, not a "cleared"."""
-    from mavfdi.sim.plant import Plant
-    p = Plant(QUAD, SimConfig(fault_rotor=3, fault_kind="output_stuck", stuck_us=1000.0, fault_onset_s=6.0, seed=7))
-    a = p.step(6300)
-    p.set_output_fault(None)
-    b = p.step(7700)
-    t = np.r_[a.t, b.t]
-    om, pwm = np.vstack([a.omega, b.omega]), np.vstack([a.pwm_us, b.pwm_us])
-    rng = np.random.default_rng(0)
-    gi, si = np.arange(4, t.size, 5), np.arange(19, t.size, 20)          # 200 Hz gyro, 50 Hz servo
-    servo = np.zeros((si.size, 16))
-    servo[:, QUAD.servo_channels] = pwm[si]
-    arrays = SampleArrays(t[gi], om[gi] + rng.normal(0, 0.005, (gi.size, 3)), t[si], servo)
-    det = Detector(QUAD, Tuning(lam=2000.0, delta=0.005, eta_bar_sigmas=5.0)).run_arrays(arrays)
+    tn = Tuning(lam=2000.0, delta=0.005, eta_bar_sigmas=5.0)
+    det = Detector(QUAD, tn).run_arrays(_stuck_for_0_3_s_then_recovered())
     texts = [x.text for x in det.alerts]
     assert texts[:2] == ["FDI: suspect motor 3", "FDI: motor 3 output stuck at 1000 us"], det.alerts
-    assert texts[2:] == ["FDI: cleared, motors nominal"] and det.alerts[2].t_s > 6.3 + Tuning().cmd_clear_s
+    assert texts[2:] == ["FDI: cleared, motors nominal"] and det.alerts[2].t_s > 6.3 + tn.cmd_clear_s
 
 
 def test_no_pinned_check_where_the_mixer_reaches_the_output_limit():
