@@ -857,7 +857,6 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         st.res_status = st.iso_state
         st.res_rotor = best if over else -1
         return
-    ratio = max(z_f / (tn.z_threshold * warm), (z_s / (tn.z_slow_threshold * warm)) if slow_ready else 0.0)
     if over and st.servo_gap:
         pass                     # a stale command: the residual may be the model's; hold
     elif over:
@@ -874,9 +873,10 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
             st.sv_over += 1
             st.sv_seen = st.servo_t
         st.over_s += hold_dt
-        st.over_ratio = max(st.over_ratio, ratio)
         # the hold (ev_s) grows faster on strong evidence: z / (persist_rate_from x threshold),
         # 1 to persist_rate_max
+        ratio = max(z_f / (tn.z_threshold * warm), (z_s / (tn.z_slow_threshold * warm)) if slow_ready else 0.0)
+        st.over_ratio = max(st.over_ratio, ratio)
         st.ev_s += hold_dt * min(max(ratio / tn.persist_rate_from, 1.0), tn.persist_rate_max)
         st.under_s = 0.0
     else:
