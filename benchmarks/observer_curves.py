@@ -25,7 +25,6 @@ adaptive observer's noise, and the ratio of the two delays (issue 14's bar: <= 0
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -39,6 +38,8 @@ sys.path.insert(0, str(REPO))
 from mavfdi.bench import _HEALTHY, DETECT_F_MAX, _map, flight_metrics, make_scenarios, simulate  # noqa: E402
 from mavfdi.monitor import Detector  # noqa: E402
 from mavfdi.tuning import Tuning  # noqa: E402
+
+from _report import emit  # noqa: E402  (benchmarks/, the script's own folder)
 
 SHIPPED = Tuning().lam
 SETTINGS = ([("adaptive-stw", "lam", x) for x in (125.0, 250.0, 500.0, SHIPPED, 2000.0, 4000.0)]
@@ -134,12 +135,7 @@ def main() -> None:
     ap.add_argument("--markdown", type=Path)
     a = ap.parse_args()
     rep = curves(a.seed, a.quick, a.jobs)
-    md = markdown(rep)
-    print(md)
-    if a.json:
-        a.json.write_text(json.dumps(rep, indent=1) + "\n")
-    if a.markdown:
-        a.markdown.write_text(md)
+    emit(rep, markdown(rep), a.json, a.markdown)
 
 
 if __name__ == "__main__":

@@ -64,3 +64,12 @@ def test_observer_curves(tmp_path):
     assert {r["observer"] for r in res["rows"]} == {"adaptive-stw", "linear-eso", "fixed-stw"}
     assert sum(r["shipped"] for r in res["rows"]) == 1
     assert all(r["delay_median_s"] is not None for r in res["rows"])
+
+
+def test_model_error(tmp_path):
+    js = tmp_path / "m.json"
+    run("benchmarks/model_error.py", "--json", str(js), timeout_s=1800)
+    res = json.loads(js.read_text())
+    assert len(res["rows"]) == len(res["seeds"]) > 0
+    assert set(res["summary"]) == {"bench", "true file", "no sag", "true file, no sag"}
+    assert all(0.0 < x < 1.0 for r in res["rows"] for x in r["p95"].values())

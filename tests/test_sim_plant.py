@@ -247,3 +247,39 @@ def test_bad_output_fault_config_is_a_value_error():
         Plant(V, SimConfig(mixer="px4"))
     with pytest.raises(ValueError, match="stuck PWM"):
         Plant(V, SimConfig(fault_rotor=1, fault_kind="output_stuck", stuck_us=-5.0))
+
+
+def test_true_vehicle_is_the_file_the_plant_flies():
+    from dataclasses import replace
+
+    from mavfdi.sim.plant import true_params, true_vehicle
+    v = replace(V, time_constant_s=0.02)
+    assert true_vehicle(v, SimConfig(seed=4)) == v          # no mismatch: the file is true
+    cfg = SimConfig(mismatch=True, seed=27)
+    tv, tp = true_vehicle(v, cfg), true_params(v, cfg)
+    assert (tv.thrust_coeff, tv.torque_coeff, tv.esc.thrust_expo, tv.time_constant_s) == (
+        tp.thrust_coeff, tp.torque_coeff, tp.thrust_expo, tp.time_constant_s)
+    assert np.allclose(tv.B, Plant(v, cfg).B_true)           # no CG offset: the same B
+    assert tv.motors == v.motors and tv.esc.pwm_min == v.esc.pwm_min
+
+
+def test_a_mismatched_expo_is_what_sizes_a_loss_wrong():
+    """The f-hat error of a mismatched file is the file's: the same flight sized against
+    the plant's true coefficients (seed 27: expo 0.082 low, kT 2 % high) is several times
+    closer (the attribution ``benchmarks/model_error.py`` measures over the bench)."""
+    from dataclasses import replace
+
+    from mavfdi.monitor import Detector
+    from mavfdi.samples import SampleArrays
+    from mavfdi.sim.plant import true_vehicle
+    from mavfdi.tuning import Tuning
+    v = replace(V, time_constant_s=0.02)
+    cfg = SimConfig(mismatch=True, fault_rotor=2, fault_f=0.5, fault_onset_s=6.0, manoeuvre="moderate", seed=27)
+    r = simulate_flight(v, cfg, 12.0, gyro_rate_hz=200.0, servo_rate_hz=50.0)
+    arrays = SampleArrays(r.gyro_t, r.gyro, r.servo_t, r.servo)
+    err = []
+    for veh in (v, true_vehicle(v, cfg)):
+        h = Detector(veh, Tuning()).run_arrays(arrays).history.arrays()
+        late = h["t_s"] > 7.0
+        err.append(float(np.abs(h["f_hat"][late, 1] - 0.5).mean()))
+    assert err[0] > 0.01 and err[1] < 0.5 * err[0], err

@@ -162,6 +162,20 @@ def true_params(vehicle: Vehicle, cfg: SimConfig) -> TrueParams:
                       tuple(float(c) for c in cfg.cg_offset_m))
 
 
+def true_vehicle(vehicle: Vehicle, cfg: SimConfig) -> Vehicle:
+    """The vehicle file that describes what the plant of ``cfg`` really flies: the file's,
+    with the true kT, kQ, thrust expo and motor lag of :func:`true_params` (with
+    ``mismatch``; without it, the same coefficients).  The motors stay where the file
+    has them: a CG offset is trim, which the detector learns in flight, not a coefficient.
+
+    For measuring how much of an error is the vehicle file's (the benchmark
+    ``benchmarks/model_error.py``): the detector given this file meets the model it
+    is sized against everywhere but the CG and the battery sag."""
+    tp = true_params(vehicle, cfg)
+    return replace(vehicle.with_esc(thrust_expo=tp.thrust_expo), thrust_coeff=tp.thrust_coeff,
+                   torque_coeff=tp.torque_coeff, time_constant_s=tp.time_constant_s)
+
+
 # Controller state layout (kernel's ``cs`` array).
 _CS_GF, _CS_GPREV, _CS_DF, _CS_I = 0, 3, 6, 9
 _CS_YAWSP, _CS_IVZ, _CS_LIMIT, _CS_INIT = 12, 13, 14, 15

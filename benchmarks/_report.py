@@ -1,0 +1,14 @@
+"""What the benchmark scripts share: print the Markdown, write the JSON and the Markdown where asked."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+def emit(rep: dict, md: str, json_path: Path | None, md_path: Path | None) -> None:
+    print(md)
+    if json_path:
+        json_path.write_text(json.dumps(rep, indent=1) + "\n")
+    if md_path:
+        md_path.write_text(md)
