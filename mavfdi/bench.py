@@ -69,7 +69,10 @@ its own best setting.  Noise is not always monotone in the setting: an observer 
 slow to follow the body is noisy again at the bottom of its range, and on some
 flights a baseline's noise has a hump in the middle.  So :func:`match_noise` scans a
 log-spaced grid and bisects where the fastest match ends.  If no setting is as quiet,
-the quietest is used and the report says so.
+the quietest is used and the report says so.  The linear ESO's range
+(:data:`LINEAR_RANGE`) starts where it could still detect in time, so that a setting
+too slow to follow the body, quiet on six flights by chance, cannot stand in for its
+best.
 """
 
 from __future__ import annotations
@@ -106,8 +109,13 @@ _FAULT = STATUS_CODES[Status.FAULT]
 _AMBIG = STATUS_CODES[Status.AMBIGUOUS]
 _HEALTHY = STATUS_CODES[Status.HEALTHY]
 
-#: Search ranges of the baselines' one free parameter (log-bisection).
-LINEAR_RANGE = (2.0, 200.0)      # omega_o, rad/s
+#: Search ranges of the baselines' one free parameter (:func:`match_noise`).  The linear
+#: ESO's starts at 8 rad/s: a slower one lags a loss by more than 1/omega_o, 0.125 s, before
+#: the isolation stage adds its own, and so cannot be anyone's best setting.  From 2 rad/s,
+#: seed 73's six tuning flights "matched" at 2.1 rad/s alone (every setting from 2.5 up was
+#: 3-36 % noisier than the target): on the evaluation flights that setting was 9 % noisier
+#: than the adaptive observer and took 0.69 s, and the verdict said "beats".
+LINEAR_RANGE = (8.0, 200.0)      # omega_o, rad/s
 FIXED_RANGE = (1.0, 20000.0)     # L, rad/s^3 (k = 1.5 sqrt L, l = 1.1 L)
 
 

@@ -153,3 +153,28 @@ def test_noise_matching_takes_the_fastest_match_past_a_hump():
     # with no tolerance nothing above 6.3 rad/s matches: the slow crossing, the fastest there is
     p, n, note = bench.match_noise(noise, 2.0, 200.0, target, tol=0.0)
     assert 6.0 < p < 7.0 and n <= target
+
+
+def test_noise_matching_never_takes_a_linear_eso_too_slow_to_detect():
+    """Seed 73's tuning flights: the linear ESO at 2 rad/s was within 0.3 % of the target
+    noise, and every setting from 2.5 rad/s up was 3-36 % noisier.  Searched from 2 rad/s,
+    the match was 2.1 rad/s, which took 0.69 s on the evaluation flights, and the verdict
+    said the adaptive observer beats it.  Over LINEAR_RANGE the quietest setting stands
+    instead, and the note says it is noisier than the target."""
+    import math
+
+    curve = [(2.0, 0.02881), (2.5, 0.03082), (3.56, 0.0352), (6.3, 0.03904), (11.2, 0.0338),
+             (20.0, 0.03128), (35.6, 0.03017), (63.0, 0.0302), (112.0, 0.03001), (150.0, 0.02985),
+             (200.0, 0.0297)]
+    xs = np.log([c[0] for c in curve])
+    ys = [c[1] for c in curve]
+
+    def noise(p):
+        return float(np.interp(math.log(p), xs, ys))
+
+    target = 0.02873
+    p, _n, _note = bench.match_noise(noise, 2.0, 200.0, target)
+    assert p < 2.5                                   # the old range's trap
+    p, n, note = bench.match_noise(noise, *bench.LINEAR_RANGE, target)
+    assert p == bench.LINEAR_RANGE[1] and n == 0.0297
+    assert note == "quietest setting, noisier than the target"
