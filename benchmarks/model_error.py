@@ -1,6 +1,6 @@
 """Where bench's f-hat error comes from: the vehicle file, the unmodelled thrust drift, or the method.
 
-    python benchmarks/model_error.py                              # the 43 seeds the README quotes
+    python benchmarks/model_error.py                              # the 43 seeds the README quotes (~3 min)
     python benchmarks/model_error.py --seeds 62-69 --json out.json --markdown out.md
 
 ``bench accuracy``'s ``f_err_p95`` pools |f-hat - f| over every step from onset + 1 s of the
@@ -30,9 +30,9 @@ The last is what is left of the method's own error (gusts, noise, the CG offset'
 the sample-and-hold of the commands).  Per seed: the pooled p95 of each way, and, for
 the ``bench`` way, the p95 over the flights with a matching file and no sag against the
 others.  The last lines count the seeds at or under issue 14's bar (p95 <= 0.03).
-About 4 s a seed on 2 cores.  The default seeds are every seed a long ``bench accuracy``
-has been run on: the design seeds (0, 1, 3, 5, 24, 25, 29-34, 37), the held-out 50-69
-and 71-80.
+About 4 s a seed on 2 cores.  The default seeds are the design seeds (0, 1, 3, 5, 24, 25,
+29-34, 37), the held-out 50-69 and 71-80: the 43 that ``benchmarks/results/model-error.md``
+and the README quote.
 """
 
 from __future__ import annotations
