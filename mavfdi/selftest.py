@@ -48,6 +48,7 @@ import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 from .mavlink import MavEncoder, Message, parse_packets
@@ -202,9 +203,39 @@ class Hub:
 
 
 # ---------------------------------------------------------------- processes
+#: The folder this mavfdi package was imported from (site-packages, or a checkout).
+PACKAGE_ROOT = Path(__file__).resolve().parents[1]
+
+
 def python_cmd(*args: str) -> list[str]:
-    """``python -m mavfdi ARGS`` with this interpreter."""
-    return [sys.executable, "-m", "mavfdi", *args]
+    """``python -m mavfdi ARGS`` with this interpreter, run with :func:`child_env`.
+
+    ``-P`` keeps the working directory off the child's ``sys.path``.  Without it a child
+    started in a checkout of the project (the README's first run: ``pip install . &&
+    mavfdi selftest`` in the clone) imports the checkout's ``mavfdi``, not the installed
+    one the parent runs.  The compiled-code cache is per source file, so that child
+    compiled the detector again (~16 s) inside the 12 s start-up timeout, was killed
+    before it could cache anything, and every selftest in that folder failed."""
+    return [sys.executable, "-P", "-m", "mavfdi", *args]
+
+
+def _site_dirs() -> set[Path]:
+    import site
+    import sysconfig
+    dirs = [*site.getsitepackages(), site.getusersitepackages(),
+            sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]]
+    return {Path(d).resolve() for d in dirs if d}
+
+
+def child_env(base: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment for :func:`python_cmd`: ``base`` (default ``os.environ``), unbuffered,
+    and, when this mavfdi was not imported from an installed location (a test run or
+    ``python -m mavfdi`` in a checkout), its folder first on ``PYTHONPATH``, so that the
+    child runs the same package as the parent."""
+    env = dict(os.environ if base is None else base, PYTHONUNBUFFERED="1")
+    if PACKAGE_ROOT not in _site_dirs():
+        env["PYTHONPATH"] = os.pathsep.join(x for x in (str(PACKAGE_ROOT), env.get("PYTHONPATH", "")) if x)
+    return env
 
 
 def simulate_cmd(conn: str, sysid: int = 1, seed: int = 1, duration_s: float | None = None,
@@ -239,7 +270,7 @@ class Child:
         self.cmd = cmd
         self.out = tempfile.TemporaryFile(mode="w+b")
         self.err = tempfile.TemporaryFile(mode="w+b")
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = child_env()
         # SIGINT stops a child cleanly (its summary), so the child must not inherit it ignored,
         # as it is under a shell's background job (`mavfdi selftest &`, nohup)
         reset = (lambda: signal.signal(signal.SIGINT, signal.SIG_DFL)) if os.name == "posix" else None

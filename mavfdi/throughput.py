@@ -30,7 +30,6 @@ import os
 import platform
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -90,10 +89,11 @@ def _pymavlink_read(path: Path) -> tuple[float, int]:
 
 
 def _analyze_process(path: Path) -> float:
+    from .selftest import child_env, python_cmd
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        p = subprocess.run([sys.executable, "-m", "mavfdi", "analyze", str(path), "--json", str(Path(d) / "r.json")],
-                           capture_output=True, text=True)
+        p = subprocess.run(python_cmd("analyze", str(path), "--json", str(Path(d) / "r.json")),
+                           capture_output=True, text=True, env=child_env())
         dt = time.perf_counter() - t0
     if p.returncode != 0:
         raise RuntimeError(f"mavfdi analyze failed: {p.stderr.strip()}")

@@ -7,8 +7,11 @@ import re
 import subprocess
 import sys
 import time
+from pathlib import Path
 
-from mavfdi.selftest import judge
+from mavfdi.selftest import child_env, judge, python_cmd
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def test_selftest_passes_end_to_end_in_under_30_s():
@@ -29,12 +32,18 @@ def test_selftest_passes_end_to_end_in_under_30_s():
 
 
 def test_selftest_passes_on_a_cold_cache_the_first_run_after_an_install(tmp_path):
-    # an empty cache: the detector and the simulator compile first (~20 s on 2 cores), and
-    # the monitor child must still be heard within the start-up timeout
+    """The README's first command as a new user runs it: the installed console script, in
+    the clone, on an empty cache.  The detector and the simulator compile first (~20 s on 2
+    cores), and the monitor child must still be heard within the start-up timeout.  In the
+    clone, a child's ``python -m mavfdi`` found the clone's package before the installed
+    one, compiled it again, and every run there failed (:func:`mavfdi.selftest.python_cmd`)."""
+    script = Path(sys.executable).with_name("mavfdi")
+    assert script.exists(), f"no console script beside {sys.executable}: install the project first"
     env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path)}
     env.pop("NUMBA_CACHE_DIR", None)
-    r = subprocess.run([sys.executable, "-m", "mavfdi", "selftest"], capture_output=True, text=True,
-                       timeout=180, env=env)
+    env.pop("PYTHONPATH", None)
+    r = subprocess.run([str(script), "selftest"], capture_output=True, text=True, timeout=180, env=env,
+                       cwd=REPO)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "selftest: PASS" in r.stdout
     assert "compiling the detector" in r.stderr
@@ -76,3 +85,22 @@ def test_selftest_binds_only_loopback():
             link.close()
     finally:
         hub.close()
+
+
+def test_children_run_this_mavfdi_not_one_in_the_working_directory(tmp_path):
+    """A ``mavfdi`` package in the working directory (a checkout) must not stand in for the
+    one the parent runs: the selftest's children run the parent's package."""
+    import mavfdi
+    shadow = tmp_path / "mavfdi"
+    shadow.mkdir()
+    (shadow / "__init__.py").write_text("")
+    (shadow / "__main__.py").write_text("print('the shadow package')\nraise SystemExit(3)\n")
+    old = subprocess.run([sys.executable, "-m", "mavfdi", "--help"], cwd=tmp_path, capture_output=True,
+                         text=True, env=child_env(), timeout=60)
+    assert old.returncode == 3 and "shadow" in old.stdout     # what a plain -m child ran
+    r = subprocess.run(python_cmd("--help"), cwd=tmp_path, capture_output=True, text=True, env=child_env(),
+                       timeout=60)
+    assert r.returncode == 0 and "shadow" not in r.stdout and "selftest" in r.stdout, r.stdout + r.stderr
+    where = subprocess.run([*python_cmd()[:2], "-c", "import mavfdi; print(mavfdi.__file__)"], cwd=tmp_path,
+                           capture_output=True, text=True, env=child_env(), timeout=60)
+    assert Path(where.stdout.strip()).resolve() == Path(mavfdi.__file__).resolve()
