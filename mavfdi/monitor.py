@@ -117,6 +117,10 @@ def row_width(n: int) -> int:
 # ------------------------------------------------------------------- records
 _V3 = ("f8", (3,))
 _VN = ("f8", (NMAX,))
+#: Storage for the servo intervals whose median is the nominal interval (the most
+#: ``Tuning.servo_typical_n`` may ask for).
+SERVO_IV_MAX = 32
+
 #: The orchestrator's own state; the record also holds the observer's,
 #: isolation's and alert policy's fields.
 STATE_FIELDS = [
@@ -127,6 +131,9 @@ STATE_FIELDS = [
     ("act_prev", *_VN), ("has_act_prev", "b1"), ("step_prev", "b1"), ("lim_prev", "b1"),
     # rate meters: last time, has last, mean interval, has mean
     ("g_meter", "f8", (4,)), ("s_meter", "f8", (4,)),
+    # the last servo intervals (ring, SERVO_IV_MAX), how many were pushed: their median is
+    # the stream's nominal interval, which lost samples do not stretch (servo_typical_n)
+    ("s_iv", "f8", (SERVO_IV_MAX,)), ("s_iv_n", "i8"),
     ("gyro_prev", *_V3), ("has_gprev", "b1"), ("acc_f", *_V3), ("has_accf", "b1"),
     ("airborne", "b1"), ("low_s", "f8"),
     ("esc", "f8", (5,)),     # pwm_min, pwm_max, spin_min, spin_max, thrust_expo (MOT_* may change them)
@@ -248,6 +255,37 @@ def _meter_tick(m, t, max_gap_s, tau_s):
 
 
 @njit
+def _servo_interval_push(st, t, max_gap_s):
+    """Keep the interval since the last servo sample (before :func:`_meter_tick` moves its
+    time on); a stale gap starts the record again, as it starts the meter."""
+    m = st.s_meter
+    if m[1] == 0.0:
+        return
+    dt = t - m[0]
+    if dt > max_gap_s:
+        st.s_iv_n = 0
+    elif dt > 0:
+        st.s_iv[st.s_iv_n % SERVO_IV_MAX] = dt
+        st.s_iv_n += 1
+
+
+@njit
+def servo_nominal_dt(st, tn):
+    """The servo stream's nominal interval: the median of its last ``servo_typical_n``
+    intervals (0 when it has fewer than 3).  The rate meter's mean interval weighs each
+    interval by its length, so one lost sample at 10 Hz moves it by a third
+    (0.1 -> 0.13 s); the median ignores a lost sample and follows a real rate change
+    within half the window."""
+    k = min(st.s_iv_n, int(tn.servo_typical_n), SERVO_IV_MAX)
+    if k < 3:
+        return 0.0
+    buf = np.empty(k)
+    for i in range(k):
+        buf[i] = st.s_iv[(st.s_iv_n - 1 - i) % SERVO_IV_MAX]
+    return np.median(buf)
+
+
+@njit
 def _meter_low(m, min_hz):
     """True when the meter has a rate and it is below ``min_hz``."""
     return m[3] != 0.0 and (m[2] <= 0.0 or 1.0 / m[2] < min_hz)
@@ -270,6 +308,7 @@ def detector_init(st, cf):
     st.has_tg = st.has_ts = st.has_gprev = st.has_accf = st.airborne = False
     _meter_reset(st.g_meter)
     _meter_reset(st.s_meter)
+    st.s_iv_n = 0
     st.low_s = 0.0
     st.status = S_LEARNING
 
@@ -329,6 +368,7 @@ def on_servo(st, cf, tn, t, pwm_all):
     """A SERVO_OUTPUT_RAW (or RCOU) sample: ``pwm_all`` outputs 1..16 in us."""
     n = cf.n
     st.n_servo += 1
+    _servo_interval_push(st, t, tn.stale_s)
     _meter_tick(st.s_meter, t, tn.stale_s, tn.rate_tau_s)
     # Motors stopped (disarmed): every output at or below pwm_min; no command at
     # all: an impossible value (65535, NaN, 0 or anything well below pwm_min: MOT_SAFE_DISARM's
@@ -399,6 +439,7 @@ def on_clock_reset(st):
     st.has_ts = False
     _meter_reset(st.g_meter)
     _meter_reset(st.s_meter)
+    st.s_iv_n = 0
 
 
 @njit
@@ -562,8 +603,14 @@ def on_gyro(st, cf, tn, t, wx, wy, wz):
             st.has_accf = True
             direct_residual_update(st, cf, tn, dt, J, omega, st.f0, st.u_lag)
             st.iso_defer = st.armed and st.cc_kind != CC_NONE     # a standing command fault decides
-            st.servo_gap = (tn.servo_gap_factor > 0 and st.s_meter[3] != 0.0
-                          and t - st.t_servo > tn.servo_gap_factor * st.s_meter[2])
+            # stale against the stream's nominal interval: against the mean, which lost
+            # samples stretch, a 10 Hz stream with 5 % loss held only commands 0.23 s old,
+            # and a fault was declared on evidence gathered over a 0.18-0.22 s old command
+            nom = servo_nominal_dt(st, tn)
+            if nom <= 0.0 and st.s_meter[3] != 0.0:
+                nom = st.s_meter[2]
+            st.servo_gap = (tn.servo_gap_factor > 0 and nom > 0.0
+                          and t - st.t_servo > tn.servo_gap_factor * nom)
             st.servo_dt = st.s_meter[2] if st.s_meter[3] != 0.0 else 0.0
             st.servo_t = st.t_servo
             isolation_update(st, cf, tn, dt, st.jw, st.u_lag, st.tau_cmd, st.tau_act)

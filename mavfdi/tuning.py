@@ -35,6 +35,7 @@ RANGES = {
     "cmd_frozen_samples": (2.0, 1000.0), "cmd_frozen_edge_us": (0.0, 200.0),
     # rough models (issue 10)
     "corroborate_z": (0.0, 100.0), "corroborate_s": (0.0, 60.0), "servo_gap_factor": (0.0, 100.0),
+    "servo_typical_n": (0.0, 32.0),
     # issue 14: the f-hat restart hold and the evidence-weighted persistence
     "f_change_hold_s": (0.0, 10.0), "f_change_now": (1.0, 100.0), "persist_rate_max": (1.0, 10.0),
     "persist_rate_from": (1.0, 100.0), "persist_step_frac": (0.01, 1.0), "alert_total_f": (0.0, 0.5),
@@ -188,6 +189,13 @@ class Tuning:
     #: SERVO_OUTPUT_RAW) holds the test's persistence: in a hard manoeuvre the model
     #: then runs on a stale command, and the residual it leaves is no loss.  0: off.
     servo_gap_factor: float = 1.5
+    #: The servo intervals are counted in the stream's nominal interval: the median of
+    #: its last this many intervals, samples.  The rate meter's mean weighs an interval by
+    #: its length, so with 5 % of a 10 Hz stream lost it read 0.15 s, and the gap check
+    #: above held only commands over 0.23 s old.  9: a lost sample is one interval in nine;
+    #: a real rate change shows within five samples.  At most the 32 the state stores;
+    #: under 3, the meter's mean (the check before round 2, session 11).
+    servo_typical_n: float = 9.0
     #: When the command the test went over on had an output at a limit of its range
     #: (servo_limit_frac), a fault is declared only after this many newer servo samples
     #: have left the residual standing.  Between samples the model runs on the last

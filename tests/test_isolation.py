@@ -249,3 +249,31 @@ def test_one_gyro_sample_after_lost_ones_cannot_fill_the_hold():
     tn = Tuning(persist_step_frac=1.0, persist_servo_samples=0.0)
     whole = [a for a in Detector(veh, tn).run_arrays(arrays).alerts if a.severity == "CRITICAL"]
     assert whole and whole[0].rotor == 2 and abs(whole[0].t_s - 99.0) < 0.05, whole
+
+
+def test_lost_servo_samples_do_not_stretch_the_interval_a_command_is_stale_against():
+    """An octa at 25/10 Hz in aggressive flight with 5 % of the packets lost (bench's
+    hexa/octa long set, seed 71, fault-free).  Two SERVO_OUTPUT_RAW in a row are lost
+    at 85.4 s.  The rate meter's mean interval, which weighs each interval by its length,
+    had grown to 0.154 s on the earlier losses, so the gap check held only commands
+    over 0.23 s old: the test went over on a 0.18 s and a 0.22 s old command, and the
+    evidence gathered on them made a fault on the first fresh sample (z 8.5, falling to
+    3.4 on the next).  Against the stream's nominal interval (the median of its last
+    ``servo_typical_n``) the check holds from 0.15 s, and the flight raises nothing.  A
+    real loss in the same conditions is still found."""
+    from dataclasses import replace
+
+    from mavfdi.bench_frames import make_frame_scenarios
+    from mavfdi.bench import simulate
+    sc = next(s for s in make_frame_scenarios(71, long=True) if s.seed == 3071000536)
+    assert (sc.frame, sc.gyro_hz, sc.servo_hz, sc.loss, sc.manoeuvre, sc.rotor) == (
+        "octa-x", 25.0, 10.0, 0.05, "aggressive", None)
+    veh, arrays = simulate(sc)
+    mean_based = _alarm_onsets(veh, arrays, Tuning(servo_typical_n=0.0))
+    assert len(mean_based) == 1 and 85.5 < mean_based[0] < 85.8      # the false alarm
+    assert len(_alarm_onsets(veh, arrays, Tuning())) == 0
+    faulty = replace(sc, rotor=3, f=0.5, onset_s=40.0, duration_s=50.0)
+    veh, arrays = simulate(faulty)
+    t_mean, t_nom = (_alarm_onsets(veh, arrays, Tuning(servo_typical_n=n)) for n in (0.0, 9.0))
+    assert len(t_nom) and t_nom[0] >= 40.0
+    assert t_nom[0] - t_mean[0] <= 0.1
