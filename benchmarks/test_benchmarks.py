@@ -4,7 +4,7 @@ defaults (the figures the README quotes) and prints what it measured.
 Marked ``benchmark``, so the normal suite (``addopts = -m 'not benchmark'``) deselects them.
 Each item fails only when its script does: a crash, or the script's own verdict (the fuzz
 benchmark exits 1 on a crash of the analysis, the soak on an alert or no detector steps).
-Together they take about 20 minutes on 2 cores.
+Together they take about 25 minutes on 2 cores.
 """
 
 from __future__ import annotations
@@ -73,3 +73,14 @@ def test_model_error(tmp_path):
     assert len(res["rows"]) == len(res["seeds"]) > 0
     assert set(res["summary"]) == {"bench", "true file", "no sag", "true file, no sag"}
     assert all(0.0 < x < 1.0 for r in res["rows"] for x in r["p95"].values())
+
+
+def test_alarm_tradeoff(tmp_path):
+    js = tmp_path / "a.json"
+    run("benchmarks/alarm_tradeoff.py", "--seeds", "81", "--variants", "shipped,z4.5", "--json", str(js),
+        timeout_s=1800)
+    res = json.loads(js.read_text())
+    assert res["variants"] == ["shipped", "z4.5"]
+    for s in res["summary"].values():
+        assert s["fault_free_hours"] == {"quads": 10.0, "frames": 10.0, "command": 10.0}
+        assert s["f09_flights"] == 24 and 0 <= s["f09_detected"] <= 24
