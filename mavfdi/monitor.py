@@ -280,9 +280,15 @@ def servo_nominal_dt(st, tn):
     if k < 3:
         return 0.0
     buf = np.empty(k)
-    for i in range(k):
-        buf[i] = st.s_iv[(st.s_iv_n - 1 - i) % SERVO_IV_MAX]
-    return np.median(buf)
+    for i in range(k):                 # the newest k, in order (insertion sort: k <= 32)
+        x = st.s_iv[(st.s_iv_n - 1 - i) % SERVO_IV_MAX]
+        j = i
+        while j > 0 and buf[j - 1] > x:
+            buf[j] = buf[j - 1]
+            j -= 1
+        buf[j] = x
+    h = k // 2
+    return buf[h] if k % 2 else 0.5 * (buf[h - 1] + buf[h])
 
 
 @njit
