@@ -32,10 +32,15 @@ def test_an_output_leaving_its_limit_between_samples_is_not_a_loss():
     # fault-free: at 88.86 s motor 2 leaves spin_min while the last sample (88.80 s) still
     # shows motors 1 and 2 there; the roll torque jumps by 0.15-0.2 N m for the 0.04 s until
     # the next sample, and the fast test reads z 8
+    # (the 89.0 s sample is lost too; the gap check held only a command over 0.23 s old
+    # when it counted in the rate meter's mean interval, servo_typical_n = 0, as it did
+    # when the rule was made; counted in the nominal interval it holds this alarm alone)
     veh, arrays, _ = simulate_command(saturating(2043000602))
-    without = alarm_runs(Detector(veh, Tuning(persist_servo_samples=0.0)).run_arrays(arrays).history.arrays())
-    assert len(without) == 1 and 88.8 < without[0][0] < 89.1, without
-    assert alarm_runs(Detector(veh, Tuning()).run_arrays(arrays).history.arrays()) == []
+    runs = {k: alarm_runs(Detector(veh, Tuning(**kw)).run_arrays(arrays).history.arrays()) for k, kw in {
+        "without": dict(persist_servo_samples=0.0, servo_typical_n=0.0),
+        "rule": dict(servo_typical_n=0.0), "gap": dict(persist_servo_samples=0.0), "shipped": {}}.items()}
+    assert len(runs["without"]) == 1 and 88.8 < runs["without"][0][0] < 89.1, runs
+    assert runs["rule"] == runs["gap"] == runs["shipped"] == [], runs
 
 
 @pytest.mark.parametrize("rotor", [1, 3])
@@ -98,9 +103,13 @@ def test_a_swinging_mixer_between_samples_is_not_a_loss(fs, t_alarm):
     sc = next(s for s in make_command_scenarios((fs - 2_000_000_000) // 1_000_000, False, True)
               if s.base.seed == fs)
     assert sc.kind is None and sc.mixer == "saturating" and sc.base.servo_hz == 10.0
+    # (as the rule was made: the gap check in the rate meter's mean interval; counted in the
+    # nominal interval it holds 2052000569 alone, whose 12.4 s sample is lost, not 2061000584)
     veh, arrays, _ = simulate_command(sc)
-    without = alarm_runs(Detector(veh, Tuning(servo_swing_frac=2.0)).run_arrays(arrays).history.arrays())
+    without = alarm_runs(Detector(veh, Tuning(servo_swing_frac=2.0, servo_typical_n=0.0)).run_arrays(arrays)
+                         .history.arrays())
     assert len(without) == 1 and abs(without[0][0] - t_alarm) < 0.1, without
+    assert alarm_runs(Detector(veh, Tuning(servo_typical_n=0.0)).run_arrays(arrays).history.arrays()) == []
     assert alarm_runs(Detector(veh, Tuning()).run_arrays(arrays).history.arrays()) == []
 
 
