@@ -384,12 +384,24 @@ def _warm_compiled_code() -> None:
     simulator compiling its own, and the run failed with "no message from the monitor".
     The compiled code is cached, so the children then load it in ~0.1 s; the notice
     "compiling the detector" shows here, where the user sees it."""
-    from .monitor import Detector
+    from .live import LiveMonitor
     from .sim.plant import Plant, SimConfig
     from .vehicle import load_vehicle
     vehicle = load_vehicle("quad-x-450")
-    Detector(vehicle, keep_history=False)
+    # the monitor child's own start-up: the detector, and the framer, decoder and clock of
+    # its datagram path (these alone took the child ~13 s on a cold cache)
+    LiveMonitor(_NoLink(), vehicle, values_hz=0, clock=lambda: 0.0)
     Plant(vehicle, SimConfig(seed=0)).step(1)
+
+
+class _NoLink:
+    """What a :class:`~mavfdi.live.LiveMonitor` touches of its link while it is built."""
+
+    raw_datagrams = True
+    bad = 0
+
+    def send_bytes(self, b) -> None:
+        pass
 
 
 def run_selftest(rotor: int = 3, f_true: float = 0.6, healthy_s: float = 8.0, window_s: float = 1.0,
