@@ -107,6 +107,23 @@ def _alarm_onsets(veh, arrays, tuning):
     return h["t_s"][alarm & ~np.r_[False, alarm[:-1]]]
 
 
+def _held_alarm_and_a_loss_found(sc, off: Tuning, rotor: int, f: float, later_s: float) -> np.ndarray:
+    """The fault-free flight ``sc`` raises an alarm with ``off`` and none as shipped; the same
+    conditions with a loss of ``rotor`` at 40 s: found as shipped, at most ``later_s`` after
+    ``off`` finds it.  Returns the alarm onsets with ``off``."""
+    from dataclasses import replace
+
+    from mavfdi.bench import simulate
+    veh, arrays = simulate(sc)
+    t_alarm = _alarm_onsets(veh, arrays, off)
+    assert len(t_alarm) and not len(_alarm_onsets(veh, arrays, Tuning())), t_alarm
+    veh, arrays = simulate(replace(sc, rotor=rotor, f=f, onset_s=40.0, duration_s=50.0))
+    t_off, t_on = (_alarm_onsets(veh, arrays, tn) for tn in (off, Tuning()))
+    assert len(t_on) and t_on[0] >= 40.0
+    assert t_on[0] - t_off[0] <= later_s
+    return t_alarm
+
+
 def test_a_dropped_servo_sample_holds_the_test_and_a_loss_is_still_found():
     """Aggressive flight at 25/10 Hz with 5 % of the packets lost: when a SERVO_OUTPUT_RAW
     is missing, the model runs on a command two intervals old, and in a hard manoeuvre
@@ -114,19 +131,11 @@ def test_a_dropped_servo_sample_holds_the_test_and_a_loss_is_still_found():
     alarm of bench's 10 h set, seed 13).  Holding the persistence while the command is
     stale (Tuning.servo_gap_factor) removes it, and a real loss in the same conditions is
     found as fast as before."""
-    from dataclasses import replace
-
-    from mavfdi.bench import make_scenarios, simulate
+    from mavfdi.bench import make_scenarios
     sc = next(s for s in make_scenarios(13, long=True) if s.seed == 13000339)
     assert (sc.gyro_hz, sc.servo_hz, sc.loss, sc.manoeuvre, sc.rotor) == (25.0, 10.0, 0.05, "aggressive", None)
-    veh, arrays = simulate(sc)
-    assert len(_alarm_onsets(veh, arrays, Tuning(servo_gap_factor=0.0))) == 1    # the false alarm
-    assert len(_alarm_onsets(veh, arrays, Tuning())) == 0
-    faulty = replace(sc, rotor=2, f=0.6, onset_s=40.0, duration_s=50.0)
-    veh, arrays = simulate(faulty)
-    t_off, t_on = (_alarm_onsets(veh, arrays, Tuning(servo_gap_factor=g)) for g in (0.0, 1.5))
-    assert len(t_on) and t_on[0] >= 40.0
-    assert t_on[0] - t_off[0] <= 0.05
+    t_alarm = _held_alarm_and_a_loss_found(sc, Tuning(servo_gap_factor=0.0), rotor=2, f=0.6, later_s=0.05)
+    assert len(t_alarm) == 1
 
 
 def test_a_manoeuvre_does_not_swing_the_reported_loss_of_a_standing_fault():
@@ -261,19 +270,9 @@ def test_lost_servo_samples_do_not_stretch_the_interval_a_command_is_stale_again
     3.4 on the next).  Against the stream's nominal interval (the median of its last
     ``servo_typical_n``) the check holds from 0.15 s, and the flight raises nothing.  A
     real loss in the same conditions is still found."""
-    from dataclasses import replace
-
     from mavfdi.bench_frames import make_frame_scenarios
-    from mavfdi.bench import simulate
     sc = next(s for s in make_frame_scenarios(71, long=True) if s.seed == 3071000536)
     assert (sc.frame, sc.gyro_hz, sc.servo_hz, sc.loss, sc.manoeuvre, sc.rotor) == (
         "octa-x", 25.0, 10.0, 0.05, "aggressive", None)
-    veh, arrays = simulate(sc)
-    mean_based = _alarm_onsets(veh, arrays, Tuning(servo_typical_n=0.0))
-    assert len(mean_based) == 1 and 85.5 < mean_based[0] < 85.8      # the false alarm
-    assert len(_alarm_onsets(veh, arrays, Tuning())) == 0
-    faulty = replace(sc, rotor=3, f=0.5, onset_s=40.0, duration_s=50.0)
-    veh, arrays = simulate(faulty)
-    t_mean, t_nom = (_alarm_onsets(veh, arrays, Tuning(servo_typical_n=n)) for n in (0.0, 9.0))
-    assert len(t_nom) and t_nom[0] >= 40.0
-    assert t_nom[0] - t_mean[0] <= 0.1
+    t_alarm = _held_alarm_and_a_loss_found(sc, Tuning(servo_typical_n=0.0), rotor=3, f=0.5, later_s=0.1)
+    assert len(t_alarm) == 1 and 85.5 < t_alarm[0] < 85.8
