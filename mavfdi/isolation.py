@@ -57,9 +57,9 @@ This module generalises that to any frame a vehicle file describes:
   time, between 1 and ``persist_rate_max``, never less than one servo interval,
   no step counting for more than ``persist_step_frac`` of it: strong evidence is
   declared sooner, one sample after a gap is not enough).  The hold does not grow while the servo
-  command the model runs on is older than ``servo_gap_factor`` servo intervals
-  (a dropped or late SERVO_OUTPUT_RAW: in a hard manoeuvre the stale command
-  leaves a residual that is the model's, not a loss).  When an output of the
+  command the model runs on is older than ``servo_gap_factor`` nominal servo intervals
+  (the median of the last ``servo_typical_n``; a dropped or late SERVO_OUTPUT_RAW: in a
+  hard manoeuvre the stale command leaves a residual that is the model's, not a loss).  When an output of the
   command the test went over on was at a limit of its range (``servo_limit_frac``)
   or the mixer was swinging (``servo_swing_frac``), the fault waits for
   ``persist_servo_samples`` newer samples: a clipped output can leave its limit
@@ -180,8 +180,8 @@ STATE_FIELDS = [
     # a held ambiguity the data now resolve: how long, s; another check (a command
     # fault) owns the verdict this step: nothing declared, held or learned
     ("amb_res_s", "f8"), ("iso_defer", "b1"),
-    # the servo command the model runs on is older than servo_gap_factor of the servo
-    # interval (a dropped or late sample): the test neither builds nor clears persistence
+    # the servo command the model runs on is older than servo_gap_factor of the nominal
+    # servo interval (a dropped or late sample): the test neither builds nor clears persistence
     ("servo_gap", "b1"),
     # the measured servo interval, s (0: not yet known): the shortest hold of a fault
     ("servo_dt", "f8"),
