@@ -206,11 +206,11 @@ def test_sigint_exits_cleanly_with_a_summary():
     import signal
     import time
 
-    from mavfdi.selftest import _warm_compiled_code
-
-    # what the monitor compiles at its start, compiled (or loaded) here first: the
-    # signal is meant for its main loop, and on a cold cache the start takes ~15-45 s
-    _warm_compiled_code()
+    # what the monitor compiles at its start, compiled (or loaded) first by a process that
+    # imports mavfdi as the monitor will: the signal is meant for its main loop, and on a
+    # cold cache the start takes ~15-45 s
+    subprocess.run([sys.executable, "-c", "from mavfdi.selftest import _warm_compiled_code; _warm_compiled_code()"],
+                   check=True, capture_output=True, timeout=300)
     port = free_udp_port()
     p = subprocess.Popen([sys.executable, "-m", "mavfdi", "monitor", f"udpin:127.0.0.1:{port}", "--duration", "20"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
