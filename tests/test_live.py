@@ -202,7 +202,11 @@ def test_require_signing_needs_a_key():
     assert r.returncode == 2 and "--signing-key" in r.stderr
 
 
-def test_sigint_exits_cleanly_with_a_summary():
+@pytest.mark.parametrize("ignored", [False, True], ids=["sigint-default", "sigint-ignored-at-start"])
+def test_sigint_exits_cleanly_with_a_summary(ignored):
+    """Ctrl-C (or kill -INT) stops the monitor with its summary.  ``ignored``: started as a
+    script's background job is, with SIGINT ignored, which the monitor inherited and kept
+    (it then ran out its --duration; CI run as a background job failed on it)."""
     import signal
     import time
 
@@ -212,8 +216,10 @@ def test_sigint_exits_cleanly_with_a_summary():
     subprocess.run([sys.executable, "-c", "from mavfdi.selftest import _warm_compiled_code; _warm_compiled_code()"],
                    check=True, capture_output=True, timeout=300)
     port = free_udp_port()
+    start = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if ignored else (
+        lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     p = subprocess.Popen([sys.executable, "-m", "mavfdi", "monitor", f"udpin:127.0.0.1:{port}", "--duration", "20"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=start)
     time.sleep(2.5)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=10)

@@ -157,6 +157,9 @@ def monitor(
         mon.stop()
 
     old_term = signal.signal(signal.SIGTERM, _term)
+    # Ctrl-C / kill -INT stop the monitor with its summary even when it was started as a
+    # background job of a script, which starts it with SIGINT ignored
+    old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         if json_lines:
             _json_line({"type": "start", "connection": connection, "vehicle": mon.vehicle.name,
@@ -186,6 +189,7 @@ def monitor(
             console.print()
     finally:
         signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
         link.close()
     if json_lines:
         _json_line({"type": "summary", **summary})
