@@ -148,8 +148,9 @@ class Tuning:
     #: Gaussian, while the fast one sees manoeuvre transients with heavy tails.
     #: 4.25, was 4 (round 2, session 11, ``benchmarks/alarm_tradeoff.py``): on seeds
     #: 71-76 the gust-tail alarms of a young level (76000563 at 4.3 sigma, 2075000621)
-    #: went at no cost to the 144 f = 0.9 detections; on the fresh 81-88 it cost 2 of 192.
-    #: 4.5 and 5 cost 2 and 3 of the 144.
+    #: went at no cost to the 144 f = 0.9 detections; on the fresh 81-92 it removed no
+    #: alarm and cost 6 of 288 (4 is the other side of that trade).  4.5 and 5 cost 2 and
+    #: 3 of the 144.
     z_slow_threshold: float = 4.25
     #: Smallest thrust loss (1 - f) reported as a fault: below 10 % model error
     #: (coefficients 10-20 % off, expo, lag) and a fault cannot be told apart.
