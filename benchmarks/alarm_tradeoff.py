@@ -1,6 +1,6 @@
 """False alarms against small-loss detection: what each slow-test setting buys and costs.
 
-    python benchmarks/alarm_tradeoff.py --seeds 71-76                 # ~15 min a seed on 2 cores
+    python benchmarks/alarm_tradeoff.py --seeds 71-76                 # ~1.5 min a seed on 2 cores
     python benchmarks/alarm_tradeoff.py --seeds 81 --variants shipped,z4.5 --json out.json
 
 Issue 14 asks for two things that pull against each other on ``bench accuracy --long``:
@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -57,7 +58,6 @@ VARIANTS = {
     "z4.5+h4": {"z_slow_threshold": 4.5, "cusum_h": 4.0},
 }
 SECTIONS = ("quads", "frames", "command")
-_CMD_OFFSET = 10_000_000     # job keys: the command set's indices, apart from the others
 
 
 def _tunings(names):
@@ -97,7 +97,6 @@ def seed_rows(seed: int, names, jobs: int, progress=None) -> dict:
     flights = ([("quads", s) for s in make_scenarios(seed, long=True)]
                + [("frames", s) for s in make_frame_scenarios(seed, long=True)]
                + [("command", s) for s in make_command_scenarios(seed, long=True)])
-    from functools import partial
     res = _map(partial(run_flight, names=names), flights, jobs, progress)
     rows = {}
     for n in names:
