@@ -133,7 +133,7 @@ STATE_FIELDS = [
     ("g_meter", "f8", (4,)), ("s_meter", "f8", (4,)),
     # the last servo intervals (ring, SERVO_IV_MAX), how many were pushed: their median is
     # the stream's nominal interval, which lost samples do not stretch (servo_typical_n)
-    ("s_iv", "f8", (SERVO_IV_MAX,)), ("s_iv_n", "i8"),
+    ("s_iv", "f8", (SERVO_IV_MAX,)), ("s_iv_n", "i8"), ("s_nom", "f8"),
     ("gyro_prev", *_V3), ("has_gprev", "b1"), ("acc_f", *_V3), ("has_accf", "b1"),
     ("airborne", "b1"), ("low_s", "f8"),
     ("esc", "f8", (5,)),     # pwm_min, pwm_max, spin_min, spin_max, thrust_expo (MOT_* may change them)
@@ -255,6 +255,14 @@ def _meter_tick(m, t, max_gap_s, tau_s):
 
 
 @njit
+def _servo_meter_reset(st):
+    """Forget the servo stream's rate and its nominal interval."""
+    _meter_reset(st.s_meter)
+    st.s_iv_n = 0
+    st.s_nom = 0.0
+
+
+@njit
 def _servo_interval_push(st, t, max_gap_s):
     """Keep the interval since the last servo sample (before :func:`_meter_tick` moves its
     time on); a stale gap starts the record again, as it starts the meter."""
@@ -313,8 +321,7 @@ def detector_init(st, cf):
     st.has_ucmd = st.has_ulag = st.pwm_valid = False
     st.has_tg = st.has_ts = st.has_gprev = st.has_accf = st.airborne = False
     _meter_reset(st.g_meter)
-    _meter_reset(st.s_meter)
-    st.s_iv_n = 0
+    _servo_meter_reset(st)
     st.low_s = 0.0
     st.status = S_LEARNING
 
@@ -375,6 +382,7 @@ def on_servo(st, cf, tn, t, pwm_all):
     n = cf.n
     st.n_servo += 1
     _servo_interval_push(st, t, tn.stale_s)
+    st.s_nom = servo_nominal_dt(st, tn)       # once per servo sample, not per gyro step
     _meter_tick(st.s_meter, t, tn.stale_s, tn.rate_tau_s)
     # Motors stopped (disarmed): every output at or below pwm_min; no command at
     # all: an impossible value (65535, NaN, 0 or anything well below pwm_min: MOT_SAFE_DISARM's
@@ -444,8 +452,7 @@ def on_clock_reset(st):
     st.has_tg = False
     st.has_ts = False
     _meter_reset(st.g_meter)
-    _meter_reset(st.s_meter)
-    st.s_iv_n = 0
+    _servo_meter_reset(st)
 
 
 @njit
@@ -612,7 +619,7 @@ def on_gyro(st, cf, tn, t, wx, wy, wz):
             # stale against the stream's nominal interval: against the mean, which lost
             # samples stretch, a 10 Hz stream with 5 % loss held only commands 0.23 s old,
             # and a fault was declared on evidence gathered over a 0.18-0.22 s old command
-            nom = servo_nominal_dt(st, tn)
+            nom = st.s_nom
             if nom <= 0.0 and st.s_meter[3] != 0.0:
                 nom = st.s_meter[2]
             st.servo_gap = (tn.servo_gap_factor > 0 and nom > 0.0
