@@ -38,10 +38,12 @@ includes the link and the vehicle's command handling (conservative).
 from __future__ import annotations
 
 import os
+import platform
 import re
 import select
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import tempfile
@@ -56,6 +58,17 @@ from .mavlink.enums import (FAILURE_TYPE_SLOW, FAILURE_UNIT_SYSTEM_MOTOR, MAV_CM
                             MAV_COMP_ID_AUTOPILOT1, MAV_COMP_ID_ONBOARD_COMPUTER, MAV_RESULT_ACCEPTED,
                             MAV_SEVERITY)
 
+#: The hub's receive buffer, bytes (what a stalled hub thread can fall behind by).
+HUB_RCVBUF = 4 << 20
+#: SO_TIMESTAMPNS where its number is known: Linux's generic socket options (35; the
+#: socket module does not name it).  Elsewhere arrival is this thread's time.time().
+_SO_TIMESTAMPNS = (getattr(socket, "SO_TIMESTAMPNS", 35) if sys.platform.startswith("linux")
+                   and platform.machine().lower() in ("x86_64", "amd64", "i386", "i686", "aarch64", "arm64",
+                                                      "armv7l", "armv6l", "riscv64", "ppc64le", "s390x")
+                   else getattr(socket, "SO_TIMESTAMPNS", None))
+#: struct timespec, as SO_TIMESTAMPNS delivers it (two native longs), and room for it.
+_TIMESPEC = struct.Struct("@ll")
+_TS_ANC_SIZE = socket.CMSG_SPACE(_TIMESPEC.size) if hasattr(socket, "CMSG_SPACE") else 0
 #: The ground station identity the selftest injects the fault as (sysid, compid).
 GCS_IDENTITY = (255, 190)
 _TEXT_RE = re.compile(r"motor (\d+)\D.*\(f=([0-9.]+)\)")
@@ -63,7 +76,8 @@ _TEXT_RE = re.compile(r"motor (\d+)\D.*\(f=([0-9.]+)\)")
 
 @dataclass
 class Heard:
-    """One message the hub received: arrival time (time.time()), sender address, message."""
+    """One message the hub received: arrival time (Unix time; the kernel's receive stamp
+    where it gives one), sender address, message."""
 
     t: float
     addr: tuple
@@ -80,6 +94,25 @@ class Hub:
 
     def __init__(self, host: str = "127.0.0.1", max_keep: int = 500_000) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        # This thread shares its process (and the GIL) with whatever runs the hub: a
+        # test runner's garbage collection or a loaded machine can stall it.  The
+        # default receive buffer (~200 datagrams here, ~0.3 s of two vehicles) then
+        # overflowed, the kernel dropped what the vehicles sent, and the monitor saw
+        # a data gap and started learning again, mid-test.  4 MiB (the kernel clamps
+        # it to net.core.rmem_max) holds seconds.
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, HUB_RCVBUF)
+        except OSError:
+            pass
+        # Arrival times from the kernel (SO_TIMESTAMPNS, Linux), not from this thread's
+        # clock once it gets round to the datagram: a stall must not make an alert late.
+        self._kernel_time = False
+        if _SO_TIMESTAMPNS is not None:
+            try:
+                self.sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+                self._kernel_time = True
+            except OSError:
+                pass
         self.sock.bind((host, 0))
         self.sock.setblocking(False)
         self.host = host
@@ -105,12 +138,27 @@ class Hub:
                 continue
             for _ in range(1000):  # bounded burst per wake-up
                 try:
-                    data, addr = self.sock.recvfrom(65535)
+                    data, addr, t = self._recv()
                 except (BlockingIOError, InterruptedError):
                     break
                 except OSError:
                     break
-                self._take(data, addr, time.time())
+                self._take(data, addr, t)
+
+    def _recv(self) -> tuple[bytes, tuple, float]:
+        """One datagram, its sender and its arrival time (the kernel's where it tells)."""
+        if not self._kernel_time:
+            data, addr = self.sock.recvfrom(65535)
+            return data, addr, time.time()
+        data, anc, _flags, addr = self.sock.recvmsg(65535, _TS_ANC_SIZE)
+        now = time.time()
+        for level, kind, raw in anc:
+            if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(raw) >= _TIMESPEC.size:
+                sec, nsec = _TIMESPEC.unpack_from(raw)
+                t = sec + nsec * 1e-9
+                if now - 3600.0 < t <= now + 0.01:      # a stamp on the clock time.time() reads
+                    return data, addr, t
+        return data, addr, now
 
     def parse(self, data: bytes) -> list[Message]:
         """The messages in one datagram."""

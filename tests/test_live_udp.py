@@ -89,7 +89,11 @@ def test_two_vehicles_own_pipelines_fault_on_one_and_capture_of_everything_sent(
             assert [h for h in st if h.t < t_fault] == []          # nothing during the healthy phase
             assert {h.msg.sysid for h in st} == {2}
             crit = [h for h in st if h.msg.fields["severity"] == 2 and h.t <= t_fault + 1.0]
-            assert crit, [h.msg.fields["text"] for h in st]
+            # on failure: each alert's time from the injection, and vehicle 2's status changes
+            # (a "stale" or "learning" after the healthy phase is a gap in what reached the monitor)
+            assert crit, ([(round(h.t - t_fault, 3), h.msg.fields["text"]) for h in st],
+                          [(round(e["t_wall"] - t_fault, 3), e["status"]) for e in _json_lines(mon)
+                           if e.get("type") == "status" and e.get("sysid") == 2])
             m = TEXT_RE.search(crit[-1].msg.fields["text"])
             assert int(m.group(1)) == 3
             assert abs(float(m.group(2)) - 0.6) <= 0.05 + 1e-9   # the text carries 2 decimals

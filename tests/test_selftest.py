@@ -104,3 +104,45 @@ def test_children_run_this_mavfdi_not_one_in_the_working_directory(tmp_path):
     where = subprocess.run([*python_cmd()[:2], "-c", "import mavfdi; print(mavfdi.__file__)"], cwd=tmp_path,
                            capture_output=True, text=True, env=child_env(), timeout=60)
     assert Path(where.stdout.strip()).resolve() == Path(mavfdi.__file__).resolve()
+
+
+def test_hub_loses_nothing_and_keeps_arrival_times_while_its_thread_is_stalled():
+    """The hub's thread shares the GIL with whatever runs it.  A CI run's test process
+    stalled it; with the default receive buffer (~200 datagrams) the kernel dropped what
+    the vehicles sent, and the monitor saw a data gap mid-test.  1.5 s of two vehicles'
+    traffic (~800 datagrams/s) must survive a stall, and keep its arrival times."""
+    import socket
+
+    from mavfdi.mavlink import MavEncoder
+    from mavfdi.selftest import Hub
+
+    enc = MavEncoder(1, 1)
+    with Hub() as hub:
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            dest = ("127.0.0.1", hub.port)
+            tx.sendto(enc.encode("HEARTBEAT", type=2, autopilot=3, base_mode=0, custom_mode=0,
+                                 system_status=4), dest)
+            assert hub.wait_for(lambda h: h.msg.name == "HEARTBEAT", 2.0)
+            n, sent_at = 1200, []
+            with hub.lock:                                   # the stall: the hub cannot take any
+                t0 = time.time()
+                for i in range(n):
+                    tx.sendto(enc.encode("HEARTBEAT", type=2, autopilot=3, base_mode=0, custom_mode=i + 1,
+                                         system_status=4), dest)
+                    sent_at.append(time.time())
+                    if i % 100 == 99:
+                        time.sleep(0.1)
+                stalled_s = time.time() - t0
+            deadline = time.monotonic() + 5.0
+            numbered = lambda h: h.msg.fields["custom_mode"] > 0      # noqa: E731
+            while len(hub.messages(numbered)) < n and time.monotonic() < deadline:
+                time.sleep(0.05)
+        finally:
+            tx.close()
+        got = hub.messages(numbered)
+    assert stalled_s > 1.0
+    assert len(got) == n                                     # none dropped
+    if hub._kernel_time:                                     # Linux: the kernel's receive stamps
+        late = max(h.t - sent_at[int(h.msg.fields["custom_mode"]) - 1] for h in got)
+        assert late < 0.05, late                             # not the time the thread got round to it

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import socket
 
 from mavfdi.mavlink import Message, parse_packets
@@ -22,7 +23,28 @@ def free_udp_port() -> int:
         s.close()
 
 
-class RecordingHub(Hub):
+class _QuietCollector:
+    """Start: collect, then freeze what this test process holds; close: thaw.
+
+    The hub's thread routes the vehicles' datagrams inside the test process.  Late in a
+    suite that process holds ~350k objects, and a full garbage collection over them
+    took 0.25-0.43 s (0.69 s seen as a hub's longest lag): a stall of the router, not
+    of anything a user runs.  Frozen objects are not scanned, so a collection during the
+    test only walks what the test made."""
+
+    def start(self):
+        gc.collect()
+        gc.freeze()
+        return super().start()
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            gc.unfreeze()
+
+
+class RecordingHub(_QuietCollector, Hub):
     """The selftest's :class:`~mavfdi.selftest.Hub`, which also keeps every datagram's raw bytes
     per sender address (:attr:`raw`) and parses with ``signing_key`` (signed packets are
     then marked ``signed``; unsigned ones are still kept)."""
@@ -41,7 +63,7 @@ class RecordingHub(Hub):
         super()._take(data, addr, t)
 
 
-class EndpointHub(Hub):
+class EndpointHub(_QuietCollector, Hub):
     """A :class:`~mavfdi.selftest.Hub` that forwards nothing: one endpoint (a ground
     station on someone's output) that records what it hears and sends what it is told."""
 
