@@ -19,7 +19,9 @@ only, not against the functions it calls in other modules, so an edited
 therefore lives in a directory named after a hash of every package source
 that holds compiled code (``~/.cache/mavfdi/numba-<hash>``, or
 ``$XDG_CACHE_HOME``; ``NUMBA_CACHE_DIR`` set by the user wins): any change
-to them starts a fresh cache, and an unchanged version shares it.
+to them starts a fresh cache, and an unchanged version shares it.  Inside it a
+function is filed by its package-relative folder and its file's contents, not by
+where the copy lives, so a checkout and its installed copy compile once between them.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from numba import njit as _njit
 
 def _compiled_sources_hash() -> str:
     h = hashlib.sha1(numba.__version__.encode())
-    pkg = Path(__file__).resolve().parent
+    pkg = _PKG
     for p in sorted(pkg.rglob("*.py")):
         b = p.read_bytes()
         if b"njit" in b:
@@ -64,8 +66,14 @@ def _set_cache_dir(keep: int = 8) -> None:
     except OSError:
         return          # no writable home: numba's default (beside the sources)
     numba.config.CACHE_DIR = str(d)
+    global _OWN_CACHE_DIR
+    _OWN_CACHE_DIR = d
 
 
+#: The content-named cache directory this module chose (None: the user's NUMBA_CACHE_DIR,
+#: or no writable home).
+_OWN_CACHE_DIR: Path | None = None
+_PKG = Path(__file__).resolve().parent
 _set_cache_dir()
 
 #: Largest number of motors a vehicle may have (ArduPilot's dodeca-hexa has 12).
@@ -130,10 +138,44 @@ class _FastLoadCache(_FunctionCache):  # type: ignore[misc, valid-type]
 
 
 def loads_fast(dispatcher):
-    """Make a ``cache=True`` numba dispatcher load its cached code the fast way (see above)."""
+    """Make a ``cache=True`` numba dispatcher load its cached code the fast way (see above),
+    from the cache every copy of these sources shares (below)."""
+    _shared_location(dispatcher)
     if _LOAD_FAST and type(getattr(dispatcher, "_cache", None)) is _FunctionCache:
         dispatcher._cache.__class__ = _FastLoadCache
     return dispatcher
+
+
+# ------------------------------------------------------------ one cache for every copy
+# numba files a cached function under a hash of its source file's folder and checks
+# it against the file's mtime, so two copies of one mavfdi (a checkout and its
+# installed copy, or a reinstall) compiled it twice: ~30 s each on 2 cores, twice in
+# a fresh clone's test run.  In the content-named directory (see the module's
+# docstring) a function is filed under its package-relative folder instead and
+# stamped with its file's contents, so identical sources share one compiled copy.
+# The entry's key is numba's own: the signature, the target, and the bytecode.
+try:
+    from numba.core.caching import IndexDataCacheFile as _IndexDataCacheFile
+except ImportError:  # pragma: no cover - a numba without it: numba's own locations
+    _IndexDataCacheFile = None
+
+
+def _shared_location(dispatcher) -> None:
+    cache = getattr(dispatcher, "_cache", None)
+    if _OWN_CACHE_DIR is None or _IndexDataCacheFile is None or not isinstance(cache, _FunctionCache):
+        return
+    try:
+        src = Path(dispatcher.py_func.__code__.co_filename).resolve()
+        rel = src.relative_to(_PKG)
+        folder = _OWN_CACHE_DIR / ("mavfdi-" + "-".join(rel.parent.parts) if rel.parent.parts else "mavfdi")
+        folder.mkdir(parents=True, exist_ok=True)
+        stamp = ("mavfdi", rel.as_posix(), hashlib.sha1(src.read_bytes()).hexdigest())
+        cache_file = _IndexDataCacheFile(cache_path=str(folder), filename_base=cache._impl.filename_base,
+                                         source_stamp=stamp)
+    except (AttributeError, ValueError, OSError):
+        return                                   # not a package file, or no room: numba's own
+    cache._cache_path = str(folder)
+    cache._cache_file = cache_file
 
 
 def njit(fn):

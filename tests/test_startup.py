@@ -74,3 +74,47 @@ def test_root_help_still_lists_every_command():
     bad = subprocess.run([sys.executable, "-m", "mavfdi", "nosuch"], env=_env(), capture_output=True, text=True,
                          timeout=120)
     assert bad.returncode != 0 and "nosuch" in bad.stderr
+
+
+SHARED_PROBE = """
+import mavfdi
+from mavfdi.alerts import _shown
+from mavfdi.jit import LOAD_STATS, _OWN_CACHE_DIR
+_shown(0.5)
+print(LOAD_STATS["fast"], _OWN_CACHE_DIR, mavfdi.__file__)
+"""
+
+
+def test_two_copies_of_the_same_sources_share_one_compiled_cache(tmp_path):
+    """A checkout and its installed copy (a fresh clone's test run has both) compiled every
+    function twice, ~30 s each: numba files code under the source folder's path and checks
+    it against the file's mtime.  Identical sources in two folders now share it; an edited
+    copy does not take the other's code."""
+    import shutil
+
+    import mavfdi
+
+    src = Path(mavfdi.__file__).resolve().parent
+    copies = []
+    for name in ("checkout", "installed", "edited"):
+        shutil.copytree(src, tmp_path / name / "mavfdi", ignore=shutil.ignore_patterns("__pycache__"))
+        copies.append(tmp_path / name)
+    alerts = copies[2] / "mavfdi" / "alerts.py"
+    alerts.write_text(alerts.read_text() + "\n# an edit\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "PYTHONPATH")}
+    env["XDG_CACHE_HOME"] = str(tmp_path / "cache")
+
+    def run(where: Path) -> tuple[int, str]:
+        p = subprocess.run([sys.executable, "-c", SHARED_PROBE], cwd=tmp_path, env={**env, "PYTHONPATH": str(where)},
+                           capture_output=True, text=True, timeout=300)
+        assert p.returncode == 0, p.stderr
+        fast, cache_dir, imported = p.stdout.split()
+        assert Path(imported).parent.parent == where
+        return int(fast), cache_dir
+
+    first, dir1 = run(copies[0])
+    second, dir2 = run(copies[1])
+    edited, dir3 = run(copies[2])
+    assert (first, second) == (0, 1)         # compiled once, then loaded by the other copy
+    assert dir1 == dir2
+    assert edited == 0 and dir3 != dir1      # other sources: another cache, compiled afresh
