@@ -96,7 +96,7 @@ class Hub:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         # This thread shares its process (and the GIL) with whatever runs the hub: a
         # test runner's garbage collection or a loaded machine can stall it.  The
-        # default receive buffer (~200 datagrams here, ~0.3 s of two vehicles) then
+        # default receive buffer (256 datagrams here, ~0.3 s of two vehicles) then
         # overflowed, the kernel dropped what the vehicles sent, and the monitor saw
         # a data gap and started learning again, mid-test.  4 MiB (the kernel clamps
         # it to net.core.rmem_max) holds seconds.
