@@ -131,8 +131,9 @@ STATE_FIELDS = [
     ("act_prev", *_VN), ("has_act_prev", "b1"), ("step_prev", "b1"), ("lim_prev", "b1"),
     # rate meters: last time, has last, mean interval, has mean
     ("g_meter", "f8", (4,)), ("s_meter", "f8", (4,)),
-    # the last servo intervals (ring, SERVO_IV_MAX), how many were pushed: their median is
-    # the stream's nominal interval, which lost samples do not stretch (servo_typical_n)
+    # the last servo intervals (ring, SERVO_IV_MAX), how many were pushed, and the stream's
+    # nominal interval (servo_nominal_dt: their median, which lost samples do not stretch; 0
+    # while unknown)
     ("s_iv", "f8", (SERVO_IV_MAX,)), ("s_iv_n", "i8"), ("s_nom", "f8"),
     ("gyro_prev", *_V3), ("has_gprev", "b1"), ("acc_f", *_V3), ("has_accf", "b1"),
     ("airborne", "b1"), ("low_s", "f8"),
@@ -280,13 +281,13 @@ def _servo_interval_push(st, t, max_gap_s):
 @njit
 def servo_nominal_dt(st, tn):
     """The servo stream's nominal interval: the median of its last ``servo_typical_n``
-    intervals (0 when it has fewer than 3).  The rate meter's mean interval weighs each
-    interval by its length, so one lost sample at 10 Hz moves it by a third
-    (0.1 -> 0.13 s); the median ignores a lost sample and follows a real rate change
-    within half the window."""
+    intervals; with fewer than 3, the rate meter's mean interval (0 while it has none).
+    The mean weighs each interval by its length, so one lost sample at 10 Hz moves it by
+    a third (0.1 -> 0.13 s); the median ignores a lost sample and follows a real rate
+    change within half the window."""
     k = min(st.s_iv_n, int(tn.servo_typical_n), SERVO_IV_MAX)
     if k < 3:
-        return 0.0
+        return st.s_meter[2] if st.s_meter[3] != 0.0 else 0.0
     buf = np.empty(k)
     for i in range(k):                 # the newest k, in order (insertion sort: k <= 32)
         x = st.s_iv[(st.s_iv_n - 1 - i) % SERVO_IV_MAX]
@@ -382,8 +383,8 @@ def on_servo(st, cf, tn, t, pwm_all):
     n = cf.n
     st.n_servo += 1
     _servo_interval_push(st, t, tn.stale_s)
-    st.s_nom = servo_nominal_dt(st, tn)       # once per servo sample, not per gyro step
     _meter_tick(st.s_meter, t, tn.stale_s, tn.rate_tau_s)
+    st.s_nom = servo_nominal_dt(st, tn)       # once per servo sample, not per gyro step
     # Motors stopped (disarmed): every output at or below pwm_min; no command at
     # all: an impossible value (65535, NaN, 0 or anything well below pwm_min: MOT_SAFE_DISARM's
     # 0, a corrupt value) on any.  Armed ArduPilot idles at pwm_min + spin_arm *
@@ -619,11 +620,8 @@ def on_gyro(st, cf, tn, t, wx, wy, wz):
             # stale against the stream's nominal interval: against the mean, which lost
             # samples stretch, a 10 Hz stream with 5 % loss held only commands 0.23 s old,
             # and a fault was declared on evidence gathered over a 0.18-0.22 s old command
-            nom = st.s_nom
-            if nom <= 0.0 and st.s_meter[3] != 0.0:
-                nom = st.s_meter[2]
-            st.servo_gap = (tn.servo_gap_factor > 0 and nom > 0.0
-                          and t - st.t_servo > tn.servo_gap_factor * nom)
+            st.servo_gap = (tn.servo_gap_factor > 0 and st.s_nom > 0.0
+                          and t - st.t_servo > tn.servo_gap_factor * st.s_nom)
             st.servo_dt = st.s_meter[2] if st.s_meter[3] != 0.0 else 0.0
             st.servo_t = st.t_servo
             isolation_update(st, cf, tn, dt, st.jw, st.u_lag, st.tau_cmd, st.tau_act)
