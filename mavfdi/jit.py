@@ -40,22 +40,28 @@ import numba
 from numba import njit as _njit
 
 
-def _compiled_sources_hash() -> str:
+def _compiled_sources() -> tuple[str, dict[str, str]]:
+    """The hash that names the cache directory (numba's version and every package source
+    that holds compiled code), and each such source's own digest by package-relative path
+    (the stamp of its functions' entries: :func:`_shared_location`).  One read per file."""
     h = hashlib.sha1(numba.__version__.encode())
-    pkg = _PKG
-    for p in sorted(pkg.rglob("*.py")):
+    digests = {}
+    for p in sorted(_PKG.rglob("*.py")):
         b = p.read_bytes()
         if b"njit" in b:
-            h.update(p.relative_to(pkg).as_posix().encode())
+            rel = p.relative_to(_PKG).as_posix()
+            h.update(rel.encode())
             h.update(b)
-    return h.hexdigest()[:16]
+            digests[rel] = hashlib.sha1(b).hexdigest()
+    return h.hexdigest()[:16], digests
 
 
 def _set_cache_dir(keep: int = 8) -> None:
     if os.environ.get("NUMBA_CACHE_DIR"):
         return
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "mavfdi"
-    d = base / f"numba-{_compiled_sources_hash()}"
+    name, digests = _compiled_sources()
+    d = base / f"numba-{name}"
     try:
         d.mkdir(parents=True, exist_ok=True)
         if not os.access(d, os.W_OK):
@@ -66,13 +72,14 @@ def _set_cache_dir(keep: int = 8) -> None:
     except OSError:
         return          # no writable home: numba's default (beside the sources)
     numba.config.CACHE_DIR = str(d)
-    global _OWN_CACHE_DIR
-    _OWN_CACHE_DIR = d
+    global _OWN_CACHE_DIR, _SOURCE_DIGESTS
+    _OWN_CACHE_DIR, _SOURCE_DIGESTS = d, digests
 
 
 #: The content-named cache directory this module chose (None: the user's NUMBA_CACHE_DIR,
-#: or no writable home).
+#: or no writable home), and the digests of the sources it was named after.
 _OWN_CACHE_DIR: Path | None = None
+_SOURCE_DIGESTS: dict[str, str] = {}
 _PKG = Path(__file__).resolve().parent
 _set_cache_dir()
 
@@ -165,13 +172,14 @@ def _shared_location(dispatcher) -> None:
     if _OWN_CACHE_DIR is None or _IndexDataCacheFile is None or not isinstance(cache, _FunctionCache):
         return
     try:
-        src = Path(dispatcher.py_func.__code__.co_filename).resolve()
-        rel = src.relative_to(_PKG)
+        rel = Path(dispatcher.py_func.__code__.co_filename).resolve().relative_to(_PKG)
+        digest = _SOURCE_DIGESTS.get(rel.as_posix())
+        if digest is None:
+            return                               # not a source the directory was named after
         folder = _OWN_CACHE_DIR / ("mavfdi-" + "-".join(rel.parent.parts) if rel.parent.parts else "mavfdi")
         folder.mkdir(parents=True, exist_ok=True)
-        stamp = ("mavfdi", rel.as_posix(), hashlib.sha1(src.read_bytes()).hexdigest())
         cache_file = _IndexDataCacheFile(cache_path=str(folder), filename_base=cache._impl.filename_base,
-                                         source_stamp=stamp)
+                                         source_stamp=("mavfdi", rel.as_posix(), digest))
     except (AttributeError, ValueError, OSError):
         return                                   # not a package file, or no room: numba's own
     cache._cache_path = str(folder)
