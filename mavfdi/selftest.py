@@ -60,12 +60,13 @@ from .mavlink.enums import (FAILURE_TYPE_SLOW, FAILURE_UNIT_SYSTEM_MOTOR, MAV_CM
 
 #: The hub's receive buffer, bytes (what a stalled hub thread can fall behind by).
 HUB_RCVBUF = 4 << 20
-#: SO_TIMESTAMPNS where its number is known: Linux's generic socket options (35; the
-#: socket module does not name it).  Elsewhere arrival is this thread's time.time().
-_SO_TIMESTAMPNS = (getattr(socket, "SO_TIMESTAMPNS", 35) if sys.platform.startswith("linux")
-                   and platform.machine().lower() in ("x86_64", "amd64", "i386", "i686", "aarch64", "arm64",
-                                                      "armv7l", "armv6l", "riscv64", "ppc64le", "s390x")
-                   else getattr(socket, "SO_TIMESTAMPNS", None))
+#: SO_TIMESTAMPNS where its number is known: the socket module's, or Linux's generic
+#: socket options (35; the socket module does not name it).  None: arrival is this
+#: thread's time.time().
+_SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", None)
+if _SO_TIMESTAMPNS is None and sys.platform.startswith("linux") and platform.machine().lower() in (
+        "x86_64", "amd64", "i386", "i686", "aarch64", "arm64", "armv7l", "armv6l", "riscv64", "ppc64le", "s390x"):
+    _SO_TIMESTAMPNS = 35
 #: struct timespec, as SO_TIMESTAMPNS delivers it (two native longs), and room for it.
 _TIMESPEC = struct.Struct("@ll")
 _TS_ANC_SIZE = socket.CMSG_SPACE(_TIMESPEC.size) if hasattr(socket, "CMSG_SPACE") else 0
