@@ -106,6 +106,13 @@ def simulate(
     seed: Annotated[int, typer.Option("--seed", help="Seed of every random stream (gusts, noise, manoeuvre, link).")] = 0,
     manoeuvre: Annotated[str, typer.Option(
         "--manoeuvre", help="hover | moderate (~10 deg) | aggressive (~30 deg, 90 deg/s yaw).")] = "hover",
+    variability: Annotated[str, typer.Option(
+        "--variability", help="none | real-like: a real vehicle's wandering trim (per-flight and slowly "
+                              "drifting rotor efficiencies, a drifting roll/pitch/yaw trim torque, a trim that "
+                              "moves with airspeed), sized to healthy flights of real ArduCopter quads.")] = "none",
+    dataflash_rates: Annotated[bool, typer.Option(
+        "--dataflash-rates", metavar="", help="Gyro at 25 Hz and servo outputs at 10 Hz, as ArduCopter logs IMU "
+                                              "and RCOU by default (a --rate given wins).")] = False,
     mismatch: Annotated[bool, typer.Option(
         "--mismatch", metavar="", help="Make the plant's true kT, kQ, expo and motor lag differ from the vehicle file "
                            "(the truth file records them).")] = False,
@@ -156,7 +163,7 @@ def simulate(
                   param4 = remaining fraction (default 0).
     """
     from ..sim.emitter import EmitterConfig, run_live, write_simulated_log
-    from ..sim.plant import Plant, SimConfig
+    from ..sim.plant import Plant, SimConfig, with_variability
 
     if (out is None) == (connect is None):
         raise MavfdiError("give exactly one of --out FILE.tlog or --connect CONNECTION")
@@ -177,6 +184,9 @@ def simulate(
     if remove_output:
         (rotor, onset), kind = parse_removal(remove_output), "output_removed"
     rates = dict(parse_rate(r) for r in (rate or []))
+    if dataflash_rates:
+        gname = {"highres": "HIGHRES_IMU", "scaled": "SCALED_IMU", "scaled2": "SCALED_IMU2"}.get(gyro_msg, "HIGHRES_IMU")
+        rates = {gname: 25.0, "SERVO_OUTPUT_RAW": 10.0, **rates}
     v_start = v_end = 0.0
     if battery_volts is not None:
         try:
@@ -194,6 +204,7 @@ def simulate(
                         battery_sag=battery_sag, battery_duration_s=duration if duration > 0 else 600.0,
                         battery_v_start=v_start, battery_v_end=v_end,
                         mismatch=mismatch, manoeuvre=manoeuvre, seed=seed)
+        cfg = with_variability(cfg, variability)
         cfg.validate(veh.n_motors)
         if out is not None and rotor is not None and onset >= duration:
             raise ValueError(f"fault onset {onset} s is not inside the {duration} s flight")

@@ -101,6 +101,20 @@ class SimConfig:
     initial_rates_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     dt_s: float = 0.001                # internal step (1 kHz)
     gains: ControllerGains = field(default_factory=ControllerGains)
+    # ---- real-vehicle variability (all 0: a fixed trim; VARIABILITY_PRESETS["real-like"] sizes them
+    # to real ArduCopter quads).  Each rotor's efficiency (thrust and drag) is
+    # 1 + offset + drift(t); the trim torque drifts too, and moves with airspeed.
+    rotor_offset_sd: float = 0.0       # per-flight per-rotor efficiency offset, std (clipped at 2.5 std)
+    rotor_drift_sd: float = 0.0        # slow per-rotor efficiency drift (Ornstein-Uhlenbeck), stationary std
+    rotor_drift_tau_s: float = 20.0    # its correlation time, s
+    #: slow roll/pitch trim-torque drift (CG, battery, frame flex), std as a fraction of one
+    #: rotor's hover thrust times its arm; and yaw, as a fraction of one rotor's hover drag torque
+    trim_drift_frac: float = 0.0
+    yaw_trim_drift_frac: float = 0.0
+    trim_drift_tau_s: float = 15.0     # their correlation time, s
+    #: roll/pitch trim torque per m/s of horizontal speed (the body's own aerodynamics), as a
+    #: fraction of one rotor's hover thrust times its arm
+    airspeed_trim_frac: float = 0.0
 
     def validate(self, n_motors: int) -> None:
         """Raise ValueError with one line if a value is out of range."""
@@ -126,7 +140,45 @@ class SimConfig:
             raise ValueError("battery start and end voltages must both be > 0 (or both 0: no battery model)")
         if not 0.0 < self.dt_s <= 0.002:
             raise ValueError(f"internal step must be in (0, 0.002] s (>= 500 Hz), got {self.dt_s}")
+        if min(self.rotor_offset_sd, self.rotor_drift_sd, self.trim_drift_frac, self.yaw_trim_drift_frac,
+               self.airspeed_trim_frac) < 0 or self.rotor_offset_sd > 0.2 or self.rotor_drift_sd > 0.2:
+            raise ValueError("variability sizes must be >= 0 (rotor offset and drift std at most 0.2)")
+        if self.rotor_drift_tau_s <= 0 or self.trim_drift_tau_s <= 0:
+            raise ValueError("drift correlation times must be > 0 s")
         Manoeuvre(self.manoeuvre)  # raises on an unknown name
+
+    @property
+    def varies(self) -> bool:
+        """Whether any real-vehicle variability is on."""
+        return any(v > 0 for v in (self.rotor_offset_sd, self.rotor_drift_sd, self.trim_drift_frac,
+                                   self.yaw_trim_drift_frac, self.airspeed_trim_frac))
+
+
+#: Real-vehicle variability presets (:class:`SimConfig` fields).  "real-like" is sized to
+#: healthy flights of a real ArduCopter 4.x quad: each motor's share of the total command
+#: has a std of 0.016-0.043 within 2 s windows of hover, wanders by several hundredths over
+#: tens of seconds (8 s window means 1.016 -> 1.089 -> 1.027), its flight mean differs
+#: between flights by up to ~0.07, and the yaw-paired motors wander about twice as much as
+#: the others (tests/test_sim_variability.py checks the preset against these figures).
+VARIABILITY_PRESETS: dict[str, dict[str, float]] = {
+    "none": {"rotor_offset_sd": 0.0, "rotor_drift_sd": 0.0, "trim_drift_frac": 0.0,
+             "yaw_trim_drift_frac": 0.0, "airspeed_trim_frac": 0.0},
+    "real-like": {"rotor_offset_sd": 0.06, "rotor_drift_sd": 0.012, "rotor_drift_tau_s": 20.0,
+                  "trim_drift_frac": 0.03, "yaw_trim_drift_frac": 0.10, "trim_drift_tau_s": 15.0,
+                  "airspeed_trim_frac": 0.004},
+}
+
+
+#: The :class:`SimConfig` fields of the variability.
+VARIABILITY_FIELDS = ("rotor_offset_sd", "rotor_drift_sd", "rotor_drift_tau_s", "trim_drift_frac",
+                      "yaw_trim_drift_frac", "trim_drift_tau_s", "airspeed_trim_frac")
+
+
+def with_variability(cfg: SimConfig, name: str) -> SimConfig:
+    """``cfg`` with the variability preset ``name`` (``VARIABILITY_PRESETS``)."""
+    if name not in VARIABILITY_PRESETS:
+        raise ValueError(f"variability must be one of {', '.join(VARIABILITY_PRESETS)}, got {name!r}")
+    return replace(cfg, **VARIABILITY_PRESETS[name])
 
 
 @dataclass(frozen=True)
@@ -185,8 +237,12 @@ _CS_LEN = 16
 @njit(cache=True)
 def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_norm,
             esc_file, esc_true, om2max_true, a_motor, fault, sag, bias,
-            sp, dist, noise, out_w, out_q, out_u, out_pwm, out_z, ofault, mixer, batt):
+            sp, dist, noise, out_w, out_q, out_u, out_pwm, out_z, ofault, mixer, batt, eff, hv):
     """Advance ``n`` internal steps in place; write per-step outputs.
+
+    eff (n, nm): each rotor's efficiency (thrust and drag multiplier, 1 = the model's);
+    hv (3,): horizontal velocity north, east (m/s, state) and the roll/pitch trim torque
+    per m/s of horizontal speed (N m s/m; 0 = none).
 
     ofault (7,): output fault rotor (0-based, -1 none), kind (1 removed, 2 stuck),
     onset s, removal hold s, removal PWM us, stuck PWM us (NaN: hold the value at
@@ -314,7 +370,7 @@ def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_
                 ucmd = om2max_true * sagm * pwm_to_thrust(pwm, esc_true[0], esc_true[1], esc_true[2],
                                                           esc_true[3], esc_true[4])
             u[i] += a_motor * (ucmd - u[i])
-            ue[i] = u[i] * (fm if i == rot else 1.0)
+            ue[i] = u[i] * (fm if i == rot else 1.0) * eff[k, i]
             thrust += kT_true * ue[i]
         # ---------------- rigid body: J w' = -w x (J w) + B F u + dM   (eq 5)
         Jw0, Jw1, Jw2 = J[0] * w[0], J[1] * w[1], J[2] * w[2]
@@ -330,6 +386,13 @@ def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_
             tau0 += Bt[0, i] * ue[i]
             tau1 += Bt[1, i] * ue[i]
             tau2 += Bt[2, i] * ue[i]
+        if hv[2] != 0.0:
+            # the airframe's own aerodynamics: a trim torque that grows with airspeed,
+            # mostly in pitch (forward speed), half as much in roll (sideways)
+            yaw = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
+            cyw, syw = math.cos(yaw), math.sin(yaw)
+            tau1 -= hv[2] * (cyw * hv[0] + syw * hv[1])
+            tau0 += 0.5 * hv[2] * (cyw * hv[1] - syw * hv[0])
         w[0] += dt * tau0 / J[0]
         w[1] += dt * tau1 / J[1]
         w[2] += dt * tau2 / J[2]
@@ -351,6 +414,9 @@ def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_
         # vertical: thrust along body -z, quadratic drag (terminal speed ~ 15 m/s)
         xz[1] += dt * (g - thrust * rzz / mass - lin_drag * abs(xz[1]) * xz[1])
         xz[0] += dt * xz[1]
+        # horizontal: the thrust's tilt against linear drag (~5 m/s at 10 deg of tilt)
+        hv[0] += dt * (-thrust / mass * 2.0 * (q[1] * q[3] + q[0] * q[2]) - 0.35 * hv[0])
+        hv[1] += dt * (-thrust / mass * 2.0 * (q[2] * q[3] - q[0] * q[1]) - 0.35 * hv[1])
         for i in range(3):
             out_w[k, i] = w[i]
         for i in range(4):
@@ -391,6 +457,64 @@ class StepRecord:
     u_omega2: np.ndarray
     pwm_us: np.ndarray
     z_m: np.ndarray
+
+
+class Variability:
+    """What makes a real vehicle's trim wander (:class:`SimConfig`'s variability fields):
+    per-rotor efficiency ``1 + offset + drift(t)`` and a slow trim torque, both drawn per
+    internal step from their own seeded stream, in blocks, so any chunking gives the same
+    flight.  The drifts are Ornstein-Uhlenbeck processes (first-order Gauss-Markov, exact
+    discretisation ``x' = a x + sqrt(1 - a^2) sd n``) that start from their stationary
+    distribution.  Torques are sized against one rotor at hover: roll/pitch against its
+    thrust times the mean arm, yaw against its drag torque."""
+
+    _BLOCK = 1024
+
+    def __init__(self, cfg: SimConfig, vehicle: Vehicle, tp: TrueParams, u_hover: float, dt: float):
+        n = vehicle.n_motors
+        self.n = n
+        self.on = cfg.varies
+        arm = float(np.mean([math.hypot(m.x_m, m.y_m) for m in vehicle.motors]))
+        rp_unit = tp.thrust_coeff * u_hover * arm          # one rotor's hover thrust x arm, N m
+        yaw_unit = tp.torque_coeff * u_hover               # one rotor's hover drag torque, N m
+        #: the airspeed trim torque per m/s, N m s/m
+        self.airspeed_nm_per_ms = cfg.airspeed_trim_frac * rp_unit
+        rng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), 4]))
+        self._rng = rng
+        self.offset = np.clip(rng.normal(0.0, cfg.rotor_offset_sd, n), -2.5 * cfg.rotor_offset_sd,
+                              2.5 * cfg.rotor_offset_sd) if cfg.rotor_offset_sd > 0 else np.zeros(n)
+        self._a_r = math.exp(-dt / cfg.rotor_drift_tau_s)
+        self._a_t = math.exp(-dt / cfg.trim_drift_tau_s)
+        self._sd_r = cfg.rotor_drift_sd
+        self._sd_t = np.array([cfg.trim_drift_frac * rp_unit] * 2 + [cfg.yaw_trim_drift_frac * yaw_unit])
+        # stationary start
+        self._xr = rng.normal(0.0, 1.0, n) * self._sd_r
+        self._xt = rng.normal(0.0, 1.0, 3) * self._sd_t
+        self._buf = np.zeros((0, n + 3))
+        self._last = np.r_[1.0 + self.offset + self._xr, self._xt]
+
+    def _ou(self, x0, a, sd, k):
+        """k steps of OU processes (columns) from x0 (excluded), std sd, shape (k, len(x0))."""
+        white = self._rng.standard_normal((k, x0.size)) * (np.sqrt(1.0 - a * a) * sd)
+        y, _ = lfilter([1.0], [1.0, -a], white, axis=0, zi=(a * x0)[None, :])
+        return y
+
+    def draw(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """The next ``k`` steps: efficiency (k, n) and trim torque (k, 3) N m."""
+        if not self.on:
+            return np.ones((k, self.n)), np.zeros((k, 3))
+        while self._buf.shape[0] < k:
+            r = self._ou(self._xr, self._a_r, self._sd_r, self._BLOCK)
+            tq = self._ou(self._xt, self._a_t, self._sd_t, self._BLOCK)
+            self._xr, self._xt = r[-1].copy(), tq[-1].copy()
+            self._buf = np.concatenate([self._buf, np.hstack([1.0 + self.offset + r, tq])])
+        out, self._buf = self._buf[:k], self._buf[k:]
+        self._last = out[-1] if k else self._last
+        return out[:, :self.n], out[:, self.n:]
+
+    def efficiency_now(self) -> np.ndarray:
+        """Each rotor's efficiency at the last step drawn, shape (n,)."""
+        return self._last[:self.n].copy()
 
 
 class Plant:
@@ -466,6 +590,8 @@ class Plant:
         self._buf_dist = np.zeros((0, 3))
         self._buf_noise = np.zeros((0, 3))
         self._ctl_noise_std = cfg.gyro_noise_rad_s
+        self._vary = Variability(cfg, vehicle, tp, u_h, self.dt)
+        self._hv = np.array([0.0, 0.0, self._vary.airspeed_nm_per_ms])
 
     # ----------------------------------------------------------------- faults
     def set_fault(self, rotor: int | None, f: float = 1.0, onset_s: float | None = None,
@@ -534,6 +660,8 @@ class Plant:
         t = (self.k + np.arange(n)) * self.dt
         sp = self.manoeuvre.targets(t)
         dist, noise = self._draw(n)
+        eff, trim = self._vary.draw(n)
+        dist = dist + trim
         rec = StepRecord(t=t + self.dt, omega=np.empty((n, 3)), quat=np.empty((n, 4)),
                          u_omega2=np.empty((n, nm)), pwm_us=np.empty((n, nm)), z_m=np.empty(n))
         if n == 0:
@@ -542,7 +670,8 @@ class Plant:
                 self._fac, self.B_true, self.vehicle.J, self.true.thrust_coeff, self.vehicle.mass_kg,
                 self._hover_norm, self._esc_file, self._esc_true, self._om2max, self._a_motor,
                 self._fault, self._sag, self._bias, sp, dist, noise,
-                rec.omega, rec.quat, rec.u_omega2, rec.pwm_us, rec.z_m, self._ofault, self._mixer, self._batt)
+                rec.omega, rec.quat, rec.u_omega2, rec.pwm_us, rec.z_m, self._ofault, self._mixer, self._batt,
+                eff, self._hv)
         self.k += n
         self.pwm_us = rec.pwm_us[-1].copy()
         return rec
@@ -595,6 +724,9 @@ class Plant:
             d["ramp_s"] = self.fault_ramp_s
         if self.cfg.mismatch:
             d["true"] = self.true.as_dict()
+        if self.cfg.varies:
+            d["variability"] = {"rotor_offset": [round(float(x), 5) for x in self._vary.offset],
+                                **{k: getattr(self.cfg, k) for k in VARIABILITY_FIELDS}}
         return d
 
 
