@@ -188,6 +188,16 @@ def start_trim_text(trim: dict) -> str:
     return f"FDI: motor {trim['motor']} weak from start (trim f={trim['f']:.2f})"[:MAX_TEXT]
 
 
+def trim_spread_line(ts: dict) -> str:
+    """One console line for a learned trim spread (:attr:`mavfdi.monitor.Detector.trim_spread`,
+    the JSON's ``vehicle.trim_spread``), as analyze and the monitor's summary print it."""
+    sd = ts["motor_f_sd"]
+    span = f"{min(sd):.3f}" if max(sd) - min(sd) < 0.0005 else f"{min(sd):.3f}-{max(sd):.3f}"
+    scale = f" over ~{ts['time_scale_s']:.0f} s" if ts.get("time_scale_s") else ""
+    return (f"trim drift: f wanders by +/-{span} (1 sigma){scale}, learned from {ts['learned_s']:.0f} s "
+            f"of healthy flight (prior weight {100 * ts['prior_weight']:.0f} %)")
+
+
 def command_text(code: int, rotor: int, pwm_us: float | None) -> str:
     """The text of a command-fault alert (``pwm_us`` the output's PWM, us)."""
     if code == A_OUTPUT_REMOVED:

@@ -355,6 +355,7 @@ def _detect(data, tuning: Tuning, progress, batch: bool):
     counters = det.counters.as_dict()
     counters["battery_voltages"] = det.battery_voltages_used
     counters["start_trim"] = det.start_trim
+    counters["trim_spread"] = det.trim_spread
     return det.history.arrays(), det.alerts, counters, det.hover_source
 
 
@@ -449,6 +450,9 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
             f"{tuning.settle_s + tuning.learn_s:g} s reads f = {st['f']:.2f} (roll/pitch), {st['f_yaw']:.2f} (yaw). "
             "A loss there before the start is learned as normal, so the verdict cannot see it; "
             "a CG offset plus a tilted motor can look the same")
+    # How far this vehicle's trim wandered in healthy flight: the detector allows for it
+    # (a drift-sized deviation is no fault), and so the smallest loss it can resolve
+    result["vehicle"]["trim_spread"] = counters["trim_spread"]
     if battery["on"]:    # only with MOT_BAT_VOLT_MAX/MIN set: the section is unchanged without
         result["vehicle"]["battery_compensation"] = battery
     # Preset inertia and coefficients: the detector treats its model as rough

@@ -432,7 +432,7 @@ def verdict(methods: dict) -> dict:
 
 
 def run_accuracy(quick: bool = False, long: bool = False, seed: int = 0, jobs: int = 2,
-                 progress=None, params: dict | None = None) -> dict:
+                 progress=None, params: dict | None = None, real_like: bool = True) -> dict:
     """The whole benchmark: tune the baselines, run the evaluation set, summarise (pinned JSON)."""
     t0 = time.perf_counter()
     tuned = params or tune_baselines(seed, jobs, iterations=3 if quick else MATCH_ITERATIONS,
@@ -450,7 +450,13 @@ def run_accuracy(quick: bool = False, long: bool = False, seed: int = 0, jobs: i
     command_faults = run_command_faults(seed, quick, jobs, progress, long)
     from .bench_frames import run_frame_faults
     frame_faults = run_frame_faults(seed, quick, jobs, progress, long)
+    extra = {}
+    if real_like:
+        from .bench_reallike import RL_SIZES, run_real_like
+        h, f = RL_SIZES["quick" if quick else ("long" if long else "default")]
+        extra["real_like"] = run_real_like(seed, h, f, jobs, progress)
     return {
+        **extra,
         "command_faults": command_faults,
         "frame_faults": frame_faults,
         "methods": methods,
@@ -472,6 +478,15 @@ def _fmt(x, nd=3, pct=False):
 
 
 def markdown(report: dict) -> str:
+    """The report as Markdown: the observers' table, then each section."""
+    md = _markdown(report)
+    if "real_like" in report:
+        from .bench_reallike import real_like_markdown
+        md = md.rstrip("\n") + "\n\n" + real_like_markdown(report["real_like"])
+    return md
+
+
+def _markdown(report: dict) -> str:
     """The README table (and per-f / per-rate tables, the tuning and the verdict)."""
     M = report["methods"]
     c = report["config"]

@@ -82,6 +82,7 @@ _POS = (1e-9, math.inf)
 RANGES = {
     "min_steady_s": (1.0, 3600.0), "steady_rate_rad_s": (0.01, 10.0), "segment_s": (0.5, 600.0),
     "max_trim_change": (0.001, 2.0), "max_trim_dev": (0.01, 1.0), "trim_sigma_floor": (0.0, 0.5),
+    "between_flight_prior": (0.0, 0.5), "between_flight_prior_n": (0.0, 100.0),
     "between_flight_sigmas": (1.0, 100.0), "band_sigmas": (0.0, 100.0), "min_gyro_hz": (1.0, 10000.0),
     "min_servo_hz": (1.0, 10000.0), "min_excitation": (0.0, 10.0), "min_corr": (0.0, 1.0),
     "max_rel_sigma": (1e-4, 10.0), "scale_range": (1.0, 100.0), "lag_max_s": (0.01, 2.0),
@@ -112,9 +113,17 @@ class CalibrationConfig:
     #: is a damaged or wrong propeller or a heavy CG offset, not a vehicle to calibrate
     #: from.  Real vehicles trim by up to ~20 % (yaw trim, motor tilt).
     max_trim_dev: float = 0.3
-    #: Floor of a motor's flight-to-flight trim spread (1 sigma): good propellers on
-    #: one real quad varied by 0.0067 between flights (0.011 for its worst motor).
-    trim_sigma_floor: float = 0.007
+    #: Floor of a motor's flight-to-flight trim spread (1 sigma, in Omega^2 relative to
+    #: the motors' mean).  Real quads move their trim between healthy flights (CG and
+    #: battery placement, yaw-paired motors wandering together): one motor's mean share
+    #: of the command went 0.979, 1.058, 1.052 over three flights of one ArduCopter quad
+    #: (~0.06 in Omega^2 through its thrust curve), another quad's varied by 0.007.
+    trim_sigma_floor: float = 0.03
+    #: The flight-to-flight spread assumed before several flights measure it (1 sigma, as
+    #: above), weighted as ``between_flight_prior_n`` flights' worth of disagreement: one
+    #: flight cannot show how far the next one's trim will stand from it.
+    between_flight_prior: float = 0.06
+    between_flight_prior_n: float = 2.0
     #: Flights whose trims disagree by more than this many combined sigmas are not
     #: the same healthy vehicle.
     between_flight_sigmas: float = 5.0
@@ -647,7 +656,14 @@ def calibrate(flights: Iterable[Flight], base: Vehicle, *, config: CalibrationCo
             others = np.delete(T, k, axis=0)
             ref = others.mean(axis=0)
             ref_sd = others.std(axis=0, ddof=1) / math.sqrt(len(others)) if len(others) >= 2 else within[k]
-            tol = cfg.between_flight_sigmas * np.sqrt(within[k] ** 2 + ref_sd ** 2 + cfg.trim_sigma_floor ** 2)
+            # a healthy flight's trim stands from the others' by the flight-to-flight spread:
+            # the others' disagreement, shrunk towards the prior (a few flights say little)
+            d_o = len(others) - 1.0
+            sd_o = others.std(axis=0, ddof=1) if len(others) >= 2 else np.zeros(n)
+            var_b = ((d_o * sd_o ** 2 + cfg.between_flight_prior_n * cfg.between_flight_prior ** 2)
+                     / max(d_o + cfg.between_flight_prior_n, 1e-9))
+            tol = cfg.between_flight_sigmas * np.sqrt(within[k] ** 2 + ref_sd ** 2
+                                                      + np.maximum(var_b, cfg.trim_sigma_floor ** 2))
             bad = np.abs(T[k] - ref) - tol
             i = int(np.argmax(bad))
             if bad[i] > 0:
@@ -658,8 +674,12 @@ def calibrate(flights: Iterable[Flight], base: Vehicle, *, config: CalibrationCo
         sd_between = np.zeros(n)
         trim_sigma = within[0]
     # what a healthy flight's trim may stand from the calibrated one: flight to flight
-    # (floored), within a flight over a few seconds, and the calibration's own uncertainty
-    spread = np.sqrt(cfg.trim_sigma_floor ** 2 + sd_between ** 2 + seg_rms ** 2 + trim_sigma ** 2)
+    # (the flights' disagreement shrunk towards the prior, floored), within a flight over a
+    # few seconds, and the calibration's own uncertainty
+    dof = nf - 1.0
+    var_between = ((dof * sd_between ** 2 + cfg.between_flight_prior_n * cfg.between_flight_prior ** 2)
+                   / max(dof + cfg.between_flight_prior_n, 1e-9))
+    spread = np.sqrt(np.maximum(var_between, cfg.trim_sigma_floor ** 2) + seg_rms ** 2 + trim_sigma ** 2)
 
     # hover and thrust coefficient
     hover_thrust = float(np.dot(w, [t["hover_thrust"] for t in trims]))
@@ -823,9 +843,13 @@ def _check_healthy(fl: Flight, vehicle: Vehicle, tuning: Tuning,
         sel = fault & (h["rotor"] == rotor)
         t0 = float(h["t_s"][sel][0])
         f = float(np.median(h["f_hat"][sel, rotor - 1]))
+        spread = det.trim_spread
+        sd = spread["motor_f_sd"][rotor - 1] if spread else None
+        drift = (f", beyond the trim drift this flight showed (f +/- {sd:.3f}, 1 sigma; a fault needs "
+                 f"{tuning.drift_k:g} sigma more than {tuning.min_loss:g})") if sd is not None else ""
         raise CalibrationError(f"{fl.name}: not a healthy flight: against this calibration motor {rotor} "
                                f"delivers f = {f:.2f} from {t0:.1f} s ({100 * fault.sum() / judged.sum():.0f} % of "
-                               "the flight); calibrate from healthy flights only")
+                               f"the flight){drift}; calibrate from healthy flights only")
     return np.sqrt(det.state("var_d")), np.sqrt(det.state("var_s")), float(fault.sum() * dt)
 
 

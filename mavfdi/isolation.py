@@ -206,6 +206,13 @@ STATE_FIELDS = [
     # end of the first learning, read as a loss that was there before the detector started
     # (start_trim_fit): the rotor (0-based, -1 none), its loss from roll/pitch and from yaw, done
     ("s_u", *_VN), ("trim_rotor", "i8"), ("trim_theta", "f8"), ("trim_theta_yaw", "f8"), ("trim_done", "b1"),
+    # the vehicle's trim drift (how far the trim wanders from tau0 in healthy flight): the
+    # residual's mean over drift_tau_s, its learned variance per axis (from the prior
+    # var_t0, weighted as drift_prior_s of flight), the variance of its change over
+    # drift_lag_s, the flight time it learned from, and the last lagged mean and its time
+    ("tm", *_V3), ("var_t", *_V3), ("var_dt", *_V3), ("drift_s", "f8"), ("tm_lag", *_V3), ("t_lag", "f8"),
+    # per rotor, the loss that drift reads as, 1 sigma (drift_loss_sd_into)
+    ("drift_th", *_VN),
     # scratch of one step
     ("C", *_M3N), ("CW", *_M3N), ("theta", *_VN), ("chi2", *_VN), ("theta_s", *_VN), ("chi2_s", *_VN),
     ("sd_f", *_VN), ("sd_s", *_VN),
@@ -222,7 +229,7 @@ STATE_FIELDS = [
 #: (``cal_on``): its trim torque and the band the learned trim may move in about it,
 #: both per unit mean rotor input, N m/(rad/s)^2 (:mod:`mavfdi.calibration`).
 CONFIG_FIELDS = [("n", "i8"), ("B", *_M3N), ("sigma_floor", *_V3), ("rough", "b1"),
-                 ("cal_on", "b1"), ("cal_tau0n", *_V3), ("cal_bandn", *_V3)]
+                 ("cal_on", "b1"), ("cal_tau0n", *_V3), ("cal_bandn", *_V3), ("var_t0", *_V3)]
 
 
 @dataclass
@@ -277,6 +284,21 @@ def single_rotor_fit_into(C, r, inv_var, n, theta, chi2, sd):
             den = np.inf
         theta[i] = num / den
         chi2[i] = num * num / den if theta[i] > 0 else 0.0
+
+
+@njit
+def drift_loss_sd_into(C, inv_var, var_t, n, out):
+    """Per rotor, the standard deviation of the loss the trim drift reads as: the drift
+    (per-axis variance ``var_t``, N^2 m^2, independent axes) through rotor i's weighted
+    single-column fit, sqrt(sum_j (c_ij w_j)^2 var_t_j) / (c_i^T W c_i)."""
+    for i in range(n):
+        num = 0.0
+        den = 0.0
+        for j in range(3):
+            cw = C[j, i] * inv_var[j]
+            num += cw * cw * var_t[j]
+            den += cw * C[j, i]
+        out[i] = math.sqrt(num) / den if den > 0 else 0.0
 
 
 @njit
@@ -361,6 +383,14 @@ def isolation_init(st, cf):
     st.trim_theta = 0.0
     st.trim_theta_yaw = 0.0
     st.trim_done = False
+    st.drift_s = 0.0
+    st.t_lag = 0.0
+    for j in range(3):
+        st.tm[j] = 0.0
+        st.tm_lag[j] = 0.0
+        st.var_t[j] = cf.var_t0[j]
+        # an Ornstein-Uhlenbeck drift of the prior's time scale: E[dx^2] = 2 var (1 - e^(-lag/tau))
+        st.var_dt[j] = 2.0 * cf.var_t0[j] * (1.0 - math.exp(-2.0 / 20.0))
     isolation_reset(st)
 
 
@@ -578,6 +608,51 @@ def corroborate_update(st, cf, tn, tau_act, tau_cmd):
 
 
 @njit
+def drift_update(st, cf, tn, dt, r):
+    """Learn how far this vehicle's trim wanders from the baseline tau0 in healthy flight.
+
+    A real vehicle's trim is never still: CG and battery moves, each motor's efficiency
+    (temperature, wear), the airframe's trim with airspeed and yaw all drift over tens of
+    seconds, and tau0, which follows over ``baseline_tau_s``, lags them.  The lag is a
+    residual the slow test and its CUSUM would read as a small loss.  Per axis, ``tm`` is
+    the residual's mean over ``drift_tau_s`` (gusts average out, a drift does not) and
+    ``var_t`` a running mean of tm^2 that starts from the prior ``var_t0`` weighted as
+    ``drift_prior_s`` of flight, then remembers ``drift_memory_s``.  Each step's tm^2 is
+    clipped at ``drift_clip`` squared times var_t, so that a loss the tests have not
+    declared yet moves the spread by little.  Learned while no fault is declared (a
+    suspect still learns: a drift is what makes one).  ``var_dt``, the variance of tm's
+    change over ``drift_lag_s``, gives the drift's time scale (:func:`drift_time_scale`)."""
+    s = st.iso_state
+    if tn.drift_k <= 0.0 and tn.drift_k_fast <= 0.0:
+        return                      # the allowance is off: var_t stays at its prior
+    if not st.baseline_ready or s == S_FAULT or s == S_AMBIG or st.iso_defer or st.servo_gap:
+        return
+    a = _ew(dt, tn.drift_tau_s)
+    for j in range(3):
+        st.tm[j] += a * (r[j] - st.tm[j])
+    st.drift_s += dt
+    if st.drift_s < tn.drift_tau_s:
+        return                      # tm still starting
+    b = max(dt / (tn.drift_prior_s + st.drift_s), _ew(dt, tn.drift_memory_s))
+    clip2 = tn.drift_clip * tn.drift_clip
+    for j in range(3):
+        x2 = min(st.tm[j] * st.tm[j], clip2 * st.var_t[j] + cf.sigma_floor[j] ** 2)
+        # less what the gusts leave in a drift_tau_s mean: the slow residual's level (a mean
+        # over slow_tau_s) shrunk by the longer average, which the slow test counts already
+        g = st.var_s[j] * tn.slow_tau_s / tn.drift_tau_s
+        st.var_t[j] = max(st.var_t[j] + b * (x2 - g - st.var_t[j]), 0.0)
+    if st.t_run - st.t_lag >= tn.drift_lag_s or st.t_lag > st.t_run:
+        if st.t_lag > 0.0 and st.t_lag <= st.t_run:
+            bl = max(tn.drift_lag_s / (tn.drift_prior_s + st.drift_s), _ew(tn.drift_lag_s, tn.drift_memory_s))
+            for j in range(3):
+                d = st.tm[j] - st.tm_lag[j]
+                st.var_dt[j] += bl * (min(d * d, 4.0 * clip2 * st.var_t[j]) - st.var_dt[j])
+        for j in range(3):
+            st.tm_lag[j] = st.tm[j]
+        st.t_lag = st.t_run
+
+
+@njit
 def _corroborated(st, tn, rotor):
     return rotor >= 0 and st.t_run - st.t_corr[rotor] <= tn.corroborate_s
 
@@ -614,7 +689,9 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         var_w = (tn.model_error_frac * tau_dev) ** 2 + cf.sigma_floor[j] ** 2
         var = st.var_d[j] + var_w
         st.inv_var[j] = 1.0 / var
-        st.inv_var_s[j] = 1.0 / (st.var_s[j] + var_w)
+        # the slow test (and its CUSUM) also allow for how far this vehicle's trim wanders
+        # from tau0 in healthy flight (var_t, learned): a drift-sized offset is no loss
+        st.inv_var_s[j] = 1.0 / (st.var_s[j] + var_w + st.var_t[j])
         st.z_axis[j] = abs(r[j]) / math.sqrt(var)
     C, CW = st.C, st.CW
     for i in range(n):
@@ -626,6 +703,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     # for small ones, which band-limited gusts would otherwise hide.
     single_rotor_fit_into(C, r, st.inv_var, n, st.theta, st.chi2, st.sd_f)
     single_rotor_fit_into(C, rs, st.inv_var_s, n, st.theta_s, st.chi2_s, st.sd_s)
+    drift_loss_sd_into(C, st.inv_var_s, st.var_t, n, st.drift_th)
     best_f = argmax_last(st.chi2, n, -1)
     best_s = argmax_last(st.chi2_s, n, -1)
     z_f = math.sqrt(st.chi2[best_f])
@@ -809,11 +887,15 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         corroborate_update(st, cf, tn, tau_act, tau_cmd)
     learned = tn.learn_s + st.learned_s
     warm = max(1.0, math.sqrt(tn.warm_s / learned))
-    over_f = z_f > tn.z_threshold * warm and st.theta[best_f] > tn.min_loss
+    over_f = (z_f > tn.z_threshold * warm
+              and st.theta[best_f] > tn.min_loss + tn.drift_k_fast * st.drift_th[best_f])
     # The slow residual restarts with a (re)start; its test waits until it has
     # averaged over two of its time constants, as its learned level assumes.
     slow_ready = st.t_run >= tn.settle_s + 2.0 * tn.slow_tau_s
-    over_sl = slow_ready and z_s > tn.z_slow_threshold * warm and st.theta_s[best_s] > tn.min_loss
+    # ... and, like the CUSUM, only a loss beyond what this vehicle's trim drift explains
+    # (drift_k of its learned spread in loss units): drift-sized deviations are no fault
+    over_sl = (slow_ready and z_s > tn.z_slow_threshold * warm
+               and st.theta_s[best_s] > tn.min_loss + tn.drift_k * st.drift_th[best_s])
     # A small loss is a step that stays; a gust is band-limited and averages out.  A
     # CUSUM per rotor of the slow test's signed statistic (the weighted projection of
     # the slow residual on the rotor's column, sigmas) accumulates a lasting offset:
@@ -825,7 +907,10 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         for i in range(n):
             sd = st.sd_s[i]
             k = max(tn.cusum_k, 0.5 * tn.min_loss * sd)
-            st.cu[i] = min(max(st.cu[i] + dt / tn.slow_tau_s * (st.theta_s[i] * sd / warm - k), 0.0),
+            # a drift lasts as a small loss does: only what lies beyond drift_k of the
+            # drift's spread counts (a gust averages out, a drift wanders back)
+            th = st.theta_s[i] - tn.drift_k * st.drift_th[i]
+            st.cu[i] = min(max(st.cu[i] + dt / tn.slow_tau_s * (th * sd / warm - k), 0.0),
                            tn.cusum_cap * tn.cusum_h)
         best_c = argmax_last(st.cu, n, -1)
     prev = st.iso_state
@@ -936,6 +1021,8 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
                 st.cu[i] = 0.0
         st.cu_hold = False
 
+    drift_update(st, cf, tn, dt, r)
+
     # Baseline and disturbance levels keep tracking while healthy and the residual
     # is unremarkable (both tests under learn_gate of their thresholds): a loss too
     # small to trip the test must not be learned into the baseline.  The trims
@@ -1007,6 +1094,19 @@ def _init_one(S, C):
 
 
 # ----------------------------------------------------------------- Python faces
+def drift_spread(B: np.ndarray, um: float, var_t: np.ndarray, var_w: np.ndarray) -> np.ndarray:
+    """:func:`drift_loss_sd_into` at a common rotor input ``um`` ((rad/s)^2) for every rotor:
+    the 1-sigma loss (= of f) that a trim drift of per-axis variance ``var_t`` reads as for
+    each rotor of ``B`` (3, n), its fit weighted by ``1 / (var_w + var_t)``."""
+    B = np.asarray(B, dtype=float)
+    n = B.shape[1]
+    out = np.zeros(n)
+    var_t = np.asarray(var_t, dtype=float)
+    inv = 1.0 / (np.asarray(var_w, dtype=float) + var_t)
+    drift_loss_sd_into(np.ascontiguousarray(B * um), inv, var_t, n, out)
+    return out
+
+
 def single_rotor_fit(C: np.ndarray, r: np.ndarray, inv_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`single_rotor_fit_into` for arrays: ``C`` (3, n), ``r`` (3,), ``inv_var`` (3,);
     returns ``theta`` (n,) and ``chi2`` (n,)."""
@@ -1043,12 +1143,18 @@ def isolation_config(vehicle, tuning, hover_omega2: float) -> dict:
     B[:, :n] = vehicle.B
     authority = np.abs(vehicle.B).max(axis=1) * hover_omega2
     rough = getattr(vehicle, "source", "file") in ROUGH_SOURCES
-    out = {"n": n, "B": B, "sigma_floor": tuning.sigma_floor_frac * authority, "rough": rough}
+    prior = np.array([tuning.drift_prior_frac, tuning.drift_prior_frac, tuning.drift_prior_yaw_frac])
+    out = {"n": n, "B": B, "sigma_floor": tuning.sigma_floor_frac * authority, "rough": rough,
+           "var_t0": (prior * authority) ** 2}
     cal = getattr(vehicle, "calibration", None)
     if cal is not None:
         from .calibration import detector_trim
         out["cal_on"] = True
         out["cal_tau0n"], out["cal_bandn"] = detector_trim(cal)
+        # a calibrated trim stands from this flight's by the vehicle's flight-to-flight spread
+        # (the band is band_sigmas of it): the drift allowance starts from that too
+        k = float(cal.get("band_sigmas", 3.0)) or 1.0
+        out["var_t0"] = np.maximum(out["var_t0"], (out["cal_bandn"] * hover_omega2 / k) ** 2)
     return out
 
 

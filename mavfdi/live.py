@@ -467,6 +467,7 @@ class FollowedVehicle:
             "rotor": (last.rotor or None) if last is not None and seeing else None,
             "f_hat": None if last is None or not seeing else [round(float(x), 4) for x in last.f_hat],
             "start_trim": d.start_trim,
+            "trim_spread": d.trim_spread,
             "gyro_source": self.stream.gyro_source,
             "rates_hz": {k: round(v, 1) for k, v in sorted(self.meter.rates(now).items())},
             "alerts_sent": len(self.alerts_sent), "alerts_dropped": self.alerts_dropped,

@@ -995,6 +995,32 @@ class Detector:
                 "f_yaw": round(1.0 - float(s["trim_theta_yaw"]), 3)}
 
     @property
+    def trim_spread(self) -> dict | None:
+        """How far this vehicle's trim wandered in healthy flight, as the detector learned it
+        (:func:`mavfdi.isolation.drift_update`): per motor the 1-sigma of f that drift
+        explains at the mean rotor input the trim was learned at, its time scale (s, None
+        when it cannot be read), the healthy flight it was learned from (s) and the weight
+        the prior still has (0-1).  None before the first learning ends."""
+        s = self._s[0]
+        if not bool(s["baseline_ready"]):
+            return None
+        from .isolation import drift_spread
+        tn = self.tuning
+        var_t, var_dt = s["var_t"].copy(), s["var_dt"].copy()
+        sd = drift_spread(self.vehicle.B, float(s["um0"]), var_t, s["var_s"] + self._c[0]["sigma_floor"] ** 2)
+        learned = float(s["drift_s"])
+        taus = []
+        for j in range(2):          # roll and pitch: the axes a rotor's loss reads on most
+            ratio = var_dt[j] / (2.0 * var_t[j]) if var_t[j] > 0 else 1.0
+            if 0.0 < ratio < 0.95:
+                taus.append(-tn.drift_lag_s / np.log(1.0 - ratio))
+        return {"motor_f_sd": [round(float(x), 3) for x in sd[:self.n]],
+                "time_scale_s": round(float(np.median(taus)), 1) if taus and learned > tn.drift_tau_s else None,
+                "learned_s": round(learned, 1),
+                "prior_weight": round(tn.drift_prior_s / (tn.drift_prior_s + learned), 2)
+                if tn.drift_prior_s > 0 else 0.0}
+
+    @property
     def counters(self) -> Counters:
         s = self._s[0]
         return Counters(int(s["n_gyro"]), int(s["n_servo"]), int(s["n_nonfinite"]), int(s["n_order"]),

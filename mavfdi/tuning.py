@@ -46,6 +46,9 @@ RANGES = {
     "servo_swing_frac": (0.05, 2.0), "limit_waive_ratio": (1.0, 100.0),
     "trim_min_loss": (0.0, 1.0), "trim_ratio": (1.0, 100.0), "trim_cos2": (0.0, 1.0),
     "trim_z": (0.0, 100.0), "trim_corr_s": _POS, "trim_thrust_share": (0.0, 1.0),
+    # the vehicle's trim drift
+    "drift_tau_s": _POS, "drift_prior_s": (0.0, 1e6), "drift_memory_s": _POS, "drift_clip": (1.0, 100.0),
+    "drift_lag_s": _POS, "drift_k": (0.0, 100.0), "drift_k_fast": (0.0, 100.0), "drift_prior_frac": (0.0, 1.0), "drift_prior_yaw_frac": (0.0, 1.0),
     # battery voltage compensation (issue 10)
     "battery_stale_s": _POS, "battery_ratio_min": (0.01, 1.0), "battery_ratio_max": (1.0, 10.0),
 }
@@ -339,6 +342,36 @@ class Tuning:
     #: rs - tau0, carries the trim's error too (the median ratio of the learned sigma to
     #: the one 40 s later was 0.5-0.65 without it, 0.85-1.1 with it).
     trim_corr_s: float = 0.25
+
+    # ------------------------------------------------------------ trim drift
+    #: A real vehicle's trim wanders in healthy flight (CG and battery moves, motor
+    #: efficiency, airspeed, yaw): each motor's share of the total command moves by
+    #: 0.02-0.04 within seconds and by several hundredths over tens of seconds on real
+    #: ArduCopter quads.  tau0 follows over baseline_tau_s and lags it; the slow test and
+    #: its CUSUM allow for that lag by the drift's learned variance
+    #: (:func:`mavfdi.isolation.drift_update`).  The drift is the residual's mean over
+    #: this time, s: long against gusts (~2 Hz), short against the drift (tens of s).
+    drift_tau_s: float = 4.0
+    #: The drift's prior, per axis, as the loss of one rotor at hover its torque would
+    #: read as (roll and pitch; yaw), before this vehicle's own drift is learned: sized
+    #: to real quads, whose trim wanders by the torque of a 3-5 % loss in roll and pitch
+    #: and more in yaw.  0: a vehicle known to hold its trim.
+    drift_prior_frac: float = 0.04
+    drift_prior_yaw_frac: float = 0.08
+    #: The prior counts as this much flight, s: the learned drift takes over after it.
+    drift_prior_s: float = 60.0
+    #: The learned drift remembers this much healthy flight, s.
+    drift_memory_s: float = 300.0
+    #: Each step's squared drift counts at most this many learned sigmas, squared: an
+    #: undeclared loss moves the learned spread by little.
+    drift_clip: float = 3.0
+    #: The drift's time scale is read from its change over this lag, s.
+    drift_lag_s: float = 2.0
+    #: The slow test and the CUSUM count only the loss beyond this many of the drift's
+    #: spread in loss units (per rotor): drift-sized deviations never make a fault.
+    drift_k: float = 3.0
+    #: The same for the fast test, whose residual carries the drift too.
+    drift_k_fast: float = 2.0
     #: At most one "suspect" WARNING per this many seconds (a flapping status
     #: must not flood the link), s.
     alert_suspect_interval_s: float = 5.0

@@ -234,7 +234,10 @@ def test_explicit_vehicle_wins_over_sidecar(faulty_tlog, tmp_path):
     proc = run_cli(faulty_tlog, "--vehicle", "quad-x-450", "--json", out)
     assert proc.returncode == 0, proc.stderr
     # the built-in file gives no servo channels: the log's SERVOn_FUNCTION fills them in, and it says so
-    assert json.loads(out.read_text())["vehicle"] == {
+    veh = json.loads(out.read_text())["vehicle"]
+    spread = veh.pop("trim_spread")
+    assert len(spread["motor_f_sd"]) == 4 and 0.0 < spread["prior_weight"] <= 1.0
+    assert veh == {
         "name": "quad-x-450", "from": "file", "frame": "quad-x", "motors": 4, "hover": "mass", "model": "given",
         "detail": "--vehicle quad-x-450; from the log: SERVO1..4_FUNCTION, ESC MOT_PWM_MIN/MAX, MOT_SPIN_MIN/MAX, "
                   "MOT_THST_EXPO, MOT_BAT_VOLT_MAX/MIN"}

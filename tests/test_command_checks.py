@@ -22,6 +22,8 @@ from mavfdi.sim.plant import SimConfig, simulate_flight
 from mavfdi.tuning import RANGES, Tuning
 from mavfdi.vehicle_params import AP_MOTOR_FUNCTIONS
 
+from .support.flights import NO_DRIFT
+
 FAULT = STATUS_CODES[Status.FAULT]
 QUAD, HEXA = frame_vehicle("quad-x-450"), frame_vehicle("hexa-x")
 ONSET = 6.0
@@ -239,8 +241,9 @@ def test_a_thrust_suspect_that_a_pinned_output_explains_is_not_cleared_meanwhile
     """A faster observer (lambda 2000) sees the stuck output's lost thrust before the servo
     sample that shows the pin: "suspect motor 3".  That sample then explains the residual,
     but the motor is not "nominal": the output's own check decides, and its CRITICAL is
-    the next alert, not a "cleared"."""
-    tn = Tuning(lam=2000.0, delta=0.005, eta_bar_sigmas=5.0)
+    the next alert, not a "cleared".  (The trim-drift allowance off: with it the suspect
+    comes after the pin, and there is nothing to clear.)"""
+    tn = Tuning(lam=2000.0, delta=0.005, eta_bar_sigmas=5.0, **NO_DRIFT)
     det = Detector(QUAD, tn).run_arrays(_stuck_for_0_3_s_then_recovered())
     texts = [x.text for x in det.alerts]
     assert texts[:2] == ["FDI: suspect motor 3", "FDI: motor 3 output stuck at 1000 us"], det.alerts

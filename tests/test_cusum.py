@@ -8,7 +8,12 @@ import pytest
 from mavfdi.monitor import Detector
 from mavfdi.tuning import Tuning
 
+from .support.flights import STEADY_TRIM
 from .test_monitor import codes, flight
+
+# a 10 % loss is within a real vehicle's trim drift: on this fixed-trim flight the detector is
+# told the vehicle holds its trim (the drift it still learns is the gusts' own)
+TUNING = Tuning(**STEADY_TRIM)
 
 ONSET = 12.0                   # the slow test's level has settled (tests/test_warmup.py)
 RECOVER = ONSET + 7.0
@@ -35,9 +40,9 @@ def flights():
 
 def test_the_cusum_finds_a_ten_percent_loss_that_the_slow_test_misses(flights):
     veh, faulty, _ = flights
-    without = Detector(veh, Tuning(cusum_h=0.0)).run_arrays(faulty).history.arrays()
+    without = Detector(veh, Tuning(cusum_h=0.0, **STEADY_TRIM)).run_arrays(faulty).history.arrays()
     assert alarm_runs(without) == []                  # the fast and slow tests alone: missed
-    h = Detector(veh, Tuning()).run_arrays(faulty).history.arrays()
+    h = Detector(veh, TUNING).run_arrays(faulty).history.arrays()
     runs = alarm_runs(h)
     assert len(runs) == 1, runs                       # one alarm, held to the end of the flight
     start, end, motor = runs[0]
@@ -54,7 +59,7 @@ def test_the_cusum_finds_a_ten_percent_loss_that_the_slow_test_misses(flights):
 
 def test_the_cusum_raises_nothing_on_the_same_flight_without_the_loss(flights):
     veh, _, healthy = flights
-    h = Detector(veh, Tuning()).run_arrays(healthy).history.arrays()
+    h = Detector(veh, TUNING).run_arrays(healthy).history.arrays()
     assert alarm_runs(h) == []
 
 
@@ -64,7 +69,7 @@ def test_a_loss_the_cusum_declared_clears_when_the_rotor_recovers(flights):
     m = a.gyro_t >= RECOVER                          # the rotor recovers
     a.gyro[m] = healthy.gyro[m]
     a.servo[a.servo_t >= RECOVER] = healthy.servo[healthy.servo_t >= RECOVER]
-    runs = alarm_runs(Detector(veh, Tuning()).run_arrays(a).history.arrays())
+    runs = alarm_runs(Detector(veh, TUNING).run_arrays(a).history.arrays())
     assert len(runs) == 1, runs                       # cleared once, not raised again
     start, end, motor = runs[0]
     assert motor == 2 and start < RECOVER

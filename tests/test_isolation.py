@@ -10,6 +10,8 @@ from mavfdi.samples import GyroSample, ServoSample
 from mavfdi.tuning import Tuning
 from mavfdi.vehicle import load_vehicle
 
+from .support.flights import NO_DRIFT
+
 ONSET = 4.0
 
 
@@ -134,7 +136,7 @@ def test_a_dropped_servo_sample_holds_the_test_and_a_loss_is_still_found():
     from mavfdi.bench import make_scenarios
     sc = next(s for s in make_scenarios(13, long=True) if s.seed == 13000339)
     assert (sc.gyro_hz, sc.servo_hz, sc.loss, sc.manoeuvre, sc.rotor) == (25.0, 10.0, 0.05, "aggressive", None)
-    t_alarm = _held_alarm_and_a_loss_found(sc, Tuning(servo_gap_factor=0.0), rotor=2, f=0.6, later_s=0.05)
+    t_alarm = _held_alarm_and_a_loss_found(sc, Tuning(servo_gap_factor=0.0, **NO_DRIFT), rotor=2, f=0.6, later_s=0.05)
     assert len(t_alarm) == 1
 
 
@@ -236,7 +238,7 @@ def test_a_cg_offsets_trim_scales_with_thrust_through_a_hard_manoeuvre():
     scaled = Detector(veh).run_arrays(arrays)
     assert not np.any(scaled.history.arrays()["status"] == fault)
     assert [a for a in scaled.alerts if a.severity == "CRITICAL"] == []
-    constant = Detector(veh, Tuning(trim_thrust_share=0.0)).run_arrays(arrays)
+    constant = Detector(veh, Tuning(trim_thrust_share=0.0, **NO_DRIFT)).run_arrays(arrays)
     crit = [a for a in constant.alerts if a.severity == "CRITICAL"]
     assert crit and crit[0].rotor == 3, crit
 

@@ -31,7 +31,7 @@ REPO = Path(__file__).resolve().parents[1]
 ALARM = (2, 3)  # fault, ambiguous
 
 
-def _drifting_commands(res, t0=20.0, ramp_s=3.0, hold_s=10.0, us=60.0):
+def _drifting_commands(res, t0=20.0, ramp_s=3.0, hold_s=10.0, us=80.0):
     """The flight's servo commands with +us on motors 1 and 3 (a roll trim in an X
     frame) ramped in after t0 and held: commanded torque the body never shows."""
     servo = res.servo.copy()

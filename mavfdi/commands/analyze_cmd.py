@@ -13,6 +13,7 @@ from typing import Annotated
 
 import typer
 
+from ..alerts import trim_spread_line
 from ..analysis import (analyze_many, expand_inputs, table_paths, verdict_line, write_table)
 from ..cli import app
 from ..errors import MavfdiError
@@ -84,6 +85,9 @@ def _print_one(res: dict) -> None:
     if res.get("esc_overrides"):
         echo("  ESC from log: " + ", ".join(f"{k}={val:g}" for k, val in res["esc_overrides"].items()))
     echo(f"  status steps: {_fmt_counts(res.get('status_counts') or {})}")
+    ts = veh.get("trim_spread")
+    if ts:
+        echo("  " + trim_spread_line(ts))
     alerts = res.get("alerts") or []
     if alerts:
         echo(f"  alerts ({len(alerts)}):")

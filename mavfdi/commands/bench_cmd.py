@@ -30,6 +30,11 @@ def accuracy(
     seed: Annotated[int, typer.Option(help="Seed of the evaluation set.")] = 0,
     jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Worker processes.")] = 2,
     force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite existing outputs.")] = False,
+    real_like: Annotated[bool, typer.Option(
+        "--real-like/--no-real-like", metavar="",
+        help="Also fly vehicles whose trim wanders as real ones do (the simulator's real-like variability): "
+             "false CRITICALs per hour at 200/50, 50/25 and 25/10 Hz, and abrupt losses f = 0-0.7 on every "
+             "rotor of a quad and a hexa (10 fault-free hours per rate pair with --long).")] = True,
 ) -> None:
     """Seeded Monte Carlo: adaptive STW ESO vs linear ESO vs fixed-gain STW ESO, same isolation stage."""
     from ..bench import markdown, run_accuracy
@@ -44,7 +49,7 @@ def accuracy(
         if i == n or i % 10 == 0:
             typer.echo(f"  {i}/{n} flights", err=True)
 
-    report = run_accuracy(quick=quick, long=long, seed=seed, jobs=jobs, progress=progress)
+    report = run_accuracy(quick=quick, long=long, seed=seed, jobs=jobs, progress=progress, real_like=real_like)
     md = markdown(report)
     typer.echo(md)
     if json_out is not None:

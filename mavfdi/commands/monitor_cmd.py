@@ -11,6 +11,7 @@ from typing import Annotated, Optional
 
 import typer
 
+from ..alerts import trim_spread_line
 from ..cli import app
 from ..errors import MavfdiError
 
@@ -220,6 +221,8 @@ def _print_summary(s: dict) -> None:
         if tr.get("motor") is not None:
             _echo_wrapped(f"motor {tr['motor']} weak from the start: the trim learned first reads "
                           f"f = {tr['f']:.2f} (f-hat above is relative to it)", "    ")
+        if v.get("trim_spread"):
+            _echo_wrapped(trim_spread_line(v["trim_spread"]), "    ")
         m = v.get("vehicle") or {}
         if m:
             _echo_wrapped(f"model {m['frame']}, {m['motors']} motors, from {m['from']} ({m['detail']})", "    ")

@@ -129,3 +129,12 @@ def write_bin(path, gyro_t, gyro, servo_t, servo, params: dict, boot0_s: float =
             out += b"\xa3\x95\x83" + struct.pack("<QHHHH", us, *[int(x) for x in servo[i][:4]])
     path.write_bytes(bytes(out))
     return path
+
+
+#: Tuning of a vehicle known to hold its trim: no prior on the trim drift (the detector still
+#: learns the drift it sees).  The simulator's default flights have a fixed trim; tests of a
+#: small-loss rule on them use this, as a user with a rigid, well-trimmed vehicle could.
+STEADY_TRIM = {"drift_prior_frac": 0.0, "drift_prior_yaw_frac": 0.0}
+#: Tuning with the trim-drift allowance off (the detector as it was before it learned the drift):
+#: a test of another rule switches it off with that rule, to show what the rule alone prevents.
+NO_DRIFT = {"drift_k": 0.0, "drift_k_fast": 0.0, "drift_prior_frac": 0.0, "drift_prior_yaw_frac": 0.0}
