@@ -12,7 +12,11 @@ The result's pinned keys (others may be added, none renamed)::
      "alerts": [{"t_s": 10.08, "severity": "CRITICAL", "text": "FDI: motor 3 thrust 61% (f=0.61)"}]}
 
 * ``rotor`` is the 1-based motor number, or null when no fault was found;
-* ``f`` is that rotor's f-hat averaged over the last 2 s of the fault;
+* ``f`` is the size the CRITICAL alerts gave for that rotor (:func:`fault_size`): its
+  f-hat averaged over the last 2 s of the fault when that reads as the last sized
+  alert did ("f=0.72"), else that alert's value; null only when no alert for the
+  motor carried a number (a command fault such as "output stuck", or "losing
+  thrust" never sized);
 * ``onset_s`` is the time of the first ``fault`` status of that rotor (the
   first CRITICAL alert naming it); it and every ``t_s`` are seconds since the
   log's first record;
@@ -27,7 +31,10 @@ is "file", "calibration", "log parameters" or "default", ``frame`` e.g. "quad-x"
 "hexa-x", ``hover`` where the hover thrust came from: "mass", "MOT_THST_HOVER",
 "flight data", "calibration" or "default hover throttle"), ``sysid``, ``messages`` (per type),
 ``notes``; ``verdict`` adds ``status`` ("fault", "healthy", "ambiguous" or
-"unusable") and, when the log cannot be judged, ``reason`` and ``hint``.
+"unusable") and, when the log cannot be judged, ``reason`` and ``hint``; a fault
+verdict adds ``end_s``, ``f_source`` ("window_mean" or "last_alert": which of the two
+``f`` is; null with ``f``), ``f_alert_t_s`` (the time of the last sized alert),
+``f_window_mean`` (the 2 s mean itself), and ``cause`` for a command fault.
 
 When the log cannot be judged the verdict is null with a reason:
 
@@ -72,6 +79,9 @@ UNUSED_NOT_DAMAGE = ("servo_waiting_for_gyro_clock",)
 
 #: f-hat of the verdict is averaged over this window at the end of the fault, s.
 VERDICT_WINDOW_S = 2.0
+#: The verdict's ``f_source``: the end-of-fault mean (it reads as the last alert did) or
+#: the last sized CRITICAL alert's own value (:func:`fault_size`).
+F_WINDOW_MEAN, F_LAST_ALERT = "window_mean", "last_alert"
 
 RATES_HINT = ("raise the stream rates: mavfdi monitor --request-rates 50, MAVProxy 'set streamrate 50', "
               "or the SRn_ parameters (SR0_RAW_SENS, SR0_RC_CHAN / SR0_EXTRA1)")
@@ -214,12 +224,41 @@ def hover_from_commands(vehicle: Vehicle, arrays) -> float | None:
     return h if h > 0.05 * vehicle.omega_max_rad_s ** 2 else None
 
 
-def _name_cause(verdict: dict, alerts, tuning: Tuning) -> None:
-    """A verdict a pilot can trust: when the verdict's motor was first declared by a
-    command-level check (its output removed, stuck or frozen), say so as ``cause``
-    and give no thrust fraction (the thrust model's f-hat means nothing for a motor
-    whose command no longer reaches it); a thrust fraction at or above
-    ``1 - min_loss`` is no loss and is not printed as one."""
+def fault_size(window_mean: float | None, alerts, rotor: int) -> tuple[float | None, str | None, float | None]:
+    """The verdict's ``f`` for ``rotor``: the size the CRITICAL alerts told the pilot.
+
+    The last CRITICAL alert naming ``rotor`` that carries a thrust fraction (its text
+    says "f=0.72") gives the size.  When the end-of-fault mean (``window_mean``, f-hat
+    averaged over the last :data:`VERDICT_WINDOW_S` of the fault) reads the same at the
+    alert's two decimals, the verdict is that mean (a steadier third decimal);
+    otherwise it is the alert's own value.  Either way the verdict prints as the
+    alert did.  None when no CRITICAL alert for the motor carried a number: a command
+    fault ("output stuck at 1000 us") has no thrust fraction, and "losing thrust" was
+    never sized (f-hat stayed at or above ``1 - min_loss``).
+
+    Returns ``(f, f_source, t_s)``: ``f_source`` is ``"window_mean"`` or
+    ``"last_alert"`` (None with f), ``t_s`` the time of that last sized alert."""
+    sized = [a for a in alerts if a.severity == "CRITICAL" and a.rotor == rotor and a.f is not None
+             and math.isfinite(a.f)]
+    if not sized:
+        return None, None, None
+    last = sized[-1]
+    told = f"{last.f:.2f}"
+    if window_mean is not None and math.isfinite(window_mean):
+        m = round(float(window_mean), 3)
+        if f"{m:.2f}" == told:
+            return m, F_WINDOW_MEAN, last.t_s
+    f = round(float(last.f), 3)
+    if f"{f:.2f}" != told:     # 0.71501 -> 0.715 would print 0.71 where the alert said 0.72
+        f = float(told)
+    return f, F_LAST_ALERT, last.t_s
+
+
+def _name_cause(verdict: dict, alerts) -> None:
+    """A verdict a pilot can trust: its ``f`` is the size the alerts gave
+    (:func:`fault_size`, with ``f_source`` and ``f_alert_t_s``), and when the verdict's
+    motor was first declared by a command-level check (its output removed, stuck or
+    frozen), that is its ``cause`` (such an alert carries no thrust fraction)."""
     rotor = verdict.get("rotor")
     if rotor is None:
         return
@@ -227,10 +266,11 @@ def _name_cause(verdict: dict, alerts, tuning: Tuning) -> None:
         if a.severity == "CRITICAL" and a.rotor == rotor and a.t_s >= verdict["onset_s"] - 0.05:
             if a.pwm_us is not None or " output " in a.text:
                 verdict["cause"] = a.text.split(f"motor {rotor} ", 1)[-1]
-                verdict["f"] = None
             break
-    if verdict.get("f") is not None and verdict["f"] >= 1.0 - tuning.min_loss:
-        verdict["f"] = None
+    f, source, t_s = fault_size(verdict.get("f_window_mean"), alerts, rotor)
+    verdict["f"] = f
+    verdict["f_source"] = source
+    verdict["f_alert_t_s"] = _r(t_s)
 
 
 def _unjudged(reason: str, hint: str | None = None) -> dict:
@@ -263,8 +303,9 @@ def _verdict(hist: dict, tuning: Tuning, data) -> dict:
         t = hist["t_s"][sel]
         f = hist["f_hat"][sel, rotor - 1]
         f_mean = float(verdict_window_mean(t, f, float(t[-1]), VERDICT_WINDOW_S))
-        out = {"rotor": rotor, "f": _r(f_mean), "onset_s": _r(t[0]), "status": "fault",
-               "end_s": _r(t[-1])}
+        # f is set from the alerts by _name_cause; the window mean is kept beside it
+        out = {"rotor": rotor, "f": None, "onset_s": _r(t[0]), "status": "fault",
+               "end_s": _r(t[-1]), "f_window_mean": _r(f_mean)}
         others = sorted(set(np.unique(rotors).tolist()) - {rotor})
         if others:
             out["also_flagged"] = others
@@ -406,7 +447,7 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
                           "voltage: the thrust map assumes the battery at MOT_BAT_VOLT_MAX")
     detector = "batch" if fast else "per-sample"
     verdict = _verdict(hist, tuning, data)
-    _name_cause(verdict, alerts, tuning)
+    _name_cause(verdict, alerts)
     skipped = dict(data.skipped)
     # Records that are fine but come before the clock they need (servo before
     # the first gyro sample): unused, not damage.
@@ -484,11 +525,13 @@ def verdict_line(res: dict) -> str:
     v = res["verdict"]
     if v.get("rotor") is not None:
         f = v["f"]
+        sized = None if f is None else f"f = {f:.2f} ({round(100 * float(f'{f:.2f}'))} % thrust left)"
         if v.get("cause"):
-            return f"motor {v['rotor']} {v['cause']} from {v['onset_s']:.2f} s"
+            return (f"motor {v['rotor']} {v['cause']} from {v['onset_s']:.2f} s"
+                    + (f", then thrust {sized}" if sized else ""))
         if f is None:
             return f"motor {v['rotor']} losing thrust (not sized) from {v['onset_s']:.2f} s"
-        return f"motor {v['rotor']} lost thrust: f = {f:.2f} ({round(100 * f)} % thrust left) from {v['onset_s']:.2f} s"
+        return f"motor {v['rotor']} lost thrust: {sized} from {v['onset_s']:.2f} s"
     if v.get("reason"):
         return f"no verdict: {v['reason']}"
     if v.get("status") == "ambiguous":

@@ -1,0 +1,152 @@
+"""One verdict, one size: the verdict's f is the size the CRITICAL alerts gave for its
+motor (never null beside alerts that gave one), the batch table says what the single
+analysis says, and the JSON's floats carry the digits they mean.
+
+Real simulated .tlog files through the real CLI (as tests/test_analyze.py does), plus
+the sizing rule on hand-made alerts for the cases a flight cannot be steered into.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from mavfdi.alerts import Alert, fault_text
+from mavfdi.analysis import F_LAST_ALERT, F_WINDOW_MEAN, fault_size, verdict_line
+from mavfdi.sim import SimConfig
+from mavfdi.sim.emitter import EmitterConfig, write_simulated_log
+from mavfdi.vehicle import load_vehicle
+
+from .test_analyze import run_cli
+
+TEXT_F = re.compile(r"\(f=(\d\.\d\d)\)")
+
+
+def crit(t, rotor, f, text=None, pwm=None):
+    if text is None:
+        text = fault_text(rotor, f)
+    return Alert(t, "CRITICAL", text, "fault", rotor, f, pwm)
+
+
+# ------------------------------------------------------------ the rule itself
+def test_the_last_sized_alert_gives_the_size_and_the_window_mean_only_its_third_decimal():
+    alerts = [crit(10.0, 4, None), crit(10.1, 4, 0.884), crit(10.3, 4, 0.793), crit(10.5, 4, 0.816),
+              Alert(11.0, "WARNING", "FDI: suspect motor 4 (f=0.70)", "suspect", 4, 0.70),   # not a fault alert
+              crit(12.0, 2, 0.5)]                                                             # another motor
+    # the 2 s mean reads as the last alert did (0.82): it is the verdict, with its third decimal
+    assert fault_size(0.817, alerts, 4) == (0.817, F_WINDOW_MEAN, 10.5)
+    # it reads otherwise (0.81): the verdict is what the pilot was told
+    assert fault_size(0.806, alerts, 4) == (0.816, F_LAST_ALERT, 10.5)
+    # a mean that says "no loss" (>= 1 - min_loss) no longer hides the alerts' size
+    assert fault_size(0.93, alerts, 4) == (0.816, F_LAST_ALERT, 10.5)
+    assert fault_size(None, alerts, 4) == (0.816, F_LAST_ALERT, 10.5)
+    assert fault_size(float("nan"), alerts, 4) == (0.816, F_LAST_ALERT, 10.5)
+
+
+def test_no_size_only_when_no_alert_for_the_motor_carried_one():
+    stuck = crit(8.4, 2, None, "FDI: motor 2 output stuck at 1000 us", pwm=1000.0)
+    assert fault_size(0.62, [stuck], 2) == (None, None, None)
+    assert fault_size(0.95, [crit(9.3, 4, None)], 4) == (None, None, None)       # "losing thrust" only
+    assert fault_size(0.7, [crit(9.3, 1, 0.7)], 4) == (None, None, None)         # alerts for another motor
+    # a command fault, later sized as a thrust loss: the size is the thrust alert's
+    assert fault_size(None, [stuck, crit(12.0, 2, 0.41)], 2) == (0.41, F_LAST_ALERT, 12.0)
+
+
+@pytest.mark.parametrize("f_alert", [0.71501, 0.7145, 0.71499, 0.855, 0.9049, 0.8996])
+def test_the_size_prints_as_the_alert_text_did(f_alert):
+    """Three decimals, except where rounding to three would print otherwise at two."""
+    a = crit(10.0, 3, f_alert)
+    told = TEXT_F.search(a.text).group(1)
+    f, src, _ = fault_size(None, [a], 3)
+    assert src == F_LAST_ALERT and f"{f:.2f}" == told and abs(f - f_alert) <= 0.005
+    assert f == round(f, 3)
+    line = verdict_line({"verdict": {"rotor": 3, "f": f, "onset_s": 10.0, "status": "fault"}})
+    assert f"f = {told} ({round(100 * float(told))} % thrust left)" in line
+
+
+def test_a_command_fault_verdict_later_sized_says_both():
+    v = {"rotor": 2, "f": 0.41, "onset_s": 8.4, "status": "fault", "cause": "output stuck at 1000 us"}
+    assert verdict_line({"verdict": v}) == "motor 2 output stuck at 1000 us from 8.40 s, then thrust f = 0.41 " \
+                                          "(41 % thrust left)"
+    assert verdict_line({"verdict": dict(v, f=None)}) == "motor 2 output stuck at 1000 us from 8.40 s"
+
+
+# ------------------------------------------------------- real logs, real CLI
+#: name -> (SimConfig kwargs, vehicle file beside the log).  A ramp: the alerts stop
+#: refining (5 s apart, 0.05 apart) while f-hat still falls, so its end-of-fault mean
+#: reads otherwise than the last alert; a 10 % loss in aggressive flight with no vehicle
+#: file: f-hat ends near 1 - min_loss, where the verdict used to say null.
+SIZED_LOGS = {
+    "ramp-0.75": (dict(fault_rotor=3, fault_f=0.75, fault_onset_s=6.0, fault_ramp_s=4.0, seed=529), True),
+    "step-0.8": (dict(fault_rotor=4, fault_f=0.8, fault_onset_s=8.0, seed=507), True),
+    "step-0.72": (dict(fault_rotor=4, fault_f=0.72, fault_onset_s=8.0, manoeuvre="moderate", seed=503), True),
+    "edge-0.9": (dict(fault_rotor=4, fault_f=0.9, fault_onset_s=8.0, manoeuvre="aggressive", seed=524), False),
+    "stuck": (dict(fault_rotor=2, fault_onset_s=8.0, fault_kind="output_stuck", seed=525), True),
+}
+
+
+@pytest.fixture(scope="module")
+def sized(tmp_path_factory) -> dict:
+    """The SIZED_LOGS through one CLI run: {name: result}."""
+    d = tmp_path_factory.mktemp("sized")
+    veh = load_vehicle("quad-x-450")
+    for name, (kw, vfile) in SIZED_LOGS.items():
+        write_simulated_log(d / f"{name}.tlog", veh, SimConfig(**kw),
+                            EmitterConfig(seed=kw["seed"], send_params_at_start=True), 18.0, vehicle_file=vfile)
+    out = d / "all.json"
+    proc = run_cli(d, "--json", out)
+    assert proc.returncode == 0, proc.stderr
+    return {Path(r["path"]).stem: r for r in json.loads(out.read_text())}
+
+
+def test_the_verdict_gives_the_size_of_the_last_critical_alert_for_its_motor(sized):
+    problems = []
+    for name, res in sized.items():
+        v = res["verdict"]
+        assert v["status"] == "fault" and v["rotor"] == SIZED_LOGS[name][0]["fault_rotor"], (name, v)
+        mine = [a for a in res["alerts"] if a["severity"] == "CRITICAL" and a["rotor"] == v["rotor"]]
+        told = [a for a in mine if a["f"] is not None]
+        if not told:
+            if v["f"] is not None or v["f_source"] is not None:
+                problems.append(f"{name}: no alert gave a size, verdict f {v['f']} ({v['f_source']})")
+            continue
+        last = told[-1]
+        shown = TEXT_F.search(last["text"]).group(1)
+        if v["f"] is None or f"{v['f']:.2f}" != shown:
+            problems.append(f"{name}: verdict f {v['f']}, last alert {last['text']!r} at {last['t_s']} s")
+            continue
+        if v["f_alert_t_s"] != last["t_s"]:
+            problems.append(f"{name}: f_alert_t_s {v['f_alert_t_s']} is not the last sized alert's {last['t_s']}")
+        if v["f_source"] == F_LAST_ALERT and abs(v["f"] - last["f"]) > 0.0051:
+            problems.append(f"{name}: f {v['f']} from the last alert, whose f is {last['f']}")
+        if v["f_source"] == F_WINDOW_MEAN and v["f"] != v["f_window_mean"]:
+            problems.append(f"{name}: f {v['f']} from the window mean {v['f_window_mean']}")
+        if f"f = {shown} (" not in verdict_line(res):
+            problems.append(f"{name}: verdict line {verdict_line(res)!r} does not say f = {shown}")
+    assert not problems, "\n".join(problems)
+
+
+def test_the_logs_exercise_a_window_mean_that_reads_otherwise_than_the_alerts(sized):
+    """Without such a log the test above could not fail on the old rule (f = the 2 s mean)."""
+    differ = [n for n, r in sized.items() if r["verdict"]["f_source"] == F_LAST_ALERT
+              and f"{r['verdict']['f_window_mean']:.2f}" != f"{r['verdict']['f']:.2f}"]
+    assert "ramp-0.75" in differ, {n: r["verdict"] for n, r in sized.items()}
+
+
+def test_a_command_fault_keeps_its_cause_and_no_size(sized):
+    v = sized["stuck"]["verdict"]
+    assert v["cause"].startswith("output ") and v["f"] is None and v["f_source"] is None, v
+    assert verdict_line(sized["stuck"]).startswith(f"motor 2 {v['cause']} from ")
+
+
+def test_a_single_log_prints_the_size_its_alerts_gave(sized, tmp_path):
+    res = sized["ramp-0.75"]
+    proc = run_cli(res["path"], "--json", tmp_path / "one.json")
+    assert proc.returncode == 0, proc.stderr
+    one = json.loads((tmp_path / "one.json").read_text())
+    assert one["verdict"] == res["verdict"]
+    shown = TEXT_F.search([a for a in one["alerts"] if a["f"] is not None][-1]["text"]).group(1)
+    assert f"  verdict: motor 3 lost thrust: f = {shown} " in proc.stdout, proc.stdout
