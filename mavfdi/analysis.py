@@ -91,9 +91,14 @@ SERVO_HINT = ("stream SERVO_OUTPUT_RAW (ArduPilot SR0_RC_CHAN; mavfdi monitor --
               "dataflash logs need RCOU records")
 ARMED_HINT = "the log must contain armed flight with motors above MOT_PWM_MIN / MOT_SPIN_ARM"
 
-#: Table columns (CSV header order) of :func:`summary_rows`.
+#: Table columns (CSV header order) of :func:`summary_rows`; new ones go at the end.
 TABLE_COLUMNS = ("source", "path", "ok", "verdict", "rotor", "f", "onset_s", "reason", "duration_s",
-                 "samples", "gyro_source", "gyro_hz", "servo_hz", "alerts", "skipped", "vehicle", "error")
+                 "samples", "gyro_source", "gyro_hz", "servo_hz", "alerts", "skipped", "vehicle", "error",
+                 "finding", "f_source", "start_trim_motor", "start_trim_f")
+
+#: A table row's ``verdict`` when no thrust loss was found since the start but the trim
+#: learned at the start reads a weak motor (the verdict line says "looks weak from the start").
+WEAK_FROM_START = "weak from start"
 
 _JUDGING = {Status.HEALTHY, Status.SUSPECT, Status.FAULT, Status.AMBIGUOUS}
 
@@ -637,21 +642,42 @@ def analyze_many(paths: Iterable[str | os.PathLike], jobs: int = 1, vehicle: str
 
 
 # ------------------------------------------------------------------ table
+def table_verdict(res: dict) -> str | None:
+    """A result's one-word verdict in the batch table: the verdict's ``status``, "error"
+    for a file that could not be read, and :data:`WEAK_FROM_START` for a "healthy" log
+    whose verdict line names a motor weak from the start (as :func:`verdict_line` does)."""
+    if res.get("error"):
+        return "error"
+    v = res.get("verdict") or {}
+    st = res.get("start_trim") or {}
+    if v.get("status") == "healthy" and st.get("motor") is not None:
+        return WEAK_FROM_START
+    return v.get("status")
+
+
 def summary_rows(results: list[dict]) -> list[dict]:
-    """One flat row per result (columns :data:`TABLE_COLUMNS`), for CSV and the table JSON."""
+    """One flat row per result (columns :data:`TABLE_COLUMNS`), for CSV and the table JSON.
+
+    ``verdict`` is :func:`table_verdict`; ``rotor``, ``f``, ``onset_s`` and ``f_source``
+    are the verdict's; ``finding`` is the line the single analysis prints
+    (:func:`verdict_line`); ``start_trim_motor`` / ``start_trim_f`` the motor the start
+    trim reads as weak, and its f (the result's ``start_trim``), else empty."""
     rows = []
     for r in results:
         v = r.get("verdict") or {}
         rates = r.get("rates_hz") or {}
+        st = r.get("start_trim") or {}
         rows.append({
             "source": r.get("source"), "path": r.get("path"), "ok": not r.get("error"),
-            "verdict": "error" if r.get("error") else v.get("status"),
+            "verdict": table_verdict(r),
             "rotor": v.get("rotor"), "f": v.get("f"), "onset_s": v.get("onset_s"),
             "reason": v.get("reason") if not r.get("error") else None,
             "duration_s": r.get("duration_s"), "samples": r.get("samples"), "gyro_source": r.get("gyro_source"),
             "gyro_hz": rates.get("gyro"), "servo_hz": rates.get("servo"), "alerts": len(r.get("alerts") or []),
             "skipped": sum((r.get("skipped") or {}).values()),
             "vehicle": (r.get("vehicle") or {}).get("name"), "error": r.get("error"),
+            "finding": verdict_line(r), "f_source": v.get("f_source"),
+            "start_trim_motor": st.get("motor"), "start_trim_f": st.get("f") if st.get("motor") is not None else None,
         })
     return rows
 
@@ -690,5 +716,5 @@ def write_table(out: str | os.PathLike, results: list[dict], force: bool = False
 
 __all__ = ["analyze_file", "analyze_many", "error_result", "expand_inputs", "resolve_vehicle", "sidecar_vehicle",
            "vehicle_from_log",
-           "summary_rows", "table_csv", "table_paths", "verdict_line", "write_table", "LOG_SUFFIXES",
-           "RATES_HINT", "TABLE_COLUMNS", "LogError"]
+           "summary_rows", "table_csv", "table_paths", "table_verdict", "verdict_line", "write_table", "LOG_SUFFIXES",
+           "RATES_HINT", "TABLE_COLUMNS", "WEAK_FROM_START", "LogError"]

@@ -8,6 +8,7 @@ the sizing rule on hand-made alerts for the cases a flight cannot be steered int
 
 from __future__ import annotations
 
+import csv
 import json
 import re
 from pathlib import Path
@@ -150,3 +151,56 @@ def test_a_single_log_prints_the_size_its_alerts_gave(sized, tmp_path):
     assert one["verdict"] == res["verdict"]
     shown = TEXT_F.search([a for a in one["alerts"] if a["f"] is not None][-1]["text"]).group(1)
     assert f"  verdict: motor 3 lost thrust: f = {shown} " in proc.stdout, proc.stdout
+
+
+# ------------------------------------------------------------ the batch table
+@pytest.fixture(scope="module")
+def table_run(tmp_path_factory) -> dict:
+    """A log with a motor weak from take-off (the verdict cannot see it, the start trim
+    does), a thrust loss in flight and a healthy flight, through one CLI run with
+    --table and --json; and the weak one through a single-file run."""
+    d = tmp_path_factory.mktemp("table")
+    veh = load_vehicle("quad-x-450")
+    flights = {"weak-start": (dict(fault_rotor=3, fault_f=0.5, fault_onset_s=0.0, seed=4, manoeuvre="moderate"), 12.0),
+               "loss": (dict(fault_rotor=1, fault_f=0.6, fault_onset_s=6.0, seed=21), 12.0),
+               "healthy": (dict(seed=22), 12.0)}
+    (d / "logs").mkdir()
+    for name, (kw, dur) in flights.items():
+        write_simulated_log(d / "logs" / f"{name}.tlog", veh, SimConfig(**kw), duration_s=dur, vehicle_file=False)
+    out = d / "out"
+    out.mkdir()
+    proc = run_cli(d / "logs", "--table", out / "t.csv", "--json", out / "all.json")
+    assert proc.returncode == 0, proc.stderr
+    single = run_cli(d / "logs" / "weak-start.tlog")
+    assert single.returncode == 0, single.stderr
+    results = {Path(r["path"]).stem: r for r in json.loads((out / "all.json").read_text())}
+    return {"results": results, "stdout": proc.stdout, "single": single.stdout,
+            "rows": {Path(r["path"]).stem: r for r in json.loads((out / "t.json").read_text())},
+            "csv": {Path(r["path"]).stem: r for r in csv.DictReader((out / "t.csv").open())}}
+
+
+def test_the_table_row_says_what_the_single_analysis_says(table_run):
+    res, rows, csv_rows = table_run["results"], table_run["rows"], table_run["csv"]
+    weak = res["weak-start"]
+    assert weak["verdict"]["status"] == "healthy" and weak["start_trim"]["motor"] == 3, weak["verdict"]
+    line = verdict_line(weak)
+    assert "motor 3 looks weak from the start" in line
+    assert f"  verdict: {line}\n" in table_run["single"]
+    row = rows["weak-start"]
+    assert row["verdict"] == "weak from start" and row["verdict"] != "healthy"
+    assert (row["start_trim_motor"], row["start_trim_f"]) == (3, weak["start_trim"]["f"])
+    assert row["finding"] == line
+    assert (row["rotor"], row["f"], row["onset_s"]) == (None, None, None)    # still no fault verdict
+    c = csv_rows["weak-start"]
+    assert (c["verdict"], c["start_trim_motor"], c["finding"]) == ("weak from start", "3", line)
+    # the console table says it too
+    cells = " ".join(ln.split("│")[2].strip() for ln in table_run["stdout"].splitlines() if ln.startswith("│"))
+    assert f"weak from start: motor 3 (trim f = {weak['start_trim']['f']:.2f})" in cells, table_run["stdout"]
+    for name, r in res.items():
+        row = rows[name]
+        assert row["finding"] == verdict_line(r), name
+        assert (row["rotor"], row["f"], row["onset_s"], row["f_source"]) == \
+            (r["verdict"]["rotor"], r["verdict"]["f"], r["verdict"]["onset_s"], r["verdict"].get("f_source")), name
+    assert rows["loss"]["verdict"] == "fault" and rows["loss"]["rotor"] == 1 and rows["loss"]["f_source"]
+    assert rows["healthy"]["verdict"] == "healthy" and rows["healthy"]["start_trim_motor"] is None
+    assert rows["healthy"]["finding"] == "healthy: no thrust loss found"

@@ -13,7 +13,8 @@ from typing import Annotated
 
 import typer
 
-from ..analysis import (analyze_many, expand_inputs, table_paths, verdict_line, write_table)
+from ..analysis import (WEAK_FROM_START, analyze_many, expand_inputs, table_paths, table_verdict, verdict_line,
+                        write_table)
 from ..cli import app
 from ..errors import MavfdiError
 from ..outputs import check_writable, write_json
@@ -118,9 +119,12 @@ def _print_table(results: list[dict]) -> None:
     for r in results:
         v = r.get("verdict") or {}
         rates = r.get("rates_hz") or {}
-        status = "error" if r.get("error") else (v.get("status") or "")
+        status = table_verdict(r) or ""
         if v.get("reason") and not r.get("error"):
             status += f": {v['reason']}"
+        if status == WEAK_FROM_START:    # what the single analysis's verdict line says
+            st = r["start_trim"]
+            status += f": motor {st['motor']} (trim f = {st['f']:.2f})"
         t.add_row(r.get("source") or "", status,
                   "" if v.get("rotor") is None else str(v["rotor"]),
                   "" if v.get("f") is None else f"{v['f']:.2f}",
