@@ -36,6 +36,9 @@ verdict adds ``end_s``, ``f_source`` ("window_mean" or "last_alert": which of th
 ``f`` is; null with ``f``), ``f_alert_t_s`` (the time of the last sized alert),
 ``f_window_mean`` (the 2 s mean itself), and ``cause`` for a command fault.
 
+Floats carry the digits they mean: times to the ms, f and volts to 3 decimals, rates to 2,
+parameters read from the log (float32 there) to 6 significant digits.
+
 When the log cannot be judged the verdict is null with a reason:
 
 * **rates too low** - the median gyro rate is below ``Tuning.min_gyro_hz``
@@ -110,6 +113,16 @@ def _r(x: float | None, nd: int = 3) -> float | None:
         return None
     x = float(x)
     return round(x, nd) if math.isfinite(x) else None
+
+
+def _sig(x: float | None, digits: int = 6) -> float | None:
+    """A parameter for JSON: ``digits`` significant digits, so a float32 read from a log
+    gives back the value that was set (MOT_SPIN_MIN 0.15, not 0.15000000596046448);
+    float32 holds about 7.  NaN/inf become null."""
+    if x is None:
+        return None
+    x = float(x)
+    return float(f"{x:.{digits}g}") if math.isfinite(x) else None
 
 
 def sidecar_vehicle(path: str | os.PathLike) -> Path | None:
@@ -415,7 +428,7 @@ def battery_section(vehicle: Vehicle, arrays, used: int) -> dict:
     out = {"on": bool(e.battery_compensation), "applied": bool(e.battery_compensation and used > 0),
            "samples": int(len(volts)), "samples_used": int(used)}
     if e.battery_compensation:
-        out.update(volt_max=_r(e.batt_voltage_max, 3), volt_min=_r(e.batt_voltage_min, 3))
+        out.update(volt_max=_sig(e.batt_voltage_max), volt_min=_sig(e.batt_voltage_min))
     if len(volts):
         out.update(volts_min=_r(float(volts.min()), 3), volts_max=_r(float(volts.max()), 3))
     return out
@@ -475,7 +488,7 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
         "unused": unused,
         "time_source": data.time_source,
         "rates_hz": {"gyro": _r(data.gyro_rate_hz, 2), "servo": _r(data.servo_rate_hz, 2)},
-        "esc_overrides": dict(data.esc_overrides),
+        "esc_overrides": {k: _sig(val) for k, val in data.esc_overrides.items()},   # float32 parameters
         "vehicle": {"name": data.vehicle.name, "from": veh_from, "frame": data.vehicle.frame,
                     "motors": data.vehicle.n_motors, "detail": veh_detail, "hover": hover_source},
         "sysid": data.sysid if data.kind == "tlog" else None,  # dataflash logs carry no sysid

@@ -204,3 +204,59 @@ def test_the_table_row_says_what_the_single_analysis_says(table_run):
     assert rows["loss"]["verdict"] == "fault" and rows["loss"]["rotor"] == 1 and rows["loss"]["f_source"]
     assert rows["healthy"]["verdict"] == "healthy" and rows["healthy"]["start_trim_motor"] is None
     assert rows["healthy"]["finding"] == "healthy: no thrust loss found"
+
+
+# ------------------------------------------------------------- JSON floats
+LONG_DECIMALS = re.compile(r"\d\.\d{7,}")
+
+
+def floats_in(obj, path=""):
+    if isinstance(obj, float):
+        yield path, obj
+    elif isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from floats_in(v, f"{path}.{k}")
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from floats_in(v, f"{path}[{i}]")
+
+
+def meant(x: float) -> bool:
+    """A float carrying the digits it means: to the ms / third decimal (times, f, volts),
+    or to 6 significant digits (a parameter)."""
+    return x == round(x, 3) or x == float(f"{x:.6g}")
+
+
+@pytest.fixture(scope="module")
+def float_logs(tmp_path_factory) -> Path:
+    """Logs whose parameters are float32 (MOT_SPIN_MIN 0.15 reads 0.15000000596046448):
+    a tlog with a battery-compensated vehicle and a dataflash .bin, no vehicle files."""
+    from mavfdi.sim.binlog import write_simulated_bin
+
+    from .support.battery import comp_vehicle
+    d = tmp_path_factory.mktemp("floats")
+    write_simulated_log(d / "batt.tlog", comp_vehicle(),
+                        SimConfig(fault_rotor=1, fault_f=0.7, fault_onset_s=6.0, seed=8, battery_v_start=16.5,
+                                  battery_v_end=15.0, battery_duration_s=20.0), duration_s=12.0, vehicle_file=False)
+    write_simulated_bin(d / "flight.bin", load_vehicle("quad-x-450"),
+                        SimConfig(fault_rotor=3, fault_f=0.7, fault_onset_s=6.0, seed=7), 12.0, vehicle_file=False)
+    return d
+
+
+def test_json_floats_carry_the_digits_they_mean(float_logs, sized, tmp_path):
+    out, table = tmp_path / "all.json", tmp_path / "t.csv"
+    proc = run_cli(float_logs, "--json", out, "--table", table)
+    assert proc.returncode == 0, proc.stderr
+    results = json.loads(out.read_text())
+    assert len(results) == 2
+    for r in results:
+        e = r["esc_overrides"]
+        assert (e["spin_min"], e["spin_max"], e["thrust_expo"]) == (0.15, 0.95, 0.65), (r["source"], e)
+    batt = next(r for r in results if r["source"] == "batt.tlog")["vehicle"]["battery_compensation"]
+    assert (batt["volt_max"], batt["volt_min"]) == (16.8, 13.2), batt
+    docs = {"results": results, "table": json.loads(table.with_suffix(".json").read_text()),
+            "sized": list(sized.values())}
+    bad = [(name, p, x) for name, doc in docs.items() for p, x in floats_in(doc) if not meant(x)]
+    assert not bad, bad[:20]
+    for text in (out.read_text(), table.read_text(), table.with_suffix(".json").read_text()):
+        assert not LONG_DECIMALS.search(text), LONG_DECIMALS.findall(text)[:10]
