@@ -84,7 +84,7 @@ SIZED_LOGS = {
     "ramp-0.75": (dict(fault_rotor=3, fault_f=0.75, fault_onset_s=6.0, fault_ramp_s=4.0, seed=529), True),
     "step-0.8": (dict(fault_rotor=4, fault_f=0.8, fault_onset_s=8.0, seed=507), True),
     "step-0.72": (dict(fault_rotor=4, fault_f=0.72, fault_onset_s=8.0, manoeuvre="moderate", seed=503), True),
-    "edge-0.9": (dict(fault_rotor=4, fault_f=0.9, fault_onset_s=8.0, manoeuvre="aggressive", seed=524), False),
+    "edge-0.8": (dict(fault_rotor=4, fault_f=0.8, fault_onset_s=8.0, manoeuvre="aggressive", seed=524), False),
     "stuck": (dict(fault_rotor=2, fault_onset_s=8.0, fault_kind="output_stuck", seed=525), True),
 }
 

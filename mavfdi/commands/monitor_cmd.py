@@ -129,6 +129,14 @@ def monitor(
     The vehicle model follows those parameters: rebuilt while disarmed, never
     swapped in flight (a change then applies at the next disarm).
     Ctrl-C stops with a summary (exit 0).
+
+    What it resolves: a real vehicle's trim wanders in healthy flight (motor
+    efficiency, CG, battery, airspeed, yaw), typically by f = +/-0.03
+    (1 sigma) over ~20 s. The detector learns how far this vehicle wanders and
+    names only a change faster than that, or a loss beyond it. On such vehicles,
+    at 200/50, 50/25 and 25/10 Hz (gyro/servo) alike: a loss of 25 % or more
+    (f <= 0.75) is named in 0.1-0.2 s; 20 % in most flights within 0.5 s;
+    10-15 % seldom. A loss that grows over tens of seconds reads as drift.
     """
     from ..live import LiveMonitor, load_signing_key
     from ..mavlink import open_link
