@@ -84,3 +84,10 @@ def test_alarm_tradeoff(tmp_path):
     for s in res["summary"].values():
         assert s["fault_free_hours"] == {"quads": 10.0, "frames": 10.0, "command": 10.0}
         assert s["f09_flights"] == 24 and 0 <= s["f09_detected"] <= 24
+
+
+def test_drift_resolution():
+    out = run("benchmarks/drift_resolution.py", "--seeds", "9", timeout_s=900)
+    # a 25 % loss is named on every vehicle whose trim wanders, at every rate pair
+    row = next(line for line in out.splitlines() if line.strip().startswith("0.75"))
+    assert row.count("100.0 %") == 3, row

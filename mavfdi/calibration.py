@@ -669,7 +669,9 @@ def calibrate(flights: Iterable[Flight], base: Vehicle, *, config: CalibrationCo
             if bad[i] > 0:
                 raise CalibrationError(
                     f"{fl.name}: motor {i + 1}'s trim {T[k, i]:.3f} disagrees with the other flights' "
-                    f"{ref[i]:.3f} (tolerance {tol[i]:.3f}): not the same healthy vehicle")
+                    f"{ref[i]:.3f} by {abs(T[k, i] - ref[i]):.3f} (tolerance {tol[i]:.3f}: "
+                    f"{cfg.between_flight_sigmas:g} x a flight-to-flight spread of {tol[i] / cfg.between_flight_sigmas:.3f}): "
+                    "not the same healthy vehicle")
     else:
         sd_between = np.zeros(n)
         trim_sigma = within[0]

@@ -135,8 +135,10 @@ def monitor(
     (1 sigma) over ~20 s. The detector learns how far this vehicle wanders and
     names only a change faster than that, or a loss beyond it. On such vehicles,
     at 200/50, 50/25 and 25/10 Hz (gyro/servo) alike: a loss of 25 % or more
-    (f <= 0.75) is named in 0.1-0.2 s; 20 % in most flights within 0.5 s;
-    10-15 % seldom. A loss that grows over tens of seconds reads as drift.
+    (f <= 0.75) is named in every flight, in 0.15-0.25 s (median); 20 % in
+    95-100 % of flights, in 0.2-0.35 s; 15 % in about two thirds, sometimes
+    seconds later; 10 % seldom. A loss that grows over tens of seconds reads
+    as drift.
     """
     from ..live import LiveMonitor, load_signing_key
     from ..mavlink import open_link
