@@ -38,9 +38,18 @@ def test_throughput(tmp_path):
     assert all(x["ratio_analyze_file"] <= res["targets"]["analyze_file"] for x in res["logs"].values())
 
 
-def test_accuracy_quick():
-    out = run("-m", "mavfdi", "bench", "accuracy", "--quick", timeout_s=1800)
-    assert "adaptive" in out.lower()
+def test_accuracy_quick(tmp_path):
+    out = tmp_path / "quick.json"
+    run("-m", "mavfdi", "bench", "accuracy", "--quick", "--json", str(out), timeout_s=1800)
+    rep = json.loads(out.read_text())
+    a = rep["methods"]["adaptive-stw"]
+    # what the README promises of the quick set: every loss f <= 0.7 named on the right rotor,
+    # no false alarm, and none on the vehicles whose trim wanders
+    for f in ("0", "0.25", "0.5", "0.7"):
+        assert a["per_f"][f]["isolation_rate"] == 1.0, (f, a["per_f"][f])
+    assert a["false_alarms_fault_free"] == 0 and rep["command_faults"]["false_alarms_fault_free"] == 0
+    assert rep["real_like"]["false_criticals_total"] == 0, rep["real_like"]["false_at"]
+    assert rep["real_like"]["f_le_0.5_exact_in_window"] == 1.0
 
 
 def test_fuzz():

@@ -73,6 +73,7 @@ _TS_ANC_SIZE = socket.CMSG_SPACE(_TIMESPEC.size) if hasattr(socket, "CMSG_SPACE"
 #: The ground station identity the selftest injects the fault as (sysid, compid).
 GCS_IDENTITY = (255, 190)
 _TEXT_RE = re.compile(r"motor (\d+)\D.*\(f=([0-9.]+)\)")
+_MOTOR_RE = re.compile(r"motor (\d+)\b")
 
 
 @dataclass
@@ -405,6 +406,14 @@ def judge(statustexts: list[tuple[float, int, str]], t_fault: float, rotor: int,
         return {**res, "passed": False, "reason": f"{len(before)} alert(s) during the healthy phase"}
     if not crit:
         return {**res, "passed": False, "reason": f"no CRITICAL STATUSTEXT within {window_s:g} s of the fault"}
+    # every CRITICAL must name the faulty motor: a first one on the wrong motor is a wrong
+    # alarm however right the later ones are
+    for lat_i, text_i in crit:
+        named = _MOTOR_RE.search(text_i)
+        if named is not None and int(named.group(1)) != rotor:
+            return {**res, "passed": False,
+                    "reason": f"a CRITICAL {lat_i:.2f} s after the fault named motor {named.group(1)} "
+                              f"({text_i!r}); the fault is on motor {rotor}"}
     lat, text = crit[-1]
     res.update(first_critical_latency_s=crit[0][0], latest_critical_latency_s=lat, latest_critical_text=text)
     m = _TEXT_RE.search(text)

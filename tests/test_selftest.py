@@ -66,6 +66,10 @@ def test_judge_fails_on_a_healthy_phase_alert_wrong_motor_or_late_estimate():
     assert not judge([(t0 + 0.5, 2, "FDI: motor 3 thrust 70% (f=0.70)")], t0, 3, 0.6)["passed"]
     assert not judge([(t0 + 1.2, 2, "FDI: motor 3 thrust 60% (f=0.60)")], t0, 3, 0.6)["passed"]
     assert not judge([(t0 + 0.5, 4, "FDI: motor 3 or 1 thrust 60% (ambiguous)")], t0, 3, 0.6)["passed"]
+    # a first CRITICAL on the wrong motor fails, however right the latest one is
+    wrong_first = judge([(t0 + 0.1, 2, "FDI: motor 1 losing thrust"), (t0 + 0.5, 2, "FDI: motor 3 thrust 60% (f=0.60)")],
+                        t0, 3, 0.6)
+    assert not wrong_first["passed"] and "named motor 1" in wrong_first["reason"]
 
 
 def test_selftest_binds_only_loopback():
