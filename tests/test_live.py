@@ -226,3 +226,43 @@ def test_sigint_exits_cleanly_with_a_summary(ignored):
     assert p.returncode == 0, err
     assert "monitored" in out and "no vehicle heard" in out
     assert "Traceback" not in err
+
+
+def test_monitor_in_a_pipe_prints_a_stamped_line_per_event_and_the_alert_within_1_s():
+    """Run as a service (stdout a pipe, not a terminal) the monitor prints one stamped line
+    per event as it happens; the CRITICAL line reaches the pipe within 1 s of the fault."""
+    import threading
+    import time
+
+    port = free_udp_port()
+    mon = subprocess.Popen([sys.executable, "-m", "mavfdi", "monitor", f"udpin:127.0.0.1:{port}", "--duration", "16"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines: list[tuple[float, str]] = []
+
+    def read():
+        for line in mon.stdout:
+            lines.append((time.monotonic(), line.rstrip("\n")))
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    deadline = time.monotonic() + 90.0
+    while not lines and time.monotonic() < deadline:      # the monitor is up (compiled, bound)
+        time.sleep(0.05)
+    assert lines, mon.stderr.read() if mon.poll() is not None else "monitor printed nothing"
+    sim = subprocess.Popen([sys.executable, "-m", "mavfdi", "simulate", "--connect", f"udpout:127.0.0.1:{port}",
+                            "--duration", "12", "--fault", "3:0.6@8", "--seed", "4"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sim.stdout.readline()                                  # "simulating ..." before its first step
+    t_fault = time.monotonic() + 8.0                       # no earlier than this
+    sim.communicate(timeout=60)
+    mon.wait(timeout=60)
+    reader.join(timeout=5)
+    texts = [x for _, x in lines]
+    # every line but the summary is stamped, ISO 8601 UTC
+    stamped = [x for x in texts if x[:4].isdigit() and x[10:11] == "T" and x[23:25] == "Z "]
+    assert any("status healthy" in x for x in stamped) and any("heard" in x for x in stamped), texts
+    crit = [(t, x) for t, x in lines if "CRITICAL: FDI: motor 3" in x]
+    assert crit, texts
+    assert crit[0][0] - t_fault <= 1.0, (crit[0][0] - t_fault, texts)
+    assert not [x for t, x in lines if "CRITICAL" in x and t < t_fault - 0.2], texts
+    assert mon.returncode == 0

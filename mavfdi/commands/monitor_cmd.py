@@ -21,6 +21,39 @@ def _json_line(obj: dict) -> None:
     sys.stdout.flush()
 
 
+def _stamp() -> str:
+    """Wall-clock time of a log line, UTC, to the millisecond."""
+    from datetime import datetime, timezone
+    return datetime.now(timezone.utc).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+def log_line(event: dict) -> str | None:
+    """The one line a monitor event makes when the output is a file or a pipe (a service,
+    ``nohup``, ``| tee``), or None for events that make none (periodic values, requests, and
+    the typed twins of alerts, which the alert's own line says)."""
+    kind = event.get("type")
+    who = f"sysid {event.get('sysid')}"
+    if kind == "alert":
+        return f"{who} {event.get('severity')}: {event.get('text')}"
+    if kind == "status":
+        rotor = f" motor {event['rotor']}" if event.get("rotor") else ""
+        f = ", ".join(f"{x:.2f}" for x in event.get("f_hat") or [])
+        return f"{who} status {event.get('status')}{rotor}, f-hat [{f}]"
+    if kind == "vehicle":
+        m = event.get("model") or {}
+        return f"{who} heard (MAV_TYPE {event.get('mav_type')}), model {m.get('frame')} ({m.get('detail')})"
+    if kind == "vehicle_model":
+        return f"{who} {event.get('text')}"
+    return None
+
+
+def _print_event(event: dict) -> None:
+    line = log_line(event)
+    if line is not None:
+        sys.stdout.write(f"{_stamp()} {line}\n")
+        sys.stdout.flush()
+
+
 #: The console fits this many columns (a standard terminal).
 WIDTH = 80
 #: Alerts shown under the table while it runs.
@@ -129,6 +162,9 @@ def monitor(
     The vehicle model follows those parameters: rebuilt while disarmed, never
     swapped in flight (a change then applies at the next disarm).
     Ctrl-C stops with a summary (exit 0).
+    On a terminal the console is a live table; when the output is a file or a
+    pipe (a service, nohup, | tee) it is one stamped line per event (status
+    change, alert, blind, recovered, vehicle model), flushed at once.
 
     What it resolves: a real vehicle's trim wanders in healthy flight (motor
     efficiency, CG, battery, airspeed, yaw), typically by f = +/-0.03
@@ -151,6 +187,9 @@ def monitor(
         raise MavfdiError("--require-signing needs --signing-key FILE")
     veh = load_vehicle(vehicle) if vehicle is not None else None
     key = load_signing_key(signing_key) if signing_key is not None else None
+    # a terminal gets the live table; a file or a pipe (a service, nohup, | tee) one line per
+    # event, stamped and flushed as it happens
+    interactive = sys.stdout.isatty()
     ident_sys = source_system or sysid or 1
     link = open_link(connection, source_system=ident_sys, source_component=source_component,
                      signing_key=key, require_signing=require_signing)
@@ -159,7 +198,7 @@ def monitor(
                           source_component=source_component, values_hz=values_rate,
                           request_rates_hz=request_rates, signing_key=key, param_requests=not no_param_requests,
                           announce=connection.startswith(("udpout:", "tcp:", "udpbcast:")),
-                          on_event=_json_line if json_lines else None)
+                          on_event=_json_line if json_lines else (_print_event if not interactive else None))
     except ValueError as exc:
         link.close()
         raise MavfdiError(str(exc)) from None
@@ -178,6 +217,13 @@ def monitor(
                         "param_requests": not no_param_requests,
                         "sysid": sysid, "source_component": source_component,
                         "signing": key is not None, "require_signing": require_signing})
+            summary = mon.run(duration)
+        elif not interactive:
+            cal = describe_line(veh) if veh is not None else None
+            model = veh.name if veh is not None else "from the vehicle's parameters (until then the built-in default)"
+            sys.stdout.write(f"{_stamp()} mavfdi monitor on {connection} (vehicle model {model}"
+                             f"{', ' + cal if cal else ''})\n")
+            sys.stdout.flush()
             summary = mon.run(duration)
         else:
             from rich.console import Console
