@@ -1,4 +1,7 @@
-"""``mavfdi analyze`` end to end: real .tlog files, the real CLI in a subprocess, no mocks.
+"""``mavfdi analyze`` end to end: real .tlog files, the real CLI (:func:`mavfdi.cli.main`), no mocks.
+
+The CLI runs in this process (:mod:`tests.support.cli`); ``--jobs 2`` and the terminal
+test run it as a child process, as a user does.
 
 The sample logs are those in ``logs/`` (with their ``X.toml`` vehicle and
 ``X.truth.json``).  If ``logs/`` holds none, equivalent logs are generated once
@@ -21,6 +24,7 @@ from mavfdi.analysis import TABLE_COLUMNS, analyze_file
 from mavfdi.mavlink import MavEncoder, TlogWriter
 from mavfdi.sim import SimConfig, simulate_flight
 from mavfdi.vehicle import load_vehicle
+from tests.support.cli import run_mavfdi
 
 REPO = Path(__file__).resolve().parents[1]
 LOGS = REPO / "logs"
@@ -32,12 +36,11 @@ ONSET_TOL_S = 0.5
 
 
 # ------------------------------------------------------------------ helpers
-def run_cli(*args, cwd=None, timeout=120) -> subprocess.CompletedProcess:
+def run_cli(*args, cwd=None) -> subprocess.CompletedProcess:
+    """``mavfdi analyze ARGS`` (in this process: :mod:`tests.support.cli`), without MAVFDI_DEBUG."""
     env = dict(os.environ)
     env.pop("MAVFDI_DEBUG", None)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    return subprocess.run([sys.executable, "-m", "mavfdi", "analyze", *map(str, args)], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=timeout)
+    return run_mavfdi("analyze", *args, cwd=cwd, env=env)
 
 
 def assert_one_line_error(proc: subprocess.CompletedProcess, match: str) -> None:
