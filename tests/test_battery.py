@@ -14,8 +14,6 @@
 
 import json
 import math
-import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -33,6 +31,7 @@ from mavfdi.sim.plant import SimConfig, simulate_flight
 from mavfdi.tuning import Tuning
 from mavfdi.vehicle import load_vehicle
 
+from tests.support.cli import run_mavfdi
 from tests.support.batches import BatchLink, feed_batches, tlog_datagrams
 from tests.support.battery import VMAX, VMIN, battery_events, comp_vehicle, sys_status_packet, without_battery
 from tests.support.flights import T_UNIX0, flight, write_tlog
@@ -233,10 +232,7 @@ def test_analyze_cli_reports_compensation(tmp_path):
     p = tmp_path / "cli.tlog"
     write_simulated_log(p, veh, SimConfig(**SAG, battery_duration_s=8.0, seed=2), duration_s=8.0, force=True)
     out = tmp_path / "r.json"
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    proc = subprocess.run([sys.executable, "-m", "mavfdi", "analyze", str(p), "--json", str(out)], env=env,
-                          capture_output=True, text=True, timeout=300)
+    proc = run_mavfdi("analyze", p, "--json", out)
     assert proc.returncode == 0, proc.stderr
     bc = json.loads(out.read_text())["vehicle"]["battery_compensation"]
     assert bc["on"] and bc["applied"] and bc["samples_used"] >= 7
@@ -300,14 +296,11 @@ def _mavproxy_run(tmp_path):
 
 
 def test_simulate_cli_battery_volts(tmp_path):
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     veh_file = tmp_path / "comp.toml"
     veh_file.write_text(comp_vehicle().to_toml())
 
     def sim(*args):
-        return subprocess.run([sys.executable, "-m", "mavfdi", "simulate", *map(str, args)], env=env,
-                              capture_output=True, text=True, timeout=300)
+        return run_mavfdi("simulate", *args)
 
     bad = sim("--out", tmp_path / "x.tlog", "--battery-volts", "16.8")
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "START:END" in bad.stderr

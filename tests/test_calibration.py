@@ -1,5 +1,6 @@
 """``mavfdi calibrate`` end to end: simulated flights written as real .tlog / .bin files,
-the real CLI in subprocesses, a real UDP link for the live case.
+the real CLI (in this process, :mod:`tests.support.cli`), and for the live case real
+processes on a real UDP link.
 
 The vehicle file the calibration starts from is rough (thrust coefficient 15 % high,
 torque coefficient 15 % low) and the vehicle flies with its CG a few mm off centre,
@@ -30,6 +31,7 @@ from mavfdi.sim import SimConfig, simulate_flight
 from mavfdi.tuning import Tuning
 from mavfdi.vehicle import load_vehicle, vehicle_from_dict
 
+from .support.cli import run_mavfdi
 from .support.flight_logs import write_bin
 from .support.net import free_udp_port
 
@@ -38,12 +40,11 @@ CG = "0.004,-0.003,0"
 F_TOL = 0.05
 
 
-def cli(*args, cwd, timeout=180) -> subprocess.CompletedProcess:
+def cli(*args, cwd) -> subprocess.CompletedProcess:
+    """``mavfdi ARGS`` in ``cwd`` (in this process: :mod:`tests.support.cli`), without MAVFDI_DEBUG."""
     env = dict(os.environ)
     env.pop("MAVFDI_DEBUG", None)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    return subprocess.run([sys.executable, "-m", "mavfdi", *map(str, args)], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=timeout)
+    return run_mavfdi(*args, cwd=cwd, env=env)
 
 
 def simulate(cwd, name, *extra, duration=15, seed=1, rates=("HIGHRES_IMU=50", "SERVO_OUTPUT_RAW=25")):

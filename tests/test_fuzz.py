@@ -9,8 +9,6 @@ never a traceback.  ``benchmarks/fuzz.py`` runs more, over the full logs.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from collections import Counter
 from pathlib import Path
 
@@ -20,6 +18,7 @@ import pytest
 from mavfdi.mavlink import CRC_EXTRA, MSG_ID, read_log, rewrite_crc, tlog_records
 from mavfdi.vehicle import load_vehicle
 from tests.support import fuzz
+from tests.support.cli import run_mavfdi
 
 REPO = Path(__file__).resolve().parents[1]
 LOGS = REPO / "logs"
@@ -164,8 +163,7 @@ def test_cli_batch_over_mutants_and_corrupt_log(long_fault_log, short_log, tmp_p
     (tmp_path / "noise.tlog").write_bytes(np.random.default_rng(0).bytes(3000))
     files.append(tmp_path / "noise.tlog")
     out = tmp_path / "out.json"
-    r = subprocess.run([sys.executable, "-m", "mavfdi", "analyze", *map(str, files), "--json", str(out)],
-                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    r = run_mavfdi("analyze", *files, "--json", out, cwd=tmp_path)
     assert "Traceback" not in r.stderr + r.stdout
     assert r.returncode == 0, r.stderr
     res = json.loads(out.read_text())
@@ -180,8 +178,7 @@ def test_cli_batch_over_mutants_and_corrupt_log(long_fault_log, short_log, tmp_p
 def test_cli_one_unusable_file_is_one_line_error(tmp_path):
     f = tmp_path / "cut.tlog"
     f.write_bytes(b"\x00" * 7)
-    r = subprocess.run([sys.executable, "-m", "mavfdi", "analyze", str(f)], capture_output=True, text=True,
-                       timeout=60, cwd=tmp_path)
+    r = run_mavfdi("analyze", f, cwd=tmp_path)
     assert r.returncode != 0
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("mavfdi: error:") and "Traceback" not in r.stderr

@@ -13,6 +13,7 @@ from mavfdi.errors import MavfdiError
 from mavfdi.live import ALLOWED_OUT, LiveMonitor, TokenBucket, load_signing_key
 from mavfdi.mavlink import MavEncoder, encode_packet, parse_packets
 from mavfdi.vehicle import load_vehicle
+from tests.support.cli import run_mavfdi
 from tests.support.net import free_udp_port
 
 
@@ -170,9 +171,8 @@ def test_signing_key_raw_and_passphrase(tmp_path):
         load_signing_key(tmp_path / "nope")
 
 
-def _cli(*args, timeout=30):
-    return subprocess.run([sys.executable, "-m", "mavfdi", "monitor", *args], capture_output=True,
-                          text=True, timeout=timeout)
+def _cli(*args):
+    return run_mavfdi("monitor", *args)
 
 
 @pytest.mark.parametrize("conn, expect", [

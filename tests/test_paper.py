@@ -1,17 +1,17 @@
-"""`mavfdi paper` reproduces section 3 within the issue's bounds, through the real CLI."""
+"""`mavfdi paper` reproduces section 3 within the issue's bounds, through the real CLI
+(in this process, :mod:`tests.support.cli`)."""
 
 import json
-import subprocess
-import sys
 
 import pytest
+
+from tests.support.cli import run_mavfdi
 
 
 @pytest.fixture(scope="module")
 def paper_out(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
-    proc = subprocess.run([sys.executable, "-m", "mavfdi", "paper", "--out", str(out)],
-                          capture_output=True, text=True, timeout=300)
+    proc = run_mavfdi("paper", "--out", out)
     assert proc.returncode == 0, proc.stderr
     return out, proc
 
@@ -39,15 +39,14 @@ def test_paper_writes_figures_and_refuses_to_overwrite(paper_out):
     assert "case1_fig5_f.png" in pngs and "case2_fig6_f.png" in pngs and len(pngs) == 12
     assert all((out / p).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
     assert "case1" in proc.stdout and "f_est" in proc.stdout
-    again = subprocess.run([sys.executable, "-m", "mavfdi", "paper", "--out", str(out), "--no-plots"],
-                           capture_output=True, text=True, timeout=60)
+    again = run_mavfdi("paper", "--out", out, "--no-plots")
     assert again.returncode == 2
     assert "exists" in again.stderr and "Traceback" not in again.stderr
     assert len(again.stderr.strip().splitlines()) == 1
 
 
 def test_paper_help_explains_the_cases():
-    proc = subprocess.run([sys.executable, "-m", "mavfdi", "paper", "--help"], capture_output=True, text=True)
+    proc = run_mavfdi("paper", "--help")
     assert proc.returncode == 0
     for s in ("Case 1", "f1 = 0.8", "Case 2", "f2 = 0.5", "Case 3", "0.15 N m"):
         assert s in proc.stdout

@@ -12,8 +12,6 @@ the body (the gyro) does not.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -25,6 +23,7 @@ from mavfdi.samples import SampleArrays
 from mavfdi.sim.plant import SimConfig, simulate_flight
 from mavfdi.tuning import Tuning
 from mavfdi.vehicle import load_vehicle
+from tests.support.cli import run_mavfdi
 from tests.support.flight_logs import write_bin
 
 REPO = Path(__file__).resolve().parents[1]
@@ -105,8 +104,7 @@ def test_analyze_without_a_vehicle_file_says_the_model_is_rough_and_stays_quiet(
     veh, res, servo = drift_flight
     log = write_bin(tmp_path / "drift.bin", replace(res, servo=servo), {"MOT_PWM_MIN": 1000.0, "MOT_PWM_MAX": 2000.0})
     out = tmp_path / "r.json"
-    p = subprocess.run([sys.executable, "-m", "mavfdi", "analyze", str(log), "--json", str(out)],
-                       cwd=REPO, capture_output=True, text=True, timeout=300)
+    p = run_mavfdi("analyze", log, "--json", out, cwd=REPO)
     assert p.returncode == 0, p.stderr
     r = json.loads(out.read_text())
     assert r["vehicle"]["from"] == "default"

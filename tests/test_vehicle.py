@@ -155,15 +155,13 @@ def test_missing_and_directory_vehicle(tmp_path):
 
 
 def test_cli_rejects_a_bad_vehicle_file_in_one_line(tmp_path):
-    import subprocess
-    import sys
+    from tests.support.cli import run_mavfdi
 
     p = tmp_path / "bad.toml"
     p.write_text(GOOD.replace("izz = 0.029", "izz = -1"))
     log = tmp_path / "x.tlog"
     log.write_bytes(b"")
-    proc = subprocess.run([sys.executable, "-m", "mavfdi", "analyze", str(log), "--vehicle", str(p)],
-                          capture_output=True, text=True, timeout=120)
+    proc = run_mavfdi("analyze", log, "--vehicle", p)
     assert proc.returncode == 2
     err = proc.stderr.strip().splitlines()
     assert len(err) == 1 and "inertia.izz" in err[0] and "Traceback" not in proc.stderr

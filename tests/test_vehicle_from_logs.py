@@ -4,7 +4,8 @@ Logs are written in the real formats (dataflash ``.bin`` through
 :mod:`mavfdi.sim.binlog`, ``.tlog`` through the simulator's MAVLink emitter),
 each carrying the frame's ArduPilot parameters (FRAME_CLASS / FRAME_TYPE,
 SERVOn_FUNCTION, MOT_*, MOT_THST_HOVER) and the "Frame:" text, and are
-analysed by the real CLI with no ``--vehicle`` and no ``X.toml`` beside them.
+analysed by the real CLI (in this process, :mod:`tests.support.cli`) with no
+``--vehicle`` and no ``X.toml`` beside them.
 The live monitor runs as a process against the simulator over UDP on 127.0.0.1.
 """
 
@@ -13,8 +14,6 @@ from __future__ import annotations
 import json
 import math
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -30,6 +29,7 @@ from mavfdi.sim.frames import frame_vehicle
 from mavfdi.sim.plant import SimConfig
 from mavfdi.vehicle import load_vehicle
 from mavfdi.vehicle_params import is_vehicle_param
+from tests.support.cli import run_mavfdi
 from tests.support.net import RecordingHub, free_udp_port
 
 #: preset -> the report's frame name (CW_X, DJI_X and BF_X renumber X: same frame)
@@ -41,9 +41,8 @@ FRAMES = {
 }
 
 
-def run_cli(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "mavfdi", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout)
+def run_cli(*args):
+    return run_mavfdi(*args)
 
 
 def _unit(v):
