@@ -1,20 +1,22 @@
-"""Every command's ``--help`` as a user reads it."""
+"""Every command's ``--help`` as a user reads it (the CLI in this process, :mod:`tests.support.cli`;
+test_startup reads the root's from a real process)."""
 
+import functools
 import os
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from tests.support.cli import run_mavfdi
+
 COMMANDS = ("analyze", "bench", "monitor", "paper", "selftest", "simulate")
 
 
+@functools.cache
 def _help(*args: str) -> str:
-    env = dict(os.environ, COLUMNS="120")
-    proc = subprocess.run([sys.executable, "-m", "mavfdi", *args, "--help"], capture_output=True, text=True,
-                          env=env, timeout=60)
+    """The text, once per command line: every test here only reads it."""
+    proc = run_mavfdi(*args, "--help", env=dict(os.environ, COLUMNS="120"))
     assert proc.returncode == 0, proc.stderr
     return proc.stdout
 
