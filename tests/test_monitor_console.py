@@ -34,11 +34,14 @@ def test_console_fits_80_columns_and_shows_alerts_while_it_runs():
     port = free_port()
     master, slave = pty.openpty()
     env = dict(os.environ, COLUMNS="80", LINES="40", TERM="xterm")
-    mon = subprocess.Popen([sys.executable, "-m", "mavfdi", "monitor", f"udpin:127.0.0.1:{port}", "--duration", "13"],
+    # the monitor runs 16 s: the fault at the vehicle's 8 s comes later on the wall clock when a
+    # busy machine slows the vehicle's start-up (and its clock, which does not catch up), and
+    # 13 s ended the monitor before it on a loaded 2-core machine; the vehicle still outlives it
+    mon = subprocess.Popen([sys.executable, "-m", "mavfdi", "monitor", f"udpin:127.0.0.1:{port}", "--duration", "16"],
                            stdout=slave, stderr=slave, stdin=subprocess.DEVNULL, env=env, close_fds=True)
     os.close(slave)
     time.sleep(1.5)
-    sim = simulate(port, "--fault", "3:0.5@8", duration=14.0)
+    sim = simulate(port, "--fault", "3:0.5@8", duration=17.0)
     out = b""
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
