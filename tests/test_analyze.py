@@ -462,6 +462,7 @@ def test_bad_sidecar_vehicle_file_is_named(faulty_tlog, tmp_path):
     assert run_cli(p, "--vehicle", "quad-x-450").returncode == 0
 
 
+@pytest.mark.e2e
 def test_analyze_on_an_80_column_terminal_wraps_between_words_and_piped_output_does_not():
     """The report on a terminal fits its width (long vehicle and note lines wrap, indented);
     piped, each item stays on one line (for grep)."""

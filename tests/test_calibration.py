@@ -207,6 +207,7 @@ def test_dataflash_bin_calibrates_and_finds_damage(tmp_path):
     assert res["verdict"]["rotor"] == 2 and abs(res["verdict"]["f"] - 0.75) <= F_TOL, res["verdict"]
 
 
+@pytest.mark.e2e
 def test_live_link_for_n_seconds(tmp_path):
     port = free_udp_port()
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))

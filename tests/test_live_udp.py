@@ -19,6 +19,8 @@ from mavfdi.mavlink import MavEncoder, parse_packets
 from mavfdi.selftest import Child, monitor_cmd, simulate_cmd
 from tests.support.net import RecordingHub, free_udp_port
 
+pytestmark = pytest.mark.e2e
+
 #: what the monitor may send without --request-rates (PARAM_REQUEST_READ: read-only, the vehicle parameters)
 ALLOWED = {"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT", "PARAM_REQUEST_READ"}
 TEXT_RE = re.compile(r"motor (\d+)\D.*\(f=([0-9.]+)\)")

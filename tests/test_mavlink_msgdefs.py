@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from mavfdi.mavlink import _msgdefs_data, dialect, msgdefs
 
@@ -69,6 +70,7 @@ def test_another_dialect_source_takes_its_tables_from_pymavlink(monkeypatch):
     assert data == _msgdefs_data.DATA          # the same pymavlink, so the same numbers
 
 
+@pytest.mark.e2e
 def test_reading_a_tlog_imports_no_pymavlink():
     code = ("import sys; from mavfdi.analysis import analyze_file; "
             "r = analyze_file(sys.argv[1]); "

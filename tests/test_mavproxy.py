@@ -356,6 +356,7 @@ def test_in_process_vehicle_command_restarts_detectors_and_reports_bad_files(tmp
     assert "fdi" not in mp.command_map and "FDI" not in mp.status.msgs
 
 
+@pytest.mark.e2e
 @needs_mavproxy
 def test_importing_the_module_keeps_mavproxys_pymavlink_dialect():
     # MAVProxy picks its dialect (--dialect, default "all") and protocol; mavfdi.mavlink
@@ -443,6 +444,7 @@ def _start(tmp_path, cmds=(), out=None, duration_s=60.0):
     return mp, sim
 
 
+@pytest.mark.e2e
 @needs_mavproxy
 def test_mavproxy_console_names_the_motor_within_1s_of_the_fault(tmp_path):
     with EndpointHub() as gcs:  # a second ground station on MAVProxy's --out
@@ -487,6 +489,7 @@ def test_mavproxy_console_names_the_motor_within_1s_of_the_fault(tmp_path):
         assert not gcs.messages(lambda h: h.msg.name in ("STATUSTEXT", "NAMED_VALUE_FLOAT"))
 
 
+@pytest.mark.e2e
 @needs_mavproxy
 def test_mavproxy_default_streamrate_makes_fdi_say_blind(tmp_path):
     toml = tmp_path / "mine.toml"

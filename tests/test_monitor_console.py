@@ -21,6 +21,8 @@ import pytest
 
 from tests.support.net import free_udp_port as free_port
 
+pytestmark = pytest.mark.e2e
+
 ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]|\x1b[()][A-Za-z0-9]|\x1b[=>]")
 
 

@@ -9,11 +9,14 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from mavfdi.selftest import child_env, judge, python_cmd
 
 REPO = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.e2e
 def test_selftest_passes_end_to_end_in_under_30_s():
     t0 = time.monotonic()
     r = subprocess.run([sys.executable, "-m", "mavfdi", "selftest"], capture_output=True, text=True, timeout=60)
@@ -31,6 +34,7 @@ def test_selftest_passes_end_to_end_in_under_30_s():
     print(r.stdout)   # the figures, with pytest -s
 
 
+@pytest.mark.e2e
 def test_selftest_passes_on_a_cold_cache_the_first_run_after_an_install(tmp_path):
     """The README's first command as a new user runs it: the installed console script, in
     the clone, on an empty cache.  The detector and the simulator compile first (~20 s on 2
@@ -87,6 +91,7 @@ def test_selftest_binds_only_loopback():
         hub.close()
 
 
+@pytest.mark.e2e
 def test_children_run_this_mavfdi_not_one_in_the_working_directory(tmp_path):
     """A ``mavfdi`` package in the working directory (a checkout) must not stand in for the
     one the parent runs: the selftest's children run the parent's package."""

@@ -186,6 +186,7 @@ def test_cli_bad_arguments_are_one_line(capsys):
     assert not Path("x.tlog").exists()
 
 
+@pytest.mark.e2e
 def test_make_logs_reproduces_the_sample_logs_byte_for_byte():
     import subprocess
     import sys

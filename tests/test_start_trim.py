@@ -68,6 +68,7 @@ def test_the_trim_reading_waits_for_the_first_learning_and_can_be_turned_off():
     assert Detector(v, Tuning(trim_min_loss=1.0)).run_arrays(arr).start_trim == {"motor": None}
 
 
+@pytest.mark.e2e
 def test_live_monitor_says_a_weak_rotor_from_the_start_once_over_udp(tmp_path):
     """A simulated vehicle with motor 2 at 60 % from take-off, flown in real time over UDP
     on 127.0.0.1 into `mavfdi monitor`: one WARNING says motor 2 is weak from the start

@@ -12,6 +12,8 @@ import pytest
 
 from mavfdi.analysis import analyze_file
 
+pytestmark = pytest.mark.e2e
+
 REPO = Path(__file__).resolve().parents[1]
 LOGS = sorted((REPO / "logs").glob("*.tlog"))
 

@@ -188,6 +188,7 @@ def _lines(child):
     return [json.loads(x) for x in out.splitlines() if x.startswith("{")]
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("requests", [True, False])
 def test_monitor_takes_the_hexa_frame_by_param_request_read_and_sends_none_when_told(requests):
     with RecordingHub() as hub:
