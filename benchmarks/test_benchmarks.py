@@ -4,7 +4,8 @@ defaults (the figures the README quotes) and prints what it measured.
 Marked ``benchmark``, so the normal suite (``addopts = -m 'not benchmark'``) deselects them.
 Each item fails only when its script does: a crash, or the script's own verdict (the fuzz
 benchmark exits 1 on a crash of the analysis, the soak on an alert or no detector steps).
-Together they take about 25 minutes on 2 cores.
+Together they take about 25 minutes on 2 cores.  They are one xdist group, so the suite's
+worker processes (pyproject.toml) run them one at a time, as the figures were measured.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.benchmark
+pytestmark = [pytest.mark.benchmark, pytest.mark.xdist_group("benchmark")]
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -26,6 +26,8 @@ from mavfdi.sim import SimConfig, simulate_flight
 from mavfdi.vehicle import load_vehicle
 from tests.support.cli import run_mavfdi
 
+pytestmark = pytest.mark.xdist_group("analyze")   # one worker: the batch run and logs once
+
 REPO = Path(__file__).resolve().parents[1]
 LOGS = REPO / "logs"
 EPOCH = 1_700_000_000.0

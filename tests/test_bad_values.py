@@ -17,6 +17,8 @@ from mavfdi.sim.plant import SimConfig, simulate_flight
 from mavfdi.vehicle import load_vehicle
 from tests.support import fuzz
 
+pytestmark = pytest.mark.xdist_group("bad_values")   # one worker: the module's flight once
+
 VEH = load_vehicle(None)
 DUR_S = 9.0
 EVENT_S = 5.0  # the damage starts here (after settle 1 s + learn 2 s)

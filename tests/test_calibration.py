@@ -73,6 +73,7 @@ def analyze(d, log, vehicle):
 
 
 # ------------------------------------------------------------------ the file
+@pytest.mark.xdist_group("calibrated")
 def test_calibrated_file_loads_and_records_its_flights(calibrated):
     d, out = calibrated
     veh = load_vehicle(d / "quad-cal.toml")
@@ -105,6 +106,7 @@ def test_calibrated_file_loads_and_records_its_flights(calibrated):
     assert again.calibration == cal and again.source == "calibration"
 
 
+@pytest.mark.xdist_group("calibrated")
 def test_unknown_calibration_key_is_rejected(calibrated, tmp_path):
     d, _ = calibrated
     text = (d / "quad-cal.toml").read_text().replace("motor_trim_spread", "motor_trim_sprad", 1)
@@ -115,6 +117,7 @@ def test_unknown_calibration_key_is_rejected(calibrated, tmp_path):
 
 
 # ------------------------------------------------------- damage from take-off
+@pytest.mark.xdist_group("calibrated")
 @pytest.mark.parametrize("rotor,f", [(1, 0.7), (3, 0.75), (4, 0.8)])
 def test_damage_from_take_off_is_named_and_sized(calibrated, rotor, f):
     d, _ = calibrated
@@ -132,6 +135,7 @@ def test_damage_from_take_off_is_named_and_sized(calibrated, rotor, f):
     assert rough["verdict"]["rotor"] is None
 
 
+@pytest.mark.xdist_group("calibrated")
 def test_small_damage_from_take_off_is_at_least_a_warning(calibrated):
     d, _ = calibrated
     log = simulate(d, "r2-0.9", "--fault", "2:0.9@0", seed=120)
@@ -141,6 +145,7 @@ def test_small_damage_from_take_off_is_at_least_a_warning(calibrated):
     assert not [a for a in res["alerts"] if a["severity"] in ("WARNING", "CRITICAL") and "motor 2" not in a["text"]]
 
 
+@pytest.mark.xdist_group("calibrated")
 @pytest.mark.parametrize("seed,manoeuvre", [(31, "hover"), (32, "moderate")])
 def test_healthy_flights_stay_quiet(calibrated, seed, manoeuvre):
     d, _ = calibrated
@@ -150,6 +155,7 @@ def test_healthy_flights_stay_quiet(calibrated, seed, manoeuvre):
 
 
 # ------------------------------------------------------------------ refusals
+@pytest.mark.xdist_group("calibrated")
 def test_refusals_are_one_line_and_write_nothing(calibrated, tmp_path):
     d, _ = calibrated
     simulate(tmp_path, "short", duration=6, seed=41)
@@ -172,6 +178,7 @@ def test_refusals_are_one_line_and_write_nothing(calibrated, tmp_path):
     assert load_vehicle(tmp_path / "mine.toml").source == "calibration"
 
 
+@pytest.mark.xdist_group("calibrated")
 def test_two_flights_narrow_the_spread_and_a_disagreeing_one_is_refused(calibrated):
     d, _ = calibrated
     simulate(d, "healthy2", "--manoeuvre", "moderate", duration=30, seed=12)
@@ -208,6 +215,7 @@ def test_dataflash_bin_calibrates_and_finds_damage(tmp_path):
 
 
 @pytest.mark.e2e
+@pytest.mark.xdist_group("live-2")
 def test_live_link_for_n_seconds(tmp_path):
     port = free_udp_port()
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -302,6 +310,7 @@ def test_trim_learning_stays_within_the_calibrated_band():
     assert abs(tau_p[0] - (tau_cal[0] + offset[0])) < 0.5 * band[0]   # uncalibrated: learned it all
 
 
+@pytest.mark.xdist_group("calibrated")
 def test_live_path_sizes_against_the_calibration_as_analyze_does(calibrated):
     """The monitor and the MAVProxy module feed the Detector sample by sample: with a
     calibrated vehicle that gives analyze's batch verdict and alerts exactly."""

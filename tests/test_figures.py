@@ -19,6 +19,8 @@ from mavfdi.paper import CASES, ONSET_S, run_case
 from mavfdi.tuning import Tuning
 from mavfdi.vehicle import load_vehicle
 
+pytestmark = pytest.mark.xdist_group("figures")   # one worker: the module's flights once
+
 LOGS = Path(__file__).resolve().parents[1] / "logs"
 VERDICT = "motor 1 lost thrust: f = 0.79 (79 % thrust left) from 12.16 s"
 VEHICLE = "quad-x-450 (rotor1-0.8.toml beside the log)"

@@ -220,6 +220,7 @@ def _read_until(p: subprocess.Popen, text: str, timeout_s: float) -> str:
 
 
 @pytest.mark.e2e
+@pytest.mark.xdist_group("live-2")
 @pytest.mark.parametrize("ignored", [False, True], ids=["sigint-default", "sigint-ignored-at-start"])
 def test_sigint_exits_cleanly_with_a_summary(ignored):
     """Ctrl-C (or kill -INT) stops the monitor with its summary.  ``ignored``: started as a

@@ -5,6 +5,8 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
+import pytest
+
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -16,6 +18,7 @@ def _bench():
     return mod
 
 
+@pytest.mark.xdist_group("live-2")
 def test_monitor_keeps_up_with_400hz_plus_four_vehicles_under_a_flood():
     r = _bench().run_load(duration_s=6.5, onset_s=4.0, flood_hz=2000.0, malformed_hz=50.0)
     assert r["vehicles"] == [1, 2, 3, 4, 5]                      # every vehicle followed

@@ -19,7 +19,7 @@ from mavfdi.mavlink import MavEncoder, parse_packets
 from mavfdi.selftest import Child, monitor_cmd, simulate_cmd
 from tests.support.net import RecordingHub, free_udp_port
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.e2e, pytest.mark.xdist_group("live-2")]
 
 #: what the monitor may send without --request-rates (PARAM_REQUEST_READ: read-only, the vehicle parameters)
 ALLOWED = {"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT", "PARAM_REQUEST_READ"}

@@ -445,6 +445,7 @@ def _start(tmp_path, cmds=(), out=None, duration_s=60.0):
 
 
 @pytest.mark.e2e
+@pytest.mark.xdist_group("live-1")
 @needs_mavproxy
 def test_mavproxy_console_names_the_motor_within_1s_of_the_fault(tmp_path):
     with EndpointHub() as gcs:  # a second ground station on MAVProxy's --out
@@ -490,6 +491,7 @@ def test_mavproxy_console_names_the_motor_within_1s_of_the_fault(tmp_path):
 
 
 @pytest.mark.e2e
+@pytest.mark.xdist_group("live-1")
 @needs_mavproxy
 def test_mavproxy_default_streamrate_makes_fdi_say_blind(tmp_path):
     toml = tmp_path / "mine.toml"

@@ -7,6 +7,8 @@ import pytest
 
 from tests.support.cli import run_mavfdi
 
+pytestmark = pytest.mark.xdist_group("paper")   # one worker: paper_out is built once
+
 
 @pytest.fixture(scope="module")
 def paper_out(tmp_path_factory):

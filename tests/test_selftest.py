@@ -17,6 +17,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.e2e
+@pytest.mark.xdist_group("live-1")
 def test_selftest_passes_end_to_end_in_under_30_s():
     t0 = time.monotonic()
     r = subprocess.run([sys.executable, "-m", "mavfdi", "selftest"], capture_output=True, text=True, timeout=60)
@@ -111,6 +112,7 @@ def test_children_run_this_mavfdi_not_one_in_the_working_directory(tmp_path):
     assert Path(where.stdout.strip()).resolve() == Path(mavfdi.__file__).resolve()
 
 
+@pytest.mark.xdist_group("live-1")
 def test_hub_loses_nothing_and_keeps_arrival_times_while_its_thread_is_stalled():
     """The hub's thread shares the GIL with whatever runs it.  A CI run's test process
     stalled it; with the default receive buffer (~200 datagrams) the kernel dropped what

@@ -16,6 +16,8 @@ from mavfdi.sim import Plant, SimConfig
 from mavfdi.sim.emitter import TLOG_EPOCH_S, Emitter, EmitterConfig, split_tlog, write_simulated_log
 from mavfdi.vehicle import load_vehicle
 
+pytestmark = pytest.mark.xdist_group("sim_emitter")   # one worker: the module's flight once
+
 V = load_vehicle("quad-x-450")
 _register()
 

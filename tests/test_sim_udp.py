@@ -7,12 +7,15 @@ import threading
 import time
 
 import numpy as np
+import pytest
 
 from mavfdi.mavlink import open_link
 from mavfdi.sim import Plant, SimConfig
 from mavfdi.sim.emitter import EmitterConfig, run_live
 from mavfdi.vehicle import load_vehicle
 from tests.support.net import free_udp_port
+
+pytestmark = pytest.mark.xdist_group("live-2")   # real-time rates on the wall clock
 
 V = load_vehicle("quad-x-450")
 

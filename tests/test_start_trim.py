@@ -69,6 +69,7 @@ def test_the_trim_reading_waits_for_the_first_learning_and_can_be_turned_off():
 
 
 @pytest.mark.e2e
+@pytest.mark.xdist_group("live-2")
 def test_live_monitor_says_a_weak_rotor_from_the_start_once_over_udp(tmp_path):
     """A simulated vehicle with motor 2 at 60 % from take-off, flown in real time over UDP
     on 127.0.0.1 into `mavfdi monitor`: one WARNING says motor 2 is weak from the start
@@ -103,6 +104,7 @@ def _tlog_packets(path):
     return out
 
 
+@pytest.mark.xdist_group("live-2")
 def test_live_trim_waits_for_the_frame_when_the_monitor_joins_a_hexa_in_flight(tmp_path):
     """A hexa flying with motor 5 at 50 % from take-off, over real UDP into the live monitor,
     which asks for the frame; the vehicle answers only 8 s into the flight. Until then the

@@ -85,6 +85,7 @@ def frame_logs(tmp_path_factory):
     return d, {x["source"]: x for x in json.loads(out.read_text())}
 
 
+@pytest.mark.xdist_group("frame_logs")
 @pytest.mark.parametrize("fmt", ["bin", "tlog"])
 @pytest.mark.parametrize("preset", list(FRAMES))
 def test_frame_motors_and_numbering_from_the_log(frame_logs, preset, fmt):
@@ -189,6 +190,7 @@ def _lines(child):
 
 
 @pytest.mark.e2e
+@pytest.mark.xdist_group("live-2")
 @pytest.mark.parametrize("requests", [True, False])
 def test_monitor_takes_the_hexa_frame_by_param_request_read_and_sends_none_when_told(requests):
     with RecordingHub() as hub:
@@ -232,6 +234,7 @@ def test_monitor_takes_the_hexa_frame_by_param_request_read_and_sends_none_when_
             sim.close()
 
 
+@pytest.mark.xdist_group("live-2")
 def test_monitor_rebuilds_while_disarmed_and_keeps_the_model_in_flight():
     """A vehicle speaking over a real UDP socket: the first parameters replace the placeholder
     default; a frame change in flight waits for the disarm; SERVOn_FUNCTION in flight is no new model."""
