@@ -1,5 +1,6 @@
 """``mavfdi calibrate`` end to end: simulated flights written as real .tlog / .bin files,
-the real CLI in subprocesses, a real UDP link for the live case.
+the real CLI (in this process, :mod:`tests.support.cli`), and for the live case real
+processes on a real UDP link.
 
 The vehicle file the calibration starts from is rough (thrust coefficient 15 % high,
 torque coefficient 15 % low) and the vehicle flies with its CG a few mm off centre,
@@ -30,6 +31,7 @@ from mavfdi.sim import SimConfig, simulate_flight
 from mavfdi.tuning import Tuning
 from mavfdi.vehicle import load_vehicle, vehicle_from_dict
 
+from .support.cli import run_mavfdi
 from .support.flight_logs import write_bin
 from .support.net import free_udp_port
 
@@ -38,12 +40,11 @@ CG = "0.004,-0.003,0"
 F_TOL = 0.05
 
 
-def cli(*args, cwd, timeout=180) -> subprocess.CompletedProcess:
+def cli(*args, cwd) -> subprocess.CompletedProcess:
+    """``mavfdi ARGS`` in ``cwd`` (in this process: :mod:`tests.support.cli`), without MAVFDI_DEBUG."""
     env = dict(os.environ)
     env.pop("MAVFDI_DEBUG", None)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    return subprocess.run([sys.executable, "-m", "mavfdi", *map(str, args)], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=timeout)
+    return run_mavfdi(*args, cwd=cwd, env=env)
 
 
 def simulate(cwd, name, *extra, duration=15, seed=1, rates=("HIGHRES_IMU=50", "SERVO_OUTPUT_RAW=25")):
@@ -72,6 +73,7 @@ def analyze(d, log, vehicle):
 
 
 # ------------------------------------------------------------------ the file
+@pytest.mark.xdist_group("calibrated")
 def test_calibrated_file_loads_and_records_its_flights(calibrated):
     d, out = calibrated
     veh = load_vehicle(d / "quad-cal.toml")
@@ -104,6 +106,7 @@ def test_calibrated_file_loads_and_records_its_flights(calibrated):
     assert again.calibration == cal and again.source == "calibration"
 
 
+@pytest.mark.xdist_group("calibrated")
 def test_unknown_calibration_key_is_rejected(calibrated, tmp_path):
     d, _ = calibrated
     text = (d / "quad-cal.toml").read_text().replace("motor_trim_spread", "motor_trim_sprad", 1)
@@ -114,6 +117,7 @@ def test_unknown_calibration_key_is_rejected(calibrated, tmp_path):
 
 
 # ------------------------------------------------------- damage from take-off
+@pytest.mark.xdist_group("calibrated")
 @pytest.mark.parametrize("rotor,f", [(1, 0.7), (3, 0.75), (4, 0.8)])
 def test_damage_from_take_off_is_named_and_sized(calibrated, rotor, f):
     d, _ = calibrated
@@ -131,6 +135,7 @@ def test_damage_from_take_off_is_named_and_sized(calibrated, rotor, f):
     assert rough["verdict"]["rotor"] is None
 
 
+@pytest.mark.xdist_group("calibrated")
 def test_small_damage_from_take_off_is_at_least_a_warning(calibrated):
     d, _ = calibrated
     log = simulate(d, "r2-0.8", "--fault", "2:0.8@0", seed=120)
@@ -140,6 +145,7 @@ def test_small_damage_from_take_off_is_at_least_a_warning(calibrated):
     assert not [a for a in res["alerts"] if a["severity"] in ("WARNING", "CRITICAL") and "motor 2" not in a["text"]]
 
 
+@pytest.mark.xdist_group("calibrated")
 @pytest.mark.parametrize("seed,manoeuvre", [(31, "hover"), (32, "moderate")])
 def test_healthy_flights_stay_quiet(calibrated, seed, manoeuvre):
     d, _ = calibrated
@@ -149,6 +155,7 @@ def test_healthy_flights_stay_quiet(calibrated, seed, manoeuvre):
 
 
 # ------------------------------------------------------------------ refusals
+@pytest.mark.xdist_group("calibrated")
 def test_refusals_are_one_line_and_write_nothing(calibrated, tmp_path):
     d, _ = calibrated
     simulate(tmp_path, "short", duration=6, seed=41)
@@ -171,6 +178,7 @@ def test_refusals_are_one_line_and_write_nothing(calibrated, tmp_path):
     assert load_vehicle(tmp_path / "mine.toml").source == "calibration"
 
 
+@pytest.mark.xdist_group("calibrated")
 def test_two_flights_narrow_the_spread_and_a_disagreeing_one_is_refused(calibrated):
     d, _ = calibrated
     simulate(d, "healthy2", "--manoeuvre", "moderate", duration=30, seed=12)
@@ -209,6 +217,8 @@ def test_dataflash_bin_calibrates_and_finds_damage(tmp_path):
     assert res["verdict"]["rotor"] == 2 and abs(res["verdict"]["f"] - 0.75) <= F_TOL, res["verdict"]
 
 
+@pytest.mark.e2e
+@pytest.mark.xdist_group("live-2")
 def test_live_link_for_n_seconds(tmp_path):
     port = free_udp_port()
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -303,6 +313,7 @@ def test_trim_learning_stays_within_the_calibrated_band():
     assert abs(tau_p[0] - (tau_cal[0] + offset[0])) < 0.5 * band[0]   # uncalibrated: learned it all
 
 
+@pytest.mark.xdist_group("calibrated")
 def test_live_path_sizes_against_the_calibration_as_analyze_does(calibrated):
     """The monitor and the MAVProxy module feed the Detector sample by sample: with a
     calibrated vehicle that gives analyze's batch verdict and alerts exactly."""

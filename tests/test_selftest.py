@@ -9,11 +9,15 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from mavfdi.selftest import child_env, judge, python_cmd
 
 REPO = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.e2e
+@pytest.mark.xdist_group("live-1")
 def test_selftest_passes_end_to_end_in_under_30_s():
     t0 = time.monotonic()
     r = subprocess.run([sys.executable, "-m", "mavfdi", "selftest"], capture_output=True, text=True, timeout=60)
@@ -31,6 +35,7 @@ def test_selftest_passes_end_to_end_in_under_30_s():
     print(r.stdout)   # the figures, with pytest -s
 
 
+@pytest.mark.e2e
 def test_selftest_passes_on_a_cold_cache_the_first_run_after_an_install(tmp_path):
     """The README's first command as a new user runs it: the installed console script, in
     the clone, on an empty cache.  The detector and the simulator compile first (~20 s on 2
@@ -91,6 +96,7 @@ def test_selftest_binds_only_loopback():
         hub.close()
 
 
+@pytest.mark.e2e
 def test_children_run_this_mavfdi_not_one_in_the_working_directory(tmp_path):
     """A ``mavfdi`` package in the working directory (a checkout) must not stand in for the
     one the parent runs: the selftest's children run the parent's package."""
@@ -110,6 +116,7 @@ def test_children_run_this_mavfdi_not_one_in_the_working_directory(tmp_path):
     assert Path(where.stdout.strip()).resolve() == Path(mavfdi.__file__).resolve()
 
 
+@pytest.mark.xdist_group("live-1")
 def test_hub_loses_nothing_and_keeps_arrival_times_while_its_thread_is_stalled():
     """The hub's thread shares the GIL with whatever runs it.  A CI run's test process
     stalled it; with the default receive buffer (~200 datagrams) the kernel dropped what

@@ -16,6 +16,8 @@ from mavfdi.sim import Plant, SimConfig
 from mavfdi.sim.emitter import TLOG_EPOCH_S, Emitter, EmitterConfig, split_tlog, write_simulated_log
 from mavfdi.vehicle import load_vehicle
 
+pytestmark = pytest.mark.xdist_group("sim_emitter")   # one worker: the module's flight once
+
 V = load_vehicle("quad-x-450")
 _register()
 
@@ -186,6 +188,7 @@ def test_cli_bad_arguments_are_one_line(capsys):
     assert not Path("x.tlog").exists()
 
 
+@pytest.mark.e2e
 def test_make_logs_reproduces_the_sample_logs_byte_for_byte():
     import subprocess
     import sys

@@ -4,7 +4,8 @@ Logs are written in the real formats (dataflash ``.bin`` through
 :mod:`mavfdi.sim.binlog`, ``.tlog`` through the simulator's MAVLink emitter),
 each carrying the frame's ArduPilot parameters (FRAME_CLASS / FRAME_TYPE,
 SERVOn_FUNCTION, MOT_*, MOT_THST_HOVER) and the "Frame:" text, and are
-analysed by the real CLI with no ``--vehicle`` and no ``X.toml`` beside them.
+analysed by the real CLI (in this process, :mod:`tests.support.cli`) with no
+``--vehicle`` and no ``X.toml`` beside them.
 The live monitor runs as a process against the simulator over UDP on 127.0.0.1.
 """
 
@@ -13,8 +14,6 @@ from __future__ import annotations
 import json
 import math
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -30,6 +29,7 @@ from mavfdi.sim.frames import frame_vehicle
 from mavfdi.sim.plant import SimConfig
 from mavfdi.vehicle import load_vehicle
 from mavfdi.vehicle_params import is_vehicle_param
+from tests.support.cli import run_mavfdi
 from tests.support.net import RecordingHub, free_udp_port
 
 #: preset -> the report's frame name (CW_X, DJI_X and BF_X renumber X: same frame)
@@ -41,9 +41,8 @@ FRAMES = {
 }
 
 
-def run_cli(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "mavfdi", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout)
+def run_cli(*args):
+    return run_mavfdi(*args)
 
 
 def _unit(v):
@@ -86,6 +85,7 @@ def frame_logs(tmp_path_factory):
     return d, {x["source"]: x for x in json.loads(out.read_text())}
 
 
+@pytest.mark.xdist_group("frame_logs")
 @pytest.mark.parametrize("fmt", ["bin", "tlog"])
 @pytest.mark.parametrize("preset", list(FRAMES))
 def test_frame_motors_and_numbering_from_the_log(frame_logs, preset, fmt):
@@ -189,6 +189,8 @@ def _lines(child):
     return [json.loads(x) for x in out.splitlines() if x.startswith("{")]
 
 
+@pytest.mark.e2e
+@pytest.mark.xdist_group("live-2")
 @pytest.mark.parametrize("requests", [True, False])
 def test_monitor_takes_the_hexa_frame_by_param_request_read_and_sends_none_when_told(requests):
     with RecordingHub() as hub:
@@ -232,6 +234,7 @@ def test_monitor_takes_the_hexa_frame_by_param_request_read_and_sends_none_when_
             sim.close()
 
 
+@pytest.mark.xdist_group("live-2")
 def test_monitor_rebuilds_while_disarmed_and_keeps_the_model_in_flight():
     """A vehicle speaking over a real UDP socket: the first parameters replace the placeholder
     default; a frame change in flight waits for the disarm; SERVOn_FUNCTION in flight is no new model."""
