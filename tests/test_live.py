@@ -251,6 +251,8 @@ def test_sigint_exits_cleanly_with_a_summary(ignored):
     assert "Traceback" not in err
 
 
+@pytest.mark.e2e
+@pytest.mark.xdist_group("live-1")
 def test_monitor_in_a_pipe_prints_a_stamped_line_per_event_and_the_alert_within_1_s():
     """Run as a service (stdout a pipe, not a terminal) the monitor prints one stamped line
     per event as it happens; the CRITICAL line reaches the pipe within 1 s of the fault."""
