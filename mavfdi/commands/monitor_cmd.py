@@ -222,7 +222,7 @@ def monitor(
             cal = describe_line(veh) if veh is not None else None
             model = veh.name if veh is not None else "from the vehicle's parameters (until then the built-in default)"
             sys.stdout.write(f"{_stamp()} mavfdi monitor on {connection} (vehicle model {model}"
-                             f"{', ' + cal if cal else ''})\n")
+                             f"{', ' + cal if cal else ''}); Ctrl-C to stop\n")
             sys.stdout.flush()
             summary = mon.run(duration)
         else:
