@@ -222,18 +222,21 @@ def test_dataflash_bin_calibrates_and_finds_damage(tmp_path):
 def test_live_link_for_n_seconds(tmp_path):
     port = free_udp_port()
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    cal = subprocess.Popen([sys.executable, "-m", "mavfdi", "calibrate", "--connect", f"udpin:127.0.0.1:{port}",
-                            "--seconds", "14", "--vehicle", "quad-x-450", "--out", "live.toml"],
-                           cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # the vehicle first: its 14 s of recording start when calibrate does, so the simulator's
+    # own start-up (imports, compiled code) must not eat into them on a loaded machine
+    sim = subprocess.Popen([sys.executable, "-m", "mavfdi", "simulate", "--connect", f"udpout:127.0.0.1:{port}",
+                            "--duration", "24", "--seed", "61", "--cg-offset", CG], cwd=tmp_path, env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        sim = subprocess.run([sys.executable, "-m", "mavfdi", "simulate", "--connect", f"udpout:127.0.0.1:{port}",
-                              "--duration", "16", "--seed", "61", "--cg-offset", CG], cwd=tmp_path, env=env,
-                             capture_output=True, text=True, timeout=60)
-        assert sim.returncode == 0, sim.stderr
-        out, err = cal.communicate(timeout=60)
+        assert sim.stdout.readline().startswith("simulating"), sim.stderr.read()
+        cal = subprocess.run([sys.executable, "-m", "mavfdi", "calibrate", "--connect", f"udpin:127.0.0.1:{port}",
+                              "--seconds", "14", "--vehicle", "quad-x-450", "--out", "live.toml"],
+                             cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
+        sim.communicate(timeout=60)
     finally:
-        cal.kill()
-    assert cal.returncode == 0, err
+        sim.kill()
+    assert sim.returncode == 0
+    assert cal.returncode == 0, cal.stderr
     veh = load_vehicle(tmp_path / "live.toml")
     fl = veh.calibration["flight"][0]
     assert fl["kind"] == "link" and fl["name"].startswith(f"udpin:127.0.0.1:{port}@") and fl["steady_s"] >= 8
