@@ -288,9 +288,15 @@ def read_flight(path: str | os.PathLike, base: Vehicle, sysid: int | None = None
     return Flight(Path(path).name, sha256_file(path), data.arrays, data.vehicle, data.kind)
 
 
+#: How long ``calibrate --connect`` waits for the vehicle's first HEARTBEAT, s (at least).
+HEARTBEAT_WAIT_S = 30.0
+
+
 def record_link(connection: str, seconds: float, base: Vehicle, sysid: int | None = None,
                 progress=None) -> Flight:
-    """``seconds`` of a live link (the first multirotor heard, or ``sysid``) as a flight."""
+    """``seconds`` of a live link (the first multirotor heard, or ``sysid``) as a flight,
+    counted from that vehicle's first HEARTBEAT, which it waits for up to
+    max(``HEARTBEAT_WAIT_S``, ``seconds``)."""
     import time
 
     from .mavlink import MULTIROTOR_TYPES, VehicleStream, open_link
@@ -302,7 +308,8 @@ def record_link(connection: str, seconds: float, base: Vehicle, sysid: int | Non
     link = open_link(connection)
     stream = None
     gt, g, st, s, ev = [], [], [], [], []
-    t_end = time.monotonic() + seconds
+    wait_s = max(HEARTBEAT_WAIT_S, seconds)
+    t_end = time.monotonic() + wait_s
     try:
         while time.monotonic() < t_end:
             msg = link.recv(min(0.1, max(0.0, t_end - time.monotonic())))
@@ -314,6 +321,7 @@ def record_link(connection: str, seconds: float, base: Vehicle, sysid: int | Non
                 if sysid is not None and msg.sysid != sysid:
                     continue
                 stream = VehicleStream(msg.sysid, msg.compid)
+                t_end = time.monotonic() + seconds          # the recording starts with the vehicle
             if msg.sysid != stream.sysid or msg.compid != stream.compid:
                 continue
             for smp in stream.feed_message(msg):
@@ -325,12 +333,12 @@ def record_link(connection: str, seconds: float, base: Vehicle, sysid: int | Non
                     s.append(np.asarray(smp.pwm_us, float))
                 else:
                     ev.append(smp)
-            if progress is not None:
+            if progress is not None and stream is not None:
                 progress(1.0 - max(0.0, t_end - time.monotonic()) / seconds)
     finally:
         link.close()
     if stream is None:
-        raise CalibrationError(f"{connection}: no multirotor HEARTBEAT heard in {seconds:g} s")
+        raise CalibrationError(f"{connection}: no multirotor HEARTBEAT heard in {wait_s:g} s")
     if not gt or not st:
         raise CalibrationError(f"{connection}: no {'gyro' if not gt else 'SERVO_OUTPUT_RAW'} messages in {seconds:g} s")
     arrays = SampleArrays(np.asarray(gt), np.asarray(g).reshape(-1, 3), np.asarray(st),

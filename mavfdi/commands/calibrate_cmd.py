@@ -45,7 +45,7 @@ def calibrate(
                           "(X.toml beside the first log, else the built-in default).")] = None,
     connect: Annotated[Optional[str], typer.Option(
         "--connect", help="Record a live link instead of reading files, e.g. udpin:127.0.0.1:14551.")] = None,
-    seconds: Annotated[float, typer.Option("--seconds", help="With --connect: how long to record, s.")] = 60.0,
+    seconds: Annotated[float, typer.Option("--seconds", help="With --connect: how long to record, s, from the vehicle's first HEARTBEAT (it waits up to 30 s, or this long, for one).")] = 60.0,
     sysid: Annotated[Optional[int], typer.Option("--sysid", help="The vehicle on a multi-vehicle log or link.")] = None,
     force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite an existing --out file.")] = False,
 ) -> None:
