@@ -169,13 +169,18 @@ def test_cli_connect_streams_in_real_time():
     t.start()
     try:
         msgs = collect(gcs, 1.2, sysid=7)
+        t.join(10.0)                  # the rest of the 1.5 s flight, whatever its start-up took
+        msgs += collect(gcs, 0.2, sysid=7)
     finally:
         t.join(5.0)
         gcs.close()
     assert time.monotonic() - t0 >= 1.4  # real time, not faster
     names = [m.name for m in msgs]
-    assert names.count("SCALED_IMU2") > 0.8 * 1.2 * 20 and "HIGHRES_IMU" not in names
+    assert "HIGHRES_IMU" not in names
     imu = [m for m in msgs if m.name == "SCALED_IMU2"]
+    # 20 Hz in real time: over the span they arrived in (the simulator's start-up is not in it)
+    span = imu[-1].t_wall - imu[0].t_wall
+    assert len(imu) >= 0.8 * 1.5 * 20 and span >= 1.2 and (len(imu) - 1) / span >= 0.8 * 20, (len(imu), span)
     assert all(isinstance(m.fields["xgyro"], int) for m in imu)
 
 
