@@ -389,7 +389,8 @@ def isolation_init(st, cf):
         st.tm[j] = 0.0
         st.tm_lag[j] = 0.0
         st.var_t[j] = cf.var_t0[j]
-        # an Ornstein-Uhlenbeck drift of the prior's time scale: E[dx^2] = 2 var (1 - e^(-lag/tau))
+        # as an Ornstein-Uhlenbeck drift of 20 s read over the default 2 s lag:
+        # E[dx^2] = 2 var (1 - e^(-lag/tau))
         st.var_dt[j] = 2.0 * cf.var_t0[j] * (1.0 - math.exp(-2.0 / 20.0))
     isolation_reset(st)
 
@@ -621,7 +622,8 @@ def drift_update(st, cf, tn, dt, r):
     clipped at ``drift_clip`` squared times var_t, so that a loss the tests have not
     declared yet moves the spread by little.  Learned while no fault is declared (a
     suspect still learns: a drift is what makes one).  ``var_dt``, the variance of tm's
-    change over ``drift_lag_s``, gives the drift's time scale (:func:`drift_time_scale`)."""
+    change over ``drift_lag_s``, gives the drift's time scale
+    (:attr:`mavfdi.monitor.Detector.trim_spread`)."""
     s = st.iso_state
     if tn.drift_k <= 0.0 and tn.drift_k_fast <= 0.0:
         return                      # the allowance is off: var_t stays at its prior
