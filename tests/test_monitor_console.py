@@ -13,6 +13,7 @@ import os
 import pty
 import re
 import select
+import signal
 import subprocess
 import sys
 import time
@@ -36,17 +37,22 @@ def test_console_fits_80_columns_and_shows_alerts_while_it_runs():
     port = free_port()
     master, slave = pty.openpty()
     env = dict(os.environ, COLUMNS="80", LINES="40", TERM="xterm")
-    # the monitor runs 16 s: the fault at the vehicle's 8 s comes later on the wall clock when a
-    # busy machine slows the vehicle's start-up (and its clock, which does not catch up), and
-    # 13 s ended the monitor before it on a loaded 2-core machine; the vehicle still outlives it
-    mon = subprocess.Popen([sys.executable, "-m", "mavfdi", "monitor", f"udpin:127.0.0.1:{port}", "--duration", "16"],
+    # the monitor runs until the vehicle has flown, then Ctrl-C (its summary, as at the end of a
+    # --duration; 60 s is a safety net): a fixed --duration 13 ended it before the fault at the
+    # vehicle's 8 s when a busy machine slowed the vehicle's start-up, and its clock, which does
+    # not catch up after a stall
+    mon = subprocess.Popen([sys.executable, "-m", "mavfdi", "monitor", f"udpin:127.0.0.1:{port}", "--duration", "60"],
                            stdout=slave, stderr=slave, stdin=subprocess.DEVNULL, env=env, close_fds=True)
     os.close(slave)
     time.sleep(1.5)
-    sim = simulate(port, "--fault", "3:0.5@8", duration=17.0)
+    sim = simulate(port, "--fault", "3:0.5@8", duration=14.0)
     out = b""
-    deadline = time.monotonic() + 60
+    stopped = False
+    deadline = time.monotonic() + 90
     while time.monotonic() < deadline:
+        if not stopped and sim.poll() is not None:
+            mon.send_signal(signal.SIGINT)
+            stopped = True
         r, _, _ = select.select([master], [], [], 0.2)
         if r:
             try:
