@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import os
 import subprocess
 import sys
 
@@ -16,6 +15,7 @@ from mavfdi.mavlink import MavEncoder, encode_packet, parse_packets
 from mavfdi.vehicle import load_vehicle
 from tests.support.cli import run_mavfdi
 from tests.support.net import free_udp_port
+from tests.support.procs import read_until
 
 
 class ScriptedLink:
@@ -203,22 +203,6 @@ def test_require_signing_needs_a_key():
     assert r.returncode == 2 and "--signing-key" in r.stderr
 
 
-def _read_until(p: subprocess.Popen, text: str, timeout_s: float) -> str:
-    """What ``p`` wrote to its stdout up to and including ``text`` (matched with its line
-    wrapping undone), read from the pipe's descriptor so that communicate() gets the rest."""
-    import select
-    import time
-
-    fd, buf = p.stdout.fileno(), b""
-    deadline = time.monotonic() + timeout_s
-    while text not in " ".join(buf.decode(errors="replace").split()):
-        ready, _, _ = select.select([fd], [], [], max(0.0, deadline - time.monotonic()))
-        chunk = os.read(fd, 65536) if ready else b""
-        assert chunk, f"the monitor did not say {text!r} within {timeout_s} s: {buf!r}"
-        buf += chunk
-    return buf.decode(errors="replace")
-
-
 @pytest.mark.e2e
 @pytest.mark.xdist_group("live-2")
 @pytest.mark.parametrize("ignored", [False, True], ids=["sigint-default", "sigint-ignored-at-start"])
@@ -241,7 +225,7 @@ def test_sigint_exits_cleanly_with_a_summary(ignored):
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=start)
     # sent once the monitor says it runs (its handler is set by then), plus a second to be in
     # its loop: a fixed wait from the start missed it when a busy machine slowed the start-up
-    head = _read_until(p, "Ctrl-C to stop", timeout_s=60.0)
+    head = read_until(p, "Ctrl-C to stop", timeout_s=60.0)
     time.sleep(1.0)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=10)
