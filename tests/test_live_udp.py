@@ -197,13 +197,16 @@ def test_mavproxy_style_monitor_listens_and_answers_on_udpin():
     monitor's udpin port; the monitor answers on the same link, so the vehicle's console
     shows its STATUSTEXT, and the alert names the faulted motor."""
     port = free_udp_port()
-    mon = Child(monitor_cmd(f"udpin:127.0.0.1:{port}", duration_s=16.0), "monitor")
+    # the monitor runs until the vehicle has flown, then Ctrl-C (its summary; 60 s is a safety
+    # net): a fixed --duration 16 against the vehicle's start-up and its fault at 9 s is a race
+    # on a busy machine
+    mon = Child(monitor_cmd(f"udpin:127.0.0.1:{port}", duration_s=60.0), "monitor")
     time.sleep(1.0)
     sim = Child(simulate_cmd(f"udpout:127.0.0.1:{port}", sysid=1, seed=3,
                              extra=("--fault", "3:0.6@9", "--duration", "15")), "vehicle")
     try:
-        assert sim.proc.wait(timeout=40) == 0
-        mon.proc.wait(timeout=20)
+        assert sim.proc.wait(timeout=60) == 0
+        assert mon.stop(signal.SIGINT) == 0, mon.output()[1]
         events = _json_lines(mon)
         crit = [e for e in events if e.get("type") == "alert" and e.get("severity") == "CRITICAL"]
         assert crit, events[-5:]

@@ -3,6 +3,7 @@ makes as "normal", so the change test cannot see it; the trim itself can
 (isolation.start_trim_fit).  Through the real readers and the CLI, and live over UDP."""
 
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -75,14 +76,18 @@ def test_live_monitor_says_a_weak_rotor_from_the_start_once_over_udp(tmp_path):
     on 127.0.0.1 into `mavfdi monitor`: one WARNING says motor 2 is weak from the start
     (a STATUSTEXT the monitor sends, and a console event), and no CRITICAL follows."""
     port = free_udp_port()
+    # the monitor runs until the vehicle has flown, then Ctrl-C (its summary, as at the end of
+    # a --duration; 60 s is a safety net): a fixed window against the vehicle's start-up time
+    # is a race on a busy machine
     mon = subprocess.Popen([sys.executable, "-m", "mavfdi", "monitor", f"udpin:127.0.0.1:{port}", "--json-lines",
-                            "--duration", "14", "--no-param-requests"],
+                            "--duration", "60", "--no-param-requests"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(1.5)
     sim = subprocess.run([sys.executable, "-m", "mavfdi", "simulate", "--connect", f"udpout:127.0.0.1:{port}",
                           "--fault", "2:0.6@0", "--duration", "9", "--seed", "5", "--manoeuvre", "moderate"],
                          capture_output=True, text=True, timeout=60)
     assert sim.returncode == 0, sim.stderr
+    mon.send_signal(signal.SIGINT)
     out, err = mon.communicate(timeout=30)
     assert mon.returncode == 0, err
     events = [json.loads(l) for l in out.splitlines() if l.startswith("{")]
