@@ -18,7 +18,7 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
     """Dataflash .bin / text .log via pymavlink's DFReader.
 
     IMU GyrX/Y/Z (rad/s, first instance only: ``I == 0`` or the plain ``IMU``
-    message of old logs), RCOU C1..C14 (or old Ch1..), PARM Name/Value (the
+    message of old logs), RCOU C1..C14 (or the old Ch1.. of 3.3, Chan1.. of 3.2), PARM Name/Value (the
     parameters of :data:`~mavfdi.mavlink.stream.PARAMS_KEPT`), MSG Message (only
     ArduPilot's "Frame: ..." line), armed from EV (Id 10 armed, 11 disarmed) or
     ARM.ArmState; the battery voltage from BAT.Volt (V, ArduPilot 3.6+/4.x; instance 0
@@ -41,7 +41,10 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
     counts: Counter = Counter()
     clock_name = None
     n = 0
-    last_boot = 0
+    # a record without a time of its own (the EV, PARM and MSG of old logs) takes the last time
+    # seen; before any timed record (ArduCopter 3.2 logs its "armed" EV before its first IMU),
+    # the first time seen after it (NaN here, filled in below)
+    last_boot = None
     # armed / disarmed as a HEARTBEAT row: an ArduPilot quad, base_mode armed or not
     armed_hb = (MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_MODE_FLAG_SAFETY_ARMED)
     disarmed_hb = (MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA, 0)
@@ -71,7 +74,7 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
         if boot is not None:
             last_boot = boot
         else:
-            boot_ev = last_boot
+            boot_ev = float("nan") if last_boot is None else last_boot
         if boot is not None and dec.t0 is None:
             dec.t0 = boot / 1e6
             ts = getattr(m, "_timestamp", None)
@@ -86,9 +89,10 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
                 continue
             pwm = [0] * 16
             for i in range(16):
-                v = getattr(m, f"C{i + 1}", None)
-                if v is None:
-                    v = getattr(m, f"Ch{i + 1}", None)
+                for name_i in (f"C{i + 1}", f"Ch{i + 1}", f"Chan{i + 1}"):   # 3.5+, 3.3, 3.2
+                    v = getattr(m, name_i, None)
+                    if v is not None:
+                        break
                 if v is not None:
                     pwm[i] = int(v)
             s_rows.append((n, boot / 1e6, 0, 0, boot, tuple(pwm)))
@@ -116,6 +120,9 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
                           + (armed_hb if m.ArmState else disarmed_hb))
     if n == 0:
         raise LogError(f"{path}: no IMU, RCOU, PARM or MSG messages in the dataflash log")
+    if dec.t0 is not None:   # untimed records before the first timed one: at the log's start
+        h_rows, p_rows, t_rows = ([r[:1] + (dec.t0 if r[1] != r[1] else r[1],) + r[2:] for r in rows]
+                                  for rows in (h_rows, p_rows, t_rows))
     dec.counts = dict(counts)
     dec.gyro = {"IMU": to_table(g_rows, *GYRO_COLS)} if g_rows else {}
     dec.servo = to_table(s_rows, *SERVO_COLS)

@@ -100,7 +100,7 @@ def write_tlog(path, *record_lists):
 
 
 # ------------------------------------------------------------------ dataflash
-_CH = {"Q": "Q", "f": "f", "H": "H", "N": "16s", "B": "B", "n": "4s", "Z": "64s"}
+_CH = {"Q": "Q", "f": "f", "H": "H", "I": "I", "N": "16s", "B": "B", "n": "4s", "Z": "64s"}
 
 
 def _fmt(typ: int, name: str, fmt: str, cols: str) -> bytes:
