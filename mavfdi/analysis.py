@@ -75,7 +75,7 @@ from .tuning import Tuning
 from .vehicle import Vehicle, load_vehicle
 
 #: File suffixes taken from a directory or glob.
-LOG_SUFFIXES = (".tlog", ".bin")
+LOG_SUFFIXES = (".tlog", ".bin", ".ulg")
 
 #: Reader counts that are not damage (records before the clock they need).
 UNUSED_NOT_DAMAGE = ("servo_waiting_for_gyro_clock",)
@@ -88,6 +88,9 @@ F_WINDOW_MEAN, F_LAST_ALERT = "window_mean", "last_alert"
 
 RATES_HINT = ("raise the stream rates: mavfdi monitor --request-rates 50, MAVProxy 'set streamrate 50', "
               "or the SRn_ parameters (SR0_RAW_SENS, SR0_RC_CHAN / SR0_EXTRA1)")
+#: The same for a PX4 ULog: the rates are the logger's.
+ULOG_RATES_HINT = ("log at higher rates: SDLOG_PROFILE with 'high rate' (or 'estimator replay') logs the gyro and "
+                   "actuator outputs at up to the control rate")
 GYRO_HINT = ("stream an IMU message (HIGHRES_IMU, SCALED_IMU or RAW_IMU; SR0_RAW_SENS) or at least ATTITUDE "
              "(SR0_EXTRA1); dataflash logs need IMU records (LOG_BITMASK)")
 SERVO_HINT = ("stream SERVO_OUTPUT_RAW (ArduPilot SR0_RC_CHAN; mavfdi monitor --request-rates 50); "
@@ -303,14 +306,17 @@ def _verdict(hist: dict, tuning: Tuning, data) -> dict:
     gyro_hz, servo_hz = data.gyro_rate_hz, data.servo_rate_hz
     missing = data.missing
     if "gyro" in missing:
-        what = "IMU records" if data.kind != "tlog" else "gyro messages (HIGHRES_IMU, SCALED_IMU*, RAW_IMU, ATTITUDE)"
+        what = {"tlog": "gyro messages (HIGHRES_IMU, SCALED_IMU*, RAW_IMU, ATTITUDE)",
+                "ulg": "vehicle_angular_velocity / sensor_combined"}.get(data.kind, "IMU records")
         return _unjudged(f"no {what} from the vehicle", GYRO_HINT)
     if "servo" in missing:
-        what = "RCOU records" if data.kind != "tlog" else "SERVO_OUTPUT_RAW messages"
+        what = {"tlog": "SERVO_OUTPUT_RAW messages", "ulg": "actuator_outputs / actuator_motors"}.get(
+            data.kind, "RCOU records")
         return _unjudged(f"no {what} from the vehicle", SERVO_HINT)
     if gyro_hz < tuning.min_gyro_hz or servo_hz < tuning.min_servo_hz:
         return _unjudged(f"rates too low: gyro {gyro_hz:.1f} Hz, servo {servo_hz:.1f} Hz "
-                         f"(need >= {tuning.min_gyro_hz:g} and >= {tuning.min_servo_hz:g})", RATES_HINT)
+                         f"(need >= {tuning.min_gyro_hz:g} and >= {tuning.min_servo_hz:g})",
+                         ULOG_RATES_HINT if data.kind == "ulg" else RATES_HINT)
     st = hist["status"]
     fault = st == STATUS_CODES[Status.FAULT]
     if fault.any():
@@ -335,7 +341,8 @@ def _verdict(hist: dict, tuning: Tuning, data) -> dict:
                              ARMED_HINT)
         if (st == STATUS_CODES[Status.LOW_RATE]).all():
             return _unjudged(f"rates too low: gyro {gyro_hz:.1f} Hz, servo {servo_hz:.1f} Hz "
-                             f"(need >= {tuning.min_gyro_hz:g} and >= {tuning.min_servo_hz:g})", RATES_HINT)
+                             f"(need >= {tuning.min_gyro_hz:g} and >= {tuning.min_servo_hz:g})",
+                         ULOG_RATES_HINT if data.kind == "ulg" else RATES_HINT)
         need = tuning.settle_s + tuning.learn_s
         return _unjudged(f"vehicle never moving: no {need:g} s of steady armed flight for the detector to "
                          "learn from (log too short, or disarmed / stale throughout)", ARMED_HINT)
@@ -355,7 +362,7 @@ def analyze_file(path: str | os.PathLike, vehicle: Vehicle | str | os.PathLike |
                  tuning: Tuning | None = None, sysid: int | None = None,
                  progress: Callable[[float], None] | None = None, plot: str | os.PathLike | None = None,
                  force: bool = False, errors: str = "raise", fast: bool = True) -> dict:
-    """Analyse one .tlog / dataflash .bin and return its JSON-ready result (module docstring).
+    """Analyse one .tlog / dataflash .bin / PX4 .ulg and return its JSON-ready result (module docstring).
 
     ``vehicle``: a :class:`Vehicle`, a built-in name or a TOML path; None uses
     ``X.toml`` beside ``X.tlog`` if there is one, else the built-in default.
@@ -456,6 +463,8 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
                           f"{[m.servo for m in data.vehicle.motors]}: check the frame (--vehicle)")
     arr = data.arrays
     hist, alerts, counters, hover_source = _detect(data, tuning, progress, batch=fast)
+    if data.kind == "ulg" and hover_source == "MOT_THST_HOVER":
+        hover_source = "MPC_THR_HOVER"   # the same setting, by its PX4 name
     battery = battery_section(data.vehicle, arr, counters["battery_voltages"])
     if battery["applied"]:
         data.notes.append(f"battery compensation: thrust map at the log's battery voltage "
@@ -569,7 +578,7 @@ def verdict_line(res: dict) -> str:
 def expand_inputs(items: Iterable[str | os.PathLike]) -> tuple[list[Path], list[dict]]:
     """FILE / DIR / GLOB arguments -> (log paths, error results for inputs that name none).
 
-    A directory gives every .tlog/.bin below it (recursively, sorted); a glob
+    A directory gives every .tlog/.bin/.ulg below it (recursively, sorted); a glob
     pattern that is not an existing path is expanded (``**`` allowed); a file
     is taken as given, whatever its suffix.  Duplicates are dropped.
     """
@@ -591,14 +600,14 @@ def expand_inputs(items: Iterable[str | os.PathLike]) -> tuple[list[Path], list[
         if p.is_dir():
             found = sorted(q for q in p.rglob("*") if q.suffix.lower() in LOG_SUFFIXES and q.is_file())
             if not found:
-                errors.append(error_result(p, f"{p}: directory holds no .tlog or .bin logs"))
+                errors.append(error_result(p, f"{p}: directory holds no .tlog, .bin or .ulg logs"))
             for q in found:
                 add(q)
         elif not p.exists() and any(ch in s for ch in "*?["):
             found = sorted(Path(x) for x in _glob.glob(s, recursive=True))
             found = [q for q in found if q.is_file() and (q.suffix.lower() in LOG_SUFFIXES)]
             if not found:
-                errors.append(error_result(p, f"{s}: no .tlog or .bin file matches"))
+                errors.append(error_result(p, f"{s}: no .tlog, .bin or .ulg file matches"))
             for q in found:
                 add(q)
         else:

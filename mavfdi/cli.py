@@ -48,7 +48,7 @@ app = typer.Typer(
 def _root() -> None:
     """Detect and size rotor thrust loss from MAVLink gyro and motor-command telemetry.
 
-    Attach to a live link (monitor), analyse recorded .tlog/.bin logs (analyze),
+    Attach to a live link (monitor), analyse recorded .tlog/.bin/.ulg logs (analyze),
     calibrate a vehicle from healthy flights (calibrate), simulate a vehicle
     (simulate), check the whole chain on loopback (selftest), or reproduce the
     paper (paper).

@@ -22,7 +22,11 @@ PX4 (when ``CA_ROTOR_COUNT`` is present): ``CA_ROTORi_PX/PY`` (m, FRD) and the
 sign of ``CA_ROTORi_KM`` (positive = CCW) for rotor i = motor i+1,
 ``PWM_MAIN_FUNCn`` (101..112 = motors 1-12), ``PWM_MAIN_MINn/MAXn`` of the motor
 outputs and ``THR_MDL_FAC`` (thrust = (1-f) s + f s^2, s the output between MIN
-and MAX: the ESC map with spin 0..1), ``MPC_THR_HOVER``.  ``|KM|`` is kQ/kT.
+and MAX: the ESC map with spin 0..1), ``MPC_THR_HOVER``.  ``|KM|`` is kQ/kT.  PX4
+normalises its effectiveness matrix, so the positions give the layout and the arm length
+stays the vehicle's.  Before control allocation (no ``CA_ROTOR_COUNT``): the airframe
+range of ``SYS_AUTOSTART`` (:data:`PX4_AUTOSTART_FRAMES`; a standard VTOL, ``MAV_TYPE`` 22,
+as a quad X of lift motors), motor i on MAIN i, ``PWM_MAIN_MIN/MAX`` or ``PWM_MIN/MAX``.
 
 Which source wins, item by item (each decision is one line in the notes):
 
@@ -73,7 +77,8 @@ _FRAME_MSG = re.compile(r"\bFrame:\s*([A-Za-z0-9_]+)(?:/(\S+))?")
 _VEHICLE_PARAM = re.compile(
     r"^(FRAME|FRAME_CLASS|FRAME_TYPE|SERVO\d+_FUNCTION|MOT_\w+|RC3_MIN|RC3_MAX"
     r"|CA_ROTOR_COUNT|CA_ROTOR\d+_(PX|PY|PZ|KM|CT|AX|AY|AZ)|CA_AIRFRAME"
-    r"|PWM_MAIN_(FUNC|MIN|MAX)\d+|PWM_MIN|PWM_MAX|THR_MDL_FAC|MPC_THR_HOVER)$")
+    r"|PWM_MAIN_(FUNC|MIN|MAX)\d+|PWM_MAIN_MIN|PWM_MAIN_MAX|PWM_MIN|PWM_MAX|THR_MDL_FAC|MPC_THR_HOVER"
+    r"|SYS_AUTOSTART|MAV_TYPE)$")
 
 #: Frame types ArduPilot 3.x honoured in ``FRAME`` (any other value was X).
 _AP3_TYPES = (0, 1, 2, 3, 4, 5, 10)
@@ -160,6 +165,41 @@ def _declared_ardupilot_frame(p: dict[str, float], messages: Iterable[str],
         if typ is None:
             return cls, 1, "the 'Frame:' message (no type: X assumed, ArduPilot's default)"
         return cls, typ, "the 'Frame:' message"
+    return None
+
+
+#: PX4 airframes before control allocation (no CA_ROTOR_COUNT): the SYS_AUTOSTART range gives the
+#: frame as an ArduPilot (FRAME_CLASS, FRAME_TYPE).  PX4's legacy mixers number the motors as
+#: ArduPilot's matrices do (checked rotor by rotor for quad X, hexa X and octo coaxial against
+#: PX4's generated mixer tables: position, spin and order agree).
+PX4_AUTOSTART_FRAMES: tuple[tuple[int, int, int, int, str], ...] = (
+    (4000, 4999, 1, 1, "quad X"), (5000, 5999, 1, 0, "quad +"), (6000, 6999, 2, 1, "hexa X"),
+    (7000, 7999, 2, 0, "hexa +"), (8000, 8999, 3, 1, "octo X"), (9000, 9999, 3, 0, "octo +"),
+    (10000, 10999, 1, 1, "wide quad, modelled as X"), (12000, 12999, 4, 1, "octo coaxial"),
+)
+#: MAV_TYPE of a standard VTOL (MAV_TYPE_VTOL_FIXEDROTOR): hovers on a quad X of lift motors.
+MAV_TYPE_STANDARD_VTOL = 22
+
+
+def is_px4(p: Mapping[str, float]) -> bool:
+    """True for PX4's parameters (control allocation's CA_ROTOR_COUNT, or SYS_AUTOSTART)."""
+    return "CA_ROTOR_COUNT" in p or "SYS_AUTOSTART" in p
+
+
+def _declared_px4_legacy_frame(p: dict[str, float], notes: list[str]) -> tuple[int, int, str] | None:
+    """(ArduPilot class, type, how) of a PX4 airframe from SYS_AUTOSTART / MAV_TYPE, or None."""
+    auto = int(p.get("SYS_AUTOSTART", 0))
+    if int(p.get("MAV_TYPE", 0)) == MAV_TYPE_STANDARD_VTOL or 13000 <= auto <= 13999:
+        if int(p.get("MAV_TYPE", MAV_TYPE_STANDARD_VTOL)) != MAV_TYPE_STANDARD_VTOL:
+            notes.append(f"frame: SYS_AUTOSTART={auto} is a VTOL other than a standard VTOL "
+                         f"(MAV_TYPE={int(p['MAV_TYPE'])}); not modelled")
+            return None
+        return 1, 1, f"SYS_AUTOSTART={auto} (standard VTOL: its four lift motors as a quad X)"
+    for lo, hi, cls, typ, what in PX4_AUTOSTART_FRAMES:
+        if lo <= auto <= hi:
+            return cls, typ, f"SYS_AUTOSTART={auto} ({what})"
+    if auto:
+        notes.append(f"frame: SYS_AUTOSTART={auto} is not an airframe range mavfdi models")
     return None
 
 
@@ -264,13 +304,15 @@ def _ardupilot_esc(p: dict[str, float], esc: EscMap, notes: list[str]) -> tuple[
 def _px4_esc(p: dict[str, float], esc: EscMap, channels: list[int], notes: list[str]) -> tuple[EscMap, list[str]]:
     changes: dict[str, float] = {}
     used: list[str] = []
-    for what, fname, legacy in (("MIN", "pwm_min", "PWM_MIN"), ("MAX", "pwm_max", "PWM_MAX")):
+    for what, fname in (("MIN", "pwm_min"), ("MAX", "pwm_max")):
         vals = {}
+        # per output (PX4 1.13+; -1 = unset), else the older PWM_MAIN_MIN/MAX, else PWM_MIN/MAX
+        legacy = next((k for k in (f"PWM_MAIN_{what}", f"PWM_{what}") if p.get(k, -1) > 0), None)
         for ch in channels:
             v = p.get(f"PWM_MAIN_{what}{ch}")
             if v is not None and v >= 0:
                 vals[ch] = v
-            elif legacy in p:
+            elif legacy is not None:
                 vals[ch] = p[legacy]
         if vals:
             first = vals[channels[0]] if channels[0] in vals else next(iter(vals.values()))
@@ -323,20 +365,20 @@ def vehicle_from_params(params: Mapping[str, float], base: Vehicle | None = None
         base = load_vehicle(None)  # the default vehicle: source "default", gives nothing of its own
     user = base.source != "default"
     src = base.source
-    px4 = "CA_ROTOR_COUNT" in p
+    px4 = is_px4(p)
 
     # ------------------------------------------------------------ frame
     decl_motors: tuple[Motor, ...] | None = None
     decl_preset: str | None = None
     decl_label = ""
     px4_km = None
-    if px4:
+    if "CA_ROTOR_COUNT" in p:
         got = _px4_geometry(p, notes)
         if got is not None:
             decl_motors, px4_km = got
             decl_label = f"PX4 CA_ROTOR_* ({len(decl_motors)} rotors)"
     else:
-        got = _declared_ardupilot_frame(p, messages, notes)
+        got = _declared_px4_legacy_frame(p, notes) if px4 else _declared_ardupilot_frame(p, messages, notes)
         if got is not None:
             cls, typ, how = got
             decl_preset = ardupilot_preset(cls, typ)
@@ -374,7 +416,19 @@ def vehicle_from_params(params: Mapping[str, float], base: Vehicle | None = None
                 notes.append(f"frame: {PRESET_FRAMES[decl_preset]} ({decl_label}); arm length {how}")
             else:
                 motors, preset, arm, frame_name = decl_motors, None, None, None
-                notes.append(f"frame: {decl_label}, positions and spins from the parameters")
+                if px4:
+                    # PX4 normalises its effectiveness matrix, so CA_ROTORi_PX/PY are a layout
+                    # (often unit values): keep the shape, at the vehicle's arm length
+                    arm = _arm_length(base)
+                    mean_r = sum(math.hypot(m.x_m, m.y_m) for m in decl_motors) / len(decl_motors)
+                    k = arm / mean_r
+                    motors = tuple(replace(m, x_m=m.x_m * k, y_m=m.y_m * k) for m in decl_motors)
+                    how = "the vehicle file's" if base.is_given("frame.arm_length_m") else "the default vehicle's"
+                    notes.append(f"frame: {decl_label}, layout and spins from the parameters, scaled to {how} "
+                                 f"arm of {arm:g} m (CA_ROTORi_PX/PY give a mean arm of {mean_r:.3g} m; PX4 "
+                                 "uses them only as a layout)")
+                else:
+                    notes.append(f"frame: {decl_label}, positions and spins from the parameters")
     elif not base.is_given("frame.geometry"):
         notes.append(("frame: " if decl_label else "frame: no frame in the parameters (FRAME_CLASS, FRAME, "
                       "'Frame:' message, CA_ROTOR_*); ") + f"the default vehicle's {base.frame}")
@@ -480,6 +534,8 @@ def params_used(params: Mapping[str, float], vehicle: Vehicle, notes: Iterable[s
     if vehicle.source == "log parameters":
         if "CA_ROTOR_COUNT" in p:
             how = f"CA_ROTOR_COUNT={int(p['CA_ROTOR_COUNT'])}, CA_ROTORi_PX/PY/KM"
+        elif "SYS_AUTOSTART" in p:
+            how = f"SYS_AUTOSTART={int(p['SYS_AUTOSTART'])}"
         elif "FRAME_CLASS" in p:
             how = f"FRAME_CLASS={int(p['FRAME_CLASS'])}" + (f" FRAME_TYPE={int(p['FRAME_TYPE'])}"
                                                              if "FRAME_TYPE" in p else "")
@@ -509,7 +565,7 @@ def params_used(params: Mapping[str, float], vehicle: Vehicle, notes: Iterable[s
                 if tail not in groups.setdefault(head, []):
                     groups[head].append(tail)
         out.append("ESC " + ", ".join(f"{h}_{'/'.join(t)}" for h, t in groups.items()))
-    hname = "MPC_THR_HOVER" if "CA_ROTOR_COUNT" in p else "MOT_THST_HOVER"
+    hname = "MPC_THR_HOVER" if is_px4(p) else "MOT_THST_HOVER"
     if hname in p and vehicle.mass_kg is None and vehicle.hover_thrust == p[hname]:
         out.append(f"{hname}={p[hname]:.3g}")
     return out

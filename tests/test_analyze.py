@@ -328,11 +328,11 @@ def test_missing_file(tmp_path):
 
 def test_directory_without_logs(tmp_path):
     (tmp_path / "readme.txt").write_text("no logs here")
-    assert_one_line_error(run_cli(tmp_path), "holds no .tlog or .bin logs")
+    assert_one_line_error(run_cli(tmp_path), "holds no .tlog, .bin or .ulg logs")
 
 
 def test_glob_matching_nothing(tmp_path):
-    assert_one_line_error(run_cli(str(tmp_path / "*.tlog")), "no .tlog or .bin file matches")
+    assert_one_line_error(run_cli(str(tmp_path / "*.tlog")), "no .tlog, .bin or .ulg file matches")
 
 
 def test_empty_file(tmp_path):

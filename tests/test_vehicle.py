@@ -498,8 +498,18 @@ def test_px4_control_allocation_params():
 
     v, notes = vehicle_from_params(PX4_QUAD_X)
     assert v.source == "log parameters" and v.frame == "quad-x" and v.n_motors == 4, notes
+    # the layout and spins of CA_ROTORi_*, at the vehicle's arm length (PX4 normalises the
+    # positions, and many vehicles keep unit values): here the default vehicle's 0.225 m
+    a = 0.225 / np.sqrt(2)
     assert [(m.x_m, m.y_m, m.spin) for m in v.motors] == [
-        (0.15, 0.15, "ccw"), (-0.15, -0.15, "ccw"), (0.15, -0.15, "cw"), (-0.15, 0.15, "cw")]
+        (pytest.approx(a), pytest.approx(a), "ccw"), (pytest.approx(-a), pytest.approx(-a), "ccw"),
+        (pytest.approx(a), pytest.approx(-a), "cw"), (pytest.approx(-a), pytest.approx(a), "cw")]
+    assert any("scaled to the default vehicle's arm of 0.225 m" in n and "mean arm of 0.212 m" in n for n in notes)
+    unit = {**PX4_QUAD_X, **{f"CA_ROTOR{i}_{c}": (1.0 if PX4_QUAD_X[f"CA_ROTOR{i}_{c}"] > 0 else -1.0)
+                             for i in range(4) for c in ("PX", "PY")}}
+    same = vehicle_from_params(unit)[0].motors                   # unit values: the same vehicle
+    assert [(m.x_m, m.y_m, m.spin, m.servo) for m in same] == [
+        (pytest.approx(m.x_m), pytest.approx(m.y_m), m.spin, m.servo) for m in v.motors]
     assert [m.servo for m in v.motors] == [3, 4, 1, 2]  # PWM_MAIN_FUNC3 = 101 = motor 1
     e = v.esc
     assert (e.pwm_min, e.pwm_max, e.spin_min, e.spin_max, e.thrust_expo) == (1100, 1950, 0.0, 1.0, 0.3)
@@ -639,3 +649,25 @@ def test_is_vehicle_param():
         assert is_vehicle_param(name), name
     for name in ("RC1_MIN", "SERVO1_MIN", "ATC_RAT_RLL_P", "FRAMES"):
         assert not is_vehicle_param(name), name
+
+
+@pytest.mark.parametrize("auto,frame,n", [(4001, "quad-x", 4), (4011, "quad-x", 4), (5001, "quad-plus", 4),
+                                          (6001, "hexa-x", 6), (7001, "hexa-plus", 6), (8001, "octa-x", 8),
+                                          (10016, "quad-x", 4), (12001, "octa-quad-x", 8)])
+def test_px4_airframes_before_control_allocation(auto, frame, n):
+    from mavfdi.vehicle_params import vehicle_from_params
+
+    v, notes = vehicle_from_params({"SYS_AUTOSTART": auto, "MAV_TYPE": 2, "PWM_MAIN_MIN": 1075.0,
+                                    "PWM_MAIN_MAX": 1950.0, "PWM_MAIN_MIN1": -1.0, "RC3_MIN": 990.0})
+    assert v.source == "log parameters" and v.frame == frame and v.n_motors == n, notes
+    assert [m.servo for m in v.motors] == list(range(1, n + 1))       # the legacy mixer: motor i on MAIN i
+    assert (v.esc.pwm_min, v.esc.pwm_max) == (1075.0, 1950.0)          # -1 = unset: PWM_MAIN_MIN, not RC3_MIN
+
+
+def test_px4_standard_vtol_is_its_lift_quad_and_other_vtols_are_not_modelled():
+    from mavfdi.vehicle_params import vehicle_from_params
+
+    v, _ = vehicle_from_params({"SYS_AUTOSTART": 13014, "MAV_TYPE": 22})
+    assert v.frame == "quad-x" and v.source == "log parameters"
+    v, notes = vehicle_from_params({"SYS_AUTOSTART": 13200, "MAV_TYPE": 20})
+    assert v.source == "default" and any("not modelled" in n for n in notes)

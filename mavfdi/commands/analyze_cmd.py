@@ -164,7 +164,7 @@ def _with_progress(paths, jobs, vehicle, sysid, plots, force) -> list[dict]:
 @app.command("analyze")
 def analyze(
     files: Annotated[list[str], typer.Argument(
-        help="Logs (.tlog, dataflash .bin), directories (every .tlog/.bin below) or glob patterns.",
+        help="Logs (.tlog, dataflash .bin, PX4 .ulg), directories (every .tlog/.bin/.ulg below) or glob patterns.",
         show_default=False)],
     vehicle: Annotated[str | None, typer.Option(
         "--vehicle", help="Built-in vehicle name or TOML file. Default: X.toml beside X.tlog, else the log's "

@@ -38,7 +38,7 @@ def print_table(table: dict, echo=typer.echo) -> None:
 @app.command("calibrate")
 def calibrate(
     flights: Annotated[Optional[list[Path]], typer.Argument(
-        help="Healthy flights of one vehicle (.tlog or dataflash .bin).", show_default=False)] = None,
+        help="Healthy flights of one vehicle (.tlog, dataflash .bin or PX4 .ulg).", show_default=False)] = None,
     out: Annotated[Path, typer.Option("--out", help="Write the calibrated vehicle TOML here.")] = ...,
     vehicle: Annotated[Optional[str], typer.Option(
         "--vehicle", help="Base vehicle (built-in name or TOML file); default: as analyze resolves it "
@@ -71,7 +71,7 @@ def calibrate(
     if connect is not None and flights:
         raise MavfdiError("give flight files or --connect, not both")
     if connect is None and not flights:
-        raise MavfdiError("give one or more flight files (.tlog, .bin) or --connect CONNECTION --seconds N")
+        raise MavfdiError("give one or more flight files (.tlog, .bin, .ulg) or --connect CONNECTION --seconds N")
     if connect is not None:
         base = load_vehicle(vehicle)
         if base.calibration is not None:

@@ -1,4 +1,4 @@
-"""MAVLink I/O: the only package in mavfdi that imports pymavlink.
+"""Log and link I/O: the only package in mavfdi that imports pymavlink (and pyulog).
 
 Everything crosses this boundary as plain Python: :class:`Message` (a received
 packet), bytes (an encoded packet) and the sample types of :mod:`mavfdi.samples`.
@@ -14,6 +14,7 @@ Modules, in the order data flows through them:
 * :mod:`.stream`    message -> record -> sample, one conversion state per vehicle
 * :mod:`.tlog`      .tlog decoders: pymavlink's reader and the fast scanner
 * :mod:`.dataflash` dataflash .bin / .log decoder
+* :mod:`.ulog`      PX4 ULog .ulg decoder (pyulog)
 * :mod:`.logfile`   ``read_log``: a decoded log -> samples for one vehicle
 """
 

@@ -26,6 +26,7 @@ from .decoded import Decoded
 from .enums import MULTIROTOR_TYPES
 from .stream import GYRO_PRIORITY, VehicleStream, apply_esc, esc_overrides_from_params, is_vehicle_heartbeat
 from .tlog import decode_tlog_fast, decode_tlog_pymavlink
+from .ulog import decode_ulog, is_ulog
 
 
 @dataclass
@@ -46,7 +47,7 @@ class LogData:
     """
 
     path: str
-    kind: str  # "tlog" | "bin" | "log"
+    kind: str  # "tlog" | "bin" | "log" | "ulg"
     arrays: SampleArrays
     vehicle: Vehicle
     gyro_source: str | None
@@ -82,7 +83,7 @@ class LogData:
 
 
 def check_path(path: str | os.PathLike) -> tuple[Path, str]:
-    """The path and its kind ("tlog", "bin", "log"); :class:`LogError` when it is no readable file."""
+    """The path and its kind ("tlog", "bin", "log", "ulg"); :class:`LogError` when it is no readable file."""
     p = Path(path)
     if not p.exists():
         raise LogError(f"{p}: no such file")
@@ -99,6 +100,10 @@ def check_path(path: str | os.PathLike) -> tuple[Path, str]:
     if size == 0:
         raise LogError(f"{p} is empty")
     suffix = p.suffix.lower()
+    if is_ulog(head):
+        return p, "ulg"
+    if suffix == ".ulg":
+        raise LogError(f"{p} is not a PX4 ULog (no 'ULog' file header)")
     if head[:2] == b"\xa3\x95":  # dataflash binary header
         return p, "bin"
     if suffix == ".bin":
@@ -276,7 +281,8 @@ def _finish(path: Path, kind: str, dec: Decoded, vehicle: Vehicle, sysid: int | 
     if gyro_source is None:
         notes.append("no gyro messages (" + ", ".join(dec.gyro_priority) + ") from the vehicle")
     if len(arrays.servo_t) == 0:
-        notes.append("no SERVO_OUTPUT_RAW (port 0) / RCOU from the vehicle")
+        notes.append("no actuator_outputs / actuator_motors with motor commands" if kind == "ulg" else
+                     "no SERVO_OUTPUT_RAW (port 0) / RCOU from the vehicle")
     ts = [a[0] for a in (arrays.gyro_t, arrays.servo_t) if len(a)]
     te = [a[-1] for a in (arrays.gyro_t, arrays.servo_t) if len(a)]
     duration = float(max(te) - min(ts)) if ts else 0.0
@@ -323,6 +329,10 @@ def read_log(path: str | os.PathLike, vehicle: Vehicle, *, sysid: int | None = N
             t_unix0 = dec.t0
             if not dec.counts:
                 raise LogError(f"{p}: no MAVLink messages found (not a tlog?)")
+        elif kind == "ulg":
+            dec = decode_ulog(p, progress)
+            t_unix0 = dec.t0_unix
+            fast = False
         else:
             dec = decode_dataflash(p, kind, progress)
             t_unix0 = dec.t0_unix
@@ -335,7 +345,9 @@ def read_log(path: str | os.PathLike, vehicle: Vehicle, *, sysid: int | None = N
     if data.sysid is None and kind == "tlog":
         raise LogError(f"{p}: MAVLink found but no vehicle messages (no HEARTBEAT, gyro or servo)")
     if data.missing == ["gyro", "servo"]:
-        what = "dataflash IMU / RCOU" if kind != "tlog" else "gyro (" + "/".join(GYRO_PRIORITY) + ") or SERVO_OUTPUT_RAW"
+        what = {"tlog": "gyro (" + "/".join(GYRO_PRIORITY) + ") or SERVO_OUTPUT_RAW",
+                "ulg": "vehicle_angular_velocity / sensor_combined or actuator_outputs / actuator_motors"}.get(
+                    kind, "dataflash IMU / RCOU")
         who = "" if data.sysid is None else f" from vehicle sysid {data.sysid}"
         raise LogError(f"{p}: no {what} messages{who}; nothing to analyse")
     if progress is not None:

@@ -53,19 +53,25 @@ MOT_PARAMS = {
 #:   output drives which motor); MOT_* of the ESC map, MOT_SPIN_ARM, MOT_THST_HOVER,
 #:   MOT_HOVER_LEARN, MOT_BAT_VOLT_MAX/MIN; RC3_MIN/MAX (MOT_PWM_MIN/MAX = 0).
 #: * PX4: CA_AIRFRAME, CA_ROTOR_COUNT, CA_ROTORn_PX/PY/PZ/KM/CT/AX/AY/AZ (n = 0..11),
-#:   PWM_MAIN_FUNCn / MINn / MAXn (n = 1..16), PWM_MIN/MAX, THR_MDL_FAC, MPC_THR_HOVER.
+#:   PWM_MAIN_FUNCn / MINn / MAXn (n = 1..16), PWM_MIN/MAX, THR_MDL_FAC, MPC_THR_HOVER;
+#:   before control allocation (no CA_*): SYS_AUTOSTART and MAV_TYPE (the airframe),
+#:   PWM_MAIN_MIN/MAX; MOT_POLE_COUNT (ESC telemetry).
 PARAMS_KEPT = frozenset(
     list(MOT_PARAMS) + ["RC3_MIN", "RC3_MAX", "FRAME", "FRAME_CLASS", "FRAME_TYPE", "MOT_SPIN_ARM",
                         "MOT_THST_HOVER", "MOT_HOVER_LEARN", "MOT_BAT_VOLT_MAX", "MOT_BAT_VOLT_MIN",
-                        "CA_AIRFRAME", "CA_ROTOR_COUNT", "PWM_MIN", "PWM_MAX", "THR_MDL_FAC", "MPC_THR_HOVER"]
+                        "CA_AIRFRAME", "CA_ROTOR_COUNT", "PWM_MIN", "PWM_MAX", "THR_MDL_FAC", "MPC_THR_HOVER",
+                        "SYS_AUTOSTART", "MAV_TYPE", "PWM_MAIN_MIN", "PWM_MAIN_MAX", "MOT_POLE_COUNT"]
     + [f"SERVO{n}_FUNCTION" for n in range(1, 17)]
     + [f"CA_ROTOR{i}_{k}" for i in range(12) for k in ("PX", "PY", "PZ", "KM", "CT", "AX", "AY", "AZ")]
     + [f"PWM_MAIN_{k}{n}" for n in range(1, 17) for k in ("FUNC", "MIN", "MAX")]
     + ["MOT_THST_BAT_MAX", "MOT_THST_BAT_MIN"])  # ArduCopter 3.x's MOT_BAT_VOLT_MAX/MIN
+#: Parameters only PX4 has: a log or link with one of them is a PX4 vehicle.
+PX4_MARKERS = ("CA_ROTOR_COUNT", "SYS_AUTOSTART", "MPC_THR_HOVER", "THR_MDL_FAC")
 #: ArduCopter 3.x parameter names -> their 4.x names (the same meaning and unit).
 LEGACY_PARAMS = {"MOT_THST_BAT_MAX": "MOT_BAT_VOLT_MAX", "MOT_THST_BAT_MIN": "MOT_BAT_VOLT_MIN"}
 #: The parameters that give the frame (geometry, spin, motor numbering, outputs).
-FRAME_PARAMS = frozenset(k for k in PARAMS_KEPT if k.startswith(("FRAME", "SERVO", "CA_", "PWM_MAIN_FUNC")))
+FRAME_PARAMS = frozenset(k for k in PARAMS_KEPT if k.startswith(("FRAME", "SERVO", "CA_", "PWM_MAIN_FUNC",
+                                                                  "SYS_AUTOSTART", "MAV_TYPE")))
 SERVO_FIELDS = tuple(f"servo{i}_raw" for i in range(1, 17))
 _servo_values = operator.attrgetter(*SERVO_FIELDS)   # the 16 PWM values (ints) of a message
 
@@ -148,6 +154,8 @@ def esc_overrides_from_params(params: dict[str, float]) -> tuple[dict[str, float
     """
     out: dict[str, float] = {}
     notes: list[str] = []
+    if any(k in params for k in PX4_MARKERS):
+        return out, notes    # PX4 (which has RC3_MIN/MAX too): its ESC map is PWM_MAIN_*, read with its frame
     old_copter = "MOT_PWM_MIN" not in params and "MOT_PWM_MAX" not in params
     for pname, fname in MOT_PARAMS.items():
         if pname not in params:
