@@ -791,12 +791,13 @@ def simulate_flight(vehicle: Vehicle, cfg: SimConfig | None = None, duration_s: 
         raise ValueError(f"loss must be in [0, 1), got {loss}")
     plant = Plant(vehicle, cfg)
     n = int(round(duration_s / plant.dt))
+    pwm0 = plant.pwm_us.copy()  # the outputs at t = 0, before the first step (as the emitter reports them)
     rec = plant.step(n)
     t = np.r_[0.0, rec.t]
     omega = np.vstack([np.array(cfg.initial_rates_rad_s, float), rec.omega])
     quat = np.vstack([[1.0, 0, 0, 0], rec.quat])
     u = np.vstack([rec.u_omega2[:1], rec.u_omega2])
-    pwm = np.vstack([rec.pwm_us[:1], rec.pwm_us])
+    pwm = np.vstack([pwm0[None, :], rec.pwm_us])
     z = np.r_[0.0, rec.z_m]
     rng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), 2]))
     gyro_t = sample_times(duration_s, gyro_rate_hz, jitter_s, loss, rng)
