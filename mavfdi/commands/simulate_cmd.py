@@ -83,8 +83,8 @@ def _vector(spec: str, what: str) -> tuple[float, float, float]:
 @app.command("simulate")
 def simulate(
     out: Annotated[Optional[Path], typer.Option(
-        "--out", help="Write this .tlog, or a dataflash .bin (faster than real time, simulated timestamps), "
-                      "plus X.toml and X.truth.json.")] = None,
+        "--out", help="Write this .tlog, a dataflash .bin or a PX4 ULog .ulg (faster than real time, simulated "
+                      "timestamps), plus X.toml and X.truth.json.")] = None,
     connect: Annotated[Optional[str], typer.Option(
         "--connect", help="Fly in real time on this MAVLink connection, e.g. udpout:127.0.0.1:14550.")] = None,
     vehicle: Annotated[str, typer.Option(
@@ -156,6 +156,15 @@ def simulate(
                   rate). Either carries the frame's parameters
                   (FRAME_CLASS/TYPE, SERVOn_FUNCTION, MOT_*,
                   MOT_THST_HOVER) and the "Frame:" text.
+                  X.ulg a PX4 ULog: vehicle_angular_velocity and
+                  sensor_combined at the gyro rate, actuator_outputs
+                  (PWM us) and actuator_motors (0..1) at the servo
+                  rate, vehicle_status, actuator_armed,
+                  vehicle_land_detected (2 Hz), battery_status (5 Hz);
+                  1 s in standby, armed at the flight's start; PX4's
+                  parameters of the frame (SYS_AUTOSTART, MAV_TYPE,
+                  CA_ROTORn_PX/PY/PZ/KM/CT, PWM_MAIN_FUNCn/MINn/MAXn,
+                  THR_MDL_FAC, MPC_THR_HOVER, BAT1_N_CELLS).
     --connect C   runs in real time and answers PARAM_REQUEST_*,
                   SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM and
                   MAV_CMD_INJECT_FAILURE (420): param1 101 = motor,
@@ -166,7 +175,7 @@ def simulate(
     from ..sim.plant import Plant, SimConfig, with_variability
 
     if (out is None) == (connect is None):
-        raise MavfdiError("give exactly one of --out FILE.tlog or --connect CONNECTION")
+        raise MavfdiError("give exactly one of --out FILE.tlog (or .bin, .ulg) or --connect CONNECTION")
     if not (math.isfinite(rough) and 0.0 <= rough < 0.9):
         raise MavfdiError(f"--rough must be a fraction in [0, 0.9), got {rough}")
     if rough and out is None:
@@ -177,8 +186,8 @@ def simulate(
         raise MavfdiError("--sysid and --compid must be 1..255")
     if fault and remove_output:
         raise MavfdiError("give --fault or --remove-output, not both")
-    if out is not None and out.suffix.lower() not in (".tlog", ".bin"):
-        raise MavfdiError(f"--out {out}: the name must end in .tlog or .bin")
+    if out is not None and out.suffix.lower() not in (".tlog", ".bin", ".ulg"):
+        raise MavfdiError(f"--out {out}: the name must end in .tlog, .bin or .ulg")
     rotor, f, onset, ramp = parse_fault(fault) if fault else (None, 1.0, 0.0, 0.0)
     kind = "thrust"
     if remove_output:
@@ -221,14 +230,24 @@ def simulate(
             from dataclasses import replace
             file_veh = replace(veh, thrust_coeff=veh.thrust_coeff * (1.0 + rough),
                                torque_coeff=veh.torque_coeff * (1.0 - rough))
-        if out.suffix.lower() == ".bin":
+        if out.suffix.lower() in (".bin", ".ulg"):
             from ..sim.binlog import write_simulated_bin
 
             r = ecfg.resolved_rates()
             gyro_hz = r[{"highres": "HIGHRES_IMU", "scaled": "SCALED_IMU", "scaled2": "SCALED_IMU2"}[gyro_msg]]
-            truth = write_simulated_bin(out, veh, cfg, duration, gyro_hz, r["SERVO_OUTPUT_RAW"],
-                                        jitter_ms / 1000.0, loss, force=force, vehicle_file=vehicle_file,
-                                        file_vehicle=file_veh)
+            if out.suffix.lower() == ".ulg":
+                from ..sim.ulog import write_simulated_ulog
+
+                try:
+                    truth = write_simulated_ulog(out, veh, cfg, duration, gyro_hz, r["SERVO_OUTPUT_RAW"],
+                                                 jitter_ms / 1000.0, loss, force=force, vehicle_file=vehicle_file,
+                                                 file_vehicle=file_veh, sysid=sysid, compid=compid)
+                except ValueError as exc:   # a frame a PX4 log cannot hold (more than 12 motors)
+                    raise MavfdiError(f"--out {out}: {exc}") from None
+            else:
+                truth = write_simulated_bin(out, veh, cfg, duration, gyro_hz, r["SERVO_OUTPUT_RAW"],
+                                            jitter_ms / 1000.0, loss, force=force, vehicle_file=vehicle_file,
+                                            file_vehicle=file_veh)
         else:
             truth = write_simulated_log(out, veh, cfg, ecfg, duration, force=force, vehicle_file=vehicle_file,
                                         file_vehicle=file_veh)
