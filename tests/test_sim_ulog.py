@@ -119,7 +119,7 @@ def test_layout_pads_as_px4():
         layout("x", "uint64_t timestamp;nothing[2] y")
 
 
-def test_writer_round_trips_nested_and_multi_instance(tmp_path, capsys):
+def test_writer_reads_back_nested_and_multi_instance(tmp_path, capsys):
     w = ULogWriter(start_us=5_000_000)
     px4_formats(w, ["esc_status", "battery_status"])
     w.add_info("sys_name", "PX4")

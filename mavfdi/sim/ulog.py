@@ -642,8 +642,9 @@ def flight_ulog(res: SimResult, params: dict | None = None, events=None, boot0_s
         d = np.zeros_like(gyro)
         d[1:] = np.diff(gyro, axis=0) / np.maximum(np.diff(gt), 1e-6)[:, None]
         r["xyz_derivative"] = d
-    w.add_data("vehicle_angular_velocity", r)
-    if sensor_combined:
+    if gt.size:
+        w.add_data("vehicle_angular_velocity", r)
+    if sensor_combined and gt.size:
         r = w.records("sensor_combined", gt.size)
         r["timestamp"] = g_us
         r["gyro_rad"] = gyro
@@ -667,14 +668,16 @@ def flight_ulog(res: SimResult, params: dict | None = None, events=None, boot0_s
     r["timestamp"] = s_us
     r["noutputs"] = nout
     r["output"][:, :servo.shape[1]] = servo[:, :16]
-    w.add_data("actuator_outputs", r, multi_id=0)
+    if st.size:
+        w.add_data("actuator_outputs", r, multi_id=0)
     r = w.records("actuator_motors", st.size)
     r["timestamp"] = s_us
     r["timestamp_sample"] = s_us
     ctrl = np.full((st.size, MAX_MOTORS), np.nan)
     ctrl[:, :n] = veh.esc.pwm_to_thrust_fraction(servo[:, veh.servo_channels].astype(float))
     r["control"] = ctrl
-    w.add_data("actuator_motors", r)
+    if st.size:
+        w.add_data("actuator_motors", r)
     aux_t = np.arange(-prearm_s, duration + 1e-9, 1.0)
     r = w.records("actuator_outputs", aux_t.size)
     r["timestamp"] = _us(aux_t, boot0_s)
