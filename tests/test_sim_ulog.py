@@ -339,3 +339,18 @@ def test_simulate_writes_ulg_through_the_cli(tmp_path, capsys):
 def test_simulate_refuses_other_suffixes(tmp_path):
     r = run_mavfdi("simulate", "--out", tmp_path / "x.log", "--duration", "1")
     assert r.returncode != 0 and ".ulg" in r.stderr and not (tmp_path / "x.log").exists()
+
+
+def test_jitter_loss_and_a_rate_off(tmp_path, capsys):
+    """Jittered, lossy samples keep their order; a topic with no samples is not in the log."""
+    veh = load_vehicle("quad-x-450")
+    res = simulate_flight(veh, SimConfig(seed=9), 1.0, 250.0, 0.0, jitter_s=0.001, loss=0.2)
+    (tmp_path / "j.ulg").write_bytes(ulog_bytes(res))
+    u = read_ulog(tmp_path / "j.ulg", capsys)
+    names = {d.name for d in u.data_list}
+    assert "actuator_motors" not in names and ("actuator_outputs", 0) not in {(d.name, d.multi_id)
+                                                                              for d in u.data_list}
+    av = _data(u, "vehicle_angular_velocity")
+    assert len(av["timestamp"]) == len(res.gyro_t) < 251
+    np.testing.assert_array_equal(av["timestamp"], np.round((res.gyro_t + BOOT0_S) * 1e6).astype(np.uint64))
+    assert np.all(np.diff(av["timestamp"].astype(np.int64)) > 0)
