@@ -3,7 +3,7 @@
     python benchmarks/alarm_tradeoff.py --seeds 71-76                 # ~1.5 min a seed on 2 cores
     python benchmarks/alarm_tradeoff.py --seeds 81 --variants shipped,z4.5 --json out.json
 
-Issue 14 asks for two things that pull against each other on ``bench accuracy --long``:
+Two targets pull against each other on ``bench accuracy --long``:
 no false alarm in 10 fault-free hours, and a 10 % loss (f = 0.9) flagged in more than
 75 % of flights.  Both are decided by the same two tests: the slow residual test
 (``z_slow_threshold``) and its CUSUM (``cusum_h``).  This script puts figures on the
@@ -20,8 +20,8 @@ trade, one row per setting, on the very flights ``bench accuracy --long`` flies:
 
 The variants change thresholds only (no observer gain), so the 0.7x comparison with the
 linear ESO is not what this measures.  Report on seeds that no tuning used.  The shipped
-``z_slow_threshold`` = 4.25 was chosen on seeds 71-76 (round 2, session 11, from 4, which
-the design seeds 29-34 had chosen) and checked on 81-88; seeds from 89 on were fresh then.
+``z_slow_threshold`` = 4.25 was chosen on seeds 71-76 (raised from 4, which
+the design seeds 29-34 had chosen) and weighed on 81-92: all of 71-92 are design seeds now.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ from model_error import parse_seeds  # noqa: E402
 #: name -> Tuning overrides.  "shipped" is Tuning() as it is.
 VARIANTS = {
     "shipped": {},
-    "z4": {"z_slow_threshold": 4.0},          # the setting before round 2, session 11
+    "z4": {"z_slow_threshold": 4.0},          # the setting before 4.25
     "z4.25": {"z_slow_threshold": 4.25},
     "z4.5": {"z_slow_threshold": 4.5},
     "z5": {"z_slow_threshold": 5.0},

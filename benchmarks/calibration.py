@@ -1,4 +1,4 @@
-"""Damage present from take-off, found with a calibrated vehicle (issue 12).
+"""Damage present from take-off, found with a calibrated vehicle.
 
     python benchmarks/calibration.py                 # the whole grid (~3 min on 2 cores)
     python benchmarks/calibration.py --json out.json

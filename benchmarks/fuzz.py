@@ -1,4 +1,4 @@
-"""Fuzz benchmark (issue 6 part 1): seeded mutations of logs through analyze, with figures.
+"""Fuzz benchmark: seeded mutations of logs through analyze, with figures.
 
     python benchmarks/fuzz.py                      # defaults below
     python benchmarks/fuzz.py --short 3000 --per-log 20 --seed 7

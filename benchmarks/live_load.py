@@ -1,4 +1,4 @@
-"""Live load benchmark (issue 6 part 3): rates, flood, latency on UDP loopback.
+"""Live load benchmark: rates, flood, latency on UDP loopback.
 
     python benchmarks/live_load.py                 # 10 s, flood on
     python benchmarks/live_load.py --duration 20 --flood-hz 10000

@@ -29,9 +29,10 @@ detector (``Tuning()``, adaptive observer) each time:
 The last is what is left of the method's own error (gusts, noise, the CG offset's trim,
 the sample-and-hold of the commands).  Per seed: the pooled p95 of each way, and, for
 the ``bench`` way, the p95 over the flights with a matching file and no sag against the
-others.  The last lines count the seeds at or under issue 14's bar (p95 <= 0.03).
+others.  The last lines count the seeds at or under the target (p95 <= 0.03).
 About 4 s a seed on 2 cores.  The default seeds are the design seeds (0, 1, 3, 5, 24, 25,
-29-34, 37), the held-out 50-69 and 71-80: the 43 that ``benchmarks/results/model-error.md``
+29-34, 37; 71-76, where ``z_slow_threshold`` was chosen after this was measured) and 50-69 and
+77-80, used for no choice: the 43 that ``benchmarks/results/model-error.md``
 and the README quote.
 """
 

@@ -1,4 +1,4 @@
-"""Noise-delay curves of the three observers over their free parameter (issue 14).
+"""Noise-delay curves of the three observers over their free parameter.
 
     python benchmarks/observer_curves.py                       # bench's full set, seed 6
     python benchmarks/observer_curves.py --seed 9 --quick --markdown out.md --json out.json
@@ -19,7 +19,7 @@ f-hat about its per-flight mean) and the leading rotor's (std of the lowest f-ha
 which :func:`mavfdi.isolation.cap_second_losses` never caps), plus the 99.9th
 percentile of the healthy test statistic z.  The last lines say, for each noise
 figure, the shortest linear-ESO delay among the settings within 5 % of the shipped
-adaptive observer's noise, and the ratio of the two delays (issue 14's bar: <= 0.7).
+adaptive observer's noise, and the ratio of the two delays (the target: <= 0.7).
 """
 
 from __future__ import annotations

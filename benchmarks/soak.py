@@ -1,4 +1,4 @@
-"""Memory soak (issue 6 part 3): a healthy simulated vehicle against a LiveMonitor for 10 minutes.
+"""Memory soak: a healthy simulated vehicle against a LiveMonitor for 10 minutes.
 
     python benchmarks/soak.py                      # 600 s, samples every 30 s
     python benchmarks/soak.py --duration 60 --sample-every 10 --no-tracemalloc

@@ -106,9 +106,9 @@ WEAK_FROM_START = "weak from start"
 _JUDGING = {Status.HEALTHY, Status.SUSPECT, Status.FAULT, Status.AMBIGUOUS}
 
 
-# ----------------------------------------------------------------- helpers
+# ----------------------------------------------------------------- small functions
 def _r(x: float | None, nd: int = 3) -> float | None:
-    """Round for JSON; NaN/inf become null (the JSON is written with allow_nan=False)."""
+    """Rounded for JSON; NaN/inf become null (the JSON is written with allow_nan=False)."""
     if x is None:
         return None
     x = float(x)

@@ -7,8 +7,8 @@ fixed-gain super-twisting ESO (:mod:`mavfdi.baselines`).  All three use the
 same isolation stage, tuning and thresholds (:class:`~mavfdi.tuning.Tuning`
 defaults); only the observer differs.
 
-Scenarios (issue 5)
--------------------
+Scenarios
+---------
 Faulty flights cross rotors 1-4, f in {0, 0.25, 0.5, 0.7, 0.8, 0.9} and the
 gyro/servo rate pairs 200/50, 50/25, 25/10 Hz (the full run also crosses the
 QUAD X and QUAD + frames); everything else is drawn per flight from its seed:
@@ -38,8 +38,8 @@ Metrics (per method)
   over the "healthy" steps of the fault-free flights: the noise half of the
   noise/speed trade.
 
-Total losses and output faults (issue 11)
------------------------------------------
+Total losses and output faults
+------------------------------
 :func:`run_command_faults` (the report's ``command_faults``) flies every rotor of
 a QUAD X, a QUAD +, a hexa-x and an octa-x (:mod:`mavfdi.sim.frames`) through
 each of :data:`CMD_KINDS` at each rate pair, conditions drawn as above: a
@@ -52,8 +52,8 @@ as shipped (adaptive STW ESO): detection, exact motor (the first alarm after
 onset is "fault" on it), delay, named within 1 s, and for total losses f-hat
 <= 0.05 within 0.5 s; false alarms in the fault-free hour and before onsets.
 
-Hexa and octa frames (issue 10)
-------------------------------
+Hexa and octa frames
+--------------------
 :func:`mavfdi.bench_frames.run_frame_faults` (the report's ``frame_faults``) flies
 partial losses on every rotor of a hexa-x and an octa-x at each rate pair, and an
 hour fault-free over both, with the detector as shipped.
@@ -536,7 +536,7 @@ def _markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-# ----------------------------------------------------- total losses and output faults (issue 11)
+# ------------------------------------------------------------ total losses and output faults
 #: Frames of the command-fault set (quads are built-in vehicles, the others :mod:`mavfdi.sim.frames`).
 CMD_FRAMES = ("quad-x-450", "quad-plus-450", "hexa-x", "octa-x")
 #: Scenario kinds: a total loss (f = 0) flown by ArduPilot's mixer and by a saturating one; an
@@ -544,7 +544,7 @@ CMD_FRAMES = ("quad-x-450", "quad-plus-450", "hexa-x", "octa-x")
 #: stream; an output stuck at 1000 or 2000 us; an output frozen at its value.
 CMD_KINDS = ("total_loss", "total_loss_saturating", "output_removed", "output_removed_param",
              "output_stuck", "output_frozen")
-#: What issue 11 asks of total losses and output removals.
+#: The targets for total losses and output removals.
 CMD_TARGETS = {"detection_rate": 0.99, "isolation_rate": 0.98, "false_alarms_fault_free": 0}
 CMD_NAMED_WITHIN_S = 1.0       # output faults: named within this
 CMD_SIZED_WITHIN_S = 0.5       # total losses: f-hat <= CMD_SIZED_F within this
@@ -696,7 +696,7 @@ def summarise_command(pairs: list[tuple[CommandScenario, dict]]) -> dict:
 
 def run_command_faults(seed: int = 0, quick: bool = False, jobs: int = 2, progress=None,
                        long: bool = False) -> dict:
-    """The command-fault set (issue 11) through the detector as shipped; the report's
+    """The command-fault set through the detector as shipped; the report's
     ``command_faults`` section."""
     t0 = time.perf_counter()
     scs = make_command_scenarios(seed, quick, long)

@@ -1,4 +1,4 @@
-"""Accuracy on hexa and octa frames (issue 10): partial thrust losses, as shipped.
+"""Accuracy on hexa and octa frames: partial thrust losses, as shipped.
 
 The main Monte Carlo (:mod:`mavfdi.bench`) compares observers on quads.  This
 section flies the detector as shipped (adaptive STW ESO) on the six- and
@@ -35,7 +35,7 @@ from .tuning import Tuning
 FRAME_SET = ("hexa-x", "octa-x")
 #: Remaining thrust of the faulty rotor (all count towards detection: f <= 0.8).
 FRAME_F_VALUES = (0.25, 0.5, 0.7, 0.8)
-#: What issue 10 asks of hexa and octa frames.
+#: The targets for hexa and octa frames.
 FRAME_TARGETS = {"detection_rate": 0.99, "isolation_rate": 0.98, "false_alarms_fault_free": 0}
 FRAME_HEALTHY_FLIGHTS = 30          # x 120 s = 1 h
 _SEED0 = 3_000_000_000

@@ -93,7 +93,7 @@ NMAX = 12
 # (numpy, linalg and thus scipy, random, typed containers, unicode...), about
 # 0.4 s of a command's start-up.  Those registries are what *compiling* needs;
 # cached machine code needs only what it links against: the runtime (NRT, set
-# up by ``rtsys.initialize``), the C helpers and math symbols (registered when
+# up by ``rtsys.initialize``), the C support functions and math symbols (registered when
 # numba and its CPU context are set up), and the hash secret when the code
 # hashes (registered by importing ``numba.cpython.hashing``).  So a cached
 # function of mavfdi is loaded with just that; a cache miss (a first run, an

@@ -107,7 +107,7 @@ class Hub:
         except OSError:
             pass
         # Arrival times from the kernel (SO_TIMESTAMPNS, Linux), not from this thread's
-        # clock once it gets round to the datagram: a stall must not make an alert late.
+        # clock once it gets to the datagram: a stall must not make an alert late.
         self._kernel_time = False
         if _SO_TIMESTAMPNS is not None:
             try:

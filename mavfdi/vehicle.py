@@ -17,7 +17,7 @@ Conventions (docs/paper.md, section 1):
   (motor 1 rear CW, 2 right CCW, 3 front CW, 4 left CCW); the geometry below
   reproduces it exactly, and a test checks that against the printed matrix.
 
-The TOML format is pinned (issue "Core"); keys may be added, never renamed.
+The TOML format is pinned; keys may be added, never renamed.
 An unknown key is an error that names it and the closest valid key.
 
 Frames (``PRESETS``): the pinned presets above, and one preset per ArduPilot
@@ -444,7 +444,7 @@ class Vehicle:
 
     # -------------------------------------------------------------- TOML out
     def to_toml(self) -> str:
-        """The vehicle in the pinned TOML format (explicit motors, so any frame round-trips).
+        """The vehicle in the pinned TOML format (explicit motors, so any frame reads back as written).
 
         Keys added since the format was pinned (``frame.name``, the ``esc``
         battery voltages) are written only when they carry information, and

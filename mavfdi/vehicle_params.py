@@ -106,7 +106,7 @@ def ap_motor_function(motor: int) -> int:
     raise ValueError(f"ArduPilot has SERVOn_FUNCTION values for motors 1..12 only, not {motor}")
 
 
-# ------------------------------------------------------------------ helpers
+# ------------------------------------------------------------------ small functions
 def _clean(params: Mapping[str, float], notes: list[str]) -> dict[str, float]:
     out = {}
     for k, v in params.items():

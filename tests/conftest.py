@@ -1,4 +1,4 @@
-"""Session set-up: the compiled detector steps are built once, before any test runs.
+"""Set-up for the whole test run: the compiled detector steps are built once, before any test runs.
 
 On a fresh clone numba compiles the detector (~15-30 s) on first use, and
 caches it on disk.  Doing that here, for this interpreter and for a child

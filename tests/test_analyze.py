@@ -5,7 +5,7 @@ test run it as a child process, as a user does.
 
 The sample logs are those in ``logs/`` (with their ``X.toml`` vehicle and
 ``X.truth.json``).  If ``logs/`` holds none, equivalent logs are generated once
-per session from the simulator (seeded, so the figures are reproducible).
+per test run from the simulator (seeded, so the figures are reproducible).
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ F_TOL = 0.05
 ONSET_TOL_S = 0.5
 
 
-# ------------------------------------------------------------------ helpers
+# ------------------------------------------------------------------ small functions
 def run_cli(*args, cwd=None) -> subprocess.CompletedProcess:
     """``mavfdi analyze ARGS`` (in this process: :mod:`tests.support.cli`), without MAVFDI_DEBUG."""
     env = dict(os.environ)

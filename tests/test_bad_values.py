@@ -1,4 +1,4 @@
-"""Issue 6 part 2: bad values never give a false fault; the report shows stale / disarmed.
+"""Bad values never give a false fault; the report shows stale / disarmed.
 
 Each case is a healthy simulated hover (9 s, HIGHRES_IMU 100 Hz, SERVO_OUTPUT_RAW
 50 Hz, armed HEARTBEAT 1 Hz) written as a real .tlog with MavEncoder + TlogWriter

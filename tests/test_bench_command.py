@@ -1,4 +1,4 @@
-"""The command-fault section of the accuracy benchmark (issue 11): seeded scenarios over every
+"""The command-fault section of the accuracy benchmark: seeded scenarios over every
 rotor, frame and kind, metrics that mean what they say, new keys only."""
 
 import json

@@ -1,4 +1,4 @@
-"""Issue 10: `bench accuracy` scores hexa and octa frames (mavfdi.bench_frames), on a few flights."""
+"""`bench accuracy` scores hexa and octa frames (mavfdi.bench_frames), on a few flights."""
 
 from __future__ import annotations
 

@@ -4,7 +4,7 @@ processes on a real UDP link.
 
 The vehicle file the calibration starts from is rough (thrust coefficient 15 % high,
 torque coefficient 15 % low) and the vehicle flies with its CG a few mm off centre,
-as the issue asks; flights of the same vehicle with other seeds then carry a
+as real vehicles do; flights of the same vehicle with other seeds then carry a
 damaged rotor from take-off.
 """
 
@@ -130,7 +130,7 @@ def test_damage_from_take_off_is_named_and_sized(calibrated, rotor, f):
     assert "calibrated" in res["vehicle"]["detail"] and "healthy.tlog" in res["vehicle"]["detail"]
     first = next(a for a in res["alerts"] if a["severity"] == "CRITICAL")
     assert first["t_s"] <= 10.0 and f"motor {rotor}" in first["text"]
-    # the rough file alone learns the damage as the new normal (what issue 12 is about)
+    # the rough file alone learns the damage as the new normal (what calibrating prevents)
     rough = analyze(d, log.name, log.with_suffix(".toml").name)
     assert rough["verdict"]["rotor"] is None
 

@@ -1,4 +1,4 @@
-"""Command-level checks (issue 11): an output removed, stuck or frozen is named, a healthy
+"""Command-level checks: an output removed, stuck or frozen is named, a healthy
 aggressive flight raises nothing, and the parameter path takes SERVOn_FUNCTION.
 
 The must-show flights go through real log files: a dataflash .bin (tests/flight_logs.py

@@ -1,4 +1,4 @@
-"""Issue 6 part 1: seeded fuzzing of .tlog logs through analyze.
+"""Seeded fuzzing of .tlog logs through analyze.
 
 Over 1,000 mutations of a short simulated log (4.5 s, HIGHRES_IMU 50 Hz,
 SERVO_OUTPUT_RAW 25 Hz, motor 2 at 70 % from 3.2 s) plus a few of a prefix of

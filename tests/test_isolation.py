@@ -194,7 +194,7 @@ def test_strong_evidence_is_declared_sooner_and_weak_evidence_waits_the_whole_ho
 
 
 def test_the_adaptive_gains_rise_at_a_fault_and_stay_bounded_and_l_barely_moves():
-    """Issue 14's pipeline check, as far as the paper's law allows: a total loss of motor 1
+    """The pipeline check, as far as the paper's law allows: a total loss of motor 1
     (bench seed 5, quad X, moderate flight, 200/50 Hz) drives eps out of the dead zone, so
     eq (12)'s eta grows and eq (13) raises k on roll and pitch, >= 10x what healthy flight
     reached, while yaw's stays put; once w has caught up the growth slows (bounded).  With

@@ -1,4 +1,4 @@
-"""Issue 6 part 3, short version of benchmarks/live_load.py: rates, a small flood and latency on loopback."""
+"""Short version of benchmarks/live_load.py: rates, a small flood and latency on loopback."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ def test_monitor_keeps_up_with_400hz_plus_four_vehicles_under_a_flood():
 
 
 def test_udp_links_ask_for_a_1mib_receive_buffer():
-    """A 10k msg/s flood fills the 208 kB default in ~25 ms of monitor stall (kernel drops, issue 6)."""
+    """A 10k msg/s flood fills the 208 kB default in ~25 ms of monitor stall (kernel drops)."""
     import socket
 
     from mavfdi.mavlink import open_link

@@ -74,7 +74,7 @@ def test_two_vehicles_own_pipelines_fault_on_one_and_capture_of_everything_sent(
             mon_addr = hub.addr_of(1, 191)
             assert mon_addr is not None and mon_addr == hub.addr_of(2, 191)
 
-            # -- security: a capture of everything the monitor sent in the session
+            # -- security: a capture of everything the monitor sent in the run
             raw, msgs = _monitor_capture(hub, mon_addr)
             names = {m.name for m in msgs}
             assert names <= ALLOWED, names            # no COMMAND_LONG without --request-rates

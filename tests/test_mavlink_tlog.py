@@ -278,7 +278,7 @@ SHIPPED = sorted((Path(__file__).resolve().parent.parent / "logs").glob("*.tlog"
 
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
 def test_fast_path_identical_on_the_shipped_logs(path, tmp_path):
-    """issue 5: the fast path yields exactly pymavlink's samples on every log in logs/,
+    """The fast path yields exactly pymavlink's samples on every log in logs/,
     and on a corrupted copy of it."""
     assert SHIPPED, "logs/ holds no .tlog"
     veh = load_vehicle(path.with_suffix(".toml"))

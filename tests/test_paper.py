@@ -1,4 +1,4 @@
-"""`mavfdi paper` reproduces section 3 within the issue's bounds, through the real CLI
+"""`mavfdi paper` reproduces section 3 within the bounds below, through the real CLI
 (in this process, :mod:`tests.support.cli`)."""
 
 import json

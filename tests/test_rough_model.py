@@ -1,4 +1,4 @@
-"""Issue 10 part 3/4: a rough model (no vehicle file) raises CRITICAL only where the body
+"""A rough model (no vehicle file) raises CRITICAL only where the body
 corroborates the loss, and a healthy rotor's f-hat stays out of fault territory while
 another one fails.
 

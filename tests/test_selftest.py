@@ -78,7 +78,7 @@ def test_judge_fails_on_a_healthy_phase_alert_wrong_motor_or_late_estimate():
 
 
 def test_selftest_binds_only_loopback():
-    """issue 6: the selftest's router and the children's sockets are on 127.0.0.1."""
+    """The selftest's router and the children's sockets are on 127.0.0.1."""
     from mavfdi.mavlink import open_link
     from mavfdi.selftest import Hub
 
@@ -156,4 +156,4 @@ def test_hub_loses_nothing_and_keeps_arrival_times_while_its_thread_is_stalled()
     assert len(got) == n                                     # none dropped
     if hub._kernel_time:                                     # Linux: the kernel's receive stamps
         late = max(h.t - sent_at[int(h.msg.fields["custom_mode"]) - 1] for h in got)
-        assert late < 0.05, late                             # not the time the thread got round to it
+        assert late < 0.05, late                             # not the time the thread got to it

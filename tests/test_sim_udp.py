@@ -1,4 +1,4 @@
-"""A real-time session on 127.0.0.1: a ground station reads the MOT_* parameters,
+"""A real-time run on 127.0.0.1: a ground station reads the MOT_* parameters,
 changes a message interval, injects a motor failure and sees the controller react."""
 
 from __future__ import annotations

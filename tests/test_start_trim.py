@@ -1,4 +1,4 @@
-"""A rotor weak before the detector started (issue 10): the baseline learns the trim it
+"""A rotor weak before the detector started: the baseline learns the trim it
 makes as "normal", so the change test cannot see it; the trim itself can
 (isolation.start_trim_fit).  Through the real readers and the CLI, and live over UDP."""
 

@@ -1,4 +1,4 @@
-"""Total losses (issue 11): one rotor at f = 0, the controller saturating its neighbours, the
+"""Total losses: one rotor at f = 0, the controller saturating its neighbours, the
 rotor named (not "ambiguous") and f-hat near 0 within 0.5 s; through .bin and .tlog."""
 
 import numpy as np

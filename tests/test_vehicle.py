@@ -474,7 +474,7 @@ def test_battery_compensated_thrust_map_inverts_ardupilot(volts):
     pwm = np.array([1500.0])
     assert v.pwm_to_omega2(pwm)[0] == load_vehicle("quad-x-450").pwm_to_omega2(pwm)[0]
     assert load_vehicle("quad-x-450").pwm_to_omega2(pwm, voltage=volts)[0] == v.pwm_to_omega2(pwm)[0]
-    # the keys round-trip through the file
+    # the keys read back as written
     w = vehicle_from_dict(tomllib.loads(v.to_toml()))
     assert (w.esc.batt_voltage_max, w.esc.batt_voltage_min) == (16.8, 13.2)
 

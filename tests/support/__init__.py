@@ -1,1 +1,1 @@
-"""Helpers for the tests and benchmarks (log builders, the fuzzer, a recording UDP hub); not part of mavfdi."""
+"""Support code for the tests and benchmarks (log builders, the fuzzer, a recording UDP hub); not part of mavfdi."""

@@ -1,4 +1,4 @@
-"""Battery voltage test helpers: SYS_STATUS packets and a sagging-battery vehicle / flight."""
+"""Battery voltage test support: SYS_STATUS packets and a sagging-battery vehicle / flight."""
 
 from __future__ import annotations
 

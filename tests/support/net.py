@@ -1,4 +1,4 @@
-"""Loopback UDP helpers for tests and benchmarks: a free port, and a hub that also keeps raw datagrams."""
+"""Loopback UDP for tests and benchmarks: a free port, and a hub that also keeps raw datagrams."""
 
 from __future__ import annotations
 
