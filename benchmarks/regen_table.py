@@ -6,9 +6,10 @@
     python benchmarks/regen_table.py --check        # exit 1 if the README's table is not the committed results'
 
 Measuring writes ``benchmarks/results/accuracy-{quick,full}.{json,md}`` (overwriting) through
-``mavfdi bench accuracy`` (seed 0).  The table is rendered from ``accuracy-full.json`` and
-written into README.md between the two marker lines ``TABLE_START`` and ``TABLE_END``;
-nothing else in the README changes.
+``mavfdi bench accuracy`` (seed 0).  The README's table is rendered from ``accuracy-full.json``
+and written between its two marker lines ``TABLE_START`` and ``TABLE_END``; docs/accuracy.md
+gets ``accuracy-full.md`` as it is between its own ``DOC_START`` and ``DOC_END``.  Nothing else
+in either file changes.
 """
 
 from __future__ import annotations
@@ -21,9 +22,13 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
 README = REPO / "README.md"
+DOC = REPO / "docs" / "accuracy.md"
 SOURCE = RESULTS / "accuracy-full.json"
+SOURCE_MD = RESULTS / "accuracy-full.md"
 TABLE_START = "<!-- accuracy-table:start (written by benchmarks/regen_table.py) -->"
 TABLE_END = "<!-- accuracy-table:end -->"
+DOC_START = "<!-- accuracy-full:start (benchmarks/results/accuracy-full.md, written by benchmarks/regen_table.py) -->"
+DOC_END = "<!-- accuracy-full:end -->"
 RATES = ("200/50", "50/25", "25/10")
 
 
@@ -108,16 +113,27 @@ def render(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def splice(readme: str, table: str) -> str:
-    if readme.count(TABLE_START) != 1 or readme.count(TABLE_END) != 1:
-        raise SystemExit(f"README.md needs exactly one '{TABLE_START}' line and one '{TABLE_END}' line")
-    head, rest = readme.split(TABLE_START, 1)
-    _, tail = rest.split(TABLE_END, 1)
-    return f"{head}{TABLE_START}\n{table}{TABLE_END}{tail}"
+def splice(text: str, block: str, start: str = TABLE_START, end: str = TABLE_END) -> str:
+    """``text`` with what lies between its ``start`` and ``end`` lines replaced by ``block``."""
+    if text.count(start) != 1 or text.count(end) != 1:
+        raise SystemExit(f"needs exactly one '{start}' line and one '{end}' line")
+    head, rest = text.split(start, 1)
+    _, tail = rest.split(end, 1)
+    return f"{head}{start}\n{block}{end}{tail}"
 
 
 def table_from_results() -> str:
     return render(json.loads(SOURCE.read_text(encoding="utf-8")))
+
+
+def targets() -> list[tuple[Path, str, str]]:
+    """Each file the results are written into, with its text as it is and as it should be."""
+    out = []
+    for path, block, start, end in ((README, table_from_results(), TABLE_START, TABLE_END),
+                                    (DOC, SOURCE_MD.read_text(encoding="utf-8"), DOC_START, DOC_END)):
+        old = path.read_text(encoding="utf-8")
+        out.append((path, old, splice(old, block, start, end)))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -132,18 +148,19 @@ def main(argv: list[str] | None = None) -> int:
         run("quick", a.jobs)
         if not a.quick:
             run("full", a.jobs)
-    old = README.read_text(encoding="utf-8")
-    new = splice(old, table_from_results())
-    if a.check:
+    stale = 0
+    for path, old, new in targets():
+        name = path.relative_to(REPO)
+        if a.check:
+            if new != old:
+                stale += 1
+                print(f"{name}: figures differ from benchmarks/results/accuracy-full.*; "
+                      "run python benchmarks/regen_table.py --table-only", file=sys.stderr)
+            continue
         if new != old:
-            print("README.md's table is not the one benchmarks/results/accuracy-full.json gives; "
-                  "run python benchmarks/regen_table.py --table-only", file=sys.stderr)
-            return 1
-        return 0
-    if new != old:
-        README.write_text(new, encoding="utf-8")
-    print(f"README.md: table from {SOURCE.relative_to(REPO)}{'' if new != old else ' (unchanged)'}")
-    return 0
+            path.write_text(new, encoding="utf-8")
+        print(f"{name}: figures from benchmarks/results/accuracy-full.*{'' if new != old else ' (unchanged)'}")
+    return 1 if stale else 0
 
 
 if __name__ == "__main__":

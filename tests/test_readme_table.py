@@ -1,4 +1,4 @@
-"""The README's table of figures is the one the committed results give (benchmarks/regen_table.py)."""
+"""The README's table and docs/accuracy.md's figures are the committed results' (benchmarks/regen_table.py)."""
 
 from __future__ import annotations
 
@@ -19,10 +19,9 @@ def regen():
     return mod
 
 
-def test_readme_table_is_the_committed_results(regen):
-    readme = (REPO / "README.md").read_text(encoding="utf-8")
-    assert regen.splice(readme, regen.table_from_results()) == readme, \
-        "README.md's table is stale: python benchmarks/regen_table.py --table-only"
+def test_readme_and_accuracy_doc_are_the_committed_results(regen):
+    for path, old, new in regen.targets():
+        assert new == old, f"{path.name}'s figures are stale: python benchmarks/regen_table.py --table-only"
 
 
 def test_table_follows_the_results(regen):
