@@ -45,7 +45,7 @@ separate set of *tuning* seeds (healthy flights, never reused for the
 evaluation) so that the healthy :math:`\hat f` noise (std of f-hat in
 fault-free flight, after the isolation stage) equals the adaptive observer's;
 the evaluation then compares speed and accuracy at equal noise.  See
-the README (*Accuracy against baselines*) and ``benchmarks/results/accuracy-full.md``.
+docs/accuracy.md (*The three observers*) and ``benchmarks/results/accuracy-full.md``.
 """
 
 from __future__ import annotations

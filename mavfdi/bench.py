@@ -487,7 +487,7 @@ def markdown(report: dict) -> str:
 
 
 def _markdown(report: dict) -> str:
-    """The README table (and per-f / per-rate tables, the tuning and the verdict)."""
+    """The report as Markdown: the observers' table, per-f / per-rate tables, the tuning and the verdict."""
     M = report["methods"]
     c = report["config"]
     lines = [f"### Accuracy benchmark ({'quick' if c['quick'] else ('long' if c['long'] else 'full')} run, "

@@ -80,7 +80,7 @@ def write_tlog(path: Path, sim, *, gyro: bool = True, servo: bool = True, armed:
             w.write(EPOCH + t, pkt)
 
 
-#: name -> (SimConfig kwargs, gyro Hz, servo Hz): the logs the simulator engineer ships in logs/.
+#: name -> (SimConfig kwargs, gyro Hz, servo Hz): the logs shipped in logs/.
 GENERATED = {
     "healthy-hover": (dict(seed=11), 200.0, 50.0),
     "rotor1-0.8": (dict(fault_rotor=1, fault_f=0.8, fault_onset_s=10.0, seed=12), 200.0, 50.0),

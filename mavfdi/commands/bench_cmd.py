@@ -26,7 +26,7 @@ def accuracy(
     quick: Annotated[bool, typer.Option("--quick", metavar="", help="Smaller subset (< 5 min on 2 cores).")] = False,
     long: Annotated[bool, typer.Option("--long", metavar="", help="10 h of fault-free flight instead of 1 h.")] = False,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the pinned JSON here.")] = None,
-    markdown_out: Annotated[Path | None, typer.Option("--markdown", help="Write the README table here.")] = None,
+    markdown_out: Annotated[Path | None, typer.Option("--markdown", help="Write the report as Markdown here.")] = None,
     seed: Annotated[int, typer.Option(help="Seed of the evaluation set.")] = 0,
     jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Worker processes.")] = 2,
     force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite existing outputs.")] = False,
