@@ -1,4 +1,4 @@
-"""Regenerate the committed accuracy results and the README's table of figures.
+"""Regenerate the committed accuracy results, the README's table and docs/accuracy.md's figures.
 
     python benchmarks/regen_table.py                # measure quick + full (~3 min on 2 cores), then the table
     python benchmarks/regen_table.py --quick        # measure the quick set only, then the table
@@ -139,8 +139,8 @@ def targets() -> list[tuple[Path, str, str]]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="measure the quick set only")
-    ap.add_argument("--table-only", action="store_true", help="measure nothing; rewrite the README's table")
-    ap.add_argument("--check", action="store_true", help="exit 1 if the README's table differs from the results'")
+    ap.add_argument("--table-only", action="store_true", help="measure nothing; rewrite the figures from the committed results")
+    ap.add_argument("--check", action="store_true", help="exit 1 if the README's or docs/accuracy.md's figures differ from the results'")
     ap.add_argument("--jobs", type=int, default=2)
     a = ap.parse_args(argv)
     if not (a.table_only or a.check):
