@@ -5,7 +5,7 @@ test run it as a child process, as a user does.
 
 The sample logs are those in ``logs/`` (with their ``X.toml`` vehicle and
 ``X.truth.json``).  If ``logs/`` holds none, equivalent logs are generated once
-per session from the simulator (seeded, so the figures are reproducible).
+per test run from the simulator (seeded, so the figures are reproducible).
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ F_TOL = 0.05
 ONSET_TOL_S = 0.5
 
 
-# ------------------------------------------------------------------ helpers
+# ------------------------------------------------------------------ small functions
 def run_cli(*args, cwd=None) -> subprocess.CompletedProcess:
     """``mavfdi analyze ARGS`` (in this process: :mod:`tests.support.cli`), without MAVFDI_DEBUG."""
     env = dict(os.environ)
@@ -80,7 +80,7 @@ def write_tlog(path: Path, sim, *, gyro: bool = True, servo: bool = True, armed:
             w.write(EPOCH + t, pkt)
 
 
-#: name -> (SimConfig kwargs, gyro Hz, servo Hz): the logs the simulator engineer ships in logs/.
+#: name -> (SimConfig kwargs, gyro Hz, servo Hz): the logs shipped in logs/.
 GENERATED = {
     "healthy-hover": (dict(seed=11), 200.0, 50.0),
     "rotor1-0.8": (dict(fault_rotor=1, fault_f=0.8, fault_onset_s=10.0, seed=12), 200.0, 50.0),
