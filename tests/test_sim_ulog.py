@@ -254,9 +254,12 @@ def test_params_describe_the_vehicle(name, autostart, mav_type, tmp_path, capsys
     assert p["THR_MDL_FAC"] == pytest.approx(veh.esc.thrust_expo)
     assert p["MPC_THR_HOVER"] == pytest.approx(veh.hover_omega2() / veh.omega_max_rad_s ** 2, rel=1e-6)
     # mavfdi's PX4 parameter reading gives the vehicle back: geometry, spins, outputs, ESC map
+    # (the layout: PX4 normalises CA_ROTORi_PX/PY, so the reader keeps their shape at the
+    # vehicle's arm length, here the default vehicle's)
     back, _notes = vehicle_from_params(p, None)
+    k = np.mean([np.hypot(m.x_m, m.y_m) for m in back.motors]) / np.mean([np.hypot(m.x_m, m.y_m) for m in veh.motors])
     assert [(round(m.x_m, 5), round(m.y_m, 5), m.spin, m.servo) for m in back.motors] == \
-        [(round(m.x_m, 5), round(m.y_m, 5), m.spin, m.servo) for m in veh.motors]
+        [(round(m.x_m * k, 5), round(m.y_m * k, 5), m.spin, m.servo) for m in veh.motors]
     pwm = np.linspace(1000, 2000, 41)
     np.testing.assert_allclose(back.esc.pwm_to_thrust_fraction(pwm), veh.esc.pwm_to_thrust_fraction(pwm),
                                atol=1e-6)
