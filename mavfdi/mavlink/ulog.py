@@ -37,6 +37,8 @@ what pyulog could read before the damage, and a note says so.
 
 from __future__ import annotations
 
+import contextlib
+import io
 from collections import Counter
 from pathlib import Path
 
@@ -69,6 +71,26 @@ PX4_PARAMS = frozenset(["SYS_AUTOSTART", "MAV_TYPE", "PWM_MAIN_MIN", "PWM_MAIN_M
 def is_ulog(head: bytes) -> bool:
     """True when ``head`` (a file's first bytes) starts a ULog file."""
     return head[:7] == ULOG_MAGIC
+
+
+#: The fields each topic must have to be used (a damaged format can lose any).
+REQUIRED = {
+    "vehicle_angular_velocity": ("timestamp", "xyz[0]", "xyz[1]", "xyz[2]"),
+    "sensor_combined": ("timestamp", "gyro_rad[0]", "gyro_rad[1]", "gyro_rad[2]"),
+    "actuator_outputs": ("timestamp", "output[0]"), "actuator_motors": ("timestamp", "control[0]"),
+    "vehicle_status": ("timestamp", "arming_state"), "actuator_armed": ("timestamp", "armed"),
+    "battery_status": ("timestamp",), "esc_status": ("timestamp",), "vehicle_land_detected": ("timestamp",),
+    "hover_thrust_estimate": ("timestamp", "hover_thrust"),
+}
+
+
+def _number(v) -> float | None:
+    """A parameter value as a finite float, or None (a damaged one can be bytes or NaN)."""
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if np.isfinite(f) else None
 
 
 def _series(d, name: str, n: int | None = None) -> np.ndarray:
@@ -244,6 +266,132 @@ def _esc_rows(d, chan_of_motor: dict[int, int]) -> tuple[np.ndarray, np.ndarray]
     return t, rpm
 
 
+_SYNC = bytes([0x2F, 0x73, 0x13, 0x20, 0x25, 0x0C, 0xBB, 0x12])
+_DEFINITION_TYPES = frozenset(b"FIMPQB")
+_DATA_TYPES = frozenset(b"ARDLCSOIMPQ")
+
+
+_TYPE_SIZES = {"int8_t": 1, "uint8_t": 1, "bool": 1, "char": 1, "int16_t": 2, "uint16_t": 2, "int32_t": 4,
+               "uint32_t": 4, "float": 4, "int64_t": 8, "uint64_t": 8, "double": 8}
+
+
+def _format_size(name: str, formats: dict[str, str], depth: int = 0, trim: bool = False) -> int | None:
+    """Bytes of one record of format ``name`` (fields "type[N] name;..."), or None if unknown;
+    ``trim``: without the trailing padding field, which the logger does not write."""
+    fields = formats.get(name)
+    if fields is None or depth > 8:
+        return None
+    parts = [f.strip() for f in fields.split(";") if f.strip()]
+    if trim and parts and parts[-1].split(" ")[-1].startswith("_padding"):
+        parts = parts[:-1]
+    total = 0
+    for f in parts:
+        typ = f.split(" ")[0]
+        n = 1
+        if "[" in typ:
+            typ, _, rest = typ.partition("[")
+            try:
+                n = int(rest.rstrip("]"))
+            except ValueError:
+                return None
+        size = _TYPE_SIZES.get(typ)
+        if size is None:
+            size = _format_size(typ, formats, depth + 1)
+            if size is None:
+                return None
+        total += n * size
+    return total
+
+
+def _plausible(data: bytes, i: int, in_data: bool, sizes: dict[int, tuple[int, int]]) -> tuple[int, int] | None:
+    """(size, type) of a well-formed message header at ``i``, or None.  ``sizes``: the payload
+    size range of each announced topic's data messages (msg_id -> (without, with the trailing
+    padding), bytes)."""
+    if i + 3 > len(data):
+        return None
+    size, typ = data[i] | data[i + 1] << 8, data[i + 2]
+    end = i + 3 + size
+    if end > len(data) or typ not in (_DATA_TYPES if in_data else _DEFINITION_TYPES | frozenset(b"ALC")):
+        return None
+    body = data[i + 3:end]
+    if typ == ord("D"):
+        if size < 10:
+            return None
+        lo_hi = sizes.get(body[0] | body[1] << 8)
+        if lo_hi is None or not lo_hi[0] <= size <= lo_hi[1]:
+            return None
+    elif typ == ord("A"):
+        if size < 4 or not body[3:].isascii():
+            return None
+    elif typ in (ord("I"), ord("P"), ord("Q"), ord("M")):
+        off = 1 if typ in (ord("Q"), ord("M")) else 0
+        if size < off + 1 or body[off] == 0 or body[off] > size - off - 1:
+            return None
+    elif typ == ord("F"):
+        if b":" not in body or not body.isascii():
+            return None
+    elif typ in (ord("L"), ord("C")):      # log level '0'..'7', a short text
+        if not 10 <= size <= 600 or body[0] not in b"01234567":
+            return None
+    elif typ == ord("S"):
+        if body != _SYNC:
+            return None
+    elif typ in (ord("O"), ord("R")):
+        if size != (2 if typ == ord("O") else 3):
+            return None
+    return size, typ
+
+
+def sanitize(raw: bytes) -> tuple[bytes, int, int]:
+    """The file with only well-formed messages, in their order: ``(data, bytes skipped,
+    damaged places)``.  pyulog recovers from some damage on its own but loops forever on
+    other damage (a message cut in the definitions section), so it reads this instead.
+    A run of bad bytes is skipped up to the next place where two well-formed messages
+    follow each other (a data message only of a topic already announced, and of its
+    format's size)."""
+    out = bytearray(raw[:16])
+    i, n = 16, len(raw)
+    in_data = False
+    formats: dict[str, str] = {}
+    sizes: dict[int, tuple[int, int]] = {}     # msg_id -> a data message's size range (2 + the format's)
+    skipped = places = 0
+    while i < n:
+        got = _plausible(raw, i, in_data, sizes)
+        if got is None:
+            j = i + 1
+            while j < n:
+                g = _plausible(raw, j, in_data, sizes)
+                if g is not None:
+                    k = j + 3 + g[0]
+                    if k >= n or _plausible(raw, k, in_data or g[1] in b"ALC", sizes) is not None:
+                        break
+                j += 1
+            if n - i > 3 or j < n:      # a few bytes cut off at the end are no damage worth naming
+                places += 1
+            skipped += j - i
+            i = j
+            continue
+        size, typ = got
+        end = i + 3 + size
+        msg = bytearray(raw[i:end])
+        if typ in b"ALC":
+            in_data = True
+        if typ == ord("F"):
+            name, _, fields = bytes(msg[3:]).decode("ascii").partition(":")
+            formats[name] = fields
+        elif typ == ord("A"):
+            name = bytes(msg[6:]).decode("ascii")
+            full, trimmed = _format_size(name, formats), _format_size(name, formats, trim=True)
+            if full is not None and trimmed is not None:
+                sizes[msg[4] | msg[5] << 8] = (trimmed + 2, full + 2)
+        elif typ == ord("B") and size >= 40:   # no appended sections: their offsets point into the raw file
+            msg[3 + 8] &= 0xFE
+            msg[3 + 16:3 + 40] = bytes(24)
+        out += msg
+        i = end
+    return bytes(out), skipped, places
+
+
 def decode_ulog(path: Path, progress=None) -> Decoded:
     """The wanted records of a ULog file (see the module docstring)."""
     try:
@@ -253,21 +401,49 @@ def decode_ulog(path: Path, progress=None) -> Decoded:
     if progress is not None:
         progress(0.05)
     try:
-        u = ULog(str(path), list(TOPICS), True)
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    clean, n_skipped, n_places = sanitize(raw)
+    said = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(said):     # pyulog prints its warnings
+            u = ULog(io.BytesIO(clean), list(TOPICS), True)
     except Exception as exc:  # noqa: BLE001 - pyulog raises plain Exceptions on bad files
+        if type(exc).__name__ == "ULogIncompatibleFlagException":
+            raise LogError(f"{path}: a ULog format this reader does not know (its header sets an "
+                           "incompatible-format flag)") from None
         raise LogError(f"{path}: not a readable ULog ({type(exc).__name__}: {exc})".splitlines()[0]) from None
     if progress is not None:
         progress(0.6)
     dec = Decoded()
+    if n_places:
+        dec.notes.append(f"the file is damaged in {n_places} place(s): {n_skipped} bytes skipped, "
+                         "the messages around them read")
+        dec.skipped["ulog_damaged_bytes"] += n_skipped
     dec.single_key = (0, 0)
     dec.servo_wraps = False
     dec.time_source = "ULog timestamp (vehicle boot clock, us)"
+    warned = sorted({ln.strip() for ln in said.getvalue().splitlines() if ln.strip()})
+    if warned:
+        dec.notes.append("pyulog: " + "; ".join(warned[:3]) + (f" (+{len(warned) - 3} more)" if len(warned) > 3 else ""))
     if getattr(u, "file_corruption", False):
-        dec.notes.append("the file is damaged or truncated: read what came before the damage")
-        dec.skipped["ulog_corrupt_section"] += 1
-    params = {k: float(v) for k, v in u.initial_parameters.items()}
+        dec.notes.append("pyulog found damaged data messages and skipped them")
+        dec.skipped["ulog_corrupt_data"] += 1
+    params = {}
+    for k, v in u.initial_parameters.items():
+        f = _number(v)
+        if f is None:
+            dec.skipped["ulog_bad_parameter"] += 1
+        else:
+            params[k] = f
     by: dict[str, list] = {}
     for d in u.data_list:
+        missing = [f for f in REQUIRED.get(d.name, ()) if f not in d.data]
+        if missing:
+            dec.notes.append(f"{d.name}: no field {missing[0]} (a damaged format?); topic not used")
+            dec.skipped[f"ulog_unusable_{d.name}"] += len(next(iter(d.data.values()), ()))
+            continue
         by.setdefault(d.name, []).append(d)
     for ds in by.values():
         ds.sort(key=lambda d: d.multi_id)
@@ -346,12 +522,14 @@ def decode_ulog(path: Path, progress=None) -> Decoded:
             p_rows_t.append(-1)
             p_rows.append((k, float(v)))
     for ts, k, v in getattr(u, "changed_parameters", []):
-        if k in keep and k not in params_override:
+        v = _number(v)
+        if k in keep and k not in params_override and v is not None:
             p_rows_t.append(int(ts))
             p_rows.append((k, float(v)))
 
     # ------------------------------------------------ one time line
-    firsts = [a[0] for a in [v[0] for v in gyro.values()] + [s_t] if len(a)]
+    # time 0 is the log's first record of any topic read (as for a .tlog)
+    firsts = [a[0] for a in [v[0] for v in gyro.values()] + [s_t, a_t, b_t] if len(a)]
     t0_us = int(min(firsts)) if firsts else 0
     p_t = np.array([t0_us if x < 0 else max(x, t0_us) for x in p_rows_t], np.int64)
     g_items = [(k, gyro[k]) for k in order]
