@@ -19,7 +19,12 @@
   (not moving while all others do).  "us", not "µs": STATUSTEXT is a char
   array with no declared encoding, and ground stations (and mavfdi's own
   reader) show a UTF-8 "µ" as two replacement characters.  The alert's ``f``
-  is None (not a thrust fraction); its ``pwm_us`` holds the PWM.
+  is None (not a thrust fraction); its ``pwm_us`` holds the PWM;
+* from ESC telemetry (:mod:`mavfdi.rpm_checks`): CRITICAL ``FDI: motor 2 not spinning
+  (command 1650 us, 0 rpm)`` (a command fault, its ``rpm`` the reported speed);
+  WARNING ``FDI: motor 3 unloaded: 9% fast, prop damaged?`` and ``FDI: motor 2 spins
+  25% slow for its command`` (``speed_ratio``: the speed's excess over the other
+  motors' / over the command's, a fraction); the alert's ``detail`` says it in full.
 
 The decision is a compiled step (:func:`alert_update`) over the detector's
 state record, called once per detector step by the live and the batch path;
@@ -42,8 +47,13 @@ MAX_TEXT = 50
 
 #: alert codes of :func:`alert_update` (0: no alert) and :func:`command_alert_update`
 A_NONE, A_FAULT, A_AMBIG, A_SUSPECT, A_CLEARED = range(5)
-A_OUTPUT_FROZEN, A_OUTPUT_STUCK, A_OUTPUT_REMOVED = 5, 6, 7
-_COMMAND_ALERTS = (A_OUTPUT_FROZEN, A_OUTPUT_STUCK, A_OUTPUT_REMOVED)
+A_OUTPUT_FROZEN, A_OUTPUT_STUCK, A_OUTPUT_REMOVED, A_NOT_SPINNING = 5, 6, 7, 8
+_COMMAND_ALERTS = (A_OUTPUT_FROZEN, A_OUTPUT_STUCK, A_OUTPUT_REMOVED, A_NOT_SPINNING)
+#: ESC telemetry warnings (:mod:`mavfdi.rpm_checks`): a motor far from what its command
+#: gives, a motor unloaded (spinning fast for its command).  They leave the thrust-fault
+#: policy's state alone: their motor and value are the state's ``rp_al_rotor`` / ``rp_al_f``.
+A_RPM_MISMATCH, A_UNLOADED = 9, 10
+RPM_WARNINGS = (A_RPM_MISMATCH, A_UNLOADED)
 
 #: Alert-policy state: the last alert's kind (an A_* code), rotor and alternative
 #: (1-based), f-hat and time; when the current fault began; the last suspect
@@ -61,6 +71,9 @@ class Alert:
     rotor: int         # 1-based, 0 = none
     f: float | None
     pwm_us: float | None = None   # a command fault's PWM (stuck, frozen), else None
+    rpm: float | None = None      # not spinning: the reported speed, rpm
+    speed_ratio: float | None = None   # unloaded / far from its command: the excess speed, a fraction
+    detail: str | None = None     # the full sentence, where the 50-character text abbreviates
 
     def to_json(self) -> dict:
         d = {"t_s": round(self.t_s, 3), "severity": self.severity, "text": self.text,
@@ -68,6 +81,12 @@ class Alert:
              "f": None if self.f is None else round(self.f, 3)}
         if self.pwm_us is not None:
             d["pwm_us"] = round(self.pwm_us, 1)
+        if self.rpm is not None:
+            d["rpm"] = round(self.rpm)
+        if self.speed_ratio is not None:
+            d["speed_ratio"] = round(self.speed_ratio, 3)
+        if self.detail is not None:
+            d["detail"] = self.detail
         return d
 
 
@@ -102,17 +121,18 @@ def _emit(st, kind, rotor, alt, f, t):
 
 
 @njit
-def command_alert_update(st, t, kind, rotor, value):
+def command_alert_update(st, t, kind, rotor, value, alt):
     """A standing command fault (``kind`` a :mod:`mavfdi.command_checks` CC_* code,
-    ``rotor`` 1-based, ``value`` the PWM, us) -> the alert code to send: one
+    ``rotor`` 1-based, ``value`` the PWM, us; ``alt`` the reported rpm of a motor not
+    spinning, else 0) -> the alert code to send: one
     CRITICAL per motor and kind (a frozen output that then drops to its limit is
     news; the same state again is not).  While it stands, the thrust-fault policy
     is silent; when it ends, :func:`alert_update` clears it as any alarm."""
-    code = A_OUTPUT_FROZEN + kind - 1         # CC_FROZEN 1, CC_STUCK 2, CC_REMOVED 3
+    code = A_OUTPUT_FROZEN + kind - 1         # CC_FROZEN 1, CC_STUCK 2, CC_REMOVED 3, CC_NOT_SPINNING 4
     if st.al_kind == code and st.al_rotor == rotor:
         return A_NONE
     st.al_fault_t0 = t
-    return _emit(st, code, rotor, 0, value, t)
+    return _emit(st, code, rotor, alt, value, t)
 
 
 @njit
@@ -175,10 +195,37 @@ def make_alert(code: int, t_s: float, status_code: int, rotor: int, alt: int, f:
         return Alert(t_s, "WARNING", text[:MAX_TEXT], status, rotor, f)
     if code == A_CLEARED:
         return Alert(t_s, "NOTICE", "FDI: cleared, motors nominal", Status.HEALTHY.value, 0, None)
+    if code == A_NOT_SPINNING:
+        pwm = 0.0 if f is None else f
+        return Alert(t_s, "CRITICAL", not_spinning_text(rotor, pwm, alt), status, rotor, None, pwm, rpm=float(alt),
+                     detail=f"motor {rotor} not spinning (command {round(pwm):d} us, {alt:d} rpm)")
     if code in _COMMAND_ALERTS:
         return Alert(t_s, "CRITICAL", command_text(code, rotor, f), status, rotor, None,
                      None if f is None or code == A_OUTPUT_REMOVED else f)
+    if code == A_UNLOADED:
+        pct = round(100 * f)
+        return Alert(t_s, "WARNING", f"FDI: motor {rotor} unloaded: {pct:d}% fast, prop damaged?"[:MAX_TEXT],
+                     status, rotor, None, speed_ratio=float(f),
+                     detail=f"motor {rotor} unloaded: spins {pct:d} % fast for its command: "
+                            "damaged or lost propeller?")
+    if code == A_RPM_MISMATCH:
+        pct = round(100 * abs(f))
+        way = "fast" if f > 0 else "slow"
+        return Alert(t_s, "WARNING", f"FDI: motor {rotor} spins {pct:d}% {way} for its command"[:MAX_TEXT],
+                     status, rotor, None, speed_ratio=float(f),
+                     detail=f"motor {rotor} spins {pct:d} % {way}er than its command gives "
+                            "(ESC telemetry against the vehicle file's thrust curve)")
     raise ValueError(f"unknown alert code {code}")
+
+
+def not_spinning_text(rotor: int, pwm_us: float, rpm: int) -> str:
+    """The CRITICAL of a motor commanded above idle that does not spin (at most 50 characters:
+    "command" becomes "cmd", then the rpm is dropped, before the text would be cut)."""
+    for word in ("command", "cmd"):
+        text = f"FDI: motor {rotor} not spinning ({word} {round(pwm_us):d} us, {rpm:d} rpm)"
+        if len(text) <= MAX_TEXT:
+            return text
+    return f"FDI: motor {rotor} not spinning (cmd {round(pwm_us):d} us)"[:MAX_TEXT]
 
 
 def start_trim_text(trim: dict) -> str:
@@ -196,6 +243,20 @@ def trim_spread_line(ts: dict) -> str:
     scale = f" over ~{ts['time_scale_s']:.0f} s" if ts.get("time_scale_s") else ""
     return (f"trim drift: f wanders by +/-{span} (1 sigma){scale}, learned from {ts['learned_s']:.0f} s "
             f"of healthy flight (prior weight {100 * ts['prior_weight']:.0f} %)")
+
+
+def rotor_speed_line(sources: list[str], esc_samples: int = 0) -> str:
+    """One console line for the JSON's ``vehicle.rotor_speed`` (per motor "ESC telemetry" or
+    "command")."""
+    meas = [i + 1 for i, s in enumerate(sources) if s == "ESC telemetry"]
+    if not meas:
+        why = "no ESC telemetry in the log" if not esc_samples else "ESC telemetry not fresh enough"
+        return f"rotor speed: from the command's thrust curve on every motor ({why})"
+    if len(meas) == len(sources):
+        return f"rotor speed: measured (ESC telemetry) on every motor ({esc_samples} ESC samples)"
+    cmd = [i + 1 for i, s in enumerate(sources) if s != "ESC telemetry"]
+    return (f"rotor speed: measured (ESC telemetry) on motor(s) {', '.join(map(str, meas))}, "
+            f"from the command on {', '.join(map(str, cmd))}")
 
 
 def command_text(code: int, rotor: int, pwm_us: float | None) -> str:

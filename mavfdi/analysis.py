@@ -415,6 +415,8 @@ def _detect(data, tuning: Tuning, progress, batch: bool):
     counters["battery_voltages"] = det.battery_voltages_used
     counters["start_trim"] = det.start_trim
     counters["trim_spread"] = det.trim_spread
+    counters["rotor_speed"] = det.rotor_speed
+    counters["esc_samples"] = int(len(getattr(arr, "esc_t", ())))
     return det.history.arrays(), det.alerts, counters, det.hover_source
 
 
@@ -512,6 +514,10 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
     # How far this vehicle's trim wandered in healthy flight: the detector allows for it
     # (a drift-sized deviation is no fault), and so the smallest loss it can resolve
     result["vehicle"]["trim_spread"] = counters["trim_spread"]
+    # Per motor, where u = Omega^2 came from: measured (ESC telemetry, fresh in most steps)
+    # or the command through the vehicle file's thrust curve
+    result["vehicle"]["rotor_speed"] = counters["rotor_speed"]
+    result["vehicle"]["esc_samples"] = counters["esc_samples"]
     if battery["on"]:    # only with MOT_BAT_VOLT_MAX/MIN set: the section is unchanged without
         result["vehicle"]["battery_compensation"] = battery
     # Preset inertia and coefficients: the detector treats its model as rough

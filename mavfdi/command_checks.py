@@ -31,6 +31,10 @@ and each raises a CRITICAL naming the motor:
   roll or pitch the motors on that axis stay still *together*; a motor
   saturated at the mixer's limit is not frozen (that is the climb, or a loss).
 
+* **not spinning** -- the motor's ESC telemetry says it does not turn while it is
+  commanded above idle (:func:`mavfdi.rpm_checks.rpm_not_spinning`): measured, so
+  it ranks above the others.
+
 A standing command fault overrides the detector's status (``fault``, the
 motor), makes the thrust isolation defer (nothing declared, held or learned
 meanwhile), and has its own alert (:data:`~mavfdi.alerts.A_OUTPUT_REMOVED`,
@@ -60,9 +64,10 @@ import re
 import numpy as np
 
 from .jit import NMAX, njit
+from .rpm_checks import rpm_not_spinning
 
 #: kinds of a command fault (``cc_kind``), in rising priority
-CC_NONE, CC_FROZEN, CC_STUCK, CC_REMOVED = 0, 1, 2, 3
+CC_NONE, CC_FROZEN, CC_STUCK, CC_REMOVED, CC_NOT_SPINNING = 0, 1, 2, 3, 4
 
 _SERVO_FUNCTION = re.compile(r"^SERVO(\d+)_FUNCTION$")
 N_OUTPUTS = 16
@@ -225,6 +230,8 @@ def command_servo(st, cf, tn, t, pwm_all):
 def _condition(st, cf, tn, t, i):
     """The command fault motor ``i`` shows now: (CC_* kind, PWM us)."""
     n = cf.n
+    if rpm_not_spinning(st, cf, tn, t, i):
+        return CC_NOT_SPINNING, st.rp_pwm[i]
     if st.cc_gone[i] != 0:
         return CC_REMOVED, st.cc_pwm[i] if st.cc_has_pwm else -1.0
     # pinned and frozen need fresh servo data while airborne (a stale sample says nothing new)

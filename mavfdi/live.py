@@ -73,11 +73,11 @@ from .jit import njit
 from .mavlink import (CRC_TABLE, GYRO_PRIORITY, MSG_ID as _MSG_IDS, MSG_NAME, MULTIROTOR_TYPES, SERVO_MESSAGE,
                       Link, MavEncoder, Message, VehicleStream, encode_packet, is_vehicle_heartbeat, parse_packets)
 from .mavlink.dialect import payload_decoder
-from .mavlink.stream import BATTERY_MESSAGE
+from .mavlink.stream import BATTERY_MESSAGE, ESC_MESSAGES
 from .mavlink.framing import (CRC_LEN, INCOMPAT_SIGNED, MAGIC_V2, SIGNATURE_LEN, V1_HEADER_LEN, V2_HEADER_LEN,
                               next_frame)
 from .mavlink.clock import CLK_DECLINE, CLK_DROPPED, CLK_PLACED, CLOCK_DTYPE, clock_gyro, clock_servo, reset_reason
-from .mavlink.decode import GYRO_LAYOUT, ROW_BYTES, SERVO_LAYOUT, gyro_into, servo_into
+from .mavlink.decode import GYRO_LAYOUT, ROW_BYTES, SERVO_LAYOUT, esc_decoder, gyro_into, servo_into
 from .mavlink.enums import (MAV_AUTOPILOT_INVALID, MAV_CMD_SET_MESSAGE_INTERVAL, MAV_COMP_ID_ONBOARD_COMPUTER,
                             MAV_STATE_ACTIVE, MAV_TYPE_ONBOARD_CONTROLLER)
 from .mavlink.enums import MAV_SEVERITY as SEVERITY
@@ -137,6 +137,7 @@ BLIND_HOLD_S = 2.0
 #: inputs; SYS_STATUS for the battery voltage, ~1 Hz, by the per-frame path), and
 #: those that go through pymavlink (rare, and they need its checks).
 _DECODERS = {_MSG_IDS[n]: payload_decoder(n) for n in GYRO_PRIORITY + (SERVO_MESSAGE, BATTERY_MESSAGE)}
+_DECODERS.update({_MSG_IDS[n]: esc_decoder(n) for n in ESC_MESSAGES})     # ESC telemetry rpm (~10 Hz)
 _VIA_PYMAVLINK = frozenset({_MSG_IDS["HEARTBEAT"], _MSG_IDS["PARAM_VALUE"], _MSG_IDS["STATUSTEXT"]})
 
 

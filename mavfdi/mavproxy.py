@@ -109,7 +109,7 @@ from .vehicle import DEFAULT_VEHICLE, Vehicle, load_vehicle
 # mavfdi.mavlink leaves MAVProxy's pymavlink dialect alone (MAVProxy imported pymavlink first).
 from .mavlink import (GYRO_PRIORITY, MULTIROTOR_TYPES, SERVO_MESSAGE, VehicleStream,  # noqa: E402
                       is_vehicle_heartbeat, message_from_pymavlink)
-from .mavlink.stream import BATTERY_MESSAGE, PARAMS_KEPT  # noqa: E402
+from .mavlink.stream import BATTERY_MESSAGE, ESC_MESSAGES, PARAMS_KEPT  # noqa: E402
 from .live import (FRESH_S, MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID, REQUEST_RETRY_S,  # noqa: E402
                    SEVERITY, RateMeter, TokenBucket, queue_replacing)
 
@@ -119,8 +119,9 @@ REQUEST_ATTEMPTS = 3
 #: What the module registers as: the name MAVProxy loads it by.
 MODULE_NAME = "mavfdi.mavproxy"
 #: The only message types it looks at (SYS_STATUS: the battery voltage, for
-#: ArduPilot's battery voltage compensation of the thrust map).
-WANTED = frozenset(GYRO_PRIORITY) | {SERVO_MESSAGE, "HEARTBEAT", "PARAM_VALUE", "STATUSTEXT", BATTERY_MESSAGE}
+#: ArduPilot's battery voltage compensation of the thrust map; ESC_TELEMETRY_x_TO_y: the rotor speed).
+WANTED = frozenset(GYRO_PRIORITY) | {SERVO_MESSAGE, "HEARTBEAT", "PARAM_VALUE", "STATUSTEXT", BATTERY_MESSAGE} \
+    | frozenset(ESC_MESSAGES)
 #: ``FDI`` values (graph, status) per vehicle, Hz.
 VALUES_HZ = 10.0
 #: Blind checks, rate requests, status line: every this many seconds.

@@ -55,8 +55,10 @@ from . import alerts as _al
 from . import command_checks as _cc
 from . import isolation as _iso
 from . import observer as _obs
-from .alerts import A_NONE, A_SUSPECT, Alert, alert_init, alert_update, command_alert_update, make_alert
-from .command_checks import (CC_NONE, command_forget, command_function, command_init, command_pending, command_reset,
+from . import rpm_checks as _rpm
+from .alerts import (A_NONE, A_RPM_MISMATCH, A_SUSPECT, A_UNLOADED, RPM_WARNINGS, Alert, alert_init, alert_update,
+                     command_alert_update, make_alert)
+from .command_checks import (CC_NONE, CC_NOT_SPINNING, command_forget, command_function, command_init, command_pending, command_reset,
                              command_servo, command_update, output_of_param)
 from .isolation import (S_AMBIG, S_DISARMED, S_FAULT, S_GROUND, S_HEALTHY, S_LEARNING, S_LOW_RATE, S_STALE,
                         S_SUSPECT, STATUS_BY_CODE, STATUS_CODES, Status, direct_residual_update, isolation_config,
@@ -64,8 +66,9 @@ from .isolation import (S_AMBIG, S_DISARMED, S_FAULT, S_GROUND, S_HEALTHY, S_LEA
 from .jit import NMAX, new_record, njit, record_dtype, warm_up
 from .observer import (OBSERVER_KINDS, ObserverGains, fixed_config, linear_config, observer_clear,
                        observer_gain_k, observer_gain_l, observer_start, observer_update)
-from .samples import (ArmedSample, BatterySample, ClockReset, GyroSample, ParamSample, Sample, SampleArrays,
-                      ServoSample)
+from .rpm_checks import rpm_clock_reset, rpm_count, rpm_init, rpm_on_esc, rpm_reset, rpm_servo, rpm_step
+from .samples import (ArmedSample, BatterySample, ClockReset, EscSample, GyroSample, ParamSample, Sample,
+                      SampleArrays, ServoSample)
 from .tuning import Tuning, tuning_record
 from .vehicle import Vehicle
 
@@ -157,7 +160,8 @@ STATE_FIELDS = [
 CONFIG_FIELDS = [("servo_idx", "i8", (NMAX,)), ("om2", "f8"), ("tau_m", "f8"), ("J", *_V3), ("ground_u", "f8"),
                  ("esc0", "f8", (5,)), ("batt0", "f8", (2,))]
 
-STATE_DTYPE = record_dtype(STATE_FIELDS, _obs.STATE_FIELDS, _iso.STATE_FIELDS, _al.STATE_FIELDS, _cc.STATE_FIELDS)
+STATE_DTYPE = record_dtype(STATE_FIELDS, _obs.STATE_FIELDS, _iso.STATE_FIELDS, _al.STATE_FIELDS, _cc.STATE_FIELDS,
+                           _rpm.STATE_FIELDS)
 CONFIG_DTYPE = record_dtype(CONFIG_FIELDS, _obs.CONFIG_FIELDS, _iso.CONFIG_FIELDS)
 
 
@@ -313,6 +317,7 @@ def detector_init(st, cf):
     isolation_init(st, cf)
     alert_init(st)
     command_init(st)
+    rpm_init(st)
     for i in range(5):
         st.esc[i] = cf.esc0[i]
     st.batt_par[0] = cf.batt0[0]
@@ -415,6 +420,7 @@ def on_servo(st, cf, tn, t, pwm_all):
         if st.has_act_prev and abs(r - st.act_prev[i]) >= tn.servo_swing_frac:
             big = True
         st.act_prev[i] = r
+    rpm_servo(st, cf, tn, pwm_all, st.act_prev)
     lim = at_lim or st.step_prev or (big and st.lim_prev)
     st.lim_prev = at_lim
     st.step_prev = big
@@ -431,10 +437,18 @@ def on_servo(st, cf, tn, t, pwm_all):
 
 
 @njit
+def on_esc(st, cf, tn, t, rpm_all):
+    """An ESC telemetry sample: ``rpm_all`` mechanical rpm of outputs 1..16 (NaN = not in
+    this sample); see :mod:`mavfdi.rpm_checks`."""
+    rpm_on_esc(st, cf, tn, t, rpm_all)
+
+
+@njit
 def on_armed(st, armed):
     if st.armed and not armed:
         detector_reset(st)
         command_reset(st)
+        rpm_reset(st)
     st.armed = armed
 
 
@@ -449,6 +463,7 @@ def on_output_function(st, cf, output, value):
 def on_clock_reset(st):
     detector_reset(st)
     command_reset(st)
+    rpm_clock_reset(st)
     st.has_batt = False          # its time is on the old clock: wait for the next voltage
     st.has_tg = False
     st.has_ts = False
@@ -550,7 +565,18 @@ def _write_row(st, cf, status, running):
 def on_gyro(st, cf, tn, t, wx, wy, wz):
     """A gyro sample at ``t`` s, body rates FRD rad/s.  Runs one detector step and
     writes it to ``st.row``; returns the alert code of the step (0: none), or -1
-    when the sample was dropped (non-finite, out of order: no step)."""
+    when the sample was dropped (non-finite, out of order: no step).  An ESC telemetry
+    warning (:mod:`mavfdi.rpm_checks`) goes out on a step that has no other alert."""
+    code = _on_gyro(st, cf, tn, t, wx, wy, wz)
+    if code == A_NONE and st.rp_al_code != 0:
+        code = st.rp_al_code
+        st.rp_al_code = 0
+    return code
+
+
+@njit
+def _on_gyro(st, cf, tn, t, wx, wy, wz):
+    """:func:`on_gyro` short of the ESC telemetry warnings."""
     if not (math.isfinite(wx) and math.isfinite(wy) and math.isfinite(wz)):
         st.n_nonfinite += 1
         return -1
@@ -562,6 +588,7 @@ def on_gyro(st, cf, tn, t, wx, wy, wz):
     dt = t - st.t_gyro if st.has_tg else 0.0
     st.t_gyro = t
     st.has_tg = True
+    rpm_step(st, cf, tn, t, dt, A_UNLOADED, A_RPM_MISMATCH)     # each motor's input: rp_uin
     omega = st.omega
     omega[0] = wx
     omega[1] = wy
@@ -574,15 +601,21 @@ def on_gyro(st, cf, tn, t, wx, wy, wz):
             detector_reset(st)
     else:
         n = cf.n
-        # Motor lag on the input side: exact first-order step over dt (ZOH input).
+        # Motor lag on the input side: exact first-order step over dt (ZOH input).  The
+        # input is the command's Omega^2, corrected by ESC telemetry where it is fresh
+        # (rp_uin, mavfdi.rpm_checks); a speed held as measured is not lagged again.
         if not st.has_ulag or dt <= 0.0 or not cf.tau_m > 0:
             for i in range(n):
-                st.u_lag[i] = st.u_cmd[i]
+                st.u_lag[i] = st.rp_uin[i]
             st.has_ulag = True
         else:
             cm = 1.0 - math.exp(-dt / cf.tau_m)
             for i in range(n):
-                st.u_lag[i] += cm * (st.u_cmd[i] - st.u_lag[i])
+                if st.rp_src[i] >= 2:
+                    st.u_lag[i] = st.rp_uin[i]
+                else:
+                    st.u_lag[i] += cm * (st.rp_uin[i] - st.u_lag[i])
+        rpm_count(st, cf)
         J = cf.J
         for j in range(3):
             tc = 0.0
@@ -637,7 +670,8 @@ def on_gyro(st, cf, tn, t, wx, wy, wz):
         st.row[1] = S_FAULT
         st.row[2] = st.cc_rotor + 1
         st.row[5 + cf.n + 15] = 0
-        return command_alert_update(st, t, st.cc_kind, st.cc_rotor + 1, st.cc_value)
+        rpm_now = int(round(st.rp_rpm[st.cc_rotor])) if st.cc_kind == CC_NOT_SPINNING else 0
+        return command_alert_update(st, t, st.cc_kind, st.cc_rotor + 1, st.cc_value, rpm_now)
     if status == S_FAULT or status == S_AMBIG:
         pend = command_pending(st, cf, tn, t)
         if pend >= 0:        # an output just seen pinned: its check decides, not the stale model
@@ -661,10 +695,10 @@ def on_gyro(st, cf, tn, t, wx, wy, wz):
 
 
 @njit
-def run_batch(S, C, T, gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val, out, alerts_out):
+def run_batch(S, C, T, gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val, out, alerts_out, esc_t, esc_rpm):
     """Feed a whole log through the same steps, in the order of
-    :meth:`SampleArrays.iter_samples` (events first on ties, then gyro before
-    servo).  Events (EV_*): kind 0 armed (value 0/1), 1 clock reset, 2 ESC parameter
+    :meth:`SampleArrays.iter_samples` (events first on ties, then ESC telemetry
+    ``esc_t`` / ``esc_rpm``, then gyro before servo).  Events (EV_*): kind 0 armed (value 0/1), 1 clock reset, 2 ESC parameter
     (key, value), 3 output function (output 0-based, SERVOn_FUNCTION), 4 battery
     voltage (V), 5 battery compensation parameter (key, value V).  Writes one history row per step into ``out`` and one
     (t, alert code, status, rotor, alt, f) row per alert into ``alerts_out``;
@@ -672,16 +706,17 @@ def run_batch(S, C, T, gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val, out,
     then the caller runs again with a larger buffer)."""
     st, cf, tn = S[0], C[0], T[0]
     width = ROW_FIXED + cf.n
-    ng, ns, ne = gyro_t.shape[0], servo_t.shape[0], ev_t.shape[0]
-    gi = si = ei = 0
+    ng, ns, ne, nk = gyro_t.shape[0], servo_t.shape[0], ev_t.shape[0], esc_t.shape[0]
+    gi = si = ei = ki = 0
     rows = 0
     nal = 0
     inf = np.inf
-    while gi < ng or si < ns or ei < ne:
+    while gi < ng or si < ns or ei < ne or ki < nk:
         tg = gyro_t[gi] if gi < ng else inf
         ts = servo_t[si] if si < ns else inf
         te = ev_t[ei] if ei < ne else inf
-        if te <= tg and te <= ts:
+        tk = esc_t[ki] if ki < nk else inf
+        if te <= tg and te <= ts and te <= tk:
             k = ev_kind[ei]
             if k == EV_ARMED:
                 on_armed(st, ev_val[ei, 0] != 0.0)
@@ -696,6 +731,9 @@ def run_batch(S, C, T, gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val, out,
             else:
                 on_output_function(st, cf, int(ev_val[ei, 0]), ev_val[ei, 1])
             ei += 1
+        elif tk <= tg and tk <= ts:
+            on_esc(st, cf, tn, tk, esc_rpm[ki])
+            ki += 1
         elif ts < tg:
             on_servo(st, cf, tn, ts, servo[si])
             si += 1
@@ -709,13 +747,13 @@ def run_batch(S, C, T, gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val, out,
             rows += 1
             if code > 0:
                 if nal < alerts_out.shape[0]:
-                    rotor = st.al_rotor
+                    warn = code == A_UNLOADED or code == A_RPM_MISMATCH
                     alerts_out[nal, 0] = tg
                     alerts_out[nal, 1] = code
                     alerts_out[nal, 2] = st.status
-                    alerts_out[nal, 3] = rotor
-                    alerts_out[nal, 4] = st.al_alt
-                    alerts_out[nal, 5] = st.al_f
+                    alerts_out[nal, 3] = st.rp_al_rotor if warn else st.al_rotor
+                    alerts_out[nal, 4] = 0 if warn else st.al_alt
+                    alerts_out[nal, 5] = st.rp_al_f if warn else st.al_f
                 nal += 1
     return rows, nal
 
@@ -738,6 +776,11 @@ def _servo(S, C, T, t, pwm):
 @njit
 def _armed(S, armed):
     on_armed(S[0], armed)
+
+
+@njit
+def _esc(S, C, T, t, rpm):
+    on_esc(S[0], C[0], T[0], t, rpm)
 
 
 @njit
@@ -772,6 +815,7 @@ def compile_steps(S: np.ndarray, C: np.ndarray, T: np.ndarray) -> None:
     s = S.copy()
     _init(s, C)
     _servo(s, C, T, 0.0, np.zeros(16))
+    _esc(s, C, T, 0.005, np.zeros(16))
     _gyro(s, C, T, 0.01, 0.0, 0.0, 0.0)
     _armed(s, True)
     _param(s, 0, 1000.0)
@@ -780,7 +824,8 @@ def compile_steps(S: np.ndarray, C: np.ndarray, T: np.ndarray) -> None:
     _batt_param(s, 0, 16.8)
     _clock_reset(s)
     run_batch(s, C, T, np.zeros(1), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 16)), np.zeros(0),
-              np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((1, ROW_FIXED + NMAX)), np.zeros((1, 6)))
+              np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((1, ROW_FIXED + NMAX)), np.zeros((1, 6)),
+              np.zeros(1), np.zeros((1, 16)))
 
 
 _compiled = False
@@ -1091,6 +1136,25 @@ class Detector:
         """One servo sample: outputs 1..16 (us), float array (16,)."""
         _servo(self._s, self._c, self._t, t_s, pwm_us)
 
+    def feed_esc(self, t_s: float, rpm: np.ndarray) -> None:
+        """One ESC telemetry sample: mechanical rpm of outputs 1..16, float array (16,), NaN =
+        not reported."""
+        _esc(self._s, self._c, self._t, float(t_s), np.asarray(rpm, dtype=float))
+
+    @property
+    def rotor_speed(self) -> list[str]:
+        """Per motor (in motor order) what its u came from over the steps run so far:
+        "ESC telemetry" (fresh rpm in most of them) or "command" (the thrust curve)."""
+        s = self._s[0]
+        n_steps = float(s["rp_n"])
+        used = s["rp_n_rpm"][:self.n]
+        return ["ESC telemetry" if n_steps > 0 and u > 0.5 * n_steps else "command" for u in used]
+
+    @property
+    def esc_telemetry_heard(self) -> bool:
+        """Whether any ESC telemetry of this vehicle's motors has come."""
+        return bool(self._s["rp_any"][0])
+
     def feed_battery(self, t_s: float, volts: float) -> bool:
         """One battery voltage (V); True if the thrust map uses it (see :func:`on_battery`)."""
         return bool(_battery(self._s, self._c, self._t, float(t_s), float(volts)))
@@ -1117,6 +1181,9 @@ class Detector:
 
     def _alert(self, code: int, t_s: float) -> None:
         s = self._s[0]
+        if code in RPM_WARNINGS:
+            self.alerts.append(make_alert(code, t_s, s["status"], int(s["rp_al_rotor"]), 0, s["rp_al_f"]))
+            return
         self.alerts.append(make_alert(code, t_s, s["status"], int(s["al_rotor"]), int(s["al_alt"]), s["al_f"]))
 
     def feed(self, sample: Sample) -> Step | None:
@@ -1127,6 +1194,8 @@ class Detector:
             return Step.from_row(self._row, self.n)
         if isinstance(sample, ServoSample):
             self.feed_servo(float(sample.t_s), np.asarray(sample.pwm_us, dtype=float))
+        elif isinstance(sample, EscSample):
+            self.feed_esc(sample.t_s, sample.rpm)
         elif isinstance(sample, ArmedSample):
             _armed(self._s, bool(sample.armed))
         elif isinstance(sample, ParamSample):
@@ -1158,12 +1227,14 @@ class Detector:
         gyro = np.ascontiguousarray(arrays.gyro, dtype=float).reshape(ng, 3)
         servo_t = np.ascontiguousarray(arrays.servo_t, dtype=float)
         servo = np.ascontiguousarray(arrays.servo, dtype=float).reshape(len(servo_t), 16)
+        esc_t = np.ascontiguousarray(getattr(arrays, "esc_t", np.zeros(0)), dtype=float)
+        esc_rpm = np.ascontiguousarray(getattr(arrays, "esc_rpm", np.zeros((0, 16))), dtype=float).reshape(-1, 16)
         cap = 256
         while True:
             snapshot = self._s.copy()
             al = np.empty((cap, 6))
             rows, nal = run_batch(self._s, self._c, self._t, gyro_t, gyro, servo_t, servo, ev_t, ev_k, ev_v,
-                                  out, al)
+                                  out, al, esc_t, esc_rpm)
             if nal <= cap:
                 break
             self._s[:] = snapshot          # more alerts than room: run again with room for all

@@ -29,6 +29,17 @@ class ServoSample:
 
 
 @dataclass(slots=True)
+class EscSample:
+    """Measured rotor speed from ESC telemetry: mechanical rpm per output channel, shape (16,),
+    indexed like :attr:`ServoSample.pwm_us` (index 0 = servo1 / the first output); NaN = not
+    reported in this message (one MAVLink ESC_TELEMETRY_x_TO_y carries four ESCs, a dataflash
+    ESC record or a PX4 ``esc_status`` entry one or more)."""
+
+    t_s: float
+    rpm: np.ndarray
+
+
+@dataclass(slots=True)
 class ArmedSample:
     """Armed state from HEARTBEAT base_mode (or a dataflash event)."""
 
@@ -64,7 +75,7 @@ class ClockReset:
     reason: str
 
 
-Sample = GyroSample | ServoSample | ArmedSample | ParamSample | BatterySample | ClockReset
+Sample = GyroSample | ServoSample | EscSample | ArmedSample | ParamSample | BatterySample | ClockReset
 
 
 @dataclass
@@ -72,7 +83,10 @@ class SampleArrays:
     """A whole log as arrays (the fast path for analysis).
 
     ``gyro_t`` (N,) s, ``gyro`` (N, 3) rad/s FRD; ``servo_t`` (M,) s,
-    ``servo`` (M, 16) us; ``events`` holds the rarer samples in time order.
+    ``servo`` (M, 16) us; ``events`` holds the rarer samples in time order;
+    ``esc_t`` (K,) s, ``esc_rpm`` (K, 16) mechanical rpm per output channel (the
+    :class:`EscSample` rows; NaN = not reported in that row; empty when the log has no
+    ESC telemetry).
     """
 
     gyro_t: np.ndarray
@@ -80,19 +94,26 @@ class SampleArrays:
     servo_t: np.ndarray
     servo: np.ndarray
     events: list = field(default_factory=list)
+    esc_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    esc_rpm: np.ndarray = field(default_factory=lambda: np.zeros((0, 16)))
 
     def iter_samples(self):
-        """Merge into one time-ordered stream of :data:`Sample` (gyro before servo on ties)."""
-        gi = si = ei = 0
-        ng, ns, ne = len(self.gyro_t), len(self.servo_t), len(self.events)
+        """Merge into one time-ordered stream of :data:`Sample` (on ties: events, then
+        ESC telemetry, then gyro before servo)."""
+        gi = si = ei = ki = 0
+        ng, ns, ne, nk = len(self.gyro_t), len(self.servo_t), len(self.events), len(self.esc_t)
         inf = float("inf")
-        while gi < ng or si < ns or ei < ne:
+        while gi < ng or si < ns or ei < ne or ki < nk:
             tg = self.gyro_t[gi] if gi < ng else inf
             ts = self.servo_t[si] if si < ns else inf
             te = self.events[ei].t_s if ei < ne else inf
-            if te <= tg and te <= ts:
+            tk = self.esc_t[ki] if ki < nk else inf
+            if te <= tg and te <= ts and te <= tk:
                 yield self.events[ei]
                 ei += 1
+            elif tk <= tg and tk <= ts:
+                yield EscSample(float(tk), self.esc_rpm[ki])
+                ki += 1
             elif ts < tg:
                 yield ServoSample(float(ts), self.servo[si])
                 si += 1

@@ -49,6 +49,12 @@ RANGES = {
     # the vehicle's trim drift
     "drift_tau_s": _POS, "drift_prior_s": (0.0, 1e6), "drift_memory_s": _POS, "drift_clip": (1.0, 100.0),
     "drift_lag_s": _POS, "drift_k": (0.0, 100.0), "drift_k_fast": (0.0, 100.0), "drift_prior_frac": (0.0, 1.0), "drift_prior_yaw_frac": (0.0, 1.0),
+    # ESC telemetry: measured rotor speed (mavfdi.rpm_checks)
+    "rpm_mode": (0.0, 2.0), "rpm_fresh_s": _POS, "rpm_fresh_intervals": (1.0, 100.0), "rpm_gain_tau_s": _POS,
+    "rpm_gain_min": (0.01, 1.0), "rpm_gain_max": (1.0, 100.0), "rpm_cmd_min_frac": (0.0, 1.0),
+    "rpm_stall_frac": (0.0, 1.0), "rpm_stall_n": (1.0, 100.0), "rpm_ratio_tau_s": _POS,
+    "rpm_mismatch_frac": (0.0, 10.0), "rpm_mismatch_s": (0.0, 600.0), "rpm_unloaded_frac": (0.0, 1.0),
+    "rpm_unloaded_s": (0.0, 600.0),
     # battery voltage compensation (issue 10)
     "battery_stale_s": _POS, "battery_ratio_min": (0.01, 1.0), "battery_ratio_max": (1.0, 10.0),
 }
@@ -485,6 +491,35 @@ class Tuning:
     #: this long while airborne, s (a reassigned output's alarm clears when its
     #: SERVOn_FUNCTION is a motor function again, or on disarm).
     cmd_clear_s: float = 1.0
+    #: ESC telemetry (:mod:`mavfdi.rpm_checks`).  How a motor's measured speed enters the
+    #: model: 0 not at all (the command's thrust curve only), 1 the command's Omega^2 times
+    #: the motor's gain u_meas / u_cmd learned from its rpm (low-passed over
+    #: ``rpm_gain_tau_s``), 2 the last measured Omega^2 held between reports
+    rpm_mode: float = 1.0
+    #: a motor's rpm is fresh while newer than the larger of this and
+    #: ``rpm_fresh_intervals`` of its telemetry's own interval, s
+    rpm_fresh_s: float = 0.3
+    rpm_fresh_intervals: float = 3.0
+    rpm_gain_tau_s: float = 1.0
+    rpm_gain_min: float = 0.25
+    rpm_gain_max: float = 4.0
+    #: "commanded above idle": the command's actuator fraction (0 at MOT_SPIN_MIN, 1 at
+    #: MOT_SPIN_MAX) at least this
+    rpm_cmd_min_frac: float = 0.1
+    #: not spinning: ``rpm_stall_n`` fresh reports in a row below this fraction of the
+    #: speed its command gives (the vehicle file's thrust curve, with the motor lag)
+    rpm_stall_frac: float = 0.15
+    rpm_stall_n: float = 2.0
+    #: speed ratio rpm / expected, low-passed over this for the slower checks, s
+    rpm_ratio_tau_s: float = 2.0
+    #: spins far from its command: |ratio - 1| above this and away from the other motors'
+    #: by half as much, for ``rpm_mismatch_s`` (airborne)
+    rpm_mismatch_frac: float = 0.2
+    rpm_mismatch_s: float = 2.0
+    #: unloaded: ratio above the other motors' median by this fraction for
+    #: ``rpm_unloaded_s`` (airborne)
+    rpm_unloaded_frac: float = 0.03
+    rpm_unloaded_s: float = 3.0
 
     def __post_init__(self):
         check_ranges(self, RANGES, "tuning", default=(0.0, math.inf))

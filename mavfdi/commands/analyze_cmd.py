@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from ..alerts import trim_spread_line
+from ..alerts import rotor_speed_line, trim_spread_line
 from ..analysis import (WEAK_FROM_START, analyze_many, expand_inputs, table_paths, table_verdict, verdict_line,
                         write_table)
 from ..cli import app
@@ -89,6 +89,9 @@ def _print_one(res: dict) -> None:
     ts = veh.get("trim_spread")
     if ts:
         echo("  " + trim_spread_line(ts))
+    rs = veh.get("rotor_speed")
+    if rs:
+        echo("  " + rotor_speed_line(rs, veh.get("esc_samples") or 0))
     alerts = res.get("alerts") or []
     if alerts:
         echo(f"  alerts ({len(alerts)}):")

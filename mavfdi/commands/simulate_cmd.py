@@ -14,13 +14,40 @@ from ..errors import MavfdiError
 from ..vehicle import DEFAULT_VEHICLE, load_vehicle
 
 _FAULT_RE = re.compile(r"^\s*(\d+)\s*:\s*([0-9.]+)\s*@\s*([0-9.]+)\s*(?:\+\s*([0-9.]+))?\s*$")
+_ROTOR_FAULT_RE = re.compile(r"^\s*(\d+)\s*:\s*(prop|stall)\s*(?::\s*([0-9.]+))?\s*@\s*([0-9.]+)\s*$", re.I)
+_FAULT_FORMS = ("ROTOR:F@T (e.g. 3:0.6@10), ROTOR:F@T+RAMP (3:0.6@10+2), ROTOR:prop:P@T (2:prop:0.8@10) "
+                "or ROTOR:stall@T (2:stall@10)")
+
+
+def parse_fault_spec(spec: str) -> tuple[int, float, float, float, str]:
+    """``--fault`` -> (rotor, f, onset_s, ramp_s, kind): ``ROTOR:F@T[+RAMP]`` a thrust loss
+    ("thrust"), ``ROTOR:prop:P@T`` a damaged propeller keeping P of its thrust and drag
+    ("prop"), ``ROTOR:stall@T`` a stalled motor ("stall", f 0)."""
+    m = _ROTOR_FAULT_RE.match(spec or "")
+    if m:
+        kind = m.group(2).lower()
+        try:
+            rotor, t = int(m.group(1)), float(m.group(4))
+            p = float(m.group(3)) if m.group(3) else None
+        except ValueError:
+            raise MavfdiError(f"--fault {spec!r}: not a number") from None
+        if kind == "stall":
+            if p is not None:
+                raise MavfdiError(f"--fault {spec!r}: a stall takes no fraction (ROTOR:stall@T)")
+            return rotor, 0.0, t, 0.0, "stall"
+        if p is None:
+            raise MavfdiError(f"--fault {spec!r}: a damaged propeller needs its fraction P (ROTOR:prop:P@T)")
+        if not 0.0 <= p <= 1.0:
+            raise MavfdiError(f"--fault {spec!r}: the propeller's remaining fraction P must be in 0..1")
+        return rotor, p, t, 0.0, "prop"
+    return (*parse_fault(spec), "thrust")
 
 
 def parse_fault(spec: str) -> tuple[int, float, float, float]:
     """``ROTOR:F@T`` or ``ROTOR:F@T+RAMP`` -> (rotor, f, onset_s, ramp_s)."""
     m = _FAULT_RE.match(spec or "")
     if not m:
-        raise MavfdiError(f"--fault {spec!r}: expected ROTOR:F@T (e.g. 3:0.6@10) or ROTOR:F@T+RAMP (e.g. 3:0.6@10+2)")
+        raise MavfdiError(f"--fault {spec!r}: expected {_FAULT_FORMS}")
     try:
         rotor, f, t = int(m.group(1)), float(m.group(2)), float(m.group(3))
         ramp = float(m.group(4)) if m.group(4) else 0.0
@@ -92,8 +119,11 @@ def simulate(
                           "octa-quad-x or any preset (hexa-plus-ardupilot, y6b-ardupilot, ...) on the 450's "
                           "motors.")] = DEFAULT_VEHICLE,
     fault: Annotated[Optional[str], typer.Option(
-        "--fault", help="ROTOR:F@T, rotor (1-based) keeps F of its thrust from T s; ROTOR:F@T+RAMP ramps over RAMP s. "
-                        "E.g. 3:0.6@10, 2:0@12, 1:0.5@10+3.")] = None,
+        "--fault", help="ROTOR:F@T, rotor (1-based) keeps F of its thrust from T s (at the same speed); "
+                        "ROTOR:F@T+RAMP ramps over RAMP s. ROTOR:prop:P@T, a damaged propeller keeping P of "
+                        "its thrust and drag, so its motor, unloaded, spins faster for the same command; "
+                        "ROTOR:stall@T, a stalled motor (speed and thrust to zero, the command goes on). "
+                        "E.g. 3:0.6@10, 2:0@12, 1:0.5@10+3, 2:prop:0.8@10, 2:stall@10.")] = None,
     remove_output: Annotated[Optional[str], typer.Option(
         "--remove-output", help="MOTOR@T: motor's output reassigned away from its motor function at T s, as "
                                 "SERVOn_FUNCTION = 1 does in flight (1500 us, then MOT_PWM_MIN), with the "
@@ -141,6 +171,10 @@ def simulate(
         "--rough", help="With --out: write X.toml as a rough vehicle file, thrust coefficient this fraction too "
                         "high and torque coefficient this fraction too low (0.15 = 15 %%), as 'mavfdi calibrate' "
                         "corrects; the plant flies the true vehicle (X.truth.json: true_vehicle).")] = 0.0,
+    esc_telemetry: Annotated[bool, typer.Option(
+        "--esc-telemetry", metavar="", help="Send each motor's measured speed as ArduPilot does: "
+                                            "ESC_TELEMETRY_1_TO_4 (and 5_TO_8, 9_TO_12 for more motors) at "
+                                            "10 Hz (a --rate given wins), or ESC records in a .bin.")] = False,
     force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite existing --out files.")] = False,
     signing_key: Annotated[Optional[Path], typer.Option(
         "--signing-key", help="With --connect: sign what the vehicle sends (MAVLink 2 signing; a 32-byte key "
@@ -179,11 +213,13 @@ def simulate(
         raise MavfdiError("give --fault or --remove-output, not both")
     if out is not None and out.suffix.lower() not in (".tlog", ".bin"):
         raise MavfdiError(f"--out {out}: the name must end in .tlog or .bin")
-    rotor, f, onset, ramp = parse_fault(fault) if fault else (None, 1.0, 0.0, 0.0)
-    kind = "thrust"
+    rotor, f, onset, ramp, kind = parse_fault_spec(fault) if fault else (None, 1.0, 0.0, 0.0, "thrust")
     if remove_output:
         (rotor, onset), kind = parse_removal(remove_output), "output_removed"
     rates = dict(parse_rate(r) for r in (rate or []))
+    if esc_telemetry:
+        from ..sim.emitter import esc_rates
+        rates = {**esc_rates(simulated_vehicle(vehicle)), **rates}
     if dataflash_rates:
         gname = {"highres": "HIGHRES_IMU", "scaled": "SCALED_IMU", "scaled2": "SCALED_IMU2"}.get(gyro_msg, "HIGHRES_IMU")
         rates = {gname: 25.0, "SERVO_OUTPUT_RAW": 10.0, **rates}
@@ -226,9 +262,10 @@ def simulate(
 
             r = ecfg.resolved_rates()
             gyro_hz = r[{"highres": "HIGHRES_IMU", "scaled": "SCALED_IMU", "scaled2": "SCALED_IMU2"}[gyro_msg]]
+            esc_hz = max((r[k] for k in r if k.startswith("ESC_TELEMETRY")), default=0.0)
             truth = write_simulated_bin(out, veh, cfg, duration, gyro_hz, r["SERVO_OUTPUT_RAW"],
                                         jitter_ms / 1000.0, loss, force=force, vehicle_file=vehicle_file,
-                                        file_vehicle=file_veh)
+                                        file_vehicle=file_veh, esc_hz=esc_hz)
         else:
             truth = write_simulated_log(out, veh, cfg, ecfg, duration, force=force, vehicle_file=vehicle_file,
                                         file_vehicle=file_veh)
@@ -237,6 +274,10 @@ def simulate(
             what = "healthy"
         elif truth.get("kind") == "output_removed":
             what = f"motor {truth['rotor']}'s output removed at {truth['onset_s']} s"
+        elif truth.get("kind") == "stall":
+            what = f"motor {truth['rotor']} stalled from {truth['onset_s']} s"
+        elif truth.get("kind") == "prop":
+            what = f"rotor {truth['rotor']}'s propeller damaged (p = {truth['f']}) from {truth['onset_s']} s"
         else:
             what = f"rotor {truth['rotor']} at f = {truth['f']} from {truth['onset_s']} s"
         side = f"{out.with_suffix('.toml')} and " if vehicle_file else ""

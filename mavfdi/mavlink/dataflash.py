@@ -5,8 +5,10 @@ from __future__ import annotations
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import LogError
-from .decoded import BATT_COLS, GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, TEXT_COLS, Decoded, to_table
+from .decoded import BATT_COLS, ESC_COLS, GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, TEXT_COLS, Decoded, to_table
 from .enums import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_MODE_FLAG_SAFETY_ARMED, MAV_TYPE_QUADROTOR
 from .stream import PARAMS_KEPT, is_frame_text
 
@@ -23,8 +25,12 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
     ArduPilot's "Frame: ..." line), armed from EV (Id 10 armed, 11 disarmed) or
     ARM.ArmState; the battery voltage from BAT.Volt (V, ArduPilot 3.6+/4.x; instance 0
     only) or, in logs without BAT, CURR.Volt (ArduCopter 3.x: an integer in
-    centivolts, e.g. 1654 = 16.54 V; a float in V in later CURR formats).  Time: TimeUS
-    (or old TimeMS), the boot clock; no wrap.
+    centivolts, e.g. 1654 = 16.54 V; a float in V in later CURR formats); ESC rotor speed
+    from ESC.RPM by ESC.Instance (0-based ESC index = the motor's output channel, as in
+    ESC_TELEMETRY; mechanical rpm, as AP_ESC_Telem logs what its backends store after
+    dividing eRPM by the pole pairs: a float, NaN when the ESC gave none, in ArduPilot
+    4.x; older logs' int32 "e" field of rpm * 100 comes out of DFReader already divided
+    by 100).  Time: TimeUS (or old TimeMS), the boot clock; no wrap.
     """
     from .dialect import DFReader   # here: a .tlog is read without pymavlink
     dec = Decoded()
@@ -38,6 +44,7 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
     g_rows, s_rows, h_rows, p_rows, t_rows = [], [], [], [], []
     bat_rows: list = []
     curr_rows: list = []
+    esc_rows: list = []
     counts: Counter = Counter()
     clock_name = None
     n = 0
@@ -48,7 +55,7 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
     while True:
         boot_ev = None
         try:
-            m = r.recv_match(type=["IMU", "RCOU", "PARM", "EV", "ARM", "MSG", "BAT", "CURR"])
+            m = r.recv_match(type=["IMU", "RCOU", "PARM", "EV", "ARM", "MSG", "BAT", "CURR", "ESC"])
         except Exception as exc:  # noqa: BLE001
             dec.notes.append(f"dataflash reader stopped: {type(exc).__name__}: {exc}".splitlines()[0])
             break
@@ -111,6 +118,12 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
             if name == "CURR" and isinstance(volts, int):
                 volts = volts / 100.0            # ArduCopter 3.x: int16 centivolts
             (bat_rows if name == "BAT" else curr_rows).append((n, boot / 1e6, 0, 0, float(volts)))
+        elif name == "ESC":
+            inst = getattr(m, "Instance", None)
+            rpm = getattr(m, "RPM", None)
+            if boot is None or inst is None or rpm is None or not 0 <= int(inst) < 16:
+                continue
+            esc_rows.append((n, boot / 1e6, 0, 0, int(inst), (float(rpm), np.nan, np.nan, np.nan)))
         elif name == "ARM":
             h_rows.append((n, (boot if boot is not None else boot_ev) / 1e6, 0, 0)
                           + (armed_hb if m.ArmState else disarmed_hb))
@@ -123,6 +136,7 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
     dec.param = to_table(p_rows, *PARAM_COLS)
     dec.text = to_table(t_rows, *TEXT_COLS)
     dec.battery = to_table(bat_rows or curr_rows, *BATT_COLS)  # BAT when the log has it
+    dec.esc = to_table(esc_rows, *ESC_COLS)
     dec.time_source = f"dataflash {clock_name or 'TimeUS'} (vehicle boot clock)"
     if dec.t0 is None:
         dec.t0 = 0.0

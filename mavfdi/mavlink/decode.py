@@ -144,3 +144,30 @@ def servo_columns(pl: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`~mavfdi.mavlink.stream.servo_record` over a structured array of
     SERVO_OUTPUT_RAW payloads: ``(keep, raw_us, pwm (N, 16) int64)``."""
     return _servo_rows(_bytes(pl), SERVO_LAYOUT)
+
+
+class _EscFields:
+    """The ``rpm`` of one ESC_TELEMETRY_x_TO_y payload (what :func:`~mavfdi.mavlink.stream.esc_record` reads)."""
+
+    __slots__ = ("rpm",)
+
+    def __init__(self, rpm) -> None:
+        self.rpm = rpm
+
+
+def esc_decoder(name: str):
+    """A decoder of an ESC_TELEMETRY_x_TO_y payload (as on the wire: MAVLink 2 may drop
+    trailing zero bytes) into an object with its ``rpm`` (four uint16): the live path's
+    form of the tlog reader's column (the message has array fields, which
+    :func:`~mavfdi.mavlink.dialect.payload_decoder`'s named tuples do not take)."""
+    dt = payload_dtype(name)
+    size = dt.itemsize
+    pad = bytes(size)
+
+    def decode(payload: bytes):
+        if len(payload) < size:
+            payload = bytes(payload) + pad[len(payload):]
+        row = np.frombuffer(payload[:size], dtype=dt)[0]
+        return _EscFields(tuple(int(x) for x in row["rpm"]))
+
+    return decode

@@ -16,7 +16,9 @@ class Decoded:
     ``ofs`` (record order), ``hdr`` (reception time, s), ``sysid``, ``compid``
     and its own columns (:data:`GYRO_COLS`, ...).  ``text`` holds only the
     "Frame: ..." texts (STATUSTEXT / MSG); ``battery`` the battery voltage in V
-    (SYS_STATUS, dataflash BAT / CURR; NaN = unknown).
+    (SYS_STATUS, dataflash BAT / CURR; NaN = unknown); ``esc`` the ESC rpm (mechanical):
+    ``first`` the 0-based output channel of ``rpm``'s first column, ``rpm`` (N, 4) (NaN
+    where a record has fewer ESCs: a dataflash ESC record has one).
     """
 
     def __init__(self) -> None:
@@ -26,6 +28,7 @@ class Decoded:
         self.param: dict | None = None
         self.text: dict | None = None
         self.battery: dict | None = None
+        self.esc: dict | None = None
         self.counts: dict[str, int] = {}
         self.skipped: Counter = Counter()
         self.t0: float | None = None
@@ -40,7 +43,7 @@ class Decoded:
 def to_table(rows: list, names: tuple, dtypes: tuple) -> dict:
     """Rows of tuples -> dict of columns (``object`` columns stay lists)."""
     if not rows:
-        return {n: np.zeros((0,) + ((16,) if n == "pwm" else ()), dtype=d) for n, d in zip(names, dtypes)}
+        return {n: np.zeros((0,) + ({"pwm": (16,), "rpm": (4,)}.get(n, ())), dtype=d) for n, d in zip(names, dtypes)}
     cols = list(zip(*rows))
     out = {}
     for n, d, c in zip(names, dtypes, cols):
@@ -60,3 +63,5 @@ TEXT_COLS = (("ofs", "hdr", "sysid", "compid", "text"),
              (np.int64, np.float64, np.int64, np.int64, object))
 BATT_COLS = (("ofs", "hdr", "sysid", "compid", "volts"),
              (np.int64, np.float64, np.int64, np.int64, np.float64))
+ESC_COLS = (("ofs", "hdr", "sysid", "compid", "first", "rpm"),
+            (np.int64, np.float64, np.int64, np.int64, np.int64, np.float64))

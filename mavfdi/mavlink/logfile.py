@@ -175,11 +175,13 @@ _NO_FLOAT = np.zeros(0)
 
 
 def assemble_samples(st: VehicleStream, g: dict | None, s: dict | None, h: dict | None,
-                     p: dict | None, t0: float, b: dict | None = None) -> tuple[SampleArrays, Counter]:
+                     p: dict | None, t0: float, b: dict | None = None,
+                     e: dict | None = None) -> tuple[SampleArrays, Counter]:
     """One vehicle's records (tables in file order) -> samples, through the clock's array
     form and ``st``'s event conversion: the same samples as feeding every record, in
     file order, to ``st.feed_gyro`` / ``feed_servo`` / ``feed_heartbeat`` / ``feed_param``
-    / ``feed_battery`` (``b``: the battery voltages, V)."""
+    / ``feed_battery`` / ``feed_esc`` (``b``: the battery voltages, V; ``e``: the ESC
+    rpm, whose samples go to ``esc_t`` / ``esc_rpm``)."""
     skipped: Counter = Counter()
     if g is not None and len(g["ofs"]):
         fin = np.isfinite(g["x"]) & np.isfinite(g["y"]) & np.isfinite(g["z"])
@@ -201,8 +203,11 @@ def assemble_samples(st: VehicleStream, g: dict | None, s: dict | None, h: dict 
         recs += [(o, 2, i) for i, o in enumerate(p["ofs"].tolist())]
     if b is not None:
         recs += [(o, 3, i) for i, o in enumerate(b["ofs"].tolist())]
+    if e is not None:
+        recs += [(o, 4, i) for i, o in enumerate(e["ofs"].tolist())]
     recs.sort()
     ev: list = []
+    esc: list = []
     for o, kind, i in recs:
         if kind == 0:
             reset = tr.resets[i][1]
@@ -214,12 +219,16 @@ def assemble_samples(st: VehicleStream, g: dict | None, s: dict | None, h: dict 
             ev += st.feed_heartbeat(float(h["hdr"][i]) - t0, int(h["base_mode"][i]))
         elif kind == 3:
             ev += st.feed_battery(float(b["hdr"][i]) - t0, float(b["volts"][i]))
+        elif kind == 4:
+            esc += st.feed_esc(float(e["hdr"][i]) - t0, int(e["first"][i]), e["rpm"][i].tolist())
         else:
             ev += st.feed_param(float(p["hdr"][i]) - t0, p["name"][i], float(p["value"][i]))
     gk = tr.gyro_keep
     gyro = np.column_stack((g["x"][gk], g["y"][gk], g["z"][gk])).astype(float).reshape(-1, 3)
     arrays = SampleArrays(gyro_t=tr.gyro_t, gyro=gyro, servo_t=tr.servo_t,
-                          servo=s["pwm"][tr.servo_keep].astype(float).reshape(-1, 16), events=ev)
+                          servo=s["pwm"][tr.servo_keep].astype(float).reshape(-1, 16), events=ev,
+                          esc_t=np.array([x.t_s for x in esc], dtype=float),
+                          esc_rpm=np.array([x.rpm for x in esc], dtype=float).reshape(-1, 16))
     return arrays, skipped
 
 
@@ -255,9 +264,10 @@ def _finish(path: Path, kind: str, dec: Decoded, vehicle: Vehicle, sysid: int | 
         h = _select(dec.heartbeat, key)
         p = _select(dec.param, key)
         b = _select(dec.battery, key)
+        e = _select(dec.esc, key)
         st = VehicleStream(key[0], key[1], gyro_source=gyro_source or "none", servo_wraps=dec.servo_wraps)
         t0 = dec.t0 if dec.t0 is not None else 0.0
-        arrays, sk = assemble_samples(st, g, s, h, p, t0, b)
+        arrays, sk = assemble_samples(st, g, s, h, p, t0, b, e)
         skipped.update(sk)
         params = dict(st.params)
         tx = _select(dec.text, key)

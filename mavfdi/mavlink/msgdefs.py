@@ -29,7 +29,8 @@ import numpy as np
 
 #: Messages whose payload layout is kept (the readers' and the live decoder's inputs).
 DECODED = ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU", "ATTITUDE",
-           "SERVO_OUTPUT_RAW", "HEARTBEAT", "PARAM_VALUE", "STATUSTEXT", "SYSTEM_TIME", "SYS_STATUS")
+           "SERVO_OUTPUT_RAW", "HEARTBEAT", "PARAM_VALUE", "STATUSTEXT", "SYSTEM_TIME", "SYS_STATUS",
+           "ESC_TELEMETRY_1_TO_4", "ESC_TELEMETRY_5_TO_8", "ESC_TELEMETRY_9_TO_12")
 #: Enums kept whole (``enum_entries``, and each entry by name for ``enum_value``).
 ENUMS = ("MAV_TYPE", "MAV_AUTOPILOT", "MAV_STATE", "MAV_MODE_FLAG", "MAV_SEVERITY",
          "MAV_RESULT", "FAILURE_UNIT", "FAILURE_TYPE", "MAV_PARAM_TYPE")

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any, Iterable
 
 import numpy as np
 
-from ..samples import ArmedSample, BatterySample, ClockReset, GyroSample, ParamSample, ServoSample
+from ..samples import ArmedSample, BatterySample, ClockReset, EscSample, GyroSample, ParamSample, ServoSample
 from ..vehicle import Vehicle
 from .clock import BootClock
 from .enums import MAV_AUTOPILOT_INVALID, MAV_MODE_FLAG_SAFETY_ARMED, MULTIROTOR_TYPES, NOT_VEHICLE_TYPES
@@ -31,9 +31,13 @@ SERVO_MESSAGE = "SERVO_OUTPUT_RAW"
 TEXT_MESSAGE = "STATUSTEXT"
 #: The battery voltage: SYS_STATUS ``voltage_battery`` (mV, UINT16_MAX = unknown).
 BATTERY_MESSAGE = "SYS_STATUS"
+#: ESC telemetry (ArduPilot's AP_ESC_Telem): message -> the 0-based output channel of
+#: its first ESC.  Each carries four ESCs; ``rpm`` is uint16 mechanical rpm (see
+#: :func:`esc_record`).
+ESC_MESSAGES: dict[str, int] = {"ESC_TELEMETRY_1_TO_4": 0, "ESC_TELEMETRY_5_TO_8": 4, "ESC_TELEMETRY_9_TO_12": 8}
 #: The only message types the readers decode.
 WANTED: tuple[str, ...] = GYRO_PRIORITY + (SERVO_MESSAGE, "HEARTBEAT", "PARAM_VALUE", TEXT_MESSAGE,
-                                           BATTERY_MESSAGE)
+                                           BATTERY_MESSAGE) + tuple(ESC_MESSAGES)
 #: SYS_STATUS ``voltage_battery``'s "unknown" (UINT16_MAX mV).
 VOLTAGE_UNKNOWN_MV = 65535
 
@@ -118,6 +122,24 @@ def servo_record(m: Any) -> tuple[int, tuple[int, ...]] | None:
     if m.port != 0:
         return None
     return int(m.time_usec), _servo_values(m)
+
+
+def esc_record(name: str, m: Any) -> tuple[int, tuple[float, ...]]:
+    """(0-based output channel of the first ESC, its four rpm) of one ESC_TELEMETRY_x_TO_y.
+
+    Units and numbering, as ArduPilot sends them (checked in ArduPilot's
+    ``libraries/AP_ESC_Telem/AP_ESC_Telem.cpp`` and ``libraries/AP_BLHeli/AP_BLHeli.cpp``,
+    read with the code search tool, 2026): the backends store mechanical rpm
+    (AP_BLHeli's serial and bidirectional-DShot telemetry divide the ESC's eRPM by the
+    pole pairs, ``eRPM * 200 / SERVO_BLH_POLES`` on its eRPM/100 field) under the ESC
+    index of the motor's servo output (``motor_map`` gives the output channel;
+    ``get_average_motor_rpm(servo_channel_mask)`` tests bit ``i`` of the output mask
+    for ESC ``i``), and ``send_esc_telemetry_mavlink`` puts ESC ``4 k + j`` (+ the
+    ESC_TLM_MAV_OFS offset, 0 by default) in slot ``j`` of message ``k``, with
+    ``rpm = |get_rpm()|`` clipped to uint16 (0 when the ESC gave no rpm lately).
+    The field's description "RPM (eRPM)" in the message definition is older than that.
+    """
+    return ESC_MESSAGES[name], tuple(float(x) for x in m.rpm)
 
 
 def sys_status_volts(mv):
@@ -282,6 +304,18 @@ class VehicleStream:
             return []
         return [BatterySample(self._ev_t(hdr_s), float(volts))]
 
+    def feed_esc(self, hdr_s: float, first: int, rpm: Iterable[float]) -> list:
+        """ESC rpm (mechanical) of outputs ``first``, ``first + 1``, ... (0-based): one
+        :class:`EscSample`, the other outputs NaN.  The messages carry no time of their own:
+        the sample takes the vehicle clock's latest output time (as HEARTBEAT does)."""
+        r = np.full(16, np.nan)
+        vals = np.asarray(tuple(rpm), dtype=float)
+        k = min(len(vals), 16 - first)
+        if k <= 0:
+            return []
+        r[first:first + k] = vals[:k]
+        return [EscSample(self._ev_t(hdr_s), r)]
+
     def feed_text(self, text: str) -> list:
         """A STATUSTEXT / MSG text: kept when it is the "Frame:" line (no sample)."""
         if is_frame_text(text) and (not self.texts or self.texts[-1] != text):
@@ -321,6 +355,8 @@ class VehicleStream:
             return self.feed_text(_text(m.text))
         if name == BATTERY_MESSAGE:
             return self.feed_battery(hdr, sys_status_volts(m.voltage_battery))
+        if name in ESC_MESSAGES:
+            return self.feed_esc(hdr, *esc_record(name, m))
         return []
 
     def esc_overrides(self) -> tuple[dict[str, float], list[str]]:

@@ -34,11 +34,11 @@ import numpy as np
 
 from ..errors import LogError
 from . import framing as fr
-from .decoded import BATT_COLS, GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, TEXT_COLS, Decoded, to_table
+from .decoded import BATT_COLS, ESC_COLS, GYRO_COLS, HB_COLS, PARAM_COLS, SERVO_COLS, TEXT_COLS, Decoded, to_table
 from .msgdefs import MSG_ID, MSG_NAME, id_tables, payload_dtype
 from .decode import gyro_columns, servo_columns
-from .stream import (BATTERY_MESSAGE, GYRO_PRIORITY, PARAMS_KEPT, SERVO_MESSAGE, TEXT_MESSAGE,
-                     WANTED, gyro_record, is_frame_text, servo_record, sys_status_volts)
+from .stream import (BATTERY_MESSAGE, ESC_MESSAGES, GYRO_PRIORITY, PARAMS_KEPT, SERVO_MESSAGE, TEXT_MESSAGE,
+                     WANTED, esc_record, gyro_record, is_frame_text, servo_record, sys_status_volts)
 
 TIME_SOURCE = "message fields (time_usec / time_boot_ms, vehicle boot clock)"
 
@@ -73,7 +73,7 @@ def decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None) 
                     dec.t0 = fr.tlog_time_us(f.read(fr.TLOG_HEADER_LEN), 0) * 1.0e-6
         stream_counts: Counter = Counter()
         g_rows: dict[str, list] = {n: [] for n in GYRO_PRIORITY}
-        s_rows, h_rows, p_rows, t_rows, b_rows = [], [], [], [], []
+        s_rows, h_rows, p_rows, t_rows, b_rows, e_rows = [], [], [], [], [], []
         total = max(1, os.path.getsize(path))
         n = 0
         while True:
@@ -116,6 +116,8 @@ def decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None) 
                     t_rows.append((ofs, hdr, sysid, compid, m.text))
             elif name == BATTERY_MESSAGE:
                 b_rows.append((ofs, hdr, sysid, compid, sys_status_volts(m.voltage_battery)))
+            elif name in ESC_MESSAGES:
+                e_rows.append((ofs, hdr, sysid, compid) + esc_record(name, m))
     finally:
         conn.close()
     if streaming:
@@ -126,8 +128,17 @@ def decode_tlog_pymavlink(path: Path, progress: Callable[[float], None] | None) 
     dec.param = to_table(p_rows, *PARAM_COLS)
     dec.text = to_table(t_rows, *TEXT_COLS)
     dec.battery = to_table(b_rows, *BATT_COLS)
+    dec.esc = _esc_in_order(to_table(e_rows, *ESC_COLS))
     dec.time_source = TIME_SOURCE
     return dec
+
+
+def _esc_in_order(t: dict) -> dict:
+    """An ESC table in record (file) order."""
+    if len(t["ofs"]) < 2:
+        return t
+    o = np.argsort(t["ofs"], kind="stable")
+    return {k: v[o] for k, v in t.items()}
 
 
 def pymavlink_count(path: str | os.PathLike, types: list[str]) -> int:
@@ -338,6 +349,12 @@ def decode_tlog_fast(path: Path, progress) -> Decoded | None:
         elif name == BATTERY_MESSAGE:
             base["volts"] = sys_status_volts(pl["voltage_battery"])
             dec.battery = base
+        elif name in ESC_MESSAGES:         # the three ESC messages: one table, in file order
+            base["first"] = np.full(len(o), ESC_MESSAGES[name], np.int64)
+            base["rpm"] = pl["rpm"].astype(np.float64).reshape(-1, 4)
+            if dec.esc is not None:
+                base = {k: np.concatenate([dec.esc[k], base[k]]) for k in base}
+            dec.esc = _esc_in_order(base)
         else:  # PARAM_VALUE
             pid = [b.split(b"\x00", 1)[0].decode("ascii", errors="replace") for b in pl["param_id"].tolist()]
             keep = np.array([x in PARAMS_KEPT for x in pid], bool)
@@ -355,4 +372,6 @@ def decode_tlog_fast(path: Path, progress) -> Decoded | None:
         dec.text = to_table([], *TEXT_COLS)
     if dec.battery is None:
         dec.battery = to_table([], *BATT_COLS)
+    if dec.esc is None:
+        dec.esc = to_table([], *ESC_COLS)
     return dec

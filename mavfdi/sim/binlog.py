@@ -16,7 +16,10 @@ reads them with pymavlink's DFReader, as it reads a real log):
   other ``events`` given;
 * with a battery model (``SimConfig.battery_v_start``), ``BAT`` (TimeUS, Inst,
   Volt in V) at 10 Hz, or ArduCopter 3.x's ``CURR`` (Volt in centivolts) with
-  ``battery_record="CURR"``.
+  ``battery_record="CURR"``;
+* with ESC telemetry (``SimResult.esc_t``), ``ESC`` (TimeUS, Instance, RPM, RawRPM, Volt,
+  Curr, Temp, CTot, MotTemp, Err; ArduPilot 4.x's layout, RPM a float in mechanical
+  rpm) for each motor's ESC, Instance = its output channel - 1, at the telemetry times.
 
 Time is the boot clock: TimeUS = (simulated time + ``boot0_s``) in us.
 """
@@ -32,13 +35,15 @@ from ..vehicle import Vehicle
 from .emitter import frame_text, vehicle_params
 from .plant import SimResult
 
-_CH = {"Q": "Q", "f": "f", "H": "H", "h": "h", "N": "16s", "B": "B", "n": "4s", "Z": "64s"}
+_CH = {"Q": "Q", "f": "f", "H": "H", "h": "h", "N": "16s", "B": "B", "n": "4s", "Z": "64s", "c": "h"}
 #: RCOU carries outputs 1..14 (ArduPilot 4.x; 15..18 go to RCO2).
 N_RCOU = 14
 _RCOU_FMT = "Q" + "H" * N_RCOU
 _HEAD = b"\xa3\x95"
 #: record type ids
-FMT, PARM, IMU, RCOU, MSG, BAT = 128, 129, 130, 131, 132, 133
+FMT, PARM, IMU, RCOU, MSG, BAT, ESC = 128, 129, 130, 131, 132, 133, 134
+#: ArduPilot 4.x's ESC record (AP_ESC_Telem's log_Esc)
+ESC_FMT, ESC_COLS = "QBffffcfcf", "TimeUS,Instance,RPM,RawRPM,Volt,Curr,Temp,CTot,MotTemp,Err"
 #: Battery record formats: ArduPilot 4.x BAT (Volt float, V) or ArduCopter 3.x CURR
 #: (Volt int16, centivolts).
 BATTERY_RECORDS = {"BAT": ("QBf", "TimeUS,Inst,Volt"), "CURR": ("Qhh", "TimeUS,Throttle,Volt")}
@@ -77,6 +82,9 @@ def dataflash_bytes(res: SimResult, params: dict[str, float], events=(), texts=(
     out += _fmt(MSG, "MSG", "QZ", "TimeUS,Message")
     if has_batt:
         out += _fmt(BAT, battery_record, *BATTERY_RECORDS[battery_record])
+    has_esc = res.esc_t is not None
+    if has_esc:
+        out += _fmt(ESC, "ESC", ESC_FMT, ESC_COLS)
     for k, v in params.items():
         out += _parm(1000, k, v)
     for text in texts:
@@ -85,7 +93,10 @@ def dataflash_bytes(res: SimResult, params: dict[str, float], events=(), texts=(
     order = sorted([(t, 0, i) for i, t in enumerate(res.gyro_t.tolist())]
                    + [(t, 1, i) for i, t in enumerate(res.servo_t.tolist())]
                    + [(t, 2, i) for i, (t, _, _) in enumerate(events)]
-                   + ([(t, 3, i) for i, t in enumerate(res.battery_t.tolist())] if has_batt else []))
+                   + ([(t, 3, i) for i, t in enumerate(res.battery_t.tolist())] if has_batt else [])
+                   + ([(t, 4, i) for i, t in enumerate(res.esc_t.tolist())] if has_esc else []))
+    esc = struct.Struct("<QBffffhfhf")
+    esc_ch = [m.servo - 1 for m in res.vehicle.motors] if has_esc else []
     gyro = np.asarray(res.gyro, dtype=float)
     servo = np.asarray(res.servo)[:, :N_RCOU].astype(np.int64)
     imu = struct.Struct("<QBfff")
@@ -99,6 +110,10 @@ def dataflash_bytes(res: SimResult, params: dict[str, float], events=(), texts=(
         elif kind == 2:
             _, name, value = events[i]
             out += _parm(us, name, value)
+        elif kind == 4:
+            for ch in esc_ch:
+                rpm = float(res.esc_rpm[i, ch])
+                out += _HEAD + bytes([ESC]) + esc.pack(us, ch, rpm, rpm, 16.0, 4.0, 4000, 0.0, 4000, 0.0)
         else:
             volts = float(res.battery_volts[i])
             if battery_record == "BAT":
@@ -130,7 +145,8 @@ def write_bin(path: str | Path, res: SimResult, params: dict[str, float] | None 
 
 def write_simulated_bin(path, vehicle: Vehicle, sim_cfg, duration_s: float = 30.0, gyro_hz: float = 200.0,
                         servo_hz: float = 50.0, jitter_s: float = 0.0, loss: float = 0.0, force: bool = False,
-                        vehicle_file: bool = True, boot0_s: float = BOOT0_S, file_vehicle=None) -> dict:
+                        vehicle_file: bool = True, boot0_s: float = BOOT0_S, file_vehicle=None,
+                        esc_hz: float = 0.0) -> dict:
     """Fly ``vehicle`` and write ``X.bin`` (a dataflash log, as :func:`write_bin`), ``X.toml``
     (the vehicle file: ``file_vehicle`` when given, e.g. a rough one, else the vehicle
     flown; not when ``vehicle_file`` is false) and ``X.truth.json`` (onset in
@@ -144,7 +160,7 @@ def write_simulated_bin(path, vehicle: Vehicle, sim_cfg, duration_s: float = 30.
     toml_p, truth_p = Path(f"{base}.toml"), Path(f"{base}.truth.json")
     for q in (p, truth_p) + ((toml_p,) if vehicle_file else ()):
         check_writable(q, force)
-    res = simulate_flight(vehicle, sim_cfg, duration_s, gyro_hz, servo_hz, jitter_s, loss)
+    res = simulate_flight(vehicle, sim_cfg, duration_s, gyro_hz, servo_hz, jitter_s, loss, esc_rate_hz=esc_hz)
     params = vehicle_params(vehicle)
     with atomic_path(p, force) as tmp:
         write_bin(tmp, res, params, boot0_s=boot0_s)
@@ -158,6 +174,9 @@ def write_simulated_bin(path, vehicle: Vehicle, sim_cfg, duration_s: float = 30.
                   "disturbance_nm": sim_cfg.disturbance_nm, "rates_hz": {"IMU": gyro_hz, "RCOU": servo_hz},
                   "messages": {"PARM": len(params), "MSG": 1 if frame_text(params) else 0, "IMU": n_gyro,
                                "RCOU": n_servo}})
+    if res.esc_t is not None:
+        truth["rates_hz"]["ESC"] = esc_hz
+        truth["messages"]["ESC"] = len(res.esc_t) * vehicle.n_motors
     if res.battery_t is not None:
         truth["battery_v"] = [sim_cfg.battery_v_start, sim_cfg.battery_v_end]
         truth["messages"]["BAT"] = len(res.battery_t)

@@ -64,11 +64,24 @@ TLOG_EPOCH_S = 1704067200.0
 
 #: The messages the simulator sends, by name -> id.
 MSG_IDS = {m: MSG_ID[m] for m in ("HEARTBEAT", "SYS_STATUS", "SCALED_IMU", "ATTITUDE", "SERVO_OUTPUT_RAW",
-                                  "HIGHRES_IMU", "SCALED_IMU2")}
+                                  "HIGHRES_IMU", "SCALED_IMU2", "ESC_TELEMETRY_1_TO_4", "ESC_TELEMETRY_5_TO_8",
+                                  "ESC_TELEMETRY_9_TO_12")}
 MSG_NAMES = {v: k for k, v in MSG_IDS.items()}
 GYRO_MSGS = {"highres": "HIGHRES_IMU", "scaled": "SCALED_IMU", "scaled2": "SCALED_IMU2"}
 DEFAULT_RATES_HZ = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "ATTITUDE": 25.0, "SERVO_OUTPUT_RAW": 50.0,
-                    "HIGHRES_IMU": 200.0, "SCALED_IMU": 0.0, "SCALED_IMU2": 0.0}
+                    "HIGHRES_IMU": 200.0, "SCALED_IMU": 0.0, "SCALED_IMU2": 0.0,
+                    "ESC_TELEMETRY_1_TO_4": 0.0, "ESC_TELEMETRY_5_TO_8": 0.0, "ESC_TELEMETRY_9_TO_12": 0.0}
+#: ESC telemetry messages -> 0-based output channel of their first ESC (ArduPilot: ESC index =
+#: the motor's output channel), and the rate ``--esc-telemetry`` gives them, Hz (ArduPilot's
+#: ESC_TELEMETRY stream, SRn_EXTRA3, at its usual ~10 Hz).
+ESC_MSGS = {"ESC_TELEMETRY_1_TO_4": 0, "ESC_TELEMETRY_5_TO_8": 4, "ESC_TELEMETRY_9_TO_12": 8}
+ESC_RATE_HZ = 10.0
+
+
+def esc_rates(vehicle: Vehicle, hz: float = ESC_RATE_HZ) -> dict[str, float]:
+    """The ESC_TELEMETRY_x_TO_y messages that carry ``vehicle``'s motor outputs, at ``hz``."""
+    chans = [m.servo - 1 for m in vehicle.motors]
+    return {name: hz for name, first in ESC_MSGS.items() if any(first <= c < first + 4 for c in chans)}
 # REQUEST_DATA_STREAM groups (ArduPilot GCS_MAVLink stream ids)
 STREAMS = {1: ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2"), 2: ("SYS_STATUS",), 3: ("SERVO_OUTPUT_RAW",),
            10: ("ATTITUDE",)}
@@ -283,6 +296,16 @@ class Emitter:
             s = p.servo_raw()
             d = {f"servo{i + 1}_raw": int(s[i]) for i in range(16)}
             return dict(time_usec=int(tb * 1e6) & 0xFFFFFFFF, port=0, **d)  # uint32, wraps at ~71.6 min
+        if name in ESC_MSGS:
+            first = ESC_MSGS[name]
+            rpm = np.zeros(16)
+            rpm[p.vehicle.servo_channels] = p.rotor_rpm()
+            r4 = [int(np.clip(round(x), 0, 65535)) for x in rpm[first:first + 4]]
+            has = [1 if any(m.servo - 1 == first + j for m in p.vehicle.motors) else 0 for j in range(4)]
+            n_esc = self.sent.get(name, 0) + 1
+            return dict(temperature=[40 * h for h in has], voltage=[int(1600 * h) for h in has],
+                        current=[int(400 * h) for h in has], totalcurrent=[0, 0, 0, 0], rpm=r4,
+                        count=[(n_esc * h) & 0xFFFF for h in has])
         raise ValueError(f"the simulator does not send {name}")
 
     def _mag_body(self) -> np.ndarray:

@@ -29,6 +29,31 @@ reports, is no longer the mixer's.
 * ``"output_stuck"``: the output holds ``stuck_us`` (e.g. 1000 or 2000 us), or,
   with ``stuck_us`` None, the value it had at onset (a frozen output).
 
+Rotor faults (``fault_kind``) act on the motor and propeller, the command unchanged:
+
+* ``"prop"``: a damaged propeller keeps ``fault_f`` = p of its thrust *and* of its
+  drag torque at a given speed (kT' = p kT, kQ' = p kQ), so it unloads its motor,
+  which then spins faster for the same command.  Motor model: a DC (brushless)
+  motor's torque balance, Kt (V d - Ke Omega) / R = kQ Omega^2 (d the ESC's duty
+  for the command, V d - Ke Omega the winding's and ESC's I R drop, friction
+  neglected).  With Omega_c the healthy propeller's steady speed for the command
+  (Omega_c^2 = the ESC map's Omega^2), V d = Ke Omega_c + (R / Kt) kQ Omega_c^2,
+  and the damaged one's speed solves p rho Omega^2 + Omega = Omega_c + rho Omega_c^2
+  with rho = R kQ / (Kt Ke).  rho is set by the back-EMF share of the drive at
+  hover, eta = Ke Omega_h / (V d) = :data:`MOTOR_EMF_SHARE` (0.9: a 450-class 920 Kv
+  motor on 3S hovering at ~5000 rpm, ~5.4 V of back-EMF against ~0.6 V of I R drop
+  at ~4 A through ~0.15 ohm of winding, ESC and wiring), rho = (1 - eta) / (eta
+  Omega_h).  Then a propeller lost outright (p -> 0) spins 1 / eta = 11 % fast at
+  hover, p = 0.5 5 % fast, p = 0.8 2 % fast (and delivers p (Omega / Omega_c)^2 of
+  its healthy thrust: 0.55 and 0.83).
+* ``"stall"``: a stalled or desynchronised ESC: the motor's speed (and so thrust and
+  drag) decays to zero with the motor lag while the command goes on.
+
+The plain ``"thrust"`` fault multiplies thrust and drag torque at an unchanged speed
+(ArduPilot SITL's SIM_ENGINE_MUL): it is an effectiveness loss, not a motor model.
+Each rotor's true speed is ``sqrt(u)`` (rad/s), what ESC telemetry reports
+(:meth:`Plant.rotor_rpm`).
+
 The controller does not know (it keeps mixing for all motors), as on a real
 autopilot.  ``mixer="saturating"`` replaces ArduPilot's mixer (yaw headroom,
 roll/pitch scaled to fit, attitude before throttle) by a plain sum clipped per
@@ -60,7 +85,13 @@ from .manoeuvres import Manoeuvre
 GRAVITY = 9.80665
 N_SERVO = 16
 #: ``SimConfig.fault_kind`` values; the output kinds' codes in the kernel are 1 and 2.
-FAULT_KINDS = ("thrust", "output_removed", "output_stuck")
+FAULT_KINDS = ("thrust", "output_removed", "output_stuck", "prop", "stall")
+#: The rotor fault kinds (motor and propeller; the kernel's codes 1 and 2).
+ROTOR_FAULT_KINDS = ("prop", "stall")
+#: Back-EMF share of the motor's drive voltage at hover (see the module docstring).
+MOTOR_EMF_SHARE = 0.9
+#: rad/s -> rpm
+RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
 #: ``SimConfig.mixer`` values (0, 1 in the kernel).
 MIXERS = ("ardupilot", "saturating")
 
@@ -76,7 +107,7 @@ class SimConfig:
     fault_f: float = 1.0               # remaining thrust fraction of that rotor (0 = total loss)
     fault_onset_s: float = 0.0         # s of simulated time
     fault_ramp_s: float = 0.0          # s; > 0 ramps from 1 to f over this time
-    fault_kind: str = "thrust"         # thrust | output_removed | output_stuck (see the module docstring)
+    fault_kind: str = "thrust"         # thrust | output_removed | output_stuck | prop | stall (module docstring)
     stuck_us: float | None = None      # output_stuck: the PWM it holds (None: its value at onset)
     removal_hold_s: float = 0.2        # output_removed: time at removal_mid_us before MOT_PWM_MIN
     removal_mid_us: float = 1500.0     # output_removed: the PWM right after the reassignment
@@ -237,8 +268,11 @@ _CS_LEN = 16
 @njit(cache=True)
 def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_norm,
             esc_file, esc_true, om2max_true, a_motor, fault, sag, bias,
-            sp, dist, noise, out_w, out_q, out_u, out_pwm, out_z, ofault, mixer, batt, eff, hv):
+            sp, dist, noise, out_w, out_q, out_u, out_pwm, out_z, ofault, mixer, batt, eff, hv, rfault):
     """Advance ``n`` internal steps in place; write per-step outputs.
+
+    rfault (4,): rotor fault rotor (0-based, -1 none), kind (1 prop, 2 stall), onset s,
+    and for a prop its p and the motor model's rho (s/rad; see the module docstring).
 
     eff (n, nm): each rotor's efficiency (thrust and drag multiplier, 1 = the model's);
     hv (3,): horizontal velocity north, east (m/s, state) and the roll/pitch trim torque
@@ -369,8 +403,20 @@ def _kernel(n, t0, dt, q, w, u, xz, cs, gains, fac, Bt, J, kT_true, mass, hover_
             else:
                 ucmd = om2max_true * sagm * pwm_to_thrust(pwm, esc_true[0], esc_true[1], esc_true[2],
                                                           esc_true[3], esc_true[4])
+            pm = 1.0
+            if i == int(rfault[0]) and t >= rfault[2]:
+                if rfault[1] == 2.0:                 # stalled: no drive
+                    ucmd = 0.0
+                else:                                # damaged prop: the motor's torque balance
+                    pm = rfault[3]
+                    oc = math.sqrt(max(ucmd, 0.0))
+                    rho = rfault[4]
+                    c = oc + rho * oc * oc
+                    a2 = pm * rho
+                    om = c if a2 <= 0.0 else (-1.0 + math.sqrt(1.0 + 4.0 * a2 * c)) / (2.0 * a2)
+                    ucmd = om * om
             u[i] += a_motor * (ucmd - u[i])
-            ue[i] = u[i] * (fm if i == rot else 1.0) * eff[k, i]
+            ue[i] = u[i] * (fm if i == rot else 1.0) * eff[k, i] * pm
             thrust += kT_true * ue[i]
         # ---------------- rigid body: J w' = -w x (J w) + B F u + dM   (eq 5)
         Jw0, Jw1, Jw2 = J[0] * w[0], J[1] * w[1], J[2] * w[2]
@@ -561,8 +607,15 @@ class Plant:
         self._bias = np.array(cfg.gyro_bias_rad_s, dtype=float)
         self._mixer = MIXERS.index(cfg.mixer)
         self.set_output_fault(None)
+        u_h0 = vehicle.mass_kg * GRAVITY / (vehicle.n_motors * tp.thrust_coeff)
+        #: the motor model's rho (s/rad) of a damaged propeller (module docstring)
+        self.motor_rho = (1.0 - MOTOR_EMF_SHARE) / (MOTOR_EMF_SHARE * math.sqrt(u_h0))
+        self.set_rotor_fault(None)
         if cfg.fault_kind == "thrust":
             self.set_fault(cfg.fault_rotor, cfg.fault_f, cfg.fault_onset_s, cfg.fault_ramp_s)
+        elif cfg.fault_kind in ROTOR_FAULT_KINDS:
+            self.set_fault(None, onset_s=0.0)
+            self.set_rotor_fault(cfg.fault_rotor, cfg.fault_kind, cfg.fault_onset_s, cfg.fault_f)
         else:
             self.set_fault(None, onset_s=0.0)
             self.set_output_fault(cfg.fault_rotor, cfg.fault_kind, cfg.fault_onset_s, stuck_us=cfg.stuck_us,
@@ -610,6 +663,29 @@ class Plant:
         self.fault_onset_s = None if self.fault_rotor is None else float(onset_s)
         self.fault_ramp_s = float(ramp_s)
 
+    def set_rotor_fault(self, rotor: int | None, kind: str = "prop", onset_s: float | None = None,
+                        p: float = 1.0) -> None:
+        """Rotor ``rotor`` (1-based, None = healthy) gets a damaged propeller keeping ``p`` of
+        its thrust and drag (``kind`` "prop") or a stalled motor ("stall") from ``onset_s``
+        (default: now); the module docstring gives the motor model."""
+        if rotor is not None and not 1 <= rotor <= self.vehicle.n_motors:
+            raise ValueError(f"rotor fault rotor must be 1..{self.vehicle.n_motors}, got {rotor}")
+        if kind not in ROTOR_FAULT_KINDS:
+            raise ValueError(f"rotor fault kind must be one of {', '.join(ROTOR_FAULT_KINDS)}, got {kind!r}")
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"propeller fraction must be in [0, 1], got {p}")
+        if onset_s is None:
+            onset_s = self.t if hasattr(self, "k") else 0.0
+        code = ROTOR_FAULT_KINDS.index(kind) + 1
+        self._rfault = np.array([-1.0 if rotor is None else rotor - 1.0, float(code), float(onset_s), float(p),
+                                 self.motor_rho])
+        self.rotor_fault = None if rotor is None else {
+            "rotor": int(rotor), "kind": kind, "onset_s": float(onset_s), **({"prop_f": float(p)} if code == 1 else {})}
+
+    def rotor_rpm(self) -> np.ndarray:
+        """Each rotor's true speed now, mechanical rpm, shape (n,) (what ESC telemetry reports)."""
+        return np.sqrt(np.maximum(self.u, 0.0)) * RAD_S_TO_RPM
+
     def set_output_fault(self, rotor: int | None, kind: str = "output_removed", onset_s: float | None = None,
                          stuck_us: float | None = None, hold_s: float = 0.2, mid_us: float = 1500.0) -> None:
         """Output ``rotor`` (1-based, None = healthy) stops carrying the mixer's command from
@@ -618,8 +694,8 @@ class Plant:
         the value at onset when None).  The thrust fault (:meth:`set_fault`) is separate."""
         if rotor is not None and not 1 <= rotor <= self.vehicle.n_motors:
             raise ValueError(f"output fault rotor must be 1..{self.vehicle.n_motors}, got {rotor}")
-        if kind not in FAULT_KINDS[1:]:
-            raise ValueError(f"output fault kind must be one of {', '.join(FAULT_KINDS[1:])}, got {kind!r}")
+        if kind not in FAULT_KINDS[1:3]:
+            raise ValueError(f"output fault kind must be one of {', '.join(FAULT_KINDS[1:3])}, got {kind!r}")
         if onset_s is None:
             onset_s = self.t if hasattr(self, "k") else 0.0
         code = FAULT_KINDS.index(kind)
@@ -671,7 +747,7 @@ class Plant:
                 self._hover_norm, self._esc_file, self._esc_true, self._om2max, self._a_motor,
                 self._fault, self._sag, self._bias, sp, dist, noise,
                 rec.omega, rec.quat, rec.u_omega2, rec.pwm_us, rec.z_m, self._ofault, self._mixer, self._batt,
-                eff, self._hv)
+                eff, self._hv, self._rfault)
         self.k += n
         self.pwm_us = rec.pwm_us[-1].copy()
         return rec
@@ -698,6 +774,12 @@ class Plant:
             m[int(rot)] = 1.0 - (1.0 - f) * min((t - onset) / ramp, 1.0) if ramp > 0 else f
         return m
 
+    def prop_speed_ratio(self, p: float) -> float:
+        """A damaged propeller's (``p``) speed over the healthy one's for the hover command."""
+        a = p * (1.0 - MOTOR_EMF_SHARE) / MOTOR_EMF_SHARE      # p rho Omega_h, speeds in Omega_h
+        c = 1.0 / MOTOR_EMF_SHARE
+        return c if a <= 0.0 else (-1.0 + math.sqrt(1.0 + 4.0 * a * c)) / (2.0 * a)
+
     def thrust_n(self) -> float:
         """Total rotor thrust now, N (along body -z)."""
         return float(self.true.thrust_coeff * np.dot(self.fault_multiplier(), self.u))
@@ -710,6 +792,15 @@ class Plant:
 
     def truth(self) -> dict:
         """The pinned truth dict: rotor (1-based | None), f, onset_s (plant time), plus extras."""
+        if self.rotor_fault is not None:
+            # a rotor fault: f is the thrust left at a given speed (prop) or none (stall)
+            rf = self.rotor_fault
+            d = {"rotor": rf["rotor"], "f": rf.get("prop_f", 0.0), "onset_s": rf["onset_s"], "kind": rf["kind"]}
+            if rf["kind"] == "prop":
+                x = self.prop_speed_ratio(rf["prop_f"])
+                d["speed_ratio_hover"] = round(x, 4)
+                d["thrust_ratio_hover"] = round(rf["prop_f"] * x * x, 4)
+            return d
         if self.output_fault is not None:
             # an output fault: f is not a thrust fraction (None); "kind" says what happened
             d = {"rotor": self.output_fault["rotor"], "f": None, "onset_s": self.output_fault["onset_s"],
@@ -759,6 +850,8 @@ class SimResult:
     B_true: np.ndarray
     battery_t: np.ndarray | None = None       # s, battery voltage sample times (None: no battery model)
     battery_volts: np.ndarray | None = None   # V at battery_t
+    esc_t: np.ndarray | None = None           # s, ESC telemetry times (None: no ESC telemetry)
+    esc_rpm: np.ndarray | None = None         # (K, 16) mechanical rpm per output channel, NaN = no ESC
 
 
 def sample_times(duration_s: float, rate_hz: float, jitter_s: float, loss: float,
@@ -778,8 +871,11 @@ def sample_times(duration_s: float, rate_hz: float, jitter_s: float, loss: float
 
 def simulate_flight(vehicle: Vehicle, cfg: SimConfig | None = None, duration_s: float = 30.0,
                     gyro_rate_hz: float = 200.0, servo_rate_hz: float = 50.0,
-                    jitter_s: float = 0.0, loss: float = 0.0) -> SimResult:
+                    jitter_s: float = 0.0, loss: float = 0.0, esc_rate_hz: float = 0.0) -> SimResult:
     """Simulate a flight and sample its telemetry.  Deterministic for a given ``cfg.seed``.
+
+    ``esc_rate_hz`` > 0 adds ESC telemetry (each motor's true speed, integer rpm, on its
+    output channel) at that rate, as ArduPilot streams ESC_TELEMETRY_x_TO_y (~10 Hz).
 
     Each telemetry sample reports the state of the last internal step at or
     before its time (a zero-order hold, as an autopilot's scheduler does).
@@ -810,7 +906,14 @@ def simulate_flight(vehicle: Vehicle, cfg: SimConfig | None = None, duration_s: 
     if cfg.battery_v_start > 0:   # BAT at 10 Hz, as ArduPilot logs it
         bt = np.arange(int(math.floor(duration_s * 10.0)) + 1) / 10.0
         bv = np.array([plant.battery_volts(x) for x in bt])
+    et = er = None
+    if esc_rate_hz > 0:   # its own stream, so the other samples do not change with it
+        erng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), 6]))
+        et = sample_times(duration_s, esc_rate_hz, jitter_s, loss, erng)
+        ei = np.clip(np.floor(et / plant.dt + 1e-9).astype(int), 0, n)
+        er = np.full((et.size, N_SERVO), np.nan)
+        er[:, vehicle.servo_channels] = np.round(np.sqrt(np.maximum(u[ei], 0.0)) * RAD_S_TO_RPM)
     return SimResult(vehicle=vehicle, config=cfg, gyro_t=gyro_t, gyro=gyro, servo_t=servo_t, servo=servo,
                      t=t, omega=omega, quat=quat, euler=quat_to_euler(quat), u_omega2=u, pwm_us=pwm, z_m=z,
                      truth=plant.truth(), true_params=plant.true, B_true=plant.B_true,
-                     battery_t=bt, battery_volts=bv)
+                     battery_t=bt, battery_volts=bv, esc_t=et, esc_rpm=er)
