@@ -455,6 +455,9 @@ def run_accuracy(quick: bool = False, long: bool = False, seed: int = 0, jobs: i
         from .bench_reallike import RL_SIZES, run_real_like
         h, f = RL_SIZES["quick" if quick else ("long" if long else "default")]
         extra["real_like"] = run_real_like(seed, h, f, jobs, progress)
+    from .bench_esc import ESC_SIZES, run_esc_telemetry
+    extra["esc_telemetry"] = run_esc_telemetry(seed, ESC_SIZES["quick" if quick else ("long" if long else "default")],
+                                               jobs, progress)
     return {
         **extra,
         "command_faults": command_faults,
@@ -483,6 +486,9 @@ def markdown(report: dict) -> str:
     if "real_like" in report:
         from .bench_reallike import real_like_markdown
         md = md.rstrip("\n") + "\n\n" + real_like_markdown(report["real_like"])
+    if "esc_telemetry" in report:
+        from .bench_esc import esc_markdown
+        md = md.rstrip("\n") + "\n\n" + esc_markdown(report["esc_telemetry"])
     return md
 
 

@@ -157,7 +157,8 @@ def summarise_esc(pairs) -> dict:
                                                default=None)),
                     "wrong_motor": sum(m["wrong"] for m in st)}
     pr = [(s, m) for s, m in pairs if s.kind == "prop"]
-    out["prop"] = {f"{p:g}": {"flights": len(sel), "unloaded": _r(np.mean([m["unloaded"] for m in sel])),
+    out["prop"] = {f"{p:g}": {"flights": len(sel),
+                              "unloaded": _r(float(np.mean([m["unloaded"] for m in sel]))) if sel else None,
                               "delay_median_s": _r(_q([m["delay_s"] for m in sel if m["delay_s"] is not None], 50))}
                    for p in PROP_VALUES for sel in [[m for s, m in pr if s.f == p]]}
     out["prop_wrong_motor"] = sum(m["wrong"] for _, m in pr)
@@ -169,7 +170,7 @@ def summarise_esc(pairs) -> dict:
     out["rotor_speed_seen"] = [list(x) for x in sorted(rs)]
     out["targets"] = {"p95_30pct_lower": bool(out["p95_reduction"] is not None and out["p95_reduction"] >= 0.3),
                       "stall_within_0.3_s": bool(lat and len(lat) == len(st) and max(lat) <= 0.3),
-                      "prop_0.5_unloaded": bool(out["prop"]["0.5"]["unloaded"] == 1.0)}
+                      "prop_0.5_unloaded": bool(out["prop"].get("0.5", {}).get("unloaded") == 1.0)}
     return out
 
 

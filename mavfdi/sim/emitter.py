@@ -470,7 +470,8 @@ def run_to_tlog(plant: Plant, cfg: EmitterConfig, duration_s: float, path, epoch
     if truth["onset_s"] is not None:
         truth["onset_s"] = round(truth["onset_s"] - first, 6)
     truth["first_record_s"] = first
-    truth["messages"] = dict(em.sent)
+    # ESC telemetry is listed only when sent (it is off unless asked for)
+    truth["messages"] = {k: v for k, v in em.sent.items() if v or k not in ESC_MSGS}
     return truth
 
 
