@@ -242,6 +242,8 @@ def test_explicit_vehicle_wins_over_sidecar(faulty_tlog, tmp_path):
     veh = json.loads(out.read_text())["vehicle"]
     spread = veh.pop("trim_spread")
     assert len(spread["motor_f_sd"]) == 4 and 0.0 < spread["prior_weight"] <= 1.0
+    # no ESC telemetry in this log: every motor's speed from its command
+    assert veh.pop("rotor_speed") == ["command"] * 4 and veh.pop("esc_samples") == 0
     assert veh == {
         "name": "quad-x-450", "from": "file", "frame": "quad-x", "motors": 4, "hover": "mass", "model": "given",
         "detail": "--vehicle quad-x-450; from the log: SERVO1..4_FUNCTION, ESC MOT_PWM_MIN/MAX, MOT_SPIN_MIN/MAX, "
