@@ -51,6 +51,7 @@ class EscScenario:
     duration_s: float
     expo_error: float
     manoeuvre: str = "moderate"
+    esc_hz: float = ESC_HZ
 
 
 def make_esc_scenarios(seed: int = 0, per_cell: int = 1) -> list[EscScenario]:
@@ -91,7 +92,7 @@ def _flight(sc: EscScenario):
                     gyro_noise_rad_s=float(rng.choice([0.002, 0.005, 0.01])),
                     disturbance_nm=float(rng.uniform(0.02, 0.1)), manoeuvre=sc.manoeuvre, seed=sc.seed)
     r = simulate_flight(plant_veh, cfg, duration_s=sc.duration_s, gyro_rate_hz=200.0, servo_rate_hz=50.0,
-                        esc_rate_hz=ESC_HZ)
+                        esc_rate_hz=sc.esc_hz)
     return file_veh, r
 
 
@@ -146,7 +147,7 @@ def summarise_esc(pairs) -> dict:
             per_f.setdefault(f"{s.f:g}", {}).setdefault(k, []).extend(m[k])
     out["f_err"] = {k: {"median": _r(_q(v, 50)), "p95": _r(_q(v, 95)), "steps": len(v)} for k, v in errs.items()}
     c95, e95 = out["f_err"]["command"]["p95"], out["f_err"]["esc"]["p95"]
-    out["p95_reduction"] = _r(1.0 - e95 / c95) if c95 else None
+    out["p95_reduction"] = _r(1.0 - e95 / c95) if c95 and e95 is not None else None
     out["f_err_per_f"] = {f: {k: {"median": _r(_q(v, 50)), "p95": _r(_q(v, 95))} for k, v in d.items()}
                           for f, d in per_f.items()}
     st = [m for s, m in pairs if s.kind == "stall"]
@@ -178,13 +179,14 @@ def summarise_esc(pairs) -> dict:
 ESC_SIZES = {"quick": 1, "default": 2, "long": 5}
 
 
-def run_esc_telemetry(seed: int = 0, per_cell: int = 2, jobs: int = 2, progress=None) -> dict:
-    """The ``esc_telemetry`` section of ``bench accuracy``."""
-    scs = make_esc_scenarios(seed, per_cell)
+def run_esc_telemetry(seed: int = 0, per_cell: int = 2, jobs: int = 2, progress=None, esc_hz: float = ESC_HZ,
+                      kinds: tuple[str, ...] | None = None) -> dict:
+    """The ``esc_telemetry`` section of ``bench accuracy`` (``esc_hz``, ``kinds``: for studies)."""
+    scs = [replace(s, esc_hz=esc_hz) for s in make_esc_scenarios(seed, per_cell) if kinds is None or s.kind in kinds]
     pairs = _map(run_esc_scenario, scs, jobs, progress)
     pairs.sort(key=lambda p: p[0].index)
     out = summarise_esc(pairs)
-    out["config"] = {"vehicle": "quad-x-450", "rates_hz": "200/50", "esc_hz": ESC_HZ, "expo_error": EXPO_ERROR,
+    out["config"] = {"vehicle": "quad-x-450", "rates_hz": "200/50", "esc_hz": esc_hz, "expo_error": EXPO_ERROR,
                      "f_values": list(ESC_F_VALUES), "prop_values": list(PROP_VALUES), "flights": len(scs),
                      "per_cell": per_cell, "seed": seed,
                      "f_err": "per step, true rotor, from onset + 1 s"}

@@ -19,7 +19,9 @@ telemetry's age (up to 0.1 s at 10 Hz, more than the motor's time constant) as a
 the model does not have.  ``benchmarks/esc_telemetry.py`` measures both.  A motor's
 rpm is *fresh* while newer than the larger of ``rpm_fresh_s`` (0.3 s) and
 ``rpm_fresh_intervals`` (3) of its own telemetry interval; a motor whose rpm is stale
-or absent runs on its command as before.  A fresh report below the not-spinning
+or absent runs on its command as before, and so does one whose gain lies outside
+``rpm_gain_min`` .. ``rpm_gain_max`` (0.25-4: its rpm off by more than a factor 2, a
+wrong unit rather than a correction, such as eRPM not divided by the pole pairs).  A fresh report below the not-spinning
 threshold is taken as it is (u = u_meas, about 0): a stopped motor gives no thrust,
 and the check below names it.
 
@@ -201,7 +203,7 @@ def rpm_on_esc(st, cf, tn, t, rpm_all):
             a = min(1.0, max(t - st.rp_gt[i], 0.0) / tn.rpm_gain_tau_s)
             st.rp_gm[i] += a * (um - st.rp_gm[i])
             st.rp_gc[i] += a * (st.rp_uc[i] - st.rp_gc[i])
-        st.rp_gain[i] = min(max(st.rp_gm[i] / st.rp_gc[i], tn.rpm_gain_min), tn.rpm_gain_max)
+        st.rp_gain[i] = st.rp_gm[i] / st.rp_gc[i] if st.rp_gc[i] > 0.0 else np.nan
         st.rp_gt[i] = t
         # the speed ratio for the slower checks, while airborne
         if st.airborne:
@@ -269,7 +271,9 @@ def rpm_step(st, cf, tn, t, dt, a_unloaded, a_mismatch):
         if st.rp_low[i] > 0 or mode == 2:
             st.rp_uin[i] = (st.rp_rpm[i] * RPM_TO_RAD_S) ** 2
             st.rp_src[i] = 2 if mode == 2 else 3   # 2: held as measured, 3: a stopped motor
-        elif st.rp_ghas[i] != 0:
+        elif st.rp_ghas[i] != 0 and tn.rpm_gain_min <= st.rp_gain[i] <= tn.rpm_gain_max:
+            # (a gain outside its bounds is no correction but a wrong unit, e.g. eRPM not
+            # divided by the pole pairs: the command is used, the checks still see the speed)
             st.rp_uin[i] = st.u_cmd[i] * st.rp_gain[i]
             st.rp_src[i] = 1
     # the slower checks (airborne, armed, fresh, commanded above idle)

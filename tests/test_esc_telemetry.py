@@ -176,3 +176,48 @@ def test_live_udp_feeds_esc_telemetry():
     rpm = det.state("rp_rpm")[:4]
     assert np.all((rpm > 3000) & (rpm < 9000))
     assert fv.stream.counts["ESC_TELEMETRY_1_TO_4"] >= 15
+
+
+def test_analyze_reports_rotor_speed_and_the_stall(tmp_path):
+    log = tmp_path / "s.tlog"
+    r = run_mavfdi("simulate", "--out", log, "--duration", "12", "--esc-telemetry", "--fault", "4:stall@9",
+                   "--manoeuvre", "moderate", "--seed", "5")
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "s.json"
+    r = run_mavfdi("analyze", log, "--json", out)
+    assert r.returncode == 0, r.stderr
+    assert "rotor speed: measured (ESC telemetry) on every motor" in r.stdout
+    res = json.loads(out.read_text())
+    assert res["vehicle"]["rotor_speed"] == ["ESC telemetry"] * 4 and res["vehicle"]["esc_samples"] > 100
+    crit = [a for a in res["alerts"] if "not spinning" in a["text"]]
+    assert crit and crit[0]["severity"] == "CRITICAL" and crit[0]["rotor"] == 4
+    assert crit[0]["pwm_us"] > 1100 and "rpm" in crit[0] and 9.0 < crit[0]["t_s"] - 0.0 < 9.6
+    # without telemetry the same flight's speed is the command's
+    log2 = tmp_path / "n.tlog"
+    assert run_mavfdi("simulate", "--out", log2, "--duration", "6", "--seed", "5").returncode == 0
+    r = run_mavfdi("analyze", log2, "--json", tmp_path / "n.json")
+    assert "rotor speed: from the command's thrust curve on every motor (no ESC telemetry in the log)" in r.stdout
+    assert json.loads((tmp_path / "n.json").read_text())["vehicle"]["rotor_speed"] == ["command"] * 4
+
+
+def test_measured_speed_removes_the_thrust_curve_error():
+    plant_veh = VEH.with_esc(thrust_expo=0.55)
+    file_veh = VEH.with_esc(thrust_expo=0.65)                  # the file's curve off by 0.1
+    r = simulate_flight(plant_veh, SimConfig(fault_rotor=2, fault_f=0.5, fault_onset_s=8.0, manoeuvre="moderate",
+                                             seed=15), 14.0, esc_rate_hz=10.0)
+    errs = {}
+    for name, arrays in (("esc", _arrays(r)), ("command", _arrays(r, esc=False))):
+        h = Detector(file_veh).run_arrays(arrays).history.arrays()
+        late = h["t_s"] >= 9.0
+        errs[name] = float(np.median(np.abs(h["f_hat"][late, 1] - 0.5)))
+    assert errs["esc"] < 0.6 * errs["command"], errs
+
+
+def test_rpm_in_a_wrong_unit_is_not_used():
+    r = simulate_flight(VEH, SimConfig(manoeuvre="moderate", seed=16), 10.0, esc_rate_hz=10.0)
+    erpm = SampleArrays(r.gyro_t, r.gyro, r.servo_t, r.servo, esc_t=r.esc_t, esc_rpm=r.esc_rpm * 7.0)
+    det = Detector(VEH).run_arrays(erpm)
+    assert det.rotor_speed == ["command"] * 4
+    assert not [a for a in det.alerts if "not spinning" in a.text or "unloaded" in a.text]
+    ref = Detector(VEH).run_arrays(_arrays(r, esc=False))
+    np.testing.assert_allclose(det.f_hat, ref.f_hat)
