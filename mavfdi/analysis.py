@@ -417,6 +417,7 @@ def _detect(data, tuning: Tuning, progress, batch: bool):
     counters["trim_spread"] = det.trim_spread
     counters["rotor_speed"] = det.rotor_speed
     counters["esc_samples"] = int(len(getattr(arr, "esc_t", ())))
+    counters["rpm_gain"] = det.rpm_gain
     return det.history.arrays(), det.alerts, counters, det.hover_source
 
 
@@ -518,6 +519,13 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
     # or the command through the vehicle file's thrust curve
     result["vehicle"]["rotor_speed"] = counters["rotor_speed"]
     result["vehicle"]["esc_samples"] = counters["esc_samples"]
+    bad = [(i + 1, g) for i, g in enumerate(counters["rpm_gain"])
+           if g is not None and not tuning.rpm_gain_min <= g <= tuning.rpm_gain_max]
+    if bad:
+        result["notes"].append(
+            "ESC telemetry rpm not used on motor(s) " + ", ".join(str(i) for i, _ in bad) + ": it gives "
+            + ", ".join(f"{g:.3g}" for _, g in bad) + " times the Omega^2 the command does, a wrong unit rather "
+            "than a correction (eRPM not divided by the pole pairs?)")
     if battery["on"]:    # only with MOT_BAT_VOLT_MAX/MIN set: the section is unchanged without
         result["vehicle"]["battery_compensation"] = battery
     # Preset inertia and coefficients: the detector treats its model as rough

@@ -17,8 +17,11 @@ manoeuvres), with a vehicle file whose ``thrust_expo`` is off from the plant's b
 * fault-free flights (file right and off by 0.1, hover / moderate / aggressive):
   false ESC telemetry alerts.
 
-Seeds are their own (offset 7 * 10^9), never used to choose a threshold (those were
-set on seed 3 flights of ``benchmarks/esc_telemetry.py --design``).
+Seeds are their own (offset 7 * 10^9), never used to choose a threshold: the checks'
+thresholds (``Tuning.rpm_*``) were set on a handful of seed-3 flights (hover to
+aggressive, propellers at p 0.5 and 0.8, the file's expo right and off by 0.1), where a
+healthy motor's speed ratio stayed within 1.6 % of the others' median (the unloaded
+threshold is 3 %) and p = 0.5 read 4-6 % fast.
 """
 
 from __future__ import annotations
@@ -210,7 +213,3 @@ def esc_markdown(section: dict) -> str:
               f"{section['healthy']['false_alerts']}.", ""]
     return "\n".join(lines)
 
-
-def design_flights() -> list[EscScenario]:
-    """The flights the thresholds were set on (seed 3; not in the benchmark's seeds)."""
-    return [replace(sc, seed=3 + sc.index) for sc in make_esc_scenarios(0, 1)]

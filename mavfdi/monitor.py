@@ -1151,6 +1151,12 @@ class Detector:
         return ["ESC telemetry" if n_steps > 0 and u > 0.5 * n_steps else "command" for u in used]
 
     @property
+    def rpm_gain(self) -> list[float | None]:
+        """Per motor the gain u_meas / u_cmd learned from its ESC telemetry (None before any)."""
+        s = self._s[0]
+        return [float(g) if h and np.isfinite(g) else None for g, h in zip(s["rp_gain"][:self.n], s["rp_ghas"][:self.n])]
+
+    @property
     def esc_telemetry_heard(self) -> bool:
         """Whether any ESC telemetry of this vehicle's motors has come."""
         return bool(self._s["rp_any"][0])
