@@ -8,6 +8,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 from mavfdi.mavlink import read_log
 from mavfdi.monitor import Detector
 from mavfdi.samples import ArmedSample, EscSample, GyroSample, SampleArrays, ServoSample
@@ -221,3 +222,16 @@ def test_rpm_in_a_wrong_unit_is_not_used():
     assert not [a for a in det.alerts if "not spinning" in a.text or "unloaded" in a.text]
     ref = Detector(VEH).run_arrays(_arrays(r, esc=False))
     np.testing.assert_allclose(det.f_hat, ref.f_hat)
+
+
+def test_mavproxy_module_names_a_stalled_motor(tmp_path):
+    pytest.importorskip("MAVProxy")
+    from tests.test_mavproxy import Clock, FakeMPState, _feed, _flight, _load
+
+    msgs = _flight(tmp_path, "stall", 11.0, rates=esc_rates(VEH), fault_rotor=2, fault_kind="stall",
+                   fault_onset_s=8.0)
+    mp, clock = FakeMPState(streamrate=-1), Clock()
+    _load(mp, clock)
+    _feed(mp, clock, msgs)
+    lines = [(t, s) for t, s in mp.console.lines if "not spinning" in s]
+    assert lines and lines[0][1].startswith("FDI: motor 2 not spinning (") and 8.0 < lines[0][0] < 8.5, lines
