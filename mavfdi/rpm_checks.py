@@ -252,6 +252,11 @@ def rpm_step(st, cf, tn, t, dt, a_unloaded, a_mismatch):
     telemetry where fresh: ``rp_src``) and the slower checks' timers; queues a warning
     (``rp_al_code`` = ``a_unloaded`` / ``a_mismatch``) when one is due."""
     n = cf.n
+    if not st.rp_any:                      # no telemetry heard: every motor on its command
+        for i in range(n):
+            st.rp_uin[i] = st.u_cmd[i]
+            st.rp_src[i] = 0
+        return
     if not st.has_ucmd:
         return
     if not st.rp_uc_has or dt <= 0.0 or dt > tn.stale_s or not cf.tau_m > 0:
