@@ -235,3 +235,23 @@ def test_mavproxy_module_names_a_stalled_motor(tmp_path):
     _feed(mp, clock, msgs)
     lines = [(t, s) for t, s in mp.console.lines if "not spinning" in s]
     assert lines and lines[0][1].startswith("FDI: motor 2 not spinning (") and 8.0 < lines[0][0] < 8.5, lines
+
+
+def test_fault_forms_parse():
+    from mavfdi.commands.simulate_cmd import parse_fault_spec
+    assert parse_fault_spec("2:prop:0.8@10") == (2, 0.8, 10.0, 0.0, "prop")
+    assert parse_fault_spec("2:stall@10") == (2, 0.0, 10.0, 0.0, "stall")
+    assert parse_fault_spec("3:0.6@10+2") == (3, 0.6, 10.0, 2.0, "thrust")
+
+
+def test_bin_esc_rpm_nan_is_not_reported(tmp_path):
+    from mavfdi.sim.binlog import write_bin
+    r = simulate_flight(VEH, SimConfig(seed=17), 3.0, esc_rate_hz=10.0)
+    ch = VEH.motors[0].servo - 1
+    r.esc_rpm[::2, ch] = np.nan               # AP_ESC_Telem logs NaN when the ESC gave no rpm
+    a = read_log(write_bin(tmp_path / "n.bin", r), VEH).arrays
+    assert (a.esc_t.size, np.isfinite(a.esc_rpm[:, ch]).sum()) == (4 * len(r.esc_t), len(r.esc_t) // 2)
+    got = a.esc_rpm[np.isfinite(a.esc_rpm[:, ch]), ch]
+    np.testing.assert_array_equal(got, r.esc_rpm[1::2, ch])
+    det = Detector(VEH).run_arrays(a)
+    assert not [x for x in det.alerts if "not spinning" in x.text]
