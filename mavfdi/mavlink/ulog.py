@@ -533,7 +533,7 @@ def decode_ulog(path: Path, progress=None) -> Decoded:
     t0_us = int(min(firsts)) if firsts else 0
     p_t = np.array([t0_us if x < 0 else max(x, t0_us) for x in p_rows_t], np.int64)
     g_items = [(k, gyro[k]) for k in order]
-    parts = [v[0] for _, v in g_items] + [s_t, a_t, b_t, p_t]
+    parts = [v[0] for _, v in g_items] + [s_t, a_t, b_t, p_t, esc_t]
     allt = np.concatenate(parts) if parts else np.zeros(0, np.int64)
     rank = np.empty(len(allt), np.int64)
     rank[np.argsort(allt, kind="stable")] = np.arange(len(allt))
@@ -562,7 +562,9 @@ def decode_ulog(path: Path, progress=None) -> Decoded:
     dec.param = {"ofs": ofs[k + 3], "hdr": p_t / 1e6, "sysid": zp, "compid": zp,
                  "name": [r[0] for r in p_rows], "value": np.array([r[1] for r in p_rows], float)}
     dec.text = to_table([], *TEXT_COLS)
-    dec.esc = {"t_us": esc_t, "rpm": esc_rpm}
+    ze = np.zeros(len(esc_t), np.int64)
+    dec.esc = {"ofs": ofs[k + 4], "hdr": esc_t / 1e6, "sysid": ze, "compid": ze, "first": ze,
+               "rpm": esc_rpm.reshape(-1, 16)}
     dec.servo_source = servo_how
     dec.params_override = params_override
     if progress is not None:

@@ -778,12 +778,13 @@ def write_simulated_ulog(path, vehicle: Vehicle, sim_cfg, duration_s: float = 30
                          servo_hz: float = 50.0, jitter_s: float = 0.0, loss: float = 0.0, force: bool = False,
                          vehicle_file: bool = True, boot0_s: float = BOOT0_S, prearm_s: float = PREARM_S,
                          file_vehicle=None, sensor_combined: bool = True, rotor_rpm=None,
-                         sysid: int = 1, compid: int = 1) -> dict:
+                         sysid: int = 1, compid: int = 1, esc_hz: float = 0.0) -> dict:
     """Fly ``vehicle`` and write ``X.ulg`` (:func:`ulog_bytes`), ``X.toml`` (the vehicle
     file: ``file_vehicle`` when given, else the vehicle flown; not when ``vehicle_file``
     is false) and ``X.truth.json`` (onset in seconds since the log's start, the
     header's timestamp, which is also its first sample's).  ``rotor_rpm`` (times,
-    rpm) or a callable ``SimResult -> (times, rpm)`` adds esc_status.  Refuses to
+    rpm) or a callable ``SimResult -> (times, rpm)`` adds esc_status; so does
+    ``esc_hz`` > 0 (the simulator's ESC telemetry at that rate).  Refuses to
     overwrite any of them without ``force``.  Returns the truth dict."""
     from ..outputs import atomic_path, check_writable, write_json, write_text
     from .plant import simulate_flight
@@ -793,9 +794,11 @@ def write_simulated_ulog(path, vehicle: Vehicle, sim_cfg, duration_s: float = 30
     toml_p, truth_p = Path(f"{base}.toml"), Path(f"{base}.truth.json")
     for q in (p, truth_p) + ((toml_p,) if vehicle_file else ()):
         check_writable(q, force)
-    res = simulate_flight(vehicle, sim_cfg, duration_s, gyro_hz, servo_hz, jitter_s, loss)
+    res = simulate_flight(vehicle, sim_cfg, duration_s, gyro_hz, servo_hz, jitter_s, loss, esc_rate_hz=esc_hz)
     if callable(rotor_rpm):
         rotor_rpm = rotor_rpm(res)
+    elif rotor_rpm is None and res.esc_t is not None:     # the simulator's ESC telemetry, by motor
+        rotor_rpm = (res.esc_t, res.esc_rpm[:, [m.servo - 1 for m in vehicle.motors]])
     batt_v0 = sim_cfg.battery_v_start if sim_cfg.battery_v_start > 0 else 16.4
     params = px4_params(vehicle, batt_v0)
     w = flight_ulog(res, params, boot0_s=boot0_s, prearm_s=prearm_s, sensor_combined=sensor_combined,
