@@ -528,8 +528,17 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
     # or the command through the vehicle file's thrust curve
     result["vehicle"]["rotor_speed"] = counters["rotor_speed"]
     result["vehicle"]["esc_samples"] = counters["esc_samples"]
+    gains = [g for g in counters["rpm_gain"] if g is not None]
+    common = float(np.median(gains)) if len(gains) >= 3 else 1.0
+    if not tuning.rpm_gain_min <= common <= tuning.rpm_gain_max:
+        result["notes"].append(
+            f"ESC telemetry: every motor's Omega^2 is about {common:.3g} times what the model's thrust curve "
+            "gives (the model's rotor speeds are not this vehicle's): the rpm corrects the motors relative "
+            "to one another")
+    else:
+        common = 1.0
     bad = [(i + 1, g) for i, g in enumerate(counters["rpm_gain"])
-           if g is not None and not tuning.rpm_gain_min <= g <= tuning.rpm_gain_max]
+           if g is not None and not tuning.rpm_gain_min <= g / common <= tuning.rpm_gain_max]
     if bad:
         result["notes"].append(
             "ESC telemetry rpm not used on motor(s) " + ", ".join(str(i) for i, _ in bad) + ": it gives "

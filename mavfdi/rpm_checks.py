@@ -189,7 +189,11 @@ def rpm_on_esc(st, cf, tn, t, rpm_all):
         if er <= 0.0:
             st.rp_low[i] = 0
             continue
-        if r < tn.rpm_stall_frac * er:
+        # against the speed the command gives on this vehicle: the model's, times the other
+        # motors' common scale when that is known (a model with another Omega_max)
+        mg = _median_gain(st, n, i) if n >= 3 else np.nan
+        scale = math.sqrt(mg) if mg == mg and mg > 0.0 and not tn.rpm_gain_min <= mg <= tn.rpm_gain_max else 1.0
+        if r < tn.rpm_stall_frac * er * scale:
             st.rp_low[i] += 1
             continue                           # a stopped motor teaches no gain
         st.rp_low[i] = 0
@@ -247,6 +251,27 @@ def _median_others(st, n, i):
 
 
 @njit
+def _median_gain(st, n, i):
+    """Median of the gains of the motors other than ``i`` (all with ``i`` = -1) that have
+    one (NaN with none): the vehicle's common speed scale against its model."""
+    buf = np.empty(n)
+    k = 0
+    for j in range(n):
+        if j != i and st.rp_ghas[j] != 0 and st.rp_gain[j] == st.rp_gain[j]:
+            x = st.rp_gain[j]
+            m = k
+            while m > 0 and buf[m - 1] > x:
+                buf[m] = buf[m - 1]
+                m -= 1
+            buf[m] = x
+            k += 1
+    if k == 0:
+        return np.nan
+    h = k // 2
+    return buf[h] if k % 2 else 0.5 * (buf[h - 1] + buf[h])
+
+
+@njit
 def rpm_step(st, cf, tn, t, dt, a_unloaded, a_mismatch):
     """One gyro step: the lagged command, each motor's model input (``rp_uin``, from the
     telemetry where fresh: ``rp_src``) and the slower checks' timers; queues a warning
@@ -268,18 +293,27 @@ def rpm_step(st, cf, tn, t, dt, a_unloaded, a_mismatch):
         for i in range(n):
             st.rp_uc[i] += cm * (st.u_cmd[i] - st.rp_uc[i])
     mode = int(tn.rpm_mode)
+    # the vehicle's common scale: a model whose rotor speeds are not the vehicle's (no vehicle
+    # file: the default's Omega_max) has every gain off by one factor, which is no correction:
+    # then each motor takes its gain relative to the others' median (the speed differences
+    # between motors only)
+    med = _median_gain(st, n, -1) if n >= 3 else np.nan
+    common = 1.0
+    if med == med and not tn.rpm_gain_min <= med <= tn.rpm_gain_max:
+        common = med
     for i in range(n):
         st.rp_uin[i] = st.u_cmd[i]
         st.rp_src[i] = 0
         if mode == 0 or not rpm_fresh(st, tn, t, i):
             continue
+        g = st.rp_gain[i] / common
         if st.rp_low[i] > 0 or mode == 2:
-            st.rp_uin[i] = (st.rp_rpm[i] * RPM_TO_RAD_S) ** 2
+            st.rp_uin[i] = (st.rp_rpm[i] * RPM_TO_RAD_S) ** 2 / common
             st.rp_src[i] = 2 if mode == 2 else 3   # 2: held as measured, 3: a stopped motor
-        elif st.rp_ghas[i] != 0 and tn.rpm_gain_min <= st.rp_gain[i] <= tn.rpm_gain_max:
+        elif st.rp_ghas[i] != 0 and tn.rpm_gain_min <= g <= tn.rpm_gain_max:
             # (a gain outside its bounds is no correction but a wrong unit, e.g. eRPM not
             # divided by the pole pairs: the command is used, the checks still see the speed)
-            st.rp_uin[i] = st.u_cmd[i] * st.rp_gain[i]
+            st.rp_uin[i] = st.u_cmd[i] * g
             st.rp_src[i] = 1
     # the slower checks (airborne, armed, fresh, commanded above idle)
     if not (st.armed and st.airborne and st.has_ts and t - st.t_servo <= tn.stale_s):
@@ -296,11 +330,18 @@ def rpm_step(st, cf, tn, t, dt, a_unloaded, a_mismatch):
         ri = st.rp_ratio[i]
         med = _median_others(st, n, i) if n >= 3 else np.nan
         rel = ri / med - 1.0 if med == med and med > 0 else np.nan
-        if rel == rel and rel > tn.rpm_unloaded_frac:
+        # (a motor 2 x off the others is a wrong unit on its ESC, not a propeller)
+        if rel == rel and tn.rpm_unloaded_frac < rel < 1.0:
             st.rp_unl_s[i] += dt
         else:
             st.rp_unl_s[i] = 0.0
-        far = abs(ri - 1.0) > tn.rpm_mismatch_frac and (rel != rel or abs(rel) > 0.5 * tn.rpm_mismatch_frac)
+        # far from what the command gives on this vehicle: the model's speed, times the others'
+        # common scale when the model's rotor speeds are not the vehicle's
+        ref = 1.0
+        if med == med and med > 0 and not 0.5 <= med <= 2.0:
+            ref = med
+        far = abs(ri / ref - 1.0) > tn.rpm_mismatch_frac and (rel != rel or abs(rel) > 0.5 * tn.rpm_mismatch_frac)
+        far = far and (rel != rel or -0.5 < rel < 1.0)
         if far:
             st.rp_mis_s[i] += dt
         else:
@@ -316,7 +357,7 @@ def rpm_step(st, cf, tn, t, dt, a_unloaded, a_mismatch):
             st.rp_warned[i] |= 1
             st.rp_al_code = a_mismatch
             st.rp_al_rotor = i + 1
-            st.rp_al_f = ri - 1.0
+            st.rp_al_f = ri / ref - 1.0
 
 
 @njit

@@ -215,13 +215,22 @@ def test_measured_speed_removes_the_thrust_curve_error():
 
 
 def test_rpm_in_a_wrong_unit_is_not_used():
+    """One motor's ESC in another unit (eRPM: 7 pole pairs) is no correction: that motor runs
+    on its command.  Every motor's rpm off by one factor (a model whose Omega_max is not the
+    vehicle's, or every ESC in eRPM) corrects the motors relative to one another only."""
     r = simulate_flight(VEH, SimConfig(manoeuvre="moderate", seed=16), 10.0, esc_rate_hz=10.0)
-    erpm = SampleArrays(r.gyro_t, r.gyro, r.servo_t, r.servo, esc_t=r.esc_t, esc_rpm=r.esc_rpm * 7.0)
-    det = Detector(VEH).run_arrays(erpm)
-    assert det.rotor_speed == ["command"] * 4
+    one = r.esc_rpm.copy()
+    one[:, VEH.motors[1].servo - 1] *= 7.0
+    det = Detector(VEH).run_arrays(SampleArrays(r.gyro_t, r.gyro, r.servo_t, r.servo, esc_t=r.esc_t, esc_rpm=one))
+    assert det.rotor_speed == ["ESC telemetry", "command", "ESC telemetry", "ESC telemetry"]
     assert not [a for a in det.alerts if "not spinning" in a.text or "unloaded" in a.text]
-    ref = Detector(VEH).run_arrays(_arrays(r, esc=False))
-    np.testing.assert_allclose(det.f_hat, ref.f_hat)
+    right = Detector(VEH).run_arrays(_arrays(r, esc=True))
+    for k in (7.0, 0.2):
+        det = Detector(VEH).run_arrays(SampleArrays(r.gyro_t, r.gyro, r.servo_t, r.servo, esc_t=r.esc_t,
+                                                    esc_rpm=r.esc_rpm * k))
+        assert det.rotor_speed == ["ESC telemetry"] * 4
+        assert not [a for a in det.alerts if a.severity in ("WARNING", "CRITICAL")], det.alerts
+        np.testing.assert_allclose(det.f_hat, right.f_hat, atol=0.02)
 
 
 def test_mavproxy_module_names_a_stalled_motor(tmp_path):

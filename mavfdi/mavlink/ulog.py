@@ -25,7 +25,8 @@ pyulog (PX4's own parser) reads the file; this is its only user in mavfdi.  What
 * **Battery**: ``battery_status.voltage_v`` (instance 0).
 * **Rotor speed**: ``esc_status.esc[i].esc_rpm`` (mechanical rpm: PX4's ESC drivers divide
   the electrical rpm by the pole pairs, ``MOT_POLE_COUNT``), ESC i = motor i+1 unless the
-  report names its ``actuator_function`` (101.. = motor 1..), by output channel.
+  report names its ``actuator_function`` (101.. = motor 1..), by output channel.  Not in
+  HITL or SITL logs, where PX4's simulator interface makes the rpm up from the command.
 * **Hover thrust**: the median of ``hover_thrust_estimate`` (PX4's in-flight estimate) where
   it is valid, over ``MPC_THR_HOVER`` (a setting, often left at its default 0.5).
 * **Parameters**: the initial values (``ULog.initial_parameters``) at the log's start and
@@ -64,8 +65,9 @@ ARMED_STATES = (2, 3)
 PWM_RANGE = (800.0, 2200.0)
 #: Full scale of the UAVCAN ESC raw command (UAVCAN_EC_MAX's default).
 UAVCAN_FULL_SCALE = 8191.0
-#: Parameters PX4 has that the vehicle model reads, besides :data:`PARAMS_KEPT`.
-PX4_PARAMS = frozenset(["SYS_AUTOSTART", "MAV_TYPE", "PWM_MAIN_MIN", "PWM_MAIN_MAX", "MOT_POLE_COUNT"])
+#: Parameters PX4 has that the vehicle model reads, besides :data:`PARAMS_KEPT` (SYS_HITL: see
+#: :func:`_simulated_esc`).
+PX4_PARAMS = frozenset(["SYS_AUTOSTART", "MAV_TYPE", "PWM_MAIN_MIN", "PWM_MAIN_MAX", "MOT_POLE_COUNT", "SYS_HITL"])
 
 
 def is_ulog(head: bytes) -> bool:
@@ -241,6 +243,18 @@ def _choose_outputs(outputs: list, motors, params: dict, notes: list[str]):
         _, d, out = best["pwm"]
         notes.append("motor commands: no PWM_MAIN_FUNCn motor map and no actuator_motors; motor i on output i")
         return _pwm_result(d, out)
+    return None
+
+
+def _simulated_esc(params: dict, info: dict) -> str | None:
+    """Why this log's esc_status is no measurement (None when it may be one): in HITL
+    (``SYS_HITL``) and in SITL PX4's simulator interface writes esc_status itself, with an
+    rpm proportional to the command (a fixed 6000 rpm at full command), not a rotor's speed."""
+    if int(params.get("SYS_HITL", 0)) in (1, 2):
+        return f"hardware-in-the-loop (SYS_HITL={int(params['SYS_HITL'])})"
+    hw = str(info.get("ver_hw", ""))
+    if "SITL" in hw.upper():
+        return f"a software-in-the-loop simulation (ver_hw {hw})"
     return None
 
 
@@ -511,7 +525,11 @@ def decode_ulog(path: Path, progress=None) -> Decoded:
         b_v = _series(d, "voltage_v") if "voltage_v" in d.data else np.full(len(b_t), np.nan)
     esc_t, esc_rpm = np.zeros(0, np.int64), np.zeros((0, 16))
     if "esc_status" in by:
-        esc_t, esc_rpm = _esc_rows(by["esc_status"][0], chan_of_motor)
+        fake = _simulated_esc(params, u.msg_info_dict)
+        if fake:
+            dec.notes.append(f"esc_status ignored: {fake}, whose ESC rpm PX4 makes up from the command")
+        else:
+            esc_t, esc_rpm = _esc_rows(by["esc_status"][0], chan_of_motor)
 
     # ------------------------------------------------------ parameters
     keep = PARAMS_KEPT | PX4_PARAMS
