@@ -101,3 +101,16 @@ def test_a_truncated_ulog_gives_what_it_can(tmp_path):
     r = run_mavfdi("analyze", str(p), "--json", str(tmp_path / "cut.json"))
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "cut.json").is_file()
+
+
+def test_legacy_px4_sdlog2_log_is_read():
+    """An excerpt (its first 14 s) of a real PX4 sdlog2 .px4log: a coaxial octocopter, IMU
+    GyroX.., OUT0 Out0..7, a TIME record before each group, STAT.ArmS, SYS_AUTOSTART 12001."""
+    d = read_log(DATA / "px4-legacy-octo-coax-excerpt.px4log", load_vehicle(None))
+    assert d.time_source.startswith("dataflash TIME.StartTime")
+    assert d.gyro_rate_hz == pytest.approx(83, rel=0.05) and d.servo_rate_hz == pytest.approx(42, rel=0.05)
+    assert np.median(d.arrays.servo[d.arrays.servo[:, 0] > 1200, :8], axis=0).min() > 1300   # 8 motors flying
+    armed = [e for e in d.arrays.events if isinstance(e, ArmedSample)]
+    assert armed and armed[0].armed
+    r = analyze_file(DATA / "px4-legacy-octo-coax-excerpt.px4log")
+    assert r["vehicle"]["frame"] == "octa-quad-x" and "SYS_AUTOSTART=12001" in r["vehicle"]["detail"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from pathlib import Path
 
@@ -31,6 +32,11 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
     dividing eRPM by the pole pairs: a float, NaN when the ESC gave none, in ArduPilot
     4.x; older logs' int32 "e" field of rpm * 100 comes out of DFReader already divided
     by 100).  Time: TimeUS (or old TimeMS), the boot clock; no wrap.
+
+    PX4's sdlog2 logs (``.px4log``, the same framing): IMU GyroX/Y/Z, OUT0 Out0..Out7
+    (the main outputs, us), STAT.ArmS (PX4's arming_state: 2 armed, 3 armed with an
+    error), BATT.V, PARM; their records carry no time: each takes the TIME.StartTime
+    (us, boot clock) written before its group.
     """
     from .dialect import DFReader   # here: a .tlog is read without pymavlink
     dec = Decoded()
@@ -58,7 +64,8 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
     while True:
         boot_ev = None
         try:
-            m = r.recv_match(type=["IMU", "RCOU", "PARM", "EV", "ARM", "MSG", "BAT", "CURR", "ESC"])
+            m = r.recv_match(type=["IMU", "RCOU", "PARM", "EV", "ARM", "MSG", "BAT", "CURR", "ESC",
+                                   "TIME", "OUT0", "STAT", "BATT"])
         except Exception as exc:  # noqa: BLE001
             dec.notes.append(f"dataflash reader stopped: {type(exc).__name__}: {exc}".splitlines()[0])
             break
@@ -70,6 +77,16 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
         if progress is not None and n % 5000 == 0:
             progress(min(0.99, getattr(r, "percent", 0.0) / 100.0))
         tus = getattr(m, "TimeUS", None)
+        if name == "TIME":       # PX4's sdlog2 (.px4log): a TIME record before each group of records
+            tus = getattr(m, "StartTime", None)
+            if tus is not None:
+                last_boot = int(tus)
+                clock_name = clock_name or "TIME.StartTime (PX4 sdlog2)"
+                if dec.t0 is None:
+                    dec.t0 = last_boot / 1e6
+            continue
+        if clock_name is not None and clock_name.startswith("TIME.") and last_boot is not None:
+            tus = last_boot      # an sdlog2 record has the time of the TIME before it
         if tus is not None:
             boot, clock_name = int(tus), clock_name or "TimeUS"
         else:
@@ -90,7 +107,27 @@ def decode_dataflash(path: Path, kind: str, progress) -> Decoded:
         if name == "IMU":
             if getattr(m, "I", 0) != 0 or boot is None:
                 continue
-            g_rows.append((n, boot / 1e6, 0, 0, boot, float(m.GyrX), float(m.GyrY), float(m.GyrZ)))
+            if hasattr(m, "GyrX"):
+                g = (float(m.GyrX), float(m.GyrY), float(m.GyrZ))
+            else:                 # PX4 sdlog2's IMU: GyroX..Z
+                g = (float(m.GyroX), float(m.GyroY), float(m.GyroZ))
+            g_rows.append((n, boot / 1e6, 0, 0, boot) + g)
+        elif name == "OUT0":      # PX4 sdlog2: the main outputs Out0..Out7 (us)
+            if boot is None:
+                continue
+            pwm = [0] * 16
+            for i in range(8):
+                v = getattr(m, f"Out{i}", None)
+                if v is not None and math.isfinite(float(v)):
+                    pwm[i] = int(round(float(v)))
+            s_rows.append((n, boot / 1e6, 0, 0, boot, tuple(pwm)))
+        elif name == "STAT":      # PX4 sdlog2: ArmS is PX4's arming_state (2 armed, 3 armed with error)
+            h_rows.append((n, (boot if boot is not None else boot_ev) / 1e6, 0, 0)
+                          + (armed_hb if int(m.ArmS) in (2, 3) else disarmed_hb))
+        elif name == "BATT":      # PX4 sdlog2: V in volts
+            volts = getattr(m, "V", None)
+            if boot is not None and volts is not None:
+                bat_rows.append((n, boot / 1e6, 0, 0, float(volts)))
         elif name == "RCOU":
             if boot is None:
                 continue
