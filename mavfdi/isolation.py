@@ -112,7 +112,18 @@ This module generalises that to any frame a vehicle file describes:
 
 The steps are compiled functions over the detector's state record
 (:data:`STATE_FIELDS`), written once and called by the live and the batch
-path alike (:mod:`mavfdi.jit`).
+path alike (:mod:`mavfdi.jit`).  One step, :func:`isolation_update`, calls in
+order: :func:`residual_update` (eq 21's residual and the weights),
+:func:`rotor_fits` (eqs 25/28 per rotor), :func:`fhat_normal_equations` and
+:func:`fhat_update` (f-hat), :func:`result_start`; while learning,
+:func:`baseline_learn` (:func:`baseline_finish` at its end); then the tests of
+eq (23): :func:`corroborate_update` (rough models), :func:`fast_test`,
+:func:`slow_test`, :func:`cusum_update` and :func:`cusum_test`; a command fault
+defers them (:func:`defer_to_command`); :func:`persistence_update` (with the
+limit rule's count, :func:`limit_rule_track`), :func:`ambiguity_test`,
+:func:`verdict_update` (the hysteresis; :func:`limit_rule_passed`,
+:func:`corroboration_passed`), :func:`drift_update`, :func:`baseline_track`
+and :func:`result_update`.
 """
 
 from __future__ import annotations
@@ -654,19 +665,15 @@ def drift_update(st, cf, tn, dt, r):
         st.t_lag = st.t_run
 
 
+# ----------------------------------------------------------------- one step, in its parts
+# isolation_update (at the end) calls these in order; each reads and writes the state record.
 @njit
-def _corroborated(st, tn, rotor):
-    return rotor >= 0 and st.t_run - st.t_corr[rotor] <= tn.corroborate_s
-
-
-@njit
-def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
-    """One step.  ``Jw`` (3,) N m (eq 21's left side), ``u`` (n,) (rad/s)^2 as the
-    observer used it, ``tau_cmd`` (3,) = B u and ``tau_act`` (3,) = J omega' +
-    omega x J omega (the body's actual torque), N m.  Writes the ``res_*``,
-    ``f_hat``, ``z``, ``z_axis``, ``f_sigma`` fields."""
+def residual_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
+    """The residual of eq (21), ``r = J w - tau0 ts``, low-passed over ``residual_tau_s``
+    (``r_f``, the fast test's) and ``slow_tau_s`` (``r_s``, the slow test's); the per-axis
+    inverse variances of the two tests, ``z_axis``, and this step's columns ``C`` (N m per
+    unit loss) and ``CW`` (= W C).  Returns ts, the factor on the trim at this step's thrust."""
     n = cf.n
-    st.t_run += dt
     a = _ew(dt, tn.residual_tau_s)
     a_s = _ew(dt, tn.slow_tau_s)
     # The trim torque at this step's thrust: a CG offset, a tilted motor, a rotor that
@@ -684,7 +691,7 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
             st.r_f[j] += a * (r_raw - st.r_f[j])
             st.r_s[j] += a_s * (r_raw - st.r_s[j])
     st.has_rf = True
-    r, rs = st.r_f, st.r_s
+    r = st.r_f
     # Per-axis variance: learned disturbance + model error in manoeuvres + floor.
     for j in range(3):
         tau_dev = min(abs(tau_act[j] - st.act0[j]), abs(tau_cmd[j] - st.cmd0[j]))
@@ -700,21 +707,34 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         for j in range(3):
             C[j, i] = cf.B[j, i] * u[i]
             CW[j, i] = C[j, i] * st.inv_var[j]
-    # Two tests of the generalised eq (23): fast (residual_tau_s) for large
-    # losses, slow (slow_tau_s, against the slow residual's own learned level)
-    # for small ones, which band-limited gusts would otherwise hide.
-    single_rotor_fit_into(C, r, st.inv_var, n, st.theta, st.chi2, st.sd_f)
-    single_rotor_fit_into(C, rs, st.inv_var_s, n, st.theta_s, st.chi2_s, st.sd_s)
+    return ts
+
+
+@njit
+def rotor_fits(st, n):
+    """The single-rotor fits (generalised eqs 25/28) of the two tests of the generalised
+    eq (23): fast (``r_f``) for large losses, slow (``r_s``, against the slow residual's
+    own learned level) for small ones, which band-limited gusts would otherwise hide;
+    and the loss each rotor's fit reads the trim drift as (``drift_th``).  Returns the
+    best rotor of each and its z = sqrt(chi2): (best_f, best_s, z_f, z_s)."""
+    C = st.C
+    single_rotor_fit_into(C, st.r_f, st.inv_var, n, st.theta, st.chi2, st.sd_f)
+    single_rotor_fit_into(C, st.r_s, st.inv_var_s, n, st.theta_s, st.chi2_s, st.sd_s)
     drift_loss_sd_into(C, st.inv_var_s, st.var_t, n, st.drift_th)
     best_f = argmax_last(st.chi2, n, -1)
     best_s = argmax_last(st.chi2_s, n, -1)
-    z_f = math.sqrt(st.chi2[best_f])
-    z_s = math.sqrt(st.chi2_s[best_s])
-    # f-hat: exponentially weighted normal equations, fast and slow; the slow one
-    # is reported, and restarts from the fast one when they disagree (a change),
-    # so steps are followed quickly and steady losses averaged.  The named
-    # rotor's own loss is sized from the roll and pitch rows only (d, h): yaw is
-    # the least well modelled axis (rotor drag, yaw-rate damping are not in eq 5).
+    return best_f, best_s, math.sqrt(st.chi2[best_f]), math.sqrt(st.chi2_s[best_s])
+
+
+@njit
+def fhat_normal_equations(st, cf, tn, dt, ts, n):
+    """f-hat's exponentially weighted normal equations (eqs 25/28 over time), fast
+    (``f_tau_s``) and slow (a running mean since the last change, up to ``f_slow_tau_s``):
+    ``G``, ``g`` over the three axes, and the named rotor's own roll/pitch rows (``dd``,
+    ``hh``), of the ESO's residual and (``dd_d``, ``hd``) of the direct residual.
+    The named rotor's own loss is sized from the roll and pitch rows only: yaw is
+    the least well modelled axis (rotor drag, yaw-rate damping are not in eq 5)."""
+    C, CW, r = st.C, st.CW, st.r_f
     af = _ew(dt, tn.f_tau_s)
     afs = _ew(dt, tn.f_slow_tau_s)
     if st.has_G:
@@ -767,6 +787,14 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
                 st.G[i, m] += af * (gcm - st.G[i, m])
                 st.Gs[i, m] += afs * (gcm - st.Gs[i, m])
     st.has_G = True
+
+
+@njit
+def fhat_update(st, tn, dt, best_f, n):
+    """f-hat from the normal equations: the named rotor (the fault held, else the fast
+    test's best) by its own roll/pitch fit, every other rotor by the pair fit with it
+    (eqs 25/28).  The slow estimate is reported, and restarts from the fast one when
+    they disagree (a change), so steps are followed quickly and steady losses averaged."""
     named = st.fault_rotor if st.fault_rotor >= 0 else best_f
     conditional_losses_into(st.G, st.g, named, n, st.th_fast)
     conditional_losses_into(st.Gs, st.gs, named, n, st.th_slow)
@@ -812,100 +840,134 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     # estimate downwards; a value above 1 reads "stronger than the model".
     for i in range(n):
         st.f_hat[i] = 1.0 - min(max(st.th_slow[i], -0.5), 1.0)
-    # the strongest test in the fast test's units: z_threshold is the detection line
-    # of each (the slow test's z and the CUSUM scaled to it)
+
+
+@njit
+def result_start(st, tn, best_f, z_f, z_s):
+    """The step's result before the tests: z, the strongest test in the fast test's units
+    (z_threshold is the detection line of each: the slow test's z and the CUSUM scaled
+    to it), and the 1-sigma of the fast test's best rotor's loss."""
     st.z = max(z_f, z_s * tn.z_threshold / tn.z_slow_threshold)
     den_best = 0.0
     for j in range(3):
-        den_best += C[j, best_f] ** 2 * st.inv_var[j]
+        den_best += st.C[j, best_f] ** 2 * st.inv_var[j]
     st.f_sigma = 1.0 / math.sqrt(den_best) if den_best > 0 else np.inf
     st.res_status = S_LEARNING
     st.res_rotor = -1
     st.res_alt = -1
 
-    # --- settle, then learn the baseline (a fault is a change)
-    if st.t_run < tn.settle_s:
-        st.iso_state = S_LEARNING
-        return
-    if not st.baseline_ready:
-        # tau0 is still 0 here, so r and rs are the filtered J w itself.
-        st.nl += 1
-        for i in range(n):
-            st.s_u[i] += u[i]
-        for j in range(3):
-            st.s_sum[j] += r[j]
-            st.s_sumsq[j] += r[j] * r[j]
-            st.s_sum_s[j] += rs[j]
-            st.s_sumsq_s[j] += rs[j] * rs[j]
-            st.s_act[j] += tau_act[j]
-            st.s_actsq[j] += tau_act[j] * tau_act[j]
-            st.s_cmdsq[j] += tau_cmd[j] * tau_cmd[j]
-            st.s_xy[j] += tau_act[j] * tau_cmd[j]
-            st.s_cmd[j] += tau_cmd[j]
-        if st.t_run >= tn.settle_s + tn.learn_s and st.nl >= tn.learn_min_samples:
-            nl = st.nl
-            for j in range(3):
-                mean = st.s_sum[j] / nl
-                mean_s = st.s_sum_s[j] / nl
-                st.tau0[j] = mean
-                st.act0[j] = st.s_act[j] / nl
-                st.cmd0[j] = st.s_cmd[j] / nl
-                syy = max(st.s_actsq[j] / nl - st.act0[j] ** 2, 0.0)
-                st.kxx[j] = max(st.s_cmdsq[j] / nl - st.cmd0[j] ** 2, 0.0)
-                st.kxy[j] = st.s_xy[j] / nl - st.act0[j] * st.cmd0[j]
-                k = _kappa(st, cf, j)
-                st.var_a[j] = max(syy - 2.0 * k * st.kxy[j] + k * k * st.kxx[j], 0.0)
-                st.var_d[j] = max(st.s_sumsq[j] / nl - mean ** 2, 0.0)
-                # The slow residual varies little within a window of two of its time
-                # constants, so its spread about the window's own mean misses what the
-                # test will see next: rs - tau0 also carries the trim's error, the
-                # standard error of a mean over learn_s of a residual with gusts down to
-                # DC, sigma^2 trim_corr_s / learn_s (trim_var, as start_trim_fit).  Without it
-                # the slow level starts 2-3 times too low and a gust at the end of the
-                # warm-up reads as a small loss.
-                se2 = 0.0 if cf.cal_on else trim_var(st, cf, tn, j)
-                st.var_s[j] = max(st.s_sumsq_s[j] / nl - mean_s ** 2, 0.0) + se2
-            # the mean rotor input the trim was learned at (a calibrated vehicle starts
-            # from its calibrated trim scaled by it, not from what it flies with at take-off)
-            st.um0 = _mean_u(st.s_u, n) / nl
-            if not st.trim_done:
-                start_trim_fit(st, cf, tn, n)
-            if cf.cal_on:
-                for j in range(3):
-                    st.tau0[j] = cf.cal_tau0n[j] * st.um0
-            for j in range(3):
-                st.r_f[j] = r[j] - st.tau0[j]
-                st.r_s[j] = rs[j] - st.tau0[j]
-                st.tau0_f[j] = st.tau0[j]
-            st.baseline_ready = True
-            st.learned_s = 0.0
-            st.learned_f_s = 0.0
-        return
 
-    # --- generalised eq (23) with persistence.  Until the baseline has seen warm_s
-    # of healthy flight its disturbance level is a rough estimate, so the
-    # threshold starts higher (x sqrt(warm_s / learned)) and relaxes.
-    if cf.rough:
-        corroborate_update(st, cf, tn, tau_act, tau_cmd)
+@njit
+def baseline_learn(st, cf, tn, u, tau_cmd, tau_act, n):
+    """Settled, no baseline yet: sum the learning window's moments; at its end (after
+    ``learn_s`` and ``learn_min_samples``) set the baseline (:func:`baseline_finish`).
+    tau0 is still 0 here, so r and rs are the filtered J w itself."""
+    r, rs = st.r_f, st.r_s
+    st.nl += 1
+    for i in range(n):
+        st.s_u[i] += u[i]
+    for j in range(3):
+        st.s_sum[j] += r[j]
+        st.s_sumsq[j] += r[j] * r[j]
+        st.s_sum_s[j] += rs[j]
+        st.s_sumsq_s[j] += rs[j] * rs[j]
+        st.s_act[j] += tau_act[j]
+        st.s_actsq[j] += tau_act[j] * tau_act[j]
+        st.s_cmdsq[j] += tau_cmd[j] * tau_cmd[j]
+        st.s_xy[j] += tau_act[j] * tau_cmd[j]
+        st.s_cmd[j] += tau_cmd[j]
+    if st.t_run >= tn.settle_s + tn.learn_s and st.nl >= tn.learn_min_samples:
+        baseline_finish(st, cf, tn, n)
+
+
+@njit
+def baseline_finish(st, cf, tn, n):
+    """The end of the learning window: the trims (tau0, act0, cmd0), the disturbance
+    levels of both tests, kappa and the unexplained torque's level (rough models), the
+    mean rotor input um0, and the start trim's reading (:func:`start_trim_fit`)."""
+    r, rs = st.r_f, st.r_s
+    nl = st.nl
+    for j in range(3):
+        mean = st.s_sum[j] / nl
+        mean_s = st.s_sum_s[j] / nl
+        st.tau0[j] = mean
+        st.act0[j] = st.s_act[j] / nl
+        st.cmd0[j] = st.s_cmd[j] / nl
+        syy = max(st.s_actsq[j] / nl - st.act0[j] ** 2, 0.0)
+        st.kxx[j] = max(st.s_cmdsq[j] / nl - st.cmd0[j] ** 2, 0.0)
+        st.kxy[j] = st.s_xy[j] / nl - st.act0[j] * st.cmd0[j]
+        k = _kappa(st, cf, j)
+        st.var_a[j] = max(syy - 2.0 * k * st.kxy[j] + k * k * st.kxx[j], 0.0)
+        st.var_d[j] = max(st.s_sumsq[j] / nl - mean ** 2, 0.0)
+        # The slow residual varies little within a window of two of its time
+        # constants, so its spread about the window's own mean misses what the
+        # test will see next: rs - tau0 also carries the trim's error, the
+        # standard error of a mean over learn_s of a residual with gusts down to
+        # DC, sigma^2 trim_corr_s / learn_s (trim_var, as start_trim_fit).  Without it
+        # the slow level starts 2-3 times too low and a gust at the end of the
+        # warm-up reads as a small loss.
+        se2 = 0.0 if cf.cal_on else trim_var(st, cf, tn, j)
+        st.var_s[j] = max(st.s_sumsq_s[j] / nl - mean_s ** 2, 0.0) + se2
+    # the mean rotor input the trim was learned at (a calibrated vehicle starts
+    # from its calibrated trim scaled by it, not from what it flies with at take-off)
+    st.um0 = _mean_u(st.s_u, n) / nl
+    if not st.trim_done:
+        start_trim_fit(st, cf, tn, n)
+    if cf.cal_on:
+        for j in range(3):
+            st.tau0[j] = cf.cal_tau0n[j] * st.um0
+    for j in range(3):
+        st.r_f[j] = r[j] - st.tau0[j]
+        st.r_s[j] = rs[j] - st.tau0[j]
+        st.tau0_f[j] = st.tau0[j]
+    st.baseline_ready = True
+    st.learned_s = 0.0
+    st.learned_f_s = 0.0
+
+
+@njit
+def warm_factor(st, tn):
+    """Until the baseline has seen ``warm_s`` of healthy flight its disturbance level is a
+    rough estimate, so the thresholds start higher (x sqrt(warm_s / learned)) and relax."""
     learned = tn.learn_s + st.learned_s
-    warm = max(1.0, math.sqrt(tn.warm_s / learned))
-    over_f = (z_f > tn.z_threshold * warm
-              and st.theta[best_f] > tn.min_loss + tn.drift_k_fast * st.drift_th[best_f])
-    # The slow residual restarts with a (re)start; its test waits until it has
-    # averaged over two of its time constants, as its learned level assumes.
-    slow_ready = st.t_run >= tn.settle_s + 2.0 * tn.slow_tau_s
-    # ... and, like the CUSUM, only a loss beyond what this vehicle's trim drift explains
-    # (drift_k of its learned spread in loss units): drift-sized deviations are no fault
-    over_sl = (slow_ready and z_s > tn.z_slow_threshold * warm
-               and st.theta_s[best_s] > tn.min_loss + tn.drift_k * st.drift_th[best_s])
-    # A small loss is a step that stays; a gust is band-limited and averages out.  A
-    # CUSUM per rotor of the slow test's signed statistic (the weighted projection of
-    # the slow residual on the rotor's column, sigmas) accumulates a lasting offset:
-    # its drift is half a min_loss loss's statistic (the classic k = shift / 2), never
-    # under cusum_k, and it counts in units of slow_tau_s (about one independent
-    # sample of the slow residual).
+    return max(1.0, math.sqrt(tn.warm_s / learned))
+
+
+@njit
+def fast_test(st, tn, warm, best_f, z_f):
+    """The fast test (generalised eq 23, large losses): the best rotor's z over
+    ``z_threshold`` and its loss beyond ``min_loss`` plus ``drift_k_fast`` of what the
+    trim drift reads as for it."""
+    return (z_f > tn.z_threshold * warm
+            and st.theta[best_f] > tn.min_loss + tn.drift_k_fast * st.drift_th[best_f])
+
+
+@njit
+def slow_ready(st, tn):
+    """The slow residual restarts with a (re)start; its test waits until it has averaged
+    over two of its time constants, as its learned level assumes."""
+    return st.t_run >= tn.settle_s + 2.0 * tn.slow_tau_s
+
+
+@njit
+def slow_test(st, tn, warm, best_s, z_s, ready):
+    """The slow test (generalised eq 23, small losses): over ``z_slow_threshold`` and,
+    like the CUSUM, only a loss beyond what this vehicle's trim drift explains (drift_k
+    of its learned spread in loss units): drift-sized deviations are no fault."""
+    return (ready and z_s > tn.z_slow_threshold * warm
+            and st.theta_s[best_s] > tn.min_loss + tn.drift_k * st.drift_th[best_s])
+
+
+@njit
+def cusum_update(st, tn, dt, warm, ready, n):
+    """A small loss is a step that stays; a gust is band-limited and averages out.  A
+    CUSUM per rotor of the slow test's signed statistic (the weighted projection of
+    the slow residual on the rotor's column, sigmas) accumulates a lasting offset:
+    its drift is half a min_loss loss's statistic (the classic k = shift / 2), never
+    under cusum_k, and it counts in units of slow_tau_s (about one independent
+    sample of the slow residual).  Returns the rotor with the largest sum."""
     best_c = 0
-    if tn.cusum_h > 0 and slow_ready:
+    if tn.cusum_h > 0 and ready:
         for i in range(n):
             sd = st.sd_s[i]
             k = max(tn.cusum_k, 0.5 * tn.min_loss * sd)
@@ -915,35 +977,95 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
             st.cu[i] = min(max(st.cu[i] + dt / tn.slow_tau_s * (th * sd / warm - k), 0.0),
                            tn.cusum_cap * tn.cusum_h)
         best_c = argmax_last(st.cu, n, -1)
-    prev = st.iso_state
-    held = prev == S_FAULT or prev == S_AMBIG
+    return best_c
+
+
+@njit
+def cusum_test(st, tn, best_c, held):
+    """The CUSUM over ``cusum_h`` (a fault held now counts only when the CUSUM declared
+    it, ``cu_hold``); raises the step's z to the CUSUM's, scaled so that z_threshold is
+    its line."""
     over_cu = tn.cusum_h > 0 and st.cu[best_c] > tn.cusum_h and (st.cu_hold or not held)
     if tn.cusum_h > 0:
         st.z = max(st.z, tn.z_threshold * st.cu[best_c] / tn.cusum_h)
-    over = over_f or over_sl or over_cu
-    if over_f or not (over_sl or over_cu):
-        best, th_b, ch = best_f, st.theta, st.chi2
-    elif over_sl:
-        best, th_b, ch = best_s, st.theta_s, st.chi2_s
-    else:
-        best, th_b, ch = best_c, st.theta_s, st.chi2_s
-    second = argmax_last(ch, n, best) if n > 1 else -1
-    if st.iso_defer:
-        # A command fault (mavfdi.command_checks) owns the verdict: its motor's command,
-        # not its thrust, is what changed, and the residual it makes is no thrust loss.
-        # Nothing is declared, held or learned; when it ends, a thrust fault needs its
-        # full persistence again.
-        st.over_s = 0.0
-        st.ev_s = 0.0
-        st.under_s = 0.0
-        st.amb_res_s = 0.0
-        st.iso_state = S_SUSPECT if over else S_HEALTHY
-        st.fault_rotor = -1
-        st.cu_hold = False
-        st.alt_rotor = -1
-        st.res_status = st.iso_state
-        st.res_rotor = best if over else -1
-        return
+    return over_cu
+
+
+@njit
+def defer_to_command(st, over, best):
+    """A command fault (mavfdi.command_checks) owns the verdict: its motor's command,
+    not its thrust, is what changed, and the residual it makes is no thrust loss.
+    Nothing is declared, held or learned; when it ends, a thrust fault needs its
+    full persistence again."""
+    st.over_s = 0.0
+    st.ev_s = 0.0
+    st.under_s = 0.0
+    st.amb_res_s = 0.0
+    st.iso_state = S_SUSPECT if over else S_HEALTHY
+    st.fault_rotor = -1
+    st.cu_hold = False
+    st.alt_rotor = -1
+    st.res_status = st.iso_state
+    st.res_rotor = best if over else -1
+
+
+@njit
+def limit_rule_track(st):
+    """The limit rule's count while the test is over: from the step it went over, the
+    servo samples that arrive (``sv_over``), and whether an output was at a limit of its
+    range then (``sv_lim``)."""
+    if st.over_s == 0.0:
+        st.sv_over = 0              # the samples that arrive from now on are counted
+        st.sv_seen = st.servo_t
+        st.sv_lim = st.servo_lim
+        st.over_ratio = 0.0
+    elif st.servo_t != st.sv_seen:
+        st.sv_over += 1
+        st.sv_seen = st.servo_t
+
+
+@njit
+def limit_rule_passed(st, tn):
+    """When an output of the command the test went over on was at a limit (or the mixer
+    was swinging), a fault waits for ``persist_servo_samples`` newer samples: a clipped
+    output can leave its limit between samples, and a swinging one passes through
+    commands the model never sees.  Evidence of ``limit_waive_ratio`` times the
+    threshold since the test went over does not wait (a total loss)."""
+    return (not st.sv_lim or st.sv_over >= tn.persist_servo_samples
+            or st.over_ratio >= tn.limit_waive_ratio)
+
+
+@njit
+def corroboration_passed(st, cf, tn, best, second, ambiguous):
+    """A rough model's fault needs the body's word (:func:`corroborate_update`) on the
+    rotor named, or on its alternative when the pair is ambiguous."""
+    return (not cf.rough or _corroborated(st, tn, best)
+            or (ambiguous and _corroborated(st, tn, second)))
+
+
+@njit
+def _corroborated(st, tn, rotor):
+    return rotor >= 0 and st.t_run - st.t_corr[rotor] <= tn.corroborate_s
+
+
+@njit
+def ambiguity_test(st, tn, best, second, th_b, ch):
+    """Ambiguous: the second rotor explains nearly as much (``ambiguity_ratio``) *and* the
+    data do not tell them apart (the best fit beats the second's by less than
+    ``ambiguity_margin_z`` sigmas).  A strong fault is named even when an axis inflated
+    by the manoeuvre makes the ratio high: the residual's sign on the other axes still
+    tells.  ``th_b``, ``ch``: the losses and chi2 of the test that chose ``best``."""
+    return (second >= 0 and ch[second] >= tn.ambiguity_ratio * ch[best]
+            and th_b[second] > tn.min_loss
+            and ch[best] - ch[second] < tn.ambiguity_margin_z * tn.ambiguity_margin_z)
+
+
+@njit
+def persistence_update(st, tn, dt, over, z_f, z_s, warm, ready):
+    """How long the test has been over (``over_s``), the hold that grows faster on strong
+    evidence (``ev_s``), how long it has been under (``under_s``).  The hold does not
+    grow while the servo command is stale (``servo_gap``: the residual may be the
+    model's)."""
     if over and st.servo_gap:
         pass                     # a stale command: the residual may be the model's; hold
     elif over:
@@ -951,18 +1073,11 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         # sample after lost ones spans the gap (0.12 s at 25 Hz with two lost), and the
         # observer's step over it is a transient that would otherwise be a fault at once.
         hold_dt = min(dt, tn.persist_step_frac * tn.persist_s)
-        if st.over_s == 0.0:
-            st.sv_over = 0              # the samples that arrive from now on are counted
-            st.sv_seen = st.servo_t
-            st.sv_lim = st.servo_lim
-            st.over_ratio = 0.0
-        elif st.servo_t != st.sv_seen:
-            st.sv_over += 1
-            st.sv_seen = st.servo_t
+        limit_rule_track(st)
         st.over_s += hold_dt
         # the hold (ev_s) grows faster on strong evidence: z / (persist_rate_from x threshold),
         # 1 to persist_rate_max
-        ratio = max(z_f / (tn.z_threshold * warm), (z_s / (tn.z_slow_threshold * warm)) if slow_ready else 0.0)
+        ratio = max(z_f / (tn.z_threshold * warm), (z_s / (tn.z_slow_threshold * warm)) if ready else 0.0)
         st.over_ratio = max(st.over_ratio, ratio)
         st.ev_s += hold_dt * min(max(ratio / tn.persist_rate_from, 1.0), tn.persist_rate_max)
         st.under_s = 0.0
@@ -970,19 +1085,18 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         st.under_s += dt
         st.over_s = 0.0
         st.ev_s = 0.0
-    # Ambiguous: the second rotor explains nearly as much (ratio) *and* the data do not
-    # tell them apart (the best fit beats the second's by less than
-    # ambiguity_margin_z sigmas).  A strong fault is named even when an axis
-    # inflated by the manoeuvre makes the ratio high: the residual's sign on the
-    # other axes still tells.
-    ambiguous = (second >= 0 and ch[second] >= tn.ambiguity_ratio * ch[best]
-                 and th_b[second] > tn.min_loss
-                 and ch[best] - ch[second] < tn.ambiguity_margin_z * tn.ambiguity_margin_z)
+
+
+@njit
+def verdict_update(st, cf, tn, dt, over, held, ambiguous, best, second, by_cusum):
+    """The status with hysteresis: a suspect held for ``persist_s`` (and never shorter than
+    one servo interval), past the limit rule and, on a rough model, corroborated, is a
+    fault (or an ambiguity); a fault keeps its rotor until the test has been under for
+    ``clear_s``; a held ambiguity is resolved once the data name one of the pair for
+    ``persist_s``.  ``by_cusum``: only the CUSUM is over."""
     if over:
         if held:
-            # a declared fault keeps its rotor until it clears; a held ambiguity is
-            # resolved once the data name one of the pair for persist_s
-            if prev == S_AMBIG and not ambiguous and (best == st.fault_rotor or best == st.alt_rotor):
+            if st.iso_state == S_AMBIG and not ambiguous and (best == st.fault_rotor or best == st.alt_rotor):
                 st.amb_res_s += dt
                 if st.amb_res_s >= tn.persist_s:
                     st.iso_state = S_FAULT
@@ -993,21 +1107,13 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         elif ambiguous and st.over_s < tn.persist_s + tn.ambiguity_wait_s:
             st.iso_state = S_SUSPECT     # a moment for the data to name one of the pair
         elif (st.ev_s >= tn.persist_s and st.over_s >= min(tn.persist_s, st.servo_dt)
-              and (not st.sv_lim or st.sv_over >= tn.persist_servo_samples
-                   or st.over_ratio >= tn.limit_waive_ratio)
-              and (not cf.rough or _corroborated(st, tn, best)
-                   or (ambiguous and _corroborated(st, tn, second)))):
-            # (never shorter than one servo interval: within it the model has run on
-            # one command, which a lagged or late sample makes a brief residual; and
-            # only once persist_servo_samples fresh commands have not explained the
-            # residual away: between samples the body follows commands the model has
-            # not seen yet, and an output leaving a limit or a swinging mixer moves it
-            # hard; evidence of limit_waive_ratio times the threshold since the test went
-            # over does not wait)
+              and limit_rule_passed(st, tn) and corroboration_passed(st, cf, tn, best, second, ambiguous)):
+            # (never shorter than one servo interval: within it the model has run on one
+            # command, which a lagged or late sample makes a brief residual)
             st.iso_state = S_AMBIG if ambiguous else S_FAULT
             st.fault_rotor = best
             st.alt_rotor = second if ambiguous else -1
-            st.cu_hold = not (over_f or over_sl)
+            st.cu_hold = by_cusum
         else:
             st.iso_state = S_SUSPECT
     elif not (held and st.under_s < tn.clear_s):   # a fault holds until clear for clear_s
@@ -1016,55 +1122,66 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         st.alt_rotor = -1
         st.amb_res_s = 0.0
         if held:
-            # a cleared fault starts the CUSUM afresh: what it summed was the fault's
-            # (a loss the fast or slow test found and held; its residual decays for
-            # seconds after a recovery, above the CUSUM's drift)
-            for i in range(n):
+            # a cleared fault starts the CUSUM afresh: what it summed was the fault's (a
+            # loss the fast or slow test found and held; its residual decays for seconds
+            # after a recovery, above the CUSUM's drift)
+            for i in range(cf.n):
                 st.cu[i] = 0.0
         st.cu_hold = False
 
-    drift_update(st, cf, tn, dt, r)
 
-    # Baseline and disturbance levels keep tracking while healthy and the residual
-    # is unremarkable (both tests under learn_gate of their thresholds): a loss too
-    # small to trip the test must not be learned into the baseline.  The trims
-    # follow slowly (baseline_tau_s); the levels are a running mean until warm.
-    if st.iso_state == S_HEALTHY and _under(tn, z_f, z_s, st.cu[best_c], tn.learn_gate):
-        st.learned_s += dt
-        bm = 1.0 - math.exp(-dt / tn.baseline_tau_s)
-        bv = max(bm, dt / (tn.learn_s + st.learned_s))
-        # f-hat's trim learns from the quietest steps only (trim_f_gate): its running mean
-        # weights a young trim's steps heavily, and a loss not yet declared (a 20 %
-        # loss in strong gusts can take 2 s) would be averaged into it
-        quiet = _under(tn, z_f, z_s, st.cu[best_c], tn.trim_f_gate)
+@njit
+def baseline_track(st, cf, tn, dt, u, tau_cmd, tau_act, ts, z_f, z_s, cu_best, n):
+    """Baseline and disturbance levels keep tracking while healthy and the residual
+    is unremarkable (every test under ``learn_gate`` of its threshold): a loss too
+    small to trip the test must not be learned into the baseline.  The trims
+    follow slowly (``baseline_tau_s``); the levels are a running mean until warm."""
+    if not (st.iso_state == S_HEALTHY and _under(tn, z_f, z_s, cu_best, tn.learn_gate)):
+        return
+    r, rs = st.r_f, st.r_s
+    st.learned_s += dt
+    bm = 1.0 - math.exp(-dt / tn.baseline_tau_s)
+    bv = max(bm, dt / (tn.learn_s + st.learned_s))
+    # f-hat's trim learns from the quietest steps only (trim_f_gate): its running mean
+    # weights a young trim's steps heavily, and a loss not yet declared (a 20 %
+    # loss in strong gusts can take 2 s) would be averaged into it
+    quiet = _under(tn, z_f, z_s, cu_best, tn.trim_f_gate)
+    if quiet:
+        st.learned_f_s += dt
+    bf = max(bm, dt / (tn.learn_s + st.learned_f_s))
+    for j in range(3):
+        # (the residual against tau0_f is r + (tau0 - tau0_f) ts)
         if quiet:
-            st.learned_f_s += dt
-        bf = max(bm, dt / (tn.learn_s + st.learned_f_s))
+            st.tau0_f[j] += bf * (r[j] + (st.tau0[j] - st.tau0_f[j]) * ts) * ts
+        st.tau0[j] += bm * r[j] * ts      # r's gradient in tau0 is -ts
+        da = tau_act[j] - st.act0[j]
+        dc = tau_cmd[j] - st.cmd0[j]
+        e = da - st.kappa[j] * dc
+        st.var_a[j] += bv * (e * e - st.var_a[j])
+        st.kxy[j] += bv * (da * dc - st.kxy[j])
+        st.kxx[j] += bv * (dc * dc - st.kxx[j])
+        _kappa(st, cf, j)
+        st.act0[j] += bm * da
+        st.cmd0[j] += bm * (tau_cmd[j] - st.cmd0[j])
+        st.var_d[j] += bv * (r[j] * r[j] - st.var_d[j])
+        st.var_s[j] += bv * (rs[j] * rs[j] - st.var_s[j])
+    st.um0 += bm * (_mean_u(u, n) - st.um0)
+    if cf.cal_on:
+        # the trim may follow a CG change, but only within the calibrated band
         for j in range(3):
-            # (the residual against tau0_f is r + (tau0 - tau0_f) ts)
-            if quiet:
-                st.tau0_f[j] += bf * (r[j] + (st.tau0[j] - st.tau0_f[j]) * ts) * ts
-            st.tau0[j] += bm * r[j] * ts      # r's gradient in tau0 is -ts
-            da = tau_act[j] - st.act0[j]
-            dc = tau_cmd[j] - st.cmd0[j]
-            e = da - st.kappa[j] * dc
-            st.var_a[j] += bv * (e * e - st.var_a[j])
-            st.kxy[j] += bv * (da * dc - st.kxy[j])
-            st.kxx[j] += bv * (dc * dc - st.kxx[j])
-            _kappa(st, cf, j)
-            st.act0[j] += bm * da
-            st.cmd0[j] += bm * (tau_cmd[j] - st.cmd0[j])
-            st.var_d[j] += bv * (r[j] * r[j] - st.var_d[j])
-            st.var_s[j] += bv * (rs[j] * rs[j] - st.var_s[j])
-        st.um0 += bm * (_mean_u(u, n) - st.um0)
-        if cf.cal_on:
-            # the trim may follow a CG change, but only within the calibrated band
-            for j in range(3):
-                c0 = cf.cal_tau0n[j] * st.um0
-                band = cf.cal_bandn[j] * st.um0
-                st.tau0[j] = min(max(st.tau0[j], c0 - band), c0 + band)
-                st.tau0_f[j] = min(max(st.tau0_f[j], c0 - band), c0 + band)
+            c0 = cf.cal_tau0n[j] * st.um0
+            band = cf.cal_bandn[j] * st.um0
+            st.tau0[j] = min(max(st.tau0[j], c0 - band), c0 + band)
+            st.tau0_f[j] = min(max(st.tau0_f[j], c0 - band), c0 + band)
 
+
+@njit
+def result_update(st, tn, dt, held, best):
+    """The step's result: status, rotor and alternative, and how long a fault has been
+    held.  A large loss is sized from the direct residual (``total_loss_theta``): the
+    ESO's w is still slewing towards it, and then limit-cycles about it.  So is a loss the
+    direct fit sees ``f_change`` larger than the ESO's does (w still on its way: the
+    first alert of a total loss would otherwise read a healthy-looking 87 %)."""
     s = st.iso_state
     st.held_s = st.held_s + dt if (s == S_FAULT or s == S_AMBIG) and held else 0.0
     st.res_status = s
@@ -1074,15 +1191,66 @@ def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
         st.res_rotor = best
     if s == S_AMBIG:
         st.res_alt = st.alt_rotor
-    # A large loss is sized from the direct residual (total_loss_theta): the ESO's w
-    # is still slewing towards it, and then limit-cycles about it.  So is a loss the
-    # direct fit sees f_change larger than the ESO's does (w still on its way: the
-    # first alert of a total loss would otherwise read a healthy-looking 87 %).
     sz = st.res_rotor
     if sz >= 0 and st.dd_d[sz] > 0:
         thd = st.hd[sz] / st.dd_d[sz]
         if thd >= tn.total_loss_theta or thd - (1.0 - st.f_hat[sz]) > tn.f_change:
             st.f_hat[sz] = 1.0 - min(max(thd, -0.5), 1.0)
+
+
+@njit
+def isolation_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
+    """One step.  ``Jw`` (3,) N m (eq 21's left side), ``u`` (n,) (rad/s)^2 as the
+    observer used it, ``tau_cmd`` (3,) = B u and ``tau_act`` (3,) = J omega' +
+    omega x J omega (the body's actual torque), N m.  Writes the ``res_*``,
+    ``f_hat``, ``z``, ``z_axis``, ``f_sigma`` fields.  The parts, in order: residual
+    and weights, the fits, f-hat, then (settled, the baseline learned) the tests of the
+    generalised eq (23), persistence and the verdict, the trim drift and the baseline."""
+    n = cf.n
+    st.t_run += dt
+    ts = residual_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act)
+    best_f, best_s, z_f, z_s = rotor_fits(st, n)
+    fhat_normal_equations(st, cf, tn, dt, ts, n)
+    fhat_update(st, tn, dt, best_f, n)
+    result_start(st, tn, best_f, z_f, z_s)
+
+    # --- settle, then learn the baseline (a fault is a change)
+    if st.t_run < tn.settle_s:
+        st.iso_state = S_LEARNING
+        return
+    if not st.baseline_ready:
+        baseline_learn(st, cf, tn, u, tau_cmd, tau_act, n)
+        return
+
+    # --- the tests of the generalised eq (23), with persistence
+    if cf.rough:
+        corroborate_update(st, cf, tn, tau_act, tau_cmd)
+    warm = warm_factor(st, tn)
+    over_f = fast_test(st, tn, warm, best_f, z_f)
+    ready = slow_ready(st, tn)
+    over_sl = slow_test(st, tn, warm, best_s, z_s, ready)
+    best_c = cusum_update(st, tn, dt, warm, ready, n)
+    held = st.iso_state == S_FAULT or st.iso_state == S_AMBIG
+    over_cu = cusum_test(st, tn, best_c, held)
+    over = over_f or over_sl or over_cu
+    # the rotor of the test that is over (the fast one first)
+    if over_f or not (over_sl or over_cu):
+        best, th_b, ch = best_f, st.theta, st.chi2
+    elif over_sl:
+        best, th_b, ch = best_s, st.theta_s, st.chi2_s
+    else:
+        best, th_b, ch = best_c, st.theta_s, st.chi2_s
+    second = argmax_last(ch, n, best) if n > 1 else -1
+    if st.iso_defer:
+        defer_to_command(st, over, best)
+        return
+    persistence_update(st, tn, dt, over, z_f, z_s, warm, ready)
+    ambiguous = ambiguity_test(st, tn, best, second, th_b, ch)
+    verdict_update(st, cf, tn, dt, over, held, ambiguous, best, second, not (over_f or over_sl))
+
+    drift_update(st, cf, tn, dt, st.r_f)
+    baseline_track(st, cf, tn, dt, u, tau_cmd, tau_act, ts, z_f, z_s, st.cu[best_c], n)
+    result_update(st, tn, dt, held, best)
 
 
 @njit
