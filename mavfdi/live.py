@@ -82,7 +82,7 @@ from .mavlink.enums import (MAV_AUTOPILOT_INVALID, MAV_CMD_SET_MESSAGE_INTERVAL,
                             MAV_STATE_ACTIVE, MAV_TYPE_ONBOARD_CONTROLLER)
 from .mavlink.enums import MAV_SEVERITY as SEVERITY
 from .jit import new_record
-from .monitor import Detector, on_gyro, on_servo
+from .monitor import ROW_ROTOR, Detector, on_gyro, on_servo
 from .monitor import warm as warm_detector
 from .samples import ClockReset, GyroSample, ServoSample
 from .tuning import Tuning
@@ -759,7 +759,7 @@ class LiveMonitor:
             fv.status = STATUS_BY_CODE[sc]
             self._emit({"type": "status", "t_wall": round(now, 3), "sysid": fv.sysid,
                         "t_s": round(t, 3), "status": fv.status.value,
-                        "rotor": int(det.last_row[2]) or None,
+                        "rotor": int(det.last_row[ROW_ROTOR]) or None,
                         "f_hat": [round(float(x), 4) for x in det.f_hat]})
             self._tell_start_trim(fv, now)
         if code > 0:

@@ -48,6 +48,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
+from types import MappingProxyType
 
 import numpy as np
 
@@ -106,12 +108,51 @@ def param_event(name: str) -> tuple[int, int] | None:
         return EV_OUTPUT_FUNCTION, out
     return None
 
-#: history row: t status rotor z f_sigma | f_hat (n) | w k l eps z_axis (3 each) | alt
-ROW_FIXED = 5 + 16
+
+# ------------------------------------------------------------------- history rows
+# One step is one history row of floats (``row_width(n)`` of them), written by the
+# compiled step (:func:`_write_row`) and read by name everywhere else
+# (:func:`row_layout`, :func:`history_columns`, :meth:`Step.from_row`).  The layout:
+#
+#   t_s status rotor z f_sigma | f_hat (n) | w k l eps z_axis (3 each) | alt_rotor
+#
+# Fields before f_hat sit at fixed positions (ROW_*); the fields after it at
+# ``row_tail(n)`` plus their TAIL_* offset.  rotor and alt_rotor are 1-based, 0 = none.
+ROW_T, ROW_STATUS, ROW_ROTOR, ROW_Z, ROW_F_SIGMA, ROW_F_HAT = 0, 1, 2, 3, 4, 5
+TAIL_W, TAIL_K, TAIL_L, TAIL_EPS, TAIL_Z_AXIS, TAIL_ALT = 0, 3, 6, 9, 12, 15
+ROW_FIXED = ROW_F_HAT + TAIL_ALT + 1        # every field but f_hat: 5 + 16
+
+#: the alert rows of :func:`run_batch`: (t, alert code, status, rotor, alt, f)
+AL_T, AL_CODE, AL_STATUS, AL_ROTOR, AL_ALT, AL_F = range(6)
+AL_WIDTH = 6
 
 
 def row_width(n: int) -> int:
+    """Floats in a history row of an ``n``-motor vehicle."""
     return ROW_FIXED + n
+
+
+def row_tail(n: int) -> int:
+    """Where the fields after f_hat start in the row of an ``n``-motor vehicle."""
+    return ROW_F_HAT + n
+
+
+@lru_cache(maxsize=None)
+def row_layout(n: int) -> MappingProxyType:
+    """Every field of a history row of an ``n``-motor vehicle by name: its index (scalar
+    fields) or slice (vectors), ``row[..., row_layout(n)["rotor"]]``."""
+    o = row_tail(n)
+    return MappingProxyType({
+        "t_s": ROW_T, "status": ROW_STATUS, "rotor": ROW_ROTOR, "z": ROW_Z, "f_sigma": ROW_F_SIGMA,
+        "f_hat": slice(ROW_F_HAT, o), "w": slice(o + TAIL_W, o + TAIL_W + 3),
+        "k": slice(o + TAIL_K, o + TAIL_K + 3), "l": slice(o + TAIL_L, o + TAIL_L + 3),
+        "eps": slice(o + TAIL_EPS, o + TAIL_EPS + 3), "z_axis": slice(o + TAIL_Z_AXIS, o + TAIL_Z_AXIS + 3),
+        "alt_rotor": o + TAIL_ALT})
+
+
+#: history_columns' names, in row order, and those held as integers
+ROW_FIELDS = ("t_s", "status", "rotor", "z", "f_sigma", "f_hat", "w", "k", "l", "eps", "z_axis", "alt_rotor")
+_INT_FIELDS = ("status", "rotor", "alt_rotor")
 
 
 # ------------------------------------------------------------------- records
@@ -518,32 +559,32 @@ def _write_row(st, cf, status, running):
     """The step as a history row (layout of :func:`history_columns`)."""
     n = cf.n
     row = st.row
-    o = 5 + n
-    row[0] = st.t_gyro
-    row[1] = status
+    o = ROW_F_HAT + n                   # row_tail(n)
+    row[ROW_T] = st.t_gyro
+    row[ROW_STATUS] = status
     if running:
-        row[2] = st.res_rotor + 1 if st.res_rotor >= 0 else 0
-        row[3] = st.z
-        row[4] = st.f_sigma
+        row[ROW_ROTOR] = st.res_rotor + 1 if st.res_rotor >= 0 else 0
+        row[ROW_Z] = st.z
+        row[ROW_F_SIGMA] = st.f_sigma
         for i in range(n):
-            row[5 + i] = st.f_hat[i]
+            row[ROW_F_HAT + i] = st.f_hat[i]
         for j in range(3):
-            row[o + 12 + j] = st.z_axis[j]
-        row[o + 15] = st.res_alt + 1 if st.res_alt >= 0 else 0
+            row[o + TAIL_Z_AXIS + j] = st.z_axis[j]
+        row[o + TAIL_ALT] = st.res_alt + 1 if st.res_alt >= 0 else 0
     else:
-        row[2] = 0
-        row[3] = 0.0
-        row[4] = np.nan
+        row[ROW_ROTOR] = 0
+        row[ROW_Z] = 0.0
+        row[ROW_F_SIGMA] = np.nan
         for i in range(n):
-            row[5 + i] = 1.0
+            row[ROW_F_HAT + i] = 1.0
         for j in range(3):
-            row[o + 12 + j] = 0.0
-        row[o + 15] = 0
+            row[o + TAIL_Z_AXIS + j] = 0.0
+        row[o + TAIL_ALT] = 0
     for j in range(3):
-        row[o + j] = st.w[j]
-        row[o + 3 + j] = observer_gain_k(st, cf, j)
-        row[o + 6 + j] = observer_gain_l(st, cf, j)
-        row[o + 9 + j] = st.eps[j]
+        row[o + TAIL_W + j] = st.w[j]
+        row[o + TAIL_K + j] = observer_gain_k(st, cf, j)
+        row[o + TAIL_L + j] = observer_gain_l(st, cf, j)
+        row[o + TAIL_EPS + j] = st.eps[j]
 
 
 @njit
@@ -634,9 +675,9 @@ def on_gyro(st, cf, tn, t, wx, wy, wz):
         status = S_FAULT
         st.status = status
         _write_row(st, cf, status, running)
-        st.row[1] = S_FAULT
-        st.row[2] = st.cc_rotor + 1
-        st.row[5 + cf.n + 15] = 0
+        st.row[ROW_STATUS] = S_FAULT
+        st.row[ROW_ROTOR] = st.cc_rotor + 1
+        st.row[ROW_F_HAT + cf.n + TAIL_ALT] = 0
         return command_alert_update(st, t, st.cc_kind, st.cc_rotor + 1, st.cc_value)
     if status == S_FAULT or status == S_AMBIG:
         pend = command_pending(st, cf, tn, t)
@@ -644,10 +685,10 @@ def on_gyro(st, cf, tn, t, wx, wy, wz):
             status = S_SUSPECT
             st.status = status
             _write_row(st, cf, status, running)
-            st.row[1] = S_SUSPECT
-            st.row[2] = pend + 1
-            st.row[5 + cf.n + 15] = 0
-            return alert_update(st, tn, t, status, pend + 1, 0, st.row[5 + pend])
+            st.row[ROW_STATUS] = S_SUSPECT
+            st.row[ROW_ROTOR] = pend + 1
+            st.row[ROW_F_HAT + cf.n + TAIL_ALT] = 0
+            return alert_update(st, tn, t, status, pend + 1, 0, st.row[ROW_F_HAT + pend])
     st.status = status
     _write_row(st, cf, status, running)
     if status == S_HEALTHY and st.al_kind == A_SUSPECT and command_pending(st, cf, tn, t) >= 0:
@@ -655,9 +696,9 @@ def on_gyro(st, cf, tn, t, wx, wy, wz):
         # motors nominal": the servo sample showing the pin has moved the residual into
         # the model, and the output's own check decides (stuck, or nothing once it moves).
         return A_NONE
-    rotor = int(st.row[2])
-    f = st.row[4 + rotor] if rotor > 0 else 1.0
-    return alert_update(st, tn, t, status, rotor, int(st.row[5 + cf.n + 15]), f)
+    rotor = int(st.row[ROW_ROTOR])
+    f = st.row[ROW_F_HAT + rotor - 1] if rotor > 0 else 1.0
+    return alert_update(st, tn, t, status, rotor, int(st.row[ROW_F_HAT + cf.n + TAIL_ALT]), f)
 
 
 @njit
@@ -710,12 +751,12 @@ def run_batch(S, C, T, gyro_t, gyro, servo_t, servo, ev_t, ev_kind, ev_val, out,
             if code > 0:
                 if nal < alerts_out.shape[0]:
                     rotor = st.al_rotor
-                    alerts_out[nal, 0] = tg
-                    alerts_out[nal, 1] = code
-                    alerts_out[nal, 2] = st.status
-                    alerts_out[nal, 3] = rotor
-                    alerts_out[nal, 4] = st.al_alt
-                    alerts_out[nal, 5] = st.al_f
+                    alerts_out[nal, AL_T] = tg
+                    alerts_out[nal, AL_CODE] = code
+                    alerts_out[nal, AL_STATUS] = st.status
+                    alerts_out[nal, AL_ROTOR] = rotor
+                    alerts_out[nal, AL_ALT] = st.al_alt
+                    alerts_out[nal, AL_F] = st.al_f
                 nal += 1
     return rows, nal
 
@@ -780,7 +821,7 @@ def compile_steps(S: np.ndarray, C: np.ndarray, T: np.ndarray) -> None:
     _batt_param(s, 0, 16.8)
     _clock_reset(s)
     run_batch(s, C, T, np.zeros(1), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 16)), np.zeros(0),
-              np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((1, ROW_FIXED + NMAX)), np.zeros((1, 6)))
+              np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((1, ROW_FIXED + NMAX)), np.zeros((1, AL_WIDTH)))
 
 
 _compiled = False
@@ -832,11 +873,11 @@ class Step:
 
     @staticmethod
     def from_row(row: np.ndarray, n: int) -> "Step":
-        o = 5 + n
-        return Step(float(row[0]), STATUS_BY_CODE[int(row[1])], int(row[2]), row[5:o].copy(),
-                    row[o:o + 3].copy(), row[o + 3:o + 6].copy(), row[o + 6:o + 9].copy(),
-                    row[o + 9:o + 12].copy(), float(row[3]), row[o + 12:o + 15].copy(), float(row[4]),
-                    int(row[o + 15]))
+        c = row_layout(n)
+        return Step(float(row[c["t_s"]]), STATUS_BY_CODE[int(row[c["status"]])], int(row[c["rotor"]]),
+                    row[c["f_hat"]].copy(), row[c["w"]].copy(), row[c["k"]].copy(), row[c["l"]].copy(),
+                    row[c["eps"]].copy(), float(row[c["z"]]), row[c["z_axis"]].copy(), float(row[c["f_sigma"]]),
+                    int(row[c["alt_rotor"]]))
 
 
 class History:
@@ -878,14 +919,14 @@ class History:
 
 
 def history_columns(a: np.ndarray, n: int) -> dict[str, np.ndarray]:
-    """Split history rows (N, 5 + n + 16), the layout the steps write, into columns."""
-    o = 5 + n
-    return {
-        "t_s": a[:, 0], "status": a[:, 1].astype(int), "rotor": a[:, 2].astype(int),
-        "z": a[:, 3], "f_sigma": a[:, 4], "f_hat": a[:, 5:5 + n],
-        "w": a[:, o:o + 3], "k": a[:, o + 3:o + 6], "l": a[:, o + 6:o + 9],
-        "eps": a[:, o + 9:o + 12], "z_axis": a[:, o + 12:o + 15], "alt_rotor": a[:, o + 15].astype(int),
-    }
+    """Split history rows (N, row_width(n)), the layout the steps write, into columns by
+    name (:data:`ROW_FIELDS`); one row (row_width(n),) gives one value per field."""
+    layout = row_layout(n)
+    out = {}
+    for name in ROW_FIELDS:
+        v = a[..., layout[name]]
+        out[name] = v.astype(int) if name in _INT_FIELDS else v
+    return out
 
 
 @dataclass
@@ -977,7 +1018,7 @@ class Detector:
     @property
     def f_hat(self) -> np.ndarray:
         """The last step's f-hat (n,), a view: copy to keep."""
-        return self._row[5:5 + self.n]
+        return self._row[row_layout(self.n)["f_hat"]]
 
     @property
     def start_trim(self) -> dict | None:
@@ -1161,7 +1202,7 @@ class Detector:
         cap = 256
         while True:
             snapshot = self._s.copy()
-            al = np.empty((cap, 6))
+            al = np.empty((cap, AL_WIDTH))
             rows, nal = run_batch(self._s, self._c, self._t, gyro_t, gyro, servo_t, servo, ev_t, ev_k, ev_v,
                                   out, al)
             if nal <= cap:
@@ -1170,6 +1211,6 @@ class Detector:
             cap = nal
         self.n_steps += rows
         self.history.extend(out[:rows])
-        self.alerts.extend(make_alert(int(a[1]), float(a[0]), int(a[2]), int(a[3]), int(a[4]), a[5])
-                           for a in al[:nal])
+        self.alerts.extend(make_alert(int(a[AL_CODE]), float(a[AL_T]), int(a[AL_STATUS]), int(a[AL_ROTOR]),
+                                      int(a[AL_ALT]), a[AL_F]) for a in al[:nal])
         return self

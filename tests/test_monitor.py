@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 
 from mavfdi.isolation import STATUS_CODES, Status
-from mavfdi.monitor import Detector
+from mavfdi.monitor import (ROW_FIELDS, ROW_ROTOR, Detector, Step, history_columns, row_layout, row_tail,
+                            row_width)
 from mavfdi.samples import ArmedSample, ClockReset, ParamSample, SampleArrays
 from mavfdi.sim.plant import SimConfig, simulate_flight
 from mavfdi.tuning import RANGES, Tuning, tuning_record
 from mavfdi.vehicle import load_vehicle
 
-KEYS = ("t_s", "status", "rotor", "z", "f_sigma", "f_hat", "w", "k", "l", "eps", "z_axis", "alt_rotor")
+KEYS = ROW_FIELDS
 
 
 def flight(frame="quad-x-450", rates=(200.0, 50.0), duration=14.0, lag=0.02, **cfg):
@@ -126,3 +127,30 @@ def test_tuning_outside_its_range_is_refused():
         Tuning(baseline_tau_s=0.0)
     with pytest.raises(ValueError, match="min_loss"):
         Tuning(min_loss=1.5)
+
+
+@pytest.mark.parametrize("n", [4, 6, 8, 12])
+def test_history_row_layout_covers_the_row_once(n):
+    """Every field of a history row has its own positions, and together they fill the row."""
+    used = []
+    for name in ROW_FIELDS:
+        where = row_layout(n)[name]
+        used += list(range(row_width(n)))[where] if isinstance(where, slice) else [where]
+    assert sorted(used) == list(range(row_width(n)))
+    assert row_layout(n)["f_hat"] == slice(5, row_tail(n))
+
+
+def test_a_step_reads_its_row_by_name():
+    veh, a = flight(fault_rotor=2, fault_f=0.5, fault_onset_s=8.0, duration=10.0, seed=3)
+    det = Detector(veh).run_arrays(a)
+    h = det.history.arrays()
+    last = det.last
+    assert last.rotor == 2 == int(det.last_row[ROW_ROTOR]) == h["rotor"][-1]
+    one = history_columns(det.last_row, veh.n_motors)
+    for name in ROW_FIELDS:
+        assert np.array_equal(one[name], h[name][-1], equal_nan=True), name
+    again = Step.from_row(det.last_row, veh.n_motors)
+    assert (again.t_s, again.status, again.z, again.f_sigma) == (last.t_s, last.status, last.z, last.f_sigma)
+    assert last.status.value == "fault" and last.t_s == h["t_s"][-1] and last.z == h["z"][-1]
+    assert np.array_equal(last.f_hat, h["f_hat"][-1]) and np.array_equal(det.f_hat, h["f_hat"][-1])
+    assert np.array_equal(last.z_axis, h["z_axis"][-1]) and last.alt_rotor == h["alt_rotor"][-1]
