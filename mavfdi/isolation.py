@@ -92,7 +92,7 @@ This module generalises that to any frame a vehicle file describes:
   it contains; the smaller does not.  Manoeuvres raise the uncertainty, not an
   alarm.
 
-* **A rough model needs the body's word** (issue 10).  With no vehicle file (the
+* **A rough model needs the body's word.**  With no vehicle file (the
   built-in default, or a frame from the log's parameters with preset inertia and
   coefficients) the commanded torque of the model is not what the airframe makes:
   on a real ArduCopter log its roll and pitch swing by 0.3-0.6 N m for seconds
@@ -538,7 +538,7 @@ def _kappa(st, cf, j):
 
 @njit
 def start_trim_fit(st, cf, tn, n):
-    """A loss that was there before the detector started (issue 10): the baseline learns
+    """A loss that was there before the detector started: the baseline learns
     the trim torque tau0 as "normal", so a rotor weak from take-off never shows in the
     test.  At the end of the first learning, read tau0 (less the calibrated trim, if
     any) as a single-rotor loss, r = -c_i theta with c_i = B_i u_i at the learning's
@@ -832,8 +832,8 @@ def fhat_update(st, tn, dt, best_f, n):
     # model_error_frac^2 of what the named rotor explains, more of the averaged
     # residual.  Otherwise the pair fit's noise (its columns are close to collinear
     # with the named rotor's) would swing a healthy rotor's f-hat to 0.4 while
-    # another one fails.  This acts in healthy flight too (the leading rotor is then
-    # the best fit), which also lowers the healthy f-hat noise figure of bench.
+    # another one fails.  This acts in healthy flight too (the best fit is then
+    # the named rotor), which also lowers the healthy f-hat noise figure of bench.
     cap_second_losses(st.Gs, st.gs, named, st.alt_rotor, n, tn.z_threshold ** 2, tn.model_error_frac,
                       0.5 * tn.min_loss, st.th_slow)
     # f-hat in [0, 1.5]: clipping at 1 would bias the mean of a noisy healthy

@@ -26,22 +26,22 @@ RANGES = {
     "model_error_frac": (0.0, 10.0), "sigma_floor_frac": (1e-6, 10.0), "stale_s": _POS,
     "airborne_frac": (0.0, 2.0), "landed_frac": (0.0, 1.0), "pwm_invalid_us": (1.0, 65536.0),
     "rate_tau_s": _POS, "hover_thrust_default": (0.01, 1.0), "learn_min_samples": (1.0, 1e9), "learn_s": _POS,
-    # total losses (issue 11)
+    # total losses
     "total_loss_theta": (0.0, 1.0), "ambiguity_margin_z": (0.0, 1000.0), "ambiguity_wait_s": (0.0, 10.0),
-    # command-level checks (issue 11, mavfdi.command_checks)
+    # command-level checks (mavfdi.command_checks)
     "cmd_pin_s": (0.0, 10.0), "cmd_min_samples": (1.0, 1000.0), "cmd_pin_frac": (0.01, 1.0),
     "cmd_pin_gap_us": (0.0, 500.0), "cmd_frozen_s": (0.01, 60.0), "cmd_frozen_tol_us": (0.0, 100.0),
     "cmd_frozen_move_us": (1.0, 1000.0), "cmd_clear_s": (0.0, 60.0), "cmd_stopped_band_us": (0.0, 500.0),
     "cmd_frozen_samples": (2.0, 1000.0), "cmd_frozen_edge_us": (0.0, 200.0),
-    # rough models (issue 10)
+    # rough models
     "corroborate_z": (0.0, 100.0), "corroborate_s": (0.0, 60.0), "servo_gap_factor": (0.0, 100.0),
     "servo_typical_n": (0.0, 32.0),
-    # issue 14: the f-hat restart hold and the evidence-weighted persistence
+    # the f-hat restart hold and the evidence-weighted persistence
     "f_change_hold_s": (0.0, 10.0), "f_change_now": (1.0, 100.0), "persist_rate_max": (1.0, 10.0),
     "persist_rate_from": (1.0, 100.0), "persist_step_frac": (0.01, 1.0), "alert_total_f": (0.0, 0.5),
-    # round 2, session 7: the slow test's CUSUM
+    # the slow test's CUSUM
     "cusum_h": (0.0, 100.0), "cusum_k": (0.1, 10.0), "cusum_cap": (1.0, 10.0),
-    # round 2, session 8: the limit rule and f-hat's own trim; session 9: the swing and the waiver
+    # the limit rule, f-hat's own trim, the mixer's swing and the limit rule's waiver
     "persist_servo_samples": (0.0, 10.0), "servo_limit_frac": (0.0, 0.5), "trim_f_gate": (0.0, 1.0),
     "servo_swing_frac": (0.05, 2.0), "limit_waive_ratio": (1.0, 100.0),
     "trim_min_loss": (0.0, 1.0), "trim_ratio": (1.0, 100.0), "trim_cos2": (0.0, 1.0),
@@ -49,7 +49,7 @@ RANGES = {
     # the vehicle's trim drift
     "drift_tau_s": _POS, "drift_prior_s": (0.0, 1e6), "drift_memory_s": _POS, "drift_clip": (1.0, 100.0),
     "drift_lag_s": _POS, "drift_k": (0.0, 100.0), "drift_k_fast": (0.0, 100.0), "drift_prior_frac": (0.0, 1.0), "drift_prior_yaw_frac": (0.0, 1.0),
-    # battery voltage compensation (issue 10)
+    # battery voltage compensation
     "battery_stale_s": _POS, "battery_ratio_min": (0.01, 1.0), "battery_ratio_max": (1.0, 10.0),
 }
 
@@ -149,11 +149,11 @@ class Tuning:
     #: Threshold of the slow test, sigmas of the slow residual's learned level.
     #: Lower than the fast one: averaged over 1 s the statistic is close to
     #: Gaussian, while the fast one sees manoeuvre transients with heavy tails.
-    #: 4.25, was 4 (round 2, session 11, ``benchmarks/alarm_tradeoff.py``): on seeds
-    #: 71-76 the gust-tail alarms of a young level (76000563 at 4.3 sigma, 2075000621)
-    #: went at no cost to the 144 f = 0.9 detections; on the fresh 81-92 it removed no
-    #: alarm and cost 6 of 288 (4 is the other side of that trade).  4.5 and 5 cost 2 and
-    #: 3 of the 144.
+    #: 4.25 rather than 4, chosen on design seeds 71-76 and 81-92
+    #: (``benchmarks/alarm_tradeoff.py``): on 71-76 it removed the gust-tail alarms of a
+    #: young level (76000563 at 4.3 sigma, 2075000621) at no cost to the 144 f = 0.9
+    #: detections; on 81-92 it removed no alarm and cost 6 of 288 detections (4 is the
+    #: other side of that trade).  4.5 and 5 cost 2 and 3 of the 144.
     z_slow_threshold: float = 4.25
     #: Smallest thrust loss (1 - f) reported as a fault: below 10 % model error
     #: (coefficients 10-20 % off, expo, lag) and a fault cannot be told apart.
@@ -162,7 +162,7 @@ class Tuning:
     #: statistic, in sigmas x slow_tau_s (0: off).  A 10 % loss in strong gusts sits at
     #: 2-3 sigma of the slow residual for the seconds it lasts, under z_slow_threshold
     #: most of the time; the CUSUM adds up what lies over its drift.  Chosen on the
-    #: design seeds (29-34): 4 found 109 and 3 found 119 of 144 f = 0.9 flights with the
+    #: design seeds 29-34: 4 found 109 and 3 found 119 of 144 f = 0.9 flights with the
     #: same one false alarm in 60 h as no CUSUM (93 found), 2 found 129 with 5.
     cusum_h: float = 3.0
     #: Least drift of the CUSUM, sigmas.  The drift is half the statistic of a
@@ -202,7 +202,7 @@ class Tuning:
     #: its length, so with 5 % of a 10 Hz stream lost it read 0.15 s, and the gap check
     #: above held only commands over 0.23 s old.  9: a lost sample is one interval in nine;
     #: a real rate change shows within five samples.  At most the 32 the state stores;
-    #: under 3, the meter's mean (the check before round 2, session 11).
+    #: under 3, the rate meter's mean interval.
     servo_typical_n: float = 9.0
     #: When the command the test went over on had an output at a limit of its range
     #: (servo_limit_frac), a fault is declared only after this many newer servo samples
@@ -317,7 +317,7 @@ class Tuning:
     #: most false alarms of the 10-hour runs (aggressive flights with a 1-2 cm CG offset).
     trim_thrust_share: float = 1.0
 
-    # ------------------------------------------------ a loss before the start (issue 10)
+    # ------------------------------------------------ a loss before the start
     #: The trim learned at the start is read as a rotor that was already weak
     #: (isolation.start_trim_fit) only when the loss it implies, read from yaw alone
     #: and from roll/pitch alone, is at least this in both: below it, model error
@@ -478,7 +478,7 @@ class Tuning:
     #: is a stopped motor (Omega^2 = 0, for the pinned check to judge), us:
     #: ArduPilot stops a motor at MOT_PWM_MIN (a reassigned output goes to 1000
     #: us).  Further below (900 us, 0 = no pulse) is no command at all, a bad
-    #: value, and reads "disarmed" as any impossible PWM does (issue 6: a
+    #: value, and reads "disarmed" as any impossible PWM does (a
     #: corrupt value never raises a fault).  25 us: ESC and log jitter.
     cmd_stopped_band_us: float = 25.0
     #: A stuck or frozen output's alarm clears after its condition has been absent
