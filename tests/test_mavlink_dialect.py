@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from mavfdi.mavlink import dialect
+from mavfdi.mavlink import dialect, msgdefs
 
 PACKAGE = Path(__file__).resolve().parents[1] / "mavfdi"
 
@@ -29,16 +29,16 @@ def test_only_the_mavlink_package_imports_pymavlink():
 def test_mavlink2_and_the_ardupilotmega_dialect_whatever_the_environment_said():
     assert os.environ["MAVLINK20"] == "1" and os.environ["MAVLINK_DIALECT"] == "ardupilotmega"
     assert dialect.DIALECT.WIRE_PROTOCOL_VERSION == "2.0"
-    assert dialect.msg_id("HIGHRES_IMU") == 105 and dialect.MSG_NAME[105] == "HIGHRES_IMU"
-    assert dialect.CRC_EXTRA[105] == 93 and dialect.CRC_EXTRA[0] == 50  # common.xml CRC_EXTRA values
+    assert msgdefs.msg_id("HIGHRES_IMU") == 105 and msgdefs.MSG_NAME[105] == "HIGHRES_IMU"
+    assert msgdefs.CRC_EXTRA[105] == 93 and msgdefs.CRC_EXTRA[0] == 50  # common.xml CRC_EXTRA values
     with pytest.raises(ValueError, match="unknown MAVLink message 'NO_SUCH'"):
-        dialect.msg_id("NO_SUCH")
+        msgdefs.msg_id("NO_SUCH")
     with pytest.raises(ValueError, match="no constant"):
-        dialect.enum_value("MAV_TYPE_NO_SUCH")
+        msgdefs.enum_value("MAV_TYPE_NO_SUCH")
 
 
 def test_payload_dtypes_have_the_wire_layout():
-    dt = dialect.payload_dtype("SERVO_OUTPUT_RAW")
+    dt = msgdefs.payload_dtype("SERVO_OUTPUT_RAW")
     assert dt.itemsize == 37                      # MAVLink 2 length with the servo9..16 extension
     assert dt.names[0] == "time_usec" and dt["time_usec"].str == "<u4"
-    assert dialect.payload_dtype("HIGHRES_IMU")["xgyro"].str == "<f4"
+    assert msgdefs.payload_dtype("HIGHRES_IMU")["xgyro"].str == "<f4"

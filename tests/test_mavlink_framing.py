@@ -12,7 +12,7 @@ import struct
 import numpy as np
 import pytest
 
-from mavfdi.mavlink import (CRC_EXTRA, CRC_TABLE, MSG_ID, MavEncoder, TlogWriter, build_packet, crc, dialect,
+from mavfdi.mavlink import (CRC_EXTRA, CRC_TABLE, MSG_ID, MavEncoder, TlogWriter, build_packet, crc, msgdefs,
                             framing, iter_frames, parse_packets, read_log, rewrite_crc, scan_frames, tlog_records)
 from mavfdi.sim import emitter
 from mavfdi.sim.emitter import EmitterConfig, run_to_tlog, split_tlog
@@ -26,7 +26,7 @@ T_UNIX0 = 1_700_000_000.0
 
 def payload(name: str, **fields) -> bytes:
     """A message's wire payload packed with the dialect's dtype (no pymavlink encoder)."""
-    rec = np.zeros(1, dialect.payload_dtype(name))
+    rec = np.zeros(1, msgdefs.payload_dtype(name))
     for k, v in fields.items():
         rec[k] = v
     return rec.tobytes()
@@ -158,6 +158,6 @@ def test_emitter_fuzzer_and_reader_walk_the_same_records(tmp_path):
     assert [pkt for _, pkt in split] == [data[r.packet_start:r.end] for r in walked]
     counts = {}
     for f in framed:
-        name = dialect.MSG_NAME[f.msgid]
+        name = msgdefs.MSG_NAME[f.msgid]
         counts[name] = counts.get(name, 0) + 1
     assert read_log(p, VEH, fast=True).counts == counts == read_log(p, VEH, fast=False).counts

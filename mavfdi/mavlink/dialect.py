@@ -11,8 +11,8 @@ encoders and parsers use the dialect module below directly.
 
 The rest of the package needs from pymavlink's message classes only plain data
 (message ids and names, CRC_EXTRA, payload layouts, constants): that is
-:mod:`.msgdefs`, which reads a .tlog without importing pymavlink; its names are
-re-exported here.
+:mod:`.msgdefs`, which reads a .tlog without importing pymavlink (and imports
+this module only when the installed dialect differs from the data it keeps).
 """
 
 from __future__ import annotations
@@ -34,19 +34,6 @@ if not HOSTED:
 
 #: The dialect module every encoder and parser in mavfdi uses.
 DIALECT = mavlink2
-
-# The dialect as plain data (ids, names, CRC_EXTRA, payload layouts, constants), one
-# implementation for the whole package, taken from this pymavlink: msgdefs.  Its
-# names are also reachable here (resolved on first use: msgdefs may import this module).
-_FROM_MSGDEFS = ("CRC_EXTRA", "MSG_ID", "MSG_NAME", "enum_entries", "enum_value", "id_tables", "msg_id",
-                 "payload_dtype")
-
-
-def __getattr__(name: str):
-    if name in _FROM_MSGDEFS:
-        from . import msgdefs
-        return getattr(msgdefs, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def payload_decoder(name: str):
