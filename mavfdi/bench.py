@@ -80,7 +80,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from functools import partial
 from multiprocessing import get_context
 
@@ -431,63 +431,15 @@ def verdict(methods: dict) -> dict:
     return out
 
 
-def run_accuracy(quick: bool = False, long: bool = False, seed: int = 0, jobs: int = 2,
-                 progress=None, params: dict | None = None, real_like: bool = True) -> dict:
-    """The whole benchmark: tune the baselines, run the evaluation set, summarise (pinned JSON)."""
-    t0 = time.perf_counter()
-    tuned = params or tune_baselines(seed, jobs, iterations=3 if quick else MATCH_ITERATIONS,
-                                     grid=5 if quick else TUNE_GRID)
-    scs = make_scenarios(seed, quick, long)
-    pairs = _map(partial(run_scenario, params=tuned), scs, jobs, progress)
-    pairs.sort(key=lambda p: p[0].index)
-    methods = {m: summarise(pairs, m) for m in METHODS}
-    methods["linear-eso"]["parameter"] = {"omega_o_rad_s": _r(tuned["linear_omega_o"], 3)}
-    methods["fixed-stw"]["parameter"] = {"L": _r(tuned["fixed_L"], 2),
-                                         "k": _r(1.5 * math.sqrt(tuned["fixed_L"]), 3),
-                                         "l": _r(1.1 * tuned["fixed_L"], 2)}
-    tn = Tuning()
-    methods["adaptive-stw"]["parameter"] = {"delta": tn.delta, "lambda": tn.lam, "eta_bar": tn.eta_bar}
-    command_faults = run_command_faults(seed, quick, jobs, progress, long)
-    from .bench_frames import run_frame_faults
-    frame_faults = run_frame_faults(seed, quick, jobs, progress, long)
-    extra = {}
-    if real_like:
-        from .bench_reallike import RL_SIZES, run_real_like
-        h, f = RL_SIZES["quick" if quick else ("long" if long else "default")]
-        extra["real_like"] = run_real_like(seed, h, f, jobs, progress)
-    return {
-        **extra,
-        "command_faults": command_faults,
-        "frame_faults": frame_faults,
-        "methods": methods,
-        "verdict": verdict(methods),
-        "tuning": {k: (_r(v, 6) if isinstance(v, float) else v) for k, v in tuned.items()},
-        "config": {"quick": quick, "long": long, "seed": seed, "jobs": jobs, "flights": len(scs),
-                   "f_values": list(F_VALUES), "rate_pairs": [f"{g:g}/{s:g}" for g, s in RATE_PAIRS],
-                   "healthy_flight_s": HEALTHY_FLIGHT_S, "f_err": "per step, true rotor, from onset + 1 s, f <= 0.8",
-                   "detection": "fault or ambiguous status at or after onset, f <= 0.8",
-                   "wall_s": round(time.perf_counter() - t0, 1)},
-        "scenarios_example": asdict(scs[0]),
-    }
-
-
 def _fmt(x, nd=3, pct=False):
     if x is None:
         return "n/a"
     return f"{100 * x:.1f} %" if pct else f"{x:.{nd}f}"
 
 
-def markdown(report: dict) -> str:
-    """The report as Markdown: the observers' table, then each section."""
-    md = _markdown(report)
-    if "real_like" in report:
-        from .bench_reallike import real_like_markdown
-        md = md.rstrip("\n") + "\n\n" + real_like_markdown(report["real_like"])
-    return md
-
-
 def _markdown(report: dict) -> str:
-    """The README table (and per-f / per-rate tables, the tuning and the verdict)."""
+    """The README table (and per-f / per-rate tables, the tuning, the verdict and the command
+    faults' section); :func:`mavfdi.bench_suite.markdown` adds the other sections."""
     M = report["methods"]
     c = report["config"]
     lines = [f"### Accuracy benchmark ({'quick' if c['quick'] else ('long' if c['long'] else 'full')} run, "
@@ -530,9 +482,6 @@ def _markdown(report: dict) -> str:
                  + " (beats = no more healthy f̂ noise and no longer median delay, one of them strictly).")
     if "command_faults" in report:
         lines += ["", command_markdown(report["command_faults"]).rstrip("\n")]
-    if "frame_faults" in report:
-        from .bench_frames import frames_markdown
-        lines += ["", frames_markdown(report["frame_faults"]).rstrip("\n")]
     return "\n".join(lines) + "\n"
 
 

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from mavfdi import bench
+from mavfdi import bench, bench_suite
 from mavfdi.isolation import STATUS_CODES, Status
 from mavfdi.sim.frames import frame_vehicle
 
@@ -78,9 +78,9 @@ def test_report_keeps_the_pinned_keys_and_adds_command_faults(monkeypatch):
                                                                                (50.0, 25.0), None, 6.0)])
     small = [s for s in bench.make_command_scenarios(0, quick=True) if s.base.rotor == 1][:2]
     monkeypatch.setattr(bench, "make_command_scenarios", lambda *a, **k: small)
-    rep = bench.run_accuracy(quick=True, jobs=1, params={"linear_omega_o": 15.0, "fixed_L": 300.0,
-                                                         "tuning_seeds": [], "target_noise": 0.05})
+    rep = bench_suite.run_accuracy(quick=True, jobs=1, params={"linear_omega_o": 15.0, "fixed_L": 300.0,
+                                                               "tuning_seeds": [], "target_noise": 0.05})
     assert {"methods", "verdict", "tuning", "config", "scenarios_example", "command_faults"} <= set(rep)
     for m in bench.METHODS:
         assert set(bench.PINNED) <= set(rep["methods"][m])
-    assert "Total losses and output faults" in bench.markdown(rep)
+    assert "Total losses and output faults" in bench_suite.markdown(rep)

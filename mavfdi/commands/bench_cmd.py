@@ -1,6 +1,6 @@
 """``mavfdi bench``: the accuracy benchmark against the baselines, and the throughput measurement.
 
-Thin: the work is :func:`mavfdi.bench.run_accuracy` / :func:`mavfdi.bench.markdown` and
+Thin: the work is :func:`mavfdi.bench_suite.run_accuracy` / :func:`mavfdi.bench_suite.markdown` and
 :func:`mavfdi.throughput.run_throughput`.
 """
 
@@ -37,7 +37,7 @@ def accuracy(
              "rotor of a quad and a hexa (10 fault-free hours per rate pair with --long).")] = True,
 ) -> None:
     """Seeded Monte Carlo: adaptive STW ESO vs linear ESO vs fixed-gain STW ESO, same isolation stage."""
-    from ..bench import markdown, run_accuracy
+    from ..bench_suite import markdown, run_accuracy
 
     if quick and long:
         raise MavfdiError("--quick and --long exclude each other")
