@@ -64,6 +64,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .calibration_table import describe, describe_line
 from .errors import LogError, MavfdiError, VehicleError
 from .isolation import STATUS_CODES, Status
 from .mavlink import read_log
@@ -73,6 +74,7 @@ from .isolation import ROUGH_SOURCES
 from .report import plot_history, status_counts, verdict_window_mean
 from .tuning import Tuning
 from .vehicle import Vehicle, load_vehicle
+from .vehicle_params import params_used, vehicle_from_params
 
 #: File suffixes taken from a directory or glob.
 LOG_SUFFIXES = (".tlog", ".bin")
@@ -177,8 +179,6 @@ def vehicle_from_log(base: Vehicle, base_from: str, base_detail: str, params: di
     parameters fill only what it leaves out, and the detail says what.  Returns
     ``(vehicle, from, detail, notes)``.
     """
-    from .vehicle_params import params_used, vehicle_from_params
-
     texts = list(texts)
     user = base_from != "default"
     veh, notes = vehicle_from_params(params, base if user else None, texts)
@@ -523,7 +523,6 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
                                "is declared only where the body's own motion corroborates it; "
                                "`mavfdi calibrate` or --vehicle FILE for full sensitivity")
     if data.vehicle.calibration is not None:
-        from .calibration import describe, describe_line
         result["vehicle"]["calibration"] = describe(data.vehicle)
         result["vehicle"]["detail"] = f"{veh_detail}, {describe_line(data.vehicle)}"
     if "reason" in verdict:

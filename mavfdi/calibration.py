@@ -64,10 +64,19 @@ from typing import Iterable
 
 import numpy as np
 
-from .errors import MavfdiError, VehicleError
-from .samples import SampleArrays
+from . import __version__
+from .analysis import hover_from_commands, resolve_vehicle
+from .calibration_table import BAND_SIGMAS, check_calibration_table, describe, describe_line, detector_trim
+from .errors import MavfdiError
+from .isolation import STATUS_CODES, Status
+from .mavlink import MULTIROTOR_TYPES, VehicleStream, read_log
+from .mavlink.logfile import _rate_hz
+from .mavlink.stream import apply_esc
+from .monitor import Detector
+from .outputs import check_writable, write_text
+from .samples import GyroSample, SampleArrays, ServoSample
 from .tuning import Tuning, check_ranges
-from .vehicle import Vehicle
+from .vehicle import Vehicle, vehicle_from_dict
 
 AXES = ("roll", "pitch", "yaw")
 GRAVITY = 9.80665
@@ -129,7 +138,7 @@ class CalibrationConfig:
     between_flight_sigmas: float = 5.0
     #: The in-flight trim learning of a calibrated vehicle stays within this many
     #: sigmas of the calibrated trim torque.
-    band_sigmas: float = 3.0
+    band_sigmas: float = BAND_SIGMAS
     #: Effectiveness needs the gyro's derivative of a ~5 Hz response and its commands:
     #: gyro and servo rates at least these, Hz.
     min_gyro_hz: float = 20.0
@@ -164,91 +173,6 @@ class CalibrationConfig:
         check_ranges(self, RANGES, "calibration config")
 
 
-# ------------------------------------------------------------- the vehicle's table
-#: Keys of the ``[calibration]`` table of a vehicle file.
-TABLE_KEYS = ("date", "mavfdi", "base", "flight", "steady_s", "hover_thrust", "hover_thrust_sigma", "hover_omega2",
-              "motor_trim", "motor_trim_sigma", "motor_trim_spread", "motor_thrust", "motor_pwm_ratio",
-              "trim_torque_nm", "trim_torque_sigma_nm", "trim_band_nm", "band_sigmas", "gyro_noise_rad_s",
-              "disturbance_nm", "slow_disturbance_nm", "rates_hz", "identified", "not_identified", "fit")
-_REQUIRED = ("date", "flight", "hover_omega2", "motor_trim", "trim_torque_nm", "trim_band_nm")
-
-
-def _vec(tbl: dict, key: str, n: int, where: str, nonneg: bool = False) -> list[float]:
-    v = tbl[key]
-    if (not isinstance(v, list) or len(v) != n
-            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
-            or (nonneg and any(x < 0 for x in v))):
-        raise VehicleError(f"{where} key 'calibration.{key}' must be a list of {n} finite"
-                           f"{' non-negative' if nonneg else ''} numbers")
-    return [float(x) for x in v]
-
-
-def check_calibration_table(tbl: dict, source: str, n_motors: int) -> dict:
-    """Validate a vehicle file's ``[calibration]`` table; returns it (a plain dict)."""
-    import difflib
-
-    where = f"vehicle {source}:"
-    for k in tbl:
-        if k not in TABLE_KEYS:
-            hit = difflib.get_close_matches(k, TABLE_KEYS, n=1, cutoff=0.6)
-            hint = f" (did you mean 'calibration.{hit[0]}'?)" if hit else ""
-            raise VehicleError(f"{where} unknown key 'calibration.{k}'{hint}")
-    for k in _REQUIRED:
-        if k not in tbl:
-            raise VehicleError(f"{where} key 'calibration.{k}' is missing")
-    if not isinstance(tbl["date"], (str, _dt.datetime)):
-        raise VehicleError(f"{where} key 'calibration.date' must be a date string")
-    fl = tbl["flight"]
-    if not isinstance(fl, list) or not fl or not all(isinstance(f, dict) and isinstance(f.get("name"), str)
-                                                     and isinstance(f.get("sha256"), str) for f in fl):
-        raise VehicleError(f"{where} [[calibration.flight]] needs one or more tables with name and sha256")
-    h = tbl["hover_omega2"]
-    if isinstance(h, bool) or not isinstance(h, (int, float)) or not math.isfinite(h) or h <= 0:
-        raise VehicleError(f"{where} key 'calibration.hover_omega2' must be a number > 0")
-    if "hover_thrust" in tbl:
-        ht = tbl["hover_thrust"]
-        if isinstance(ht, bool) or not isinstance(ht, (int, float)) or not 0 < ht < 1:
-            raise VehicleError(f"{where} key 'calibration.hover_thrust' must be a number in (0, 1)")
-    _vec(tbl, "motor_trim", n_motors, where, nonneg=True)
-    _vec(tbl, "trim_torque_nm", 3, where)
-    _vec(tbl, "trim_band_nm", 3, where, nonneg=True)
-    if "band_sigmas" in tbl:
-        b = tbl["band_sigmas"]
-        if isinstance(b, bool) or not isinstance(b, (int, float)) or not 0 <= b <= 100:
-            raise VehicleError(f"{where} key 'calibration.band_sigmas' must be a number in [0, 100]")
-    if isinstance(tbl["date"], _dt.datetime):
-        tbl = dict(tbl, date=tbl["date"].isoformat())
-    return tbl
-
-
-def detector_trim(cal: dict) -> tuple[np.ndarray, np.ndarray]:
-    """(trim torque, band half-width) per unit mean rotor input, N m/(rad/s)^2: what the
-    isolation stage of a calibrated vehicle starts from and stays within."""
-    h = float(cal["hover_omega2"])
-    k = float(cal.get("band_sigmas", CalibrationConfig().band_sigmas))
-    return (np.asarray(cal["trim_torque_nm"], float) / h, k * np.asarray(cal["trim_band_nm"], float) / h)
-
-
-def describe(vehicle: Vehicle) -> dict | None:
-    """What the report says about a calibrated vehicle: date, flights, what was identified."""
-    cal = vehicle.calibration
-    if cal is None:
-        return None
-    return {"date": str(cal.get("date")), "flights": [f["name"] for f in cal["flight"]],
-            "identified": sorted((cal.get("identified") or {}).keys()),
-            "not_identified": sorted((cal.get("not_identified") or {}).keys())}
-
-
-def describe_line(vehicle: Vehicle) -> str | None:
-    """"calibrated 2025-01-02 from a.tlog, b.tlog" for a calibrated vehicle, else None."""
-    cal = vehicle.calibration
-    if cal is None:
-        return None
-    names = [f["name"] for f in cal["flight"]]
-    shown = ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
-    return f"calibrated {str(cal.get('date'))[:10]} from {shown}"
-
-
 # ------------------------------------------------------------------ one flight
 @dataclass
 class Flight:
@@ -280,8 +204,6 @@ def sha256_arrays(arrays: SampleArrays) -> str:
 
 def read_flight(path: str | os.PathLike, base: Vehicle, sysid: int | None = None) -> Flight:
     """A .tlog / .bin flight through the readers ``analyze`` uses."""
-    from .mavlink import read_log
-
     data = read_log(path, base, sysid=sysid)
     if data.missing:
         raise CalibrationError(f"{Path(path).name}: no {' or '.join(data.missing)} data: nothing to calibrate from")
@@ -299,9 +221,7 @@ def record_link(connection: str, seconds: float, base: Vehicle, sysid: int | Non
     max(``HEARTBEAT_WAIT_S``, ``seconds``)."""
     import time
 
-    from .mavlink import MULTIROTOR_TYPES, VehicleStream, open_link
-    from .mavlink.stream import apply_esc
-    from .samples import GyroSample, ServoSample
+    from .mavlink import open_link          # pymavlink, imported on first use
 
     if not (math.isfinite(seconds) and seconds > 0):
         raise CalibrationError(f"--seconds must be > 0, got {seconds}")
@@ -353,7 +273,6 @@ _RUNNING = None
 
 
 def _running_codes() -> list[int]:
-    from .isolation import STATUS_CODES, Status
     return [STATUS_CODES[s] for s in (Status.HEALTHY, Status.SUSPECT, Status.FAULT, Status.AMBIGUOUS,
                                       Status.LEARNING)]
 
@@ -372,9 +291,6 @@ class _Series:
 
 
 def _series(fl: Flight, tuning: Tuning) -> _Series:
-    from .analysis import hover_from_commands
-    from .monitor import Detector
-
     veh, arr = fl.vehicle, fl.arrays
     hover = None if veh.hover_omega2() is not None else hover_from_commands(veh, arr)
     det = Detector(replace(veh, calibration=None), tuning, hover_omega2=hover)
@@ -388,7 +304,6 @@ def _series(fl: Flight, tuning: Tuning) -> _Series:
     has = si >= 0
     pwm = np.asarray(arr.servo, float)[np.clip(si, 0, None)][:, veh.servo_channels]
     ok = np.isin(h["status"], _running_codes()) & has
-    from .mavlink.logfile import _rate_hz
     return _Series(t, omega, pwm, ok, _rate_hz(arr.gyro_t), _rate_hz(arr.servo_t), det.hover_omega2)
 
 
@@ -636,8 +551,6 @@ def calibrate(flights: Iterable[Flight], base: Vehicle, *, config: CalibrationCo
     (``source`` "calibration", its ``calibration`` the table) and a report dict
     (the table plus notes).  Raises :class:`CalibrationError` (one line) when the
     data cannot support a calibration."""
-    from . import __version__
-
     cfg = config or CalibrationConfig()
     tn = tuning or Tuning()
     flights = list(flights)
@@ -834,10 +747,6 @@ def _check_healthy(fl: Flight, vehicle: Vehicle, tuning: Tuning,
     """Run the calibrated detector over a calibration flight: a standing fault (more than
     ``max_fault_frac`` of its judged steps) means the flight was not healthy.  Returns the
     detector's learned disturbance sigmas (fast, slow), N m, and its fault time, s."""
-    from .analysis import hover_from_commands
-    from .isolation import STATUS_CODES, Status
-    from .monitor import Detector
-
     veh = replace(vehicle, esc=fl.vehicle.esc)
     hover = None if veh.hover_omega2() is not None else hover_from_commands(veh, fl.arrays)
     det = Detector(veh, tuning, hover_omega2=hover)
@@ -884,8 +793,6 @@ def calibrate_files(paths: Iterable[str | os.PathLike], base: Vehicle | str | os
     """Calibrate from .tlog / .bin files.  ``base`` as ``analyze``'s ``--vehicle``: a
     Vehicle, a built-in name or a file; None resolves it from the first log
     (:func:`~mavfdi.analysis.resolve_vehicle`)."""
-    from .analysis import resolve_vehicle
-
     paths = [Path(p) for p in paths]
     if not paths:
         raise CalibrationError("no flights to calibrate from")
@@ -912,9 +819,6 @@ def write_vehicle(path: str | os.PathLike, vehicle: Vehicle, force: bool = False
     """Write the calibrated vehicle file (never over a file without ``force``), checked by
     loading it back."""
     import tomllib
-
-    from .outputs import check_writable, write_text
-    from .vehicle import vehicle_from_dict
 
     p = Path(path)
     check_writable(p, force)

@@ -134,7 +134,9 @@ from enum import Enum
 
 import numpy as np
 
+from .calibration_table import BAND_SIGMAS, detector_trim
 from .jit import NMAX, new_record, njit, record_dtype
+from .tuning import tuning_record
 
 
 class Status(str, Enum):
@@ -1318,12 +1320,11 @@ def isolation_config(vehicle, tuning, hover_omega2: float) -> dict:
            "var_t0": (prior * authority) ** 2}
     cal = getattr(vehicle, "calibration", None)
     if cal is not None:
-        from .calibration import detector_trim
         out["cal_on"] = True
         out["cal_tau0n"], out["cal_bandn"] = detector_trim(cal)
         # a calibrated trim stands from this flight's by the vehicle's flight-to-flight spread
         # (the band is band_sigmas of it): the drift allowance starts from that too
-        k = float(cal.get("band_sigmas", 3.0)) or 1.0
+        k = float(cal.get("band_sigmas", BAND_SIGMAS)) or 1.0
         out["var_t0"] = np.maximum(out["var_t0"], (out["cal_bandn"] * hover_omega2 / k) ** 2)
     return out
 
@@ -1332,7 +1333,6 @@ class Isolator:
     """The isolation stage alone (for tests and studies), over its own state record."""
 
     def __init__(self, vehicle, tuning):
-        from .tuning import tuning_record
         self.n = vehicle.n_motors
         hover = vehicle.hover_omega2()
         if hover is None:

@@ -95,7 +95,7 @@ except ImportError:
         "The rest of mavfdi does not need MAVProxy.", name="MAVProxy") from None
 
 from .alerts import Alert, start_trim_text
-from .calibration import describe_line
+from .calibration_table import describe_line
 from .errors import MavfdiError
 from .live_vehicle import StartTrimTeller, VehicleModel, follow_model, new_detector
 from .monitor import Detector

@@ -58,18 +58,19 @@ from . import command_checks as _cc
 from . import isolation as _iso
 from . import observer as _obs
 from .alerts import A_NONE, A_SUSPECT, Alert, alert_init, alert_update, command_alert_update, make_alert
+from .baselines import levant_gains
 from .command_checks import (CC_NONE, command_forget, command_function, command_init, command_pending, command_reset,
                              command_servo, command_update, output_of_param)
 from .isolation import (S_AMBIG, S_DISARMED, S_FAULT, S_GROUND, S_HEALTHY, S_LEARNING, S_LOW_RATE, S_STALE,
-                        S_SUSPECT, STATUS_BY_CODE, STATUS_CODES, Status, direct_residual_update, isolation_config,
-                        isolation_init, isolation_reset, isolation_update)
+                        S_SUSPECT, STATUS_BY_CODE, STATUS_CODES, Status, direct_residual_update, drift_spread,
+                        isolation_config, isolation_init, isolation_reset, isolation_update)
 from .jit import NMAX, new_record, njit, record_dtype, warm_up
 from .observer import (OBSERVER_KINDS, ObserverGains, fixed_config, linear_config, observer_clear,
                        observer_gain_k, observer_gain_l, observer_start, observer_update)
 from .samples import (ArmedSample, BatterySample, ClockReset, GyroSample, ParamSample, Sample, SampleArrays,
                       ServoSample)
 from .tuning import Tuning, tuning_record
-from .vehicle import Vehicle
+from .vehicle import Vehicle, load_vehicle
 
 #: MOT_* parameter -> EscMap field, in the order of the state's ``esc`` vector
 ESC_PARAMS = {
@@ -212,7 +213,6 @@ def observer_config(tuning: Tuning, observer: str = "adaptive-stw", params: dict
     if observer == "linear-eso":
         return linear_config(params["linear_omega_o"])
     if observer == "fixed-stw":
-        from .baselines import levant_gains
         k, l = (params["k"], params["l"]) if "k" in params else levant_gains(params["fixed_L"])  # noqa: E741
         return fixed_config(k, l)
     raise ValueError(f"unknown observer {observer!r} (one of {', '.join(OBSERVER_KINDS)})")
@@ -830,7 +830,6 @@ _compiled = False
 def warm() -> float:
     """Compile (or load from the cache) every detector step now; returns the seconds
     it took.  A fresh install compiles once (~15-30 s), later runs load in ~0.4 s."""
-    from .vehicle import load_vehicle
     tn = Tuning()
     S = new_record(STATE_DTYPE)
     return warm_up(lambda: compile_steps(S, detector_config(load_vehicle("quad-x-450"), tn), tuning_record(tn)))
@@ -1045,7 +1044,6 @@ class Detector:
         s = self._s[0]
         if not bool(s["baseline_ready"]):
             return None
-        from .isolation import drift_spread
         tn = self.tuning
         var_t, var_dt = s["var_t"].copy(), s["var_dt"].copy()
         sd = drift_spread(self.vehicle.B, float(s["um0"]), var_t, s["var_s"] + self._c[0]["sigma_floor"] ** 2)

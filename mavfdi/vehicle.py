@@ -63,6 +63,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from .calibration_table import check_calibration_table
 from .errors import VehicleError
 
 #: Presets: per motor (angle of the arm in degrees clockwise from forward seen
@@ -804,7 +805,6 @@ def vehicle_from_dict(data: dict, source: str = "<dict>", *, origin: str = "file
     esc_t = _table(data, "esc", source, required=False)
     calibration = None
     if "calibration" in data:
-        from .calibration import check_calibration_table
         calibration = check_calibration_table(_table(data, "calibration", source), source, len(motors_t))
         if origin == "file":
             origin = "calibration"
@@ -874,17 +874,3 @@ def load_vehicle(spec: str | Path | None = None) -> Vehicle:
     except tomllib.TOMLDecodeError as exc:
         raise VehicleError(f"vehicle {spec_s!r} is not valid TOML: {exc}") from None
     return vehicle_from_dict(data, source=str(path))
-
-
-def vehicle_from_params(params, base: Vehicle | None = None, messages: Iterable[str] = ()):
-    """:func:`mavfdi.vehicle_params.vehicle_from_params`: (vehicle, notes) from autopilot parameters."""
-    from .vehicle_params import vehicle_from_params as build
-
-    return build(params, base, messages)
-
-
-def params_for_vehicle(vehicle: Vehicle) -> dict[str, float]:
-    """:func:`mavfdi.vehicle_params.params_for_vehicle`: the ArduPilot parameters of ``vehicle``."""
-    from .vehicle_params import params_for_vehicle as describe
-
-    return describe(vehicle)

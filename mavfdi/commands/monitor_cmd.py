@@ -178,7 +178,7 @@ def monitor(
     """
     from ..live import LiveMonitor, load_signing_key
     from ..mavlink import open_link
-    from ..calibration import describe, describe_line
+    from ..calibration_table import describe, describe_line
     from ..vehicle import load_vehicle
 
     if duration is not None and duration <= 0:
