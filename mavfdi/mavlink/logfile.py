@@ -19,12 +19,12 @@ import numpy as np
 
 from ..errors import LogError
 from ..samples import ClockReset, ParamSample, SampleArrays
-from ..vehicle import Vehicle
 from .clock import assemble
 from .dataflash import decode_dataflash
 from .decoded import Decoded
 from .enums import MULTIROTOR_TYPES
-from .stream import GYRO_PRIORITY, VehicleStream, apply_esc, esc_overrides_from_params, is_vehicle_heartbeat
+from .stream import (GYRO_PRIORITY, VehicleLike, VehicleStream, apply_esc, esc_overrides_from_params,
+                     is_vehicle_heartbeat)
 from .tlog import decode_tlog_fast, decode_tlog_pymavlink
 
 
@@ -48,7 +48,7 @@ class LogData:
     path: str
     kind: str  # "tlog" | "bin" | "log"
     arrays: SampleArrays
-    vehicle: Vehicle
+    vehicle: VehicleLike
     gyro_source: str | None
     time_source: str
     sysid: int | None
@@ -234,7 +234,7 @@ def _rate_hz(t: np.ndarray) -> float:
     return float(1.0 / np.median(d))
 
 
-def _finish(path: Path, kind: str, dec: Decoded, vehicle: Vehicle, sysid: int | None,
+def _finish(path: Path, kind: str, dec: Decoded, vehicle: VehicleLike, sysid: int | None,
             fast: bool, t_unix0: float | None) -> LogData:
     key, vehicles, notes = _choose_vehicle(dec, sysid, path)
     notes = dec.notes + notes
@@ -290,7 +290,7 @@ def _finish(path: Path, kind: str, dec: Decoded, vehicle: Vehicle, sysid: int | 
         vehicle_params=first, frame_texts=texts)
 
 
-def read_log(path: str | os.PathLike, vehicle: Vehicle, *, sysid: int | None = None,
+def read_log(path: str | os.PathLike, vehicle: VehicleLike, *, sysid: int | None = None,
              fast: bool = True, progress: Callable[[float], None] | None = None) -> LogData:
     """Read a .tlog, dataflash .bin or text dataflash .log into samples.
 

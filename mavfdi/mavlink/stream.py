@@ -11,12 +11,11 @@ from __future__ import annotations
 import math
 import operator
 from collections import Counter
-from typing import TYPE_CHECKING, Any, Iterable
+from typing import TYPE_CHECKING, Any, Iterable, Protocol
 
 import numpy as np
 
 from ..samples import ArmedSample, BatterySample, ClockReset, GyroSample, ParamSample, ServoSample
-from ..vehicle import Vehicle
 from .clock import BootClock
 from .enums import MAV_AUTOPILOT_INVALID, MAV_MODE_FLAG_SAFETY_ARMED, MULTIROTOR_TYPES, NOT_VEHICLE_TYPES
 
@@ -172,7 +171,18 @@ def esc_overrides_from_params(params: dict[str, float]) -> tuple[dict[str, float
     return out, notes
 
 
-def apply_esc(vehicle: Vehicle, overrides: dict[str, float]) -> tuple[Vehicle, dict[str, float], list[str]]:
+class VehicleLike(Protocol):
+    """What the MAVLink layer needs of the caller's vehicle model (a
+    :class:`mavfdi.vehicle.Vehicle`): its ESC map (``pwm_min``, ``pwm_max``, ``spin_min``,
+    ``spin_max``, ``thrust_expo``) and a copy with some of those changed.  The layer reads
+    messages; what a vehicle is, it leaves to the model, and imports none of it."""
+
+    esc: Any
+
+    def with_esc(self, **changes: float) -> "VehicleLike": ...
+
+
+def apply_esc(vehicle: VehicleLike, overrides: dict[str, float]) -> tuple[VehicleLike, dict[str, float], list[str]]:
     """``vehicle`` with the ESC overrides applied, unless they are inconsistent."""
     notes: list[str] = []
     if not overrides:
