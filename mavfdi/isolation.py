@@ -135,7 +135,7 @@ from enum import Enum
 import numpy as np
 
 from .calibration_table import BAND_SIGMAS, detector_trim
-from .jit import NMAX, new_record, njit, record_dtype
+from .jit import NMAX, new_record, njit, njit_part, record_dtype
 from .tuning import tuning_record
 
 
@@ -669,7 +669,7 @@ def drift_update(st, cf, tn, dt, r):
 
 # ----------------------------------------------------------------- one step, in its parts
 # isolation_update (at the end) calls these in order; each reads and writes the state record.
-@njit
+@njit_part
 def residual_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     """The residual of eq (21), ``r = J w - tau0 ts``, low-passed over ``residual_tau_s``
     (``r_f``, the fast test's) and ``slow_tau_s`` (``r_s``, the slow test's); the per-axis
@@ -712,7 +712,7 @@ def residual_update(st, cf, tn, dt, Jw, u, tau_cmd, tau_act):
     return ts
 
 
-@njit
+@njit_part
 def rotor_fits(st, n):
     """The single-rotor fits (generalised eqs 25/28) of the two tests of the generalised
     eq (23): fast (``r_f``) for large losses, slow (``r_s``, against the slow residual's
@@ -728,7 +728,7 @@ def rotor_fits(st, n):
     return best_f, best_s, math.sqrt(st.chi2[best_f]), math.sqrt(st.chi2_s[best_s])
 
 
-@njit
+@njit_part
 def fhat_normal_equations(st, cf, tn, dt, ts, n):
     """f-hat's exponentially weighted normal equations (eqs 25/28 over time), fast
     (``f_tau_s``) and slow (a running mean since the last change, up to ``f_slow_tau_s``):
@@ -791,7 +791,7 @@ def fhat_normal_equations(st, cf, tn, dt, ts, n):
     st.has_G = True
 
 
-@njit
+@njit_part
 def fhat_update(st, tn, dt, best_f, n):
     """f-hat from the normal equations: the named rotor (the fault held, else the fast
     test's best) by its own roll/pitch fit, every other rotor by the pair fit with it
@@ -844,7 +844,7 @@ def fhat_update(st, tn, dt, best_f, n):
         st.f_hat[i] = 1.0 - min(max(st.th_slow[i], -0.5), 1.0)
 
 
-@njit
+@njit_part
 def result_start(st, tn, best_f, z_f, z_s):
     """The step's result before the tests: z, the strongest test in the fast test's units
     (z_threshold is the detection line of each: the slow test's z and the CUSUM scaled
@@ -859,7 +859,7 @@ def result_start(st, tn, best_f, z_f, z_s):
     st.res_alt = -1
 
 
-@njit
+@njit_part
 def baseline_learn(st, cf, tn, u, tau_cmd, tau_act, n):
     """Settled, no baseline yet: sum the learning window's moments; at its end (after
     ``learn_s`` and ``learn_min_samples``) set the baseline (:func:`baseline_finish`).
@@ -882,7 +882,7 @@ def baseline_learn(st, cf, tn, u, tau_cmd, tau_act, n):
         baseline_finish(st, cf, tn, n)
 
 
-@njit
+@njit_part
 def baseline_finish(st, cf, tn, n):
     """The end of the learning window: the trims (tau0, act0, cmd0), the disturbance
     levels of both tests, kappa and the unexplained torque's level (rough models), the
@@ -927,7 +927,7 @@ def baseline_finish(st, cf, tn, n):
     st.learned_f_s = 0.0
 
 
-@njit
+@njit_part
 def warm_factor(st, tn):
     """Until the baseline has seen ``warm_s`` of healthy flight its disturbance level is a
     rough estimate, so the thresholds start higher (x sqrt(warm_s / learned)) and relax."""
@@ -935,7 +935,7 @@ def warm_factor(st, tn):
     return max(1.0, math.sqrt(tn.warm_s / learned))
 
 
-@njit
+@njit_part
 def fast_test(st, tn, warm, best_f, z_f):
     """The fast test (generalised eq 23, large losses): the best rotor's z over
     ``z_threshold`` and its loss beyond ``min_loss`` plus ``drift_k_fast`` of what the
@@ -944,14 +944,14 @@ def fast_test(st, tn, warm, best_f, z_f):
             and st.theta[best_f] > tn.min_loss + tn.drift_k_fast * st.drift_th[best_f])
 
 
-@njit
+@njit_part
 def slow_ready(st, tn):
     """The slow residual restarts with a (re)start; its test waits until it has averaged
     over two of its time constants, as its learned level assumes."""
     return st.t_run >= tn.settle_s + 2.0 * tn.slow_tau_s
 
 
-@njit
+@njit_part
 def slow_test(st, tn, warm, best_s, z_s, ready):
     """The slow test (generalised eq 23, small losses): over ``z_slow_threshold`` and,
     like the CUSUM, only a loss beyond what this vehicle's trim drift explains (drift_k
@@ -960,7 +960,7 @@ def slow_test(st, tn, warm, best_s, z_s, ready):
             and st.theta_s[best_s] > tn.min_loss + tn.drift_k * st.drift_th[best_s])
 
 
-@njit
+@njit_part
 def cusum_update(st, tn, dt, warm, ready, n):
     """A small loss is a step that stays; a gust is band-limited and averages out.  A
     CUSUM per rotor of the slow test's signed statistic (the weighted projection of
@@ -982,7 +982,7 @@ def cusum_update(st, tn, dt, warm, ready, n):
     return best_c
 
 
-@njit
+@njit_part
 def cusum_test(st, tn, best_c, held):
     """The CUSUM over ``cusum_h`` (a fault held now counts only when the CUSUM declared
     it, ``cu_hold``); raises the step's z to the CUSUM's, scaled so that z_threshold is
@@ -993,7 +993,7 @@ def cusum_test(st, tn, best_c, held):
     return over_cu
 
 
-@njit
+@njit_part
 def defer_to_command(st, over, best):
     """A command fault (mavfdi.command_checks) owns the verdict: its motor's command,
     not its thrust, is what changed, and the residual it makes is no thrust loss.
@@ -1011,7 +1011,7 @@ def defer_to_command(st, over, best):
     st.res_rotor = best if over else -1
 
 
-@njit
+@njit_part
 def limit_rule_track(st):
     """The limit rule's count while the test is over: from the step it went over, the
     servo samples that arrive (``sv_over``), and whether an output was at a limit of its
@@ -1026,7 +1026,7 @@ def limit_rule_track(st):
         st.sv_seen = st.servo_t
 
 
-@njit
+@njit_part
 def limit_rule_passed(st, tn):
     """When an output of the command the test went over on was at a limit (or the mixer
     was swinging), a fault waits for ``persist_servo_samples`` newer samples: a clipped
@@ -1037,7 +1037,7 @@ def limit_rule_passed(st, tn):
             or st.over_ratio >= tn.limit_waive_ratio)
 
 
-@njit
+@njit_part
 def corroboration_passed(st, cf, tn, best, second, ambiguous):
     """A rough model's fault needs the body's word (:func:`corroborate_update`) on the
     rotor named, or on its alternative when the pair is ambiguous."""
@@ -1050,7 +1050,7 @@ def _corroborated(st, tn, rotor):
     return rotor >= 0 and st.t_run - st.t_corr[rotor] <= tn.corroborate_s
 
 
-@njit
+@njit_part
 def ambiguity_test(st, tn, best, second, th_b, ch):
     """Ambiguous: the second rotor explains nearly as much (``ambiguity_ratio``) *and* the
     data do not tell them apart (the best fit beats the second's by less than
@@ -1062,7 +1062,7 @@ def ambiguity_test(st, tn, best, second, th_b, ch):
             and ch[best] - ch[second] < tn.ambiguity_margin_z * tn.ambiguity_margin_z)
 
 
-@njit
+@njit_part
 def persistence_update(st, tn, dt, over, z_f, z_s, warm, ready):
     """How long the test has been over (``over_s``), the hold that grows faster on strong
     evidence (``ev_s``), how long it has been under (``under_s``).  The hold does not
@@ -1089,7 +1089,7 @@ def persistence_update(st, tn, dt, over, z_f, z_s, warm, ready):
         st.ev_s = 0.0
 
 
-@njit
+@njit_part
 def verdict_update(st, cf, tn, dt, over, held, ambiguous, best, second, by_cusum):
     """The status with hysteresis: a suspect held for ``persist_s`` (and never shorter than
     one servo interval), past the limit rule and, on a rough model, corroborated, is a
@@ -1132,7 +1132,7 @@ def verdict_update(st, cf, tn, dt, over, held, ambiguous, best, second, by_cusum
         st.cu_hold = False
 
 
-@njit
+@njit_part
 def baseline_track(st, cf, tn, dt, u, tau_cmd, tau_act, ts, z_f, z_s, cu_best, n):
     """Baseline and disturbance levels keep tracking while healthy and the residual
     is unremarkable (every test under ``learn_gate`` of its threshold): a loss too
@@ -1177,7 +1177,7 @@ def baseline_track(st, cf, tn, dt, u, tau_cmd, tau_act, ts, z_f, z_s, cu_best, n
             st.tau0_f[j] = min(max(st.tau0_f[j], c0 - band), c0 + band)
 
 
-@njit
+@njit_part
 def result_update(st, tn, dt, held, best):
     """The step's result: status, rotor and alternative, and how long a fault has been
     held.  A large loss is sized from the direct residual (``total_loss_theta``): the

@@ -191,6 +191,13 @@ def njit(fn):
     return loads_fast(_njit(cache=True, error_model="numpy")(fn))
 
 
+def njit_part(fn):
+    """Compile ``fn`` as one part of a larger compiled step: numba inlines it into the
+    step that calls it (``inline="always"``, at numba's IR level), so a step split into
+    readable parts runs as one function, without a call per part and sample."""
+    return loads_fast(_njit(cache=True, error_model="numpy", inline="always")(fn))
+
+
 def record_dtype(*field_lists: Iterable[tuple]) -> np.dtype:
     """One aligned record dtype from lists of ``(name, dtype[, shape])`` fields."""
     fields: list[tuple] = []
