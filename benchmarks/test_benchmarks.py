@@ -4,7 +4,7 @@ defaults (the figures the README quotes) and prints what it measured.
 Marked ``benchmark``, so the normal suite (``addopts = -m 'not benchmark'``) deselects them.
 Each item fails only when its script does: a crash, or the script's own verdict (the fuzz
 benchmark exits 1 on a crash of the analysis, the soak on an alert or no detector steps).
-Together they take about 25 minutes on 2 cores.  They are one xdist group, so the suite's
+Together they take about 30 minutes on 2 cores.  They are one xdist group, so the suite's
 worker processes (pyproject.toml) run them one at a time, as the figures were measured.
 """
 
@@ -101,3 +101,15 @@ def test_drift_resolution():
     # a 25 % loss is named on every vehicle whose trim wanders, at every rate pair
     row = next(line for line in out.splitlines() if line.strip().startswith("0.75"))
     assert row.count("100.0 %") == 3, row
+
+
+def test_isolation_parity():
+    out = run("benchmarks/isolation_parity.py", timeout_s=1800)
+    assert "identical to the reference" in out
+
+
+def test_compile_time(tmp_path):
+    js = tmp_path / "c.json"
+    run("benchmarks/compile_time.py", "--repeats", "1", "--json", str(js), timeout_s=1800)
+    res = json.loads(js.read_text())
+    assert res["cold_compile_s"] > 0 and res["steps"]["batch_steps_per_s"] > 0
