@@ -872,11 +872,18 @@ class Step:
 
     @staticmethod
     def from_row(row: np.ndarray, n: int) -> "Step":
-        c = row_layout(n)
-        return Step(float(row[c["t_s"]]), STATUS_BY_CODE[int(row[c["status"]])], int(row[c["rotor"]]),
-                    row[c["f_hat"]].copy(), row[c["w"]].copy(), row[c["k"]].copy(), row[c["l"]].copy(),
-                    row[c["eps"]].copy(), float(row[c["z"]]), row[c["z_axis"]].copy(), float(row[c["f_sigma"]]),
-                    int(row[c["alt_rotor"]]))
+        t, st, rot, fh, w, k, l, eps, z, za, fs, alt = _step_fields(n)  # noqa: E741
+        return Step(float(row[t]), STATUS_BY_CODE[int(row[st])], int(row[rot]), row[fh].copy(), row[w].copy(),
+                    row[k].copy(), row[l].copy(), row[eps].copy(), float(row[z]), row[za].copy(), float(row[fs]),
+                    int(row[alt]))
+
+
+@lru_cache(maxsize=None)
+def _step_fields(n: int) -> tuple:
+    """The row positions of :class:`Step`'s fields, in its order (from :func:`row_layout`)."""
+    c = row_layout(n)
+    return tuple(c[name] for name in ("t_s", "status", "rotor", "f_hat", "w", "k", "l", "eps", "z", "z_axis",
+                                      "f_sigma", "alt_rotor"))
 
 
 class History:
