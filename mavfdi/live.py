@@ -9,7 +9,8 @@ on the link as its own component:
   suspect / ambiguous -> WARNING, cleared -> NOTICE), text <= 50 characters;
 * NAMED_VALUE_FLOAT ``FDI_F1`` .. ``FDI_Fn`` (f-hat per rotor) at ``values_hz``;
 * only when asked (``request_rates_hz``): COMMAND_LONG
-  MAV_CMD_SET_MESSAGE_INTERVAL for the gyro and servo messages it needs;
+  MAV_CMD_SET_MESSAGE_INTERVAL for the gyro and servo messages it needs
+  (paced by :class:`mavfdi.live_policy.RateRequests`);
 * unless told not to (``param_requests=False``, ``--no-param-requests``):
   PARAM_REQUEST_READ, by name, for the few parameters that describe the
   vehicle (:data:`mavfdi.live_vehicle.ARDUPILOT_PARAMS` or ``PX4_PARAMS``: the
@@ -43,6 +44,13 @@ sysid for everything instead.  On an outbound connection (udpout:, tcp:) the
 monitor must speak first to be heard at all, so until a vehicle is heard it
 sends its HEARTBEAT as ``source_system``, else ``sysid``, else 1.
 
+**Blind, rates, the link's STATUSTEXT.**  What the monitor says about its
+inputs and when it asks for rates is :mod:`mavfdi.live_policy`'s, shared with
+the MAVProxy module: "FDI blind" (too slow, with how to fix it) and "watching
+again" go on the link; a vehicle that went silent is said to the operator
+only; a stream that fell is "lowered by another GCS" only when that GCS's
+rate request was seen on the link.
+
 **Link-level cap on STATUSTEXT.**  The Detector's AlertPolicy already limits
 alerts; on top of that a token bucket (``statustext_burst`` packets, refilled
 at ``statustext_per_s``) bounds what all vehicles together may put on the
@@ -59,7 +67,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections import Counter, deque
+from collections import Counter
 
 import numpy as np
 from dataclasses import dataclass, field
@@ -68,6 +76,8 @@ from typing import Callable
 from .alerts import Alert, start_trim_text
 from .command_checks import command_pending
 from .isolation import S_AMBIG, S_SUSPECT, STATUS_BY_CODE, Status
+from .live_policy import (FRESH_S, MSG_ID, AlertQueue, BlindWatch, ForeignRequests, RateMeter, RateRequests,
+                          TokenBucket, assess, blind_fix, blind_text, fell_text, interval_command, queue_replacing)
 from .live_vehicle import ParamRequests, StartTrimTeller, VehicleModel, describe, follow_model, wanted_params
 from .jit import njit
 from .mavlink import (CRC_TABLE, GYRO_PRIORITY, MSG_ID as _MSG_IDS, MSG_NAME, MULTIROTOR_TYPES, SERVO_MESSAGE,
@@ -93,21 +103,6 @@ from .vehicle import Vehicle
 #: PARAM_REQUEST_READ (read-only) only for the vehicle parameters, unless
 #: ``param_requests`` is off.
 ALLOWED_OUT = frozenset({"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT", "COMMAND_LONG", "PARAM_REQUEST_READ"})
-#: Gyro / servo message ids for SET_MESSAGE_INTERVAL (common.xml).
-MSG_ID = {m: _MSG_IDS[m] for m in ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU",
-                                   "SERVO_OUTPUT_RAW")}
-#: f-hat is not published when the vehicle's gyro has been silent this long, s.
-FRESH_S = 1.0
-#: Rate requests: re-sent while a stream is below 70 % of the asked rate, for as
-#: long as the monitor runs, first after ``REQUEST_RETRY_S`` then backing off by
-#: doubling up to ``REQUEST_BACKOFF_MAX_S``; the backoff starts again once the
-#: rate is reached.  A stream that reached its rate and fell again has been
-#: lowered by someone else (a ground station's stream-rate setting):
-#: after ``LOWERED_WARN`` such falls the monitor says so, and from then on it
-#: asks again without backing off.
-REQUEST_RETRY_S = 3.0
-REQUEST_BACKOFF_MAX_S = 30.0
-LOWERED_WARN = 2
 #: Live UDP: after the socket runs dry, wait this long before reading again, so that
 #: datagrams are handled in batches (adds at most this much latency), s.
 BATCH_S = 0.01
@@ -127,17 +122,14 @@ TICK_S = 0.05
 #: Never more than the shortest of those holds less one BATCH_S, so the monitor is on
 #: BATCH_S batches before the sample that completes the hold arrives.
 BATCH_SETTLED_S = 0.05
-#: Blind: the detector's inputs are too slow (below Tuning.min_gyro_hz /
-#: min_servo_hz) or silent (no gyro for ``FRESH_S``), held this long before the
-#: monitor says so, and good for as long before it says it sees again, s.
-BLIND_HOLD_S = 2.0
-
-
 #: Live datagram path: messages decoded straight from their payload (the detector's
 #: inputs; SYS_STATUS for the battery voltage, ~1 Hz, by the per-frame path), and
 #: those that go through pymavlink (rare, and they need its checks).
 _DECODERS = {_MSG_IDS[n]: payload_decoder(n) for n in GYRO_PRIORITY + (SERVO_MESSAGE, BATTERY_MESSAGE)}
-_VIA_PYMAVLINK = frozenset({_MSG_IDS["HEARTBEAT"], _MSG_IDS["PARAM_VALUE"], _MSG_IDS["STATUSTEXT"]})
+_VIA_PYMAVLINK = frozenset({_MSG_IDS["HEARTBEAT"], _MSG_IDS["PARAM_VALUE"], _MSG_IDS["STATUSTEXT"],
+                            _MSG_IDS["REQUEST_DATA_STREAM"], _MSG_IDS["COMMAND_LONG"]})
+#: Another system's rate requests, watched for (:class:`~mavfdi.live_policy.ForeignRequests`).
+_RATE_REQUESTS = frozenset({"REQUEST_DATA_STREAM", "COMMAND_LONG"})
 
 
 _SERVO_ID = _MSG_IDS[SERVO_MESSAGE]
@@ -304,94 +296,6 @@ def _frame_bytes(data: bytes, p: int) -> bytes:
     return data[p:p + V1_HEADER_LEN + data[p + 1] + CRC_LEN]
 
 
-def queue_replacing(q: deque, alert: Alert, pending_max: int) -> int:
-    """Put ``alert`` in the queue of alerts waiting for a STATUSTEXT token: a newer alert
-    of the same kind (a refined estimate) replaces the waiting one, and past
-    ``pending_max`` the oldest non-CRITICAL goes.  Returns how many were dropped."""
-    dropped = 0
-    for i, old in enumerate(q):
-        if (old.severity, old.rotor, old.status) == (alert.severity, alert.rotor, alert.status):
-            del q[i]
-            dropped += 1
-            break
-    q.append(alert)
-    while len(q) > pending_max:
-        drop = next((i for i, a in enumerate(q) if a.severity != "CRITICAL"), 0)
-        del q[drop]
-        dropped += 1
-    return dropped
-
-
-class TokenBucket:
-    """``capacity`` tokens, refilled at ``rate_per_s``; ``take(now)`` spends one if there is one."""
-
-    def __init__(self, capacity: float, rate_per_s: float, now: float) -> None:
-        self.capacity = float(capacity)
-        self.rate = float(rate_per_s)
-        self.tokens = float(capacity)
-        self.t = now
-
-    def _refill(self, now: float) -> None:
-        if now > self.t:
-            self.tokens = min(self.capacity, self.tokens + (now - self.t) * self.rate)
-        self.t = max(self.t, now)
-
-    def available(self, now: float) -> bool:
-        self._refill(now)
-        return self.tokens >= 1.0
-
-    def take(self, now: float) -> bool:
-        self._refill(now)
-        if self.tokens >= 1.0:
-            self.tokens -= 1.0
-            return True
-        return False
-
-
-class RateMeter:
-    """Messages per second per name over the last ``window_s`` (wall clock).
-
-    Counts go into whole-second buckets, so a tick is a dict increment (the
-    monitor ticks twice per received message); a rate is the count of the
-    buckets inside the window over the time they cover.
-    """
-
-    def __init__(self, window_s: float = 2.0) -> None:
-        self.window_s = window_s
-        self._n = max(1, int(math.ceil(window_s)))
-        self._buckets: dict[str, list] = {}     # name -> [counts per second (ring), last second]
-
-    def tick(self, name: str, now: float, k: int = 1) -> None:
-        sec = int(now)
-        b = self._buckets.get(name)
-        if b is None:
-            b = self._buckets[name] = [[0] * (self._n + 1), sec]
-        if sec != b[1]:
-            self._advance(b, sec)
-        b[0][sec % (self._n + 1)] += k
-
-    def _advance(self, b: list, sec: int) -> None:
-        ring, last = b
-        for s in range(last + 1, min(sec, last + self._n + 1) + 1):
-            ring[s % (self._n + 1)] = 0
-        b[1] = sec
-
-    def rates(self, now: float) -> dict[str, float]:
-        sec = int(now)
-        out = {}
-        for name, b in self._buckets.items():
-            if sec > b[1]:
-                self._advance(b, sec)
-            ring = b[0]
-            # the whole seconds of the window plus the part of the current one
-            span = self._n + (now - sec)
-            out[name] = sum(ring) / span if span > 0 else 0.0
-        return out
-
-    def rate(self, name: str, now: float) -> float:
-        return self.rates(now).get(name, 0.0)
-
-
 @dataclass
 class FollowedVehicle:
     """State of one followed vehicle (one sysid)."""
@@ -407,17 +311,12 @@ class FollowedVehicle:
     last_gyro_wall: float | None = None
     status: Status | None = None
     alerts_seen: int = 0           # index into detector.alerts
-    pending: deque = field(default_factory=deque)  # alerts waiting for a STATUSTEXT token
     alerts_sent: list = field(default_factory=list)  # (t_wall, Alert)
-    alerts_dropped: int = 0
-    requests: Counter = field(default_factory=Counter)  # message name -> attempts
-    last_request_wall: float = -1e9
-    request_wait_s: float = REQUEST_RETRY_S   # backoff between rate requests
-    reached: set = field(default_factory=set)  # messages that reached the asked rate
-    lowered: int = 0               # times a reached stream fell again (someone lowers the rates)
-    blind: str | None = None       # why detection is impossible now ("gyro 4 Hz"), None when it is not
-    blind_candidate: str | None = None
-    blind_since: float = 0.0
+    alerts_dropped: int = 0        # waiting alerts replaced or dropped (AlertQueue)
+    rates: RateRequests = field(default_factory=RateRequests)   # SET_MESSAGE_INTERVAL pacing
+    watch: BlindWatch = field(default_factory=BlindWatch)       # blind / silent, as said
+    autopilot: int = MAV_AUTOPILOT_INVALID                      # HEARTBEAT autopilot (the fix hint)
+    last_heard_wall: float | None = None                        # anything from the vehicle, last
     status_code: int = -1          # the last step's status code
     hurry: bool = True             # a decision may be near: handle datagrams every BATCH_S
     status_steps: list = field(default_factory=lambda: [0] * len(STATUS_BY_CODE))  # steps per status code
@@ -429,6 +328,11 @@ class FollowedVehicle:
     clock_in_rec: bool = False     # the record holds the clock's state now (not stream.clock)
     fast_clock: bool = True        # False once its times left what the compiled clock takes
     trim: StartTrimTeller = field(default_factory=StartTrimTeller)   # the start-trim WARNING, once
+
+    @property
+    def blind(self) -> str | None:
+        """Why detection is impossible now ("gyro 4 Hz", "nothing heard 3 s"), None when it is not."""
+        return self.watch.why if self.watch.kind is not None else None
 
     def clock_to_python(self) -> None:
         """Give the clock's state back to ``stream.clock`` (before Python code uses it)."""
@@ -453,8 +357,8 @@ class FollowedVehicle:
     def shown_status(self) -> str | None:
         """The status an operator sees: ``blind`` (with :attr:`blind`) or ``stale``
         override the detector's last status, which would otherwise stand still."""
-        if self.blind is not None:
-            return "stale" if self.blind.startswith("no ") else "blind"
+        if self.watch.kind is not None:
+            return "stale" if self.watch.kind == "silent" else "blind"
         return None if self.status is None else self.status.value
 
     def summary(self, now: float) -> dict:
@@ -524,7 +428,9 @@ class LiveMonitor:
         self.announce = bool(announce)
         now = clock()
         self.t_start = now
-        self.bucket = TokenBucket(statustext_burst, statustext_per_s, now)
+        self.alerts = AlertQueue(statustext_burst, statustext_per_s, pending_max, now)
+        self.bucket = self.alerts.bucket
+        self.foreign = ForeignRequests()      # other systems' rate requests seen on the link
         self.vehicles: dict[int, FollowedVehicle] = {}
         self.ignored: Counter = Counter()     # (sysid, compid) -> messages not fed to any observer
         self.heard = RateMeter()              # all messages heard, by name
@@ -602,6 +508,8 @@ class LiveMonitor:
         self.heard.tick(msg.name, now)
         self.heard_total[msg.name] += 1
         key = (msg.sysid, msg.compid)
+        if msg.name in _RATE_REQUESTS and key not in self.identities():
+            self.foreign.note(msg.name, msg.sysid, msg.compid, msg.fields, now)   # another GCS's rate request
         if self.sysid is not None and msg.sysid != self.sysid:
             self.ignored[key] += 1
             return
@@ -615,6 +523,7 @@ class LiveMonitor:
             self.ignored[key] += 1
             return
         fv.meter.tick(msg.name, now)
+        fv.last_heard_wall = now
         fv.clock_to_python()
         self._feed(fv, fv.stream.feed_message(msg), now)
 
@@ -738,6 +647,7 @@ class LiveMonitor:
                 self.heard.tick(name, now, k)
                 self.heard_total[name] += k
                 fv.meter.tick(name, now, k)
+                fv.last_heard_wall = now
                 fv.stream.counts[name] += k
 
     def _python_row(self, fv: FollowedVehicle, r: int, c: int, hdr: float, now: float) -> None:
@@ -836,6 +746,7 @@ class LiveMonitor:
             self.ignored[(sysid, compid)] += 1
             return
         fv.meter.tick(name, now)
+        fv.last_heard_wall = now
         decode = _DECODERS.get(mid)
         if decode is not None:
             self._feed(fv, fv.stream.feed_record(name, decode(_payload(data, p)), now), now)
@@ -853,6 +764,7 @@ class LiveMonitor:
         fv = FollowedVehicle(sysid=msg.sysid, compid=msg.compid, mav_type=int(msg.fields.get("type", -1)),
                              detector=det, stream=VehicleStream(msg.sysid, msg.compid),
                              identity=self._identity_for(msg.sysid), first_seen_wall=msg.t_wall, model=model,
+                             autopilot=autopilot,
                              param_req=ParamRequests(wanted_params(autopilot)) if self.param_requests else None)
         fv.model_note = f"model {model.vehicle.frame} ({model.vehicle.n_motors} motors, {model.detail})"
         self.vehicles[msg.sysid] = fv
@@ -893,20 +805,21 @@ class LiveMonitor:
 
     # -------------------------------------------------------------- alerts
     def _queue_alert(self, fv: FollowedVehicle, alert: Alert, now: float) -> None:
-        fv.alerts_dropped += queue_replacing(fv.pending, alert, self.pending_max)
+        fv.alerts_dropped += self.alerts.put(fv.sysid, alert)
         self._flush_alerts(now)
         ev = {"type": "alert", "t_wall": round(now, 3), "sysid": fv.sysid, **alert.to_json(),
               "sent": bool(fv.alerts_sent and fv.alerts_sent[-1][1] is alert)}
         self._emit(ev)
 
     def _flush_alerts(self, now: float) -> None:
-        for fv in self.vehicles.values():
-            while fv.pending and self.bucket.available(now):
-                alert = fv.pending.popleft()
-                self.bucket.take(now)
-                self._send(fv.identity, "STATUSTEXT", severity=SEVERITY[alert.severity],
-                           text=alert.text[:50], id=0, chunk_seq=0)
-                fv.alerts_sent.append((now, alert))
+        def send(sysid, alert):
+            fv = self.vehicles[sysid]
+            self._send(fv.identity, "STATUSTEXT", severity=SEVERITY[alert.severity],
+                       text=alert.text[:50], id=0, chunk_seq=0)
+            fv.alerts_sent.append((now, alert))
+            return True
+
+        self.alerts.flush(now, send)
 
     # ------------------------------------------------------------ periodic
     def tick(self, now: float | None = None) -> None:
@@ -929,51 +842,50 @@ class LiveMonitor:
             self._check_model(fv, now)
             self._tell_start_trim(fv, now)
 
-    def blind_reason(self, fv: FollowedVehicle, now: float) -> str | None:
-        """Why the detector cannot see this vehicle now, or None."""
-        if fv.last_gyro_wall is None:
-            if now - fv.first_seen_wall < BLIND_HOLD_S + 1.0:
-                return None                       # just heard: give the streams a moment
-            return "no gyro data"
-        if now - fv.last_gyro_wall > FRESH_S:
-            return f"no data {now - fv.last_gyro_wall:.0f} s"
-        rates = fv.meter.rates(now)
-        g = rates.get(fv.stream.gyro_source or "", 0.0)
-        sv = rates.get("SERVO_OUTPUT_RAW", 0.0)
-        low = []
-        if g < self.tuning.min_gyro_hz:
-            low.append(f"gyro {g:.0f} Hz")
-        if sv < self.tuning.min_servo_hz:
-            low.append(f"servo {sv:.0f} Hz")
-        return ", ".join(low) or None
+    def blind_reason(self, fv: FollowedVehicle, now: float) -> tuple[str | None, str | None]:
+        """(kind, why) the detector cannot see this vehicle now (:func:`~mavfdi.live_policy.assess`)."""
+        tn = self.tuning
+        return assess(now, fv.first_seen_wall, fv.last_heard_wall, fv.stream.gyro_source, fv.meter.rates(now),
+                      tn.min_gyro_hz, tn.min_servo_hz, blind=fv.watch.kind == "slow")
+
+    def blind_hint(self, fv: FollowedVehicle) -> str:
+        """How to give the detector its rates (the console and the event, not the link)."""
+        if self.request_rates_hz is None:
+            ask = "let mavfdi ask for them: mavfdi monitor --request-rates 50"
+        else:
+            ask = (f"check why the vehicle does not follow the SET_MESSAGE_INTERVAL for "
+                   f"{self.request_rates_hz:g} Hz that mavfdi sends")
+        return blind_fix(fv.autopilot, self.tuning.min_gyro_hz, self.tuning.min_servo_hz, ask)
 
     def _check_blind(self, fv: FollowedVehicle, now: float) -> None:
-        """Say once per change, as a WARNING to the operator, when detection is impossible."""
-        why = self.blind_reason(fv, now)
-        if (why is None) != (fv.blind_candidate is None) or (why and fv.blind_candidate and
-                                                            why.split()[0] != fv.blind_candidate.split()[0]):
-            fv.blind_since = now
-        fv.blind_candidate = why
-        if now - fv.blind_since < BLIND_HOLD_S:
+        """Say once per change when detection is impossible: too slow (a WARNING, on the link
+        too), or nothing heard from the vehicle (to the operator only)."""
+        kind, why = self.blind_reason(fv, now)
+        old = fv.watch.update(kind, why, now)
+        if old is False:
             return
-        if why is not None and fv.blind is None:
-            fv.blind = why
-            text = f"FDI blind: {why}"[:50]
-            self._operator(fv, "WARNING", text, now, {"type": "blind", "blind": why,
-                                                       "need_hz": {"gyro": self.tuning.min_gyro_hz,
-                                                                   "servo": self.tuning.min_servo_hz}})
-        elif why is None and fv.blind is not None:
-            fv.blind = None
+        tn = self.tuning
+        if kind == "slow":
+            text = blind_text(why, tn.min_gyro_hz, tn.min_servo_hz)
+            self._operator(fv, "WARNING", text, now, {"type": "blind", "blind": why, "fix": self.blind_hint(fv),
+                                                       "need_hz": {"gyro": tn.min_gyro_hz, "servo": tn.min_servo_hz}})
+        elif kind == "silent":
+            self._operator(fv, "WARNING", f"FDI: {why} from the vehicle: link lost or vehicle silent", now,
+                           {"type": "silent", "blind": why}, link=False)
+        elif old == "silent":
+            self._operator(fv, "NOTICE", "FDI: the vehicle is heard again", now, {"type": "silent", "blind": None},
+                           link=False)
+        else:
             self._operator(fv, "NOTICE", "FDI: watching again", now, {"type": "blind", "blind": None})
-        elif why is not None:
-            fv.blind = why                       # still blind: keep the reason current, say nothing
 
-    def _operator(self, fv: FollowedVehicle, severity: str, text: str, now: float, event: dict) -> None:
-        """A monitor message for the operator: STATUSTEXT on the link (rate-limited
-        like alerts) and an event for the console / JSON lines."""
-        alert = Alert(fv.detector.last.t_s if fv.detector.last is not None else 0.0, severity, text,
-                      fv.shown_status() or "waiting", 0, None)
-        self._queue_alert(fv, alert, now)
+    def _operator(self, fv: FollowedVehicle, severity: str, text: str, now: float, event: dict,
+                  link: bool = True) -> None:
+        """A monitor message for the operator: an event for the console / JSON lines and,
+        with ``link``, a STATUSTEXT on the link (rate-limited like alerts)."""
+        if link:
+            alert = Alert(fv.detector.last.t_s if fv.detector.last is not None else 0.0, severity, text,
+                          fv.shown_status() or "waiting", 0, None)
+            self._queue_alert(fv, alert, now)
         self._emit({"t_wall": round(now, 3), "sysid": fv.sysid, "text": text, "severity": severity, **event})
 
     def _publish_values(self, now: float) -> None:
@@ -991,50 +903,38 @@ class LiveMonitor:
                         "f_hat": [round(float(x), 4) for x in last.f_hat]})
 
     def wanted_messages(self, fv: FollowedVehicle) -> list[str]:
-        """Gyro and servo messages to ask for: the IMU message in use (HIGHRES_IMU when
-        only ATTITUDE or nothing is heard; SCALED_IMU too after a failed try), SERVO_OUTPUT_RAW."""
-        src = fv.stream.gyro_source
-        if src in MSG_ID and src != "SERVO_OUTPUT_RAW":
-            gyro = [src]
-        else:
-            gyro = ["HIGHRES_IMU"] + (["SCALED_IMU"] if fv.requests["HIGHRES_IMU"] >= 1 else [])
-        return gyro + ["SERVO_OUTPUT_RAW"]
+        """Gyro and servo messages to ask for (:func:`~mavfdi.live_policy.wanted_messages`)."""
+        return fv.rates.wanted(fv.stream.gyro_source)
 
     def _request_rates(self, fv: FollowedVehicle, now: float) -> None:
         hz = float(self.request_rates_hz)
-        todo = []
-        for m in self.wanted_messages(fv):
-            r = fv.meter.rate(m, now)
-            if r >= 0.7 * hz:
-                if m not in fv.reached:
-                    fv.reached.add(m)
-                    fv.request_wait_s = REQUEST_RETRY_S       # reached: the backoff starts again
-            else:
-                if m in fv.reached:                           # it was there, and fell: lowered
-                    fv.reached.discard(m)
-                    fv.lowered += 1
-                    fv.last_request_wall = -1e9               # ask again now
-                    if fv.lowered == LOWERED_WARN:
-                        self._operator(fv, "WARNING", "FDI: rates lowered by another GCS", now,
-                                       {"type": "rates_lowered", "message": m, "times": fv.lowered,
-                                        "hint": "MAVProxy: set streamrate -1 (or higher); Mission Planner/QGC: "
-                                                "raise SRn_ rates"})
-                todo.append(m)
-        if not todo or now - fv.last_request_wall < fv.request_wait_s:
-            return
-        fv.last_request_wall = now
-        if fv.lowered < LOWERED_WARN:
-            fv.request_wait_s = min(2.0 * fv.request_wait_s, REQUEST_BACKOFF_MAX_S)
-        else:
-            fv.request_wait_s = 1.0                           # someone keeps lowering them: keep up
+        seen = self.foreign.recent(fv.sysid, now)
+        todo, news = fv.rates.due(fv.stream.gyro_source, fv.meter.rates(now), hz, now, keep_up=seen is not None)
+        silent = fv.watch.kind == "silent" or self.blind_reason(fv, now)[0] == "silent"
+        for n in news:
+            if n.kind == "still_low":
+                self._emit({"type": "rates_low", "t_wall": round(now, 3), "sysid": fv.sysid, "message": n.message,
+                            "hz": round(n.rate_hz, 1), "attempts": n.attempts, "severity": "NOTICE",
+                            "text": f"FDI: the vehicle still sends {n.message} at {n.rate_hz:.0f} Hz after "
+                                    f"{n.attempts} requests for {hz:g} Hz"})
+                continue
+            kind, text, on_link = fell_text(n, seen, silent)
+            if kind == "silent":
+                continue                      # the blind check says it (once, to the operator only)
+            ev = {"type": kind, "message": n.message, "hz": round(n.rate_hz, 1)}
+            if seen is not None:
+                ev["by"] = {"sysid": seen.sysid, "compid": seen.compid, "request": seen.what}
+                ev["hint"] = ("MAVProxy: set streamrate -1; Mission Planner / QGroundControl: raise the "
+                              "telemetry rates, or leave them to mavfdi")
+            self._operator(fv, "WARNING" if on_link else "NOTICE", text, now, ev, link=on_link)
+        if silent or not todo:
+            return                            # a silent vehicle is not asked: it would not answer
+        fv.rates.sent(todo, now, keep_up=seen is not None)
         for m in todo:
             self._send(fv.identity, "COMMAND_LONG", target_system=fv.sysid, target_component=fv.compid,
-                       command=MAV_CMD_SET_MESSAGE_INTERVAL, confirmation=min(fv.requests[m], 255),
-                       param1=float(MSG_ID[m]), param2=float(round(1e6 / hz)), param3=0.0, param4=0.0,
-                       param5=0.0, param6=0.0, param7=0.0)
-            fv.requests[m] += 1
+                       **interval_command(m, hz, fv.rates.requests[m] - 1))
             self._emit({"type": "request", "t_wall": round(now, 3), "sysid": fv.sysid, "message": m,
-                        "hz": hz, "attempt": fv.requests[m]})
+                        "hz": hz, "attempt": fv.rates.requests[m]})
 
     # ----------------------------------------------------------------- run
     def poll(self, timeout_s: float = 0.05) -> int:

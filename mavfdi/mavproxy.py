@@ -15,13 +15,19 @@ What it does, on the messages MAVProxy receives from its master link(s):
   component per sysid, nothing before its first HEARTBEAT);
 * prints each alert of a Detector on MAVProxy's console, with the same text and
   severity as the STATUSTEXT of ``mavfdi monitor`` (fault CRITICAL, suspect /
-  ambiguous WARNING, cleared NOTICE).  A CRITICAL that starts a fault (a new
-  motor, or the first for 10 s) goes through MAVProxy's ``say``, which prints
-  it and speaks it where speech is on; its refinements are only printed, so the
-  speech queue is not flooded while f-hat converges;
-* says ``FDI blind: gyro 4 Hz`` (and which stream is short) when the gyro or
-  SERVO_OUTPUT_RAW stream is too slow for the detector -- MAVProxy's default
-  ``streamrate`` of 4 Hz is -- and ``FDI: watching again ...`` once it is not;
+  ambiguous WARNING, cleared NOTICE), the severity first (``CRITICAL FDI: motor
+  3 ...``, ``WARNING FDI: ...``: the text console shows no colours) and in the
+  colours MAVProxy gives a vehicle's STATUSTEXT of that severity on the GUI
+  console.  A CRITICAL that starts a fault (a new motor, or the first for 10 s)
+  is spoken through MAVProxy's ``say`` where speech is on (``say`` prints it
+  too); its refinements are only printed, so the speech queue is not flooded
+  while f-hat converges;
+* says ``WARNING FDI blind: gyro 4 Hz, servo 4 Hz (need >=10/5 Hz); to fix:
+  ...`` (the stream parameters of ArduPilot or PX4, or ``fdi rates``) when the
+  gyro or SERVO_OUTPUT_RAW stream is too slow for the detector -- MAVProxy's
+  default ``streamrate`` of 4 Hz is -- and ``FDI: watching again ...`` once it
+  is not; a vehicle that sends nothing at all is "link lost or vehicle silent"
+  (:mod:`mavfdi.live_policy`, as ``mavfdi monitor`` says it);
 * puts a status line on MAVProxy's GUI console (row 4; the text console has no
   status bar: use ``fdi status`` there);
 * publishes f-hat as a MAVProxy message named ``FDI`` (fields ``f1`` .. ``fn``,
@@ -55,7 +61,9 @@ Commands::
 
 **Rates.**  ``fdi rates HZ`` sends MAV_CMD_SET_MESSAGE_INTERVAL through
 MAVProxy's own master link (as MAVProxy, signed if MAVProxy signs it), again
-every 3 s, at most 3 times in a row, while a stream is below 70 % of HZ.
+while a stream is below 70 % of HZ, first after 3 s and then backing off to
+30 s; after 3 requests in vain it says so (:mod:`mavfdi.live_policy`, the
+same pacing as ``mavfdi monitor --request-rates``).
 MAVProxy itself re-sends REQUEST_DATA_STREAM (all streams, ``streamrate``,
 4 Hz by default) every 15 s, which resets those messages to 4 Hz; so when
 ``streamrate`` is below HZ, ``fdi rates`` sets it to -1 (MAVProxy stops
@@ -110,12 +118,10 @@ from .vehicle import DEFAULT_VEHICLE, Vehicle, load_vehicle
 from .mavlink import (GYRO_PRIORITY, MULTIROTOR_TYPES, SERVO_MESSAGE, VehicleStream,  # noqa: E402
                       is_vehicle_heartbeat, message_from_pymavlink)
 from .mavlink.stream import BATTERY_MESSAGE, PARAMS_KEPT  # noqa: E402
-from .live import (FRESH_S, MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID, REQUEST_RETRY_S,  # noqa: E402
-                   SEVERITY, RateMeter, TokenBucket, queue_replacing)
+from .mavlink.enums import MAV_SEVERITY as SEVERITY  # noqa: E402
+from .live_policy import (FRESH_S, AlertQueue, BlindWatch, RateMeter, RateRequests, assess,  # noqa: E402
+                          blind_fix, blind_text, interval_command)
 
-#: Rate requests per message before the module stops asking and says so (it
-#: shares MAVProxy's link: it must not fight MAVProxy's own stream-rate setting).
-REQUEST_ATTEMPTS = 3
 #: What the module registers as: the name MAVProxy loads it by.
 MODULE_NAME = "mavfdi.mavproxy"
 #: The only message types it looks at (SYS_STATUS: the battery voltage, for
@@ -125,10 +131,6 @@ WANTED = frozenset(GYRO_PRIORITY) | {SERVO_MESSAGE, "HEARTBEAT", "PARAM_VALUE", 
 VALUES_HZ = 10.0
 #: Blind checks, rate requests, status line: every this many seconds.
 CHECK_S = 0.5
-#: A rate must stay on the other side of its threshold this long before the module says so.
-BLIND_HOLD_S = 1.0
-#: Back from blind only above this multiple of the minimum rate (hysteresis).
-SEEING_MARGIN = 1.2
 #: A CRITICAL for the same motor is spoken again only after this many seconds.
 SPEAK_REPEAT_S = 10.0
 #: GUI console status row.
@@ -136,6 +138,10 @@ STATUS_ROW = 4
 #: Console colours per MAV_SEVERITY, as MAVProxy prints a vehicle's STATUSTEXT.
 _COLOURS = {0: ("white", "red"), 1: ("white", "red"), 2: ("white", "red"), 3: ("black", "orange"),
             4: ("black", "orange"), 5: ("black", "yellow"), 6: ("white", (0, 128, 0))}
+#: Console prefix per severity: the text console shows no colour, so WARNING and CRITICAL
+#: differ in their words too.
+PREFIX = {"EMERGENCY": "EMERGENCY ", "ALERT": "ALERT ", "CRITICAL": "CRITICAL ", "ERROR": "ERROR ",
+          "WARNING": "WARNING "}
 _ALARM = {"suspect": 1, "ambiguous": 1, "fault": 2}
 USAGE = "usage: fdi <status|vehicle FILE [SYSID]|rates HZ|off|send on|off|calibrate>"
 
@@ -218,15 +224,17 @@ class Followed:
     alerts_shown: int = 0
     last_alert: Alert | None = None
     spoken: tuple | None = None                            # (rotor, t_wall) of the last spoken CRITICAL
-    blind: str | None = None                               # what is short, while blind
-    blind_candidate: tuple | None = None                   # (blind?, since) before BLIND_HOLD_S passes
-    requests: Counter = field(default_factory=Counter)     # message -> requests in a row
-    gave_up: set = field(default_factory=set)
-    last_request_wall: float = -1e9
-    pending: deque = field(default_factory=deque)          # alerts waiting for a STATUSTEXT token
+    watch: BlindWatch = field(default_factory=BlindWatch)  # blind / silent, as said
+    rates: RateRequests = field(default_factory=RateRequests)   # SET_MESSAGE_INTERVAL pacing
+    last_heard_wall: float | None = None                   # anything from the vehicle, last
+    autopilot: int = 0                                     # HEARTBEAT autopilot (the fix hint)
     texts_sent: int = 0
-    texts_dropped: int = 0
     vmodel: VehicleModel | None = None                     # the detector's vehicle, from the parameters
+
+    @property
+    def blind(self) -> str | None:
+        """What is short ("gyro 4 Hz", "nothing heard 3 s") while blind or silent, else None."""
+        return self.watch.why if self.watch.kind is not None else None
 
 
 def _is_vehicle(mav_type: int, autopilot: int) -> bool:
@@ -252,8 +260,7 @@ class FDIModule(mp_module.MPModule):
         self.rates_hz: float | None = None
         self.send_statustext = False
         now = clock()
-        self.bucket = TokenBucket(6, 2.0, now)
-        self.pending_max = 3
+        self.alerts = AlertQueue(6, 2.0, 3, now)         # STATUSTEXT out, with 'fdi send on'
         self.delivery_errors: Counter = Counter()        # module name -> exceptions on an FDI value
         self._streamrate_conflict = False
         self._next_values = now
@@ -273,12 +280,13 @@ class FDIModule(mp_module.MPModule):
         if fv is None:
             if mtype != "HEARTBEAT" or not _is_vehicle(int(m.type), int(m.autopilot)):
                 return
-            fv = self._follow(sysid, m.get_srcComponent())
+            fv = self._follow(sysid, m.get_srcComponent(), int(m.autopilot))
         if m.get_srcComponent() != fv.compid:
             return
         msg = message_from_pymavlink(m, t_wall=self.clock())
         now = msg.t_wall
         fv.meter.tick(mtype, now)
+        fv.last_heard_wall = now
         det = fv.detector
         for smp in fv.stream.feed_message(msg):
             if isinstance(smp, GyroSample):
@@ -309,11 +317,11 @@ class FDIModule(mp_module.MPModule):
         # MOT_* parameters already heard still apply
         return new_detector(veh, self.tuning, stream.params if stream is not None else {}, None)
 
-    def _follow(self, sysid: int, compid: int) -> Followed:
+    def _follow(self, sysid: int, compid: int, autopilot: int = 0) -> Followed:
         vmodel = VehicleModel(self._model_for(sysid)[0])
         fv = Followed(sysid=sysid, compid=compid, detector=self._new_detector(sysid, vmodel=vmodel),
                       stream=VehicleStream(sysid, compid), model=self._model_for(sysid)[1],
-                      first_wall=self.clock(), vmodel=vmodel)
+                      first_wall=self.clock(), vmodel=vmodel, autopilot=autopilot)
         self.vehicles[sysid] = fv
         self.console.writeln(f"FDI: following vehicle {sysid}:{compid} (model {fv.model})")
         if self.rates_hz is not None:
@@ -327,43 +335,52 @@ class FDIModule(mp_module.MPModule):
     def _on_alert(self, fv: Followed, alert: Alert, now: float) -> None:
         fv.alerts_shown += 1
         fv.last_alert = alert
-        text = self._tag(fv) + alert.text
-        sev = SEVERITY.get(alert.severity, 6)
+        text = self._tag(fv) + PREFIX.get(alert.severity, "") + alert.text
         if alert.severity == "CRITICAL" and (fv.spoken is None or fv.spoken[0] != alert.rotor
                                              or now - fv.spoken[1] >= SPEAK_REPEAT_S):
             fv.spoken = (alert.rotor, now)
-            self.say(text)  # MAVProxy's say prints it on the console, and speaks it if speech is on
+            self._say(text, alert.severity)
         else:
-            fg, bg = _COLOURS.get(sev, ("black", "white"))
-            self.console.writeln(text, fg=fg, bg=bg)
+            self._print(text, alert.severity)
         if alert.rotor == 0:  # cleared: the next fault is spoken at once
             fv.spoken = None
         if self.send_statustext:
-            self._queue_statustext(fv, alert, now)
+            self.alerts.put(fv.sysid, alert)
+            self._flush_statustext(now)
         self._status_line()
 
-    def _queue_statustext(self, fv: Followed, alert: Alert, now: float) -> None:
-        # as LiveMonitor._queue_alert: a newer alert of the same kind replaces a waiting one
-        fv.texts_dropped += queue_replacing(fv.pending, alert, self.pending_max)
-        self._flush_statustext(now)
+    def _print(self, text: str, severity: str) -> None:
+        """A line on the console in the colours MAVProxy gives a vehicle's STATUSTEXT of that severity."""
+        fg, bg = _COLOURS.get(SEVERITY.get(severity, 6), ("black", "white"))
+        self.console.writeln(text, fg=fg, bg=bg)
+
+    def _say(self, text: str, severity: str) -> None:
+        """Spoken where speech is on (MAVProxy's ``say`` prints it too, without colour), else
+        printed in the severity's colours."""
+        if getattr(self.settings, "speech", 0):
+            self.say(text)
+        else:
+            self._print(text, severity)
 
     def _flush_statustext(self, now: float) -> None:
-        for fv in self.vehicles.values():
-            while fv.pending and self.bucket.available(now):
-                master = self.mpstate.master(fv.sysid)
-                if master is None:
-                    return
-                alert = fv.pending.popleft()
-                self.bucket.take(now)
-                msg = master.mav.statustext_encode(SEVERITY[alert.severity], alert.text[:50].encode("utf-8"))
-                master.mav.send(msg)  # to the vehicle, as MAVProxy (signed if MAVProxy signs)
-                buf = msg.get_msgbuf()
-                for out in self.mpstate.mav_outputs:  # MAVProxy forwards nothing we send: write it ourselves
-                    try:
-                        out.write(buf)
-                    except OSError:
-                        pass
+        def send(sysid, alert):
+            master = self.mpstate.master(sysid)
+            if master is None:
+                return False
+            msg = master.mav.statustext_encode(SEVERITY[alert.severity], alert.text[:50].encode("utf-8"))
+            master.mav.send(msg)  # to the vehicle, as MAVProxy (signed if MAVProxy signs)
+            buf = msg.get_msgbuf()
+            for out in self.mpstate.mav_outputs:  # MAVProxy forwards nothing we send: write it ourselves
+                try:
+                    out.write(buf)
+                except OSError:
+                    pass
+            fv = self.vehicles.get(sysid)
+            if fv is not None:
                 fv.texts_sent += 1
+            return True
+
+        self.alerts.flush(now, send)
 
     # ------------------------------------------------------------- periodic
     def idle_task(self) -> None:
@@ -443,56 +460,35 @@ class FDIModule(mp_module.MPModule):
             except Exception:  # noqa: BLE001 - another module's problem must not stop ours
                 self.delivery_errors[getattr(mod, "name", "?")] += 1
 
-    def _short(self, fv: Followed, now: float, margin: float) -> list[str]:
-        """What is too slow for the detector (empty when nothing is)."""
-        tn = self.tuning
-        out = []
-        src = fv.stream.gyro_source
-        if src is None:
-            out.append("no gyro message")
-        else:
-            g = fv.meter.rate(src, now)
-            if g < tn.min_gyro_hz * margin:
-                out.append(f"gyro {g:.0f} Hz")
-        s = fv.meter.rate(SERVO_MESSAGE, now)
-        if s < tn.min_servo_hz * margin:
-            out.append(f"servo {s:.0f} Hz" if s > 0 else f"no {SERVO_MESSAGE}")
-        return out
-
     def _check_blind(self, fv: Followed, now: float) -> None:
-        if now - fv.first_wall < fv.meter.window_s:
-            return  # the rate window is not full yet
-        short = self._short(fv, now, SEEING_MARGIN if fv.blind is not None else 1.0)
-        want_blind = bool(short)
-        if want_blind == (fv.blind is not None):
-            fv.blind_candidate = None
-            if want_blind:
-                fv.blind = ", ".join(short)
-            return
-        if fv.blind_candidate is None or fv.blind_candidate[0] != want_blind:
-            fv.blind_candidate = (want_blind, now)
-        if now - fv.blind_candidate[1] < BLIND_HOLD_S:
-            return
-        fv.blind_candidate = None
+        """Say once per change when the detector cannot see (:mod:`mavfdi.live_policy`)."""
         tn = self.tuning
-        if want_blind:
-            fv.blind = ", ".join(short)
-            self.console.writeln(f"{self._tag(fv)}FDI blind: {fv.blind} (needs gyro >= {tn.min_gyro_hz:g} Hz, "
-                                 f"servo >= {tn.min_servo_hz:g} Hz){self._rates_hint()}", fg="black", bg="orange")
+        kind, why = assess(now, fv.first_wall, fv.last_heard_wall, fv.stream.gyro_source, fv.meter.rates(now),
+                           tn.min_gyro_hz, tn.min_servo_hz, blind=fv.watch.kind == "slow")
+        old = fv.watch.update(kind, why, now)
+        if old is False:
+            return
+        tag = self._tag(fv)
+        if kind == "slow":
+            self._print(f"{tag}WARNING {blind_text(why, tn.min_gyro_hz, tn.min_servo_hz)}; "
+                        + blind_fix(fv.autopilot, tn.min_gyro_hz, tn.min_servo_hz, self._rates_hint()), "WARNING")
+        elif kind == "silent":
+            self._print(f"{tag}WARNING FDI: {why} from the vehicle: link lost or vehicle silent", "WARNING")
+        elif old == "silent":
+            self.console.writeln(f"{tag}FDI: the vehicle is heard again")
         else:
-            fv.blind = None
             src = fv.stream.gyro_source
-            self.console.writeln(f"{self._tag(fv)}FDI: watching again: gyro {fv.meter.rate(src, now):.0f} Hz, "
+            self.console.writeln(f"{tag}FDI: watching again: gyro {fv.meter.rate(src, now):.0f} Hz, "
                                  f"servo {fv.meter.rate(SERVO_MESSAGE, now):.0f} Hz")
 
     def _rates_hint(self) -> str:
         sr = self.settings.streamrate
         if self.rates_hz is None:
-            return "; 'fdi rates 50' asks the vehicle for more"
+            return "'fdi rates 50' asks the vehicle for more (SET_MESSAGE_INTERVAL)"
         if self._streamrate_conflict:
-            return (f"; MAVProxy's streamrate {sr} resets the rates every 15 s: "
+            return (f"MAVProxy's streamrate {sr} resets the rates every 15 s: "
                     f"'fdi rates {self.rates_hz:g}' again to take over")
-        return f"; asking for {self.rates_hz:g} Hz"
+        return f"FDI asks for {self.rates_hz:g} Hz and the vehicle has not followed"
 
     def _check_streamrate(self) -> None:
         sr = self.settings.streamrate
@@ -504,43 +500,36 @@ class FDIModule(mp_module.MPModule):
         self._streamrate_conflict = conflict
 
     def wanted_messages(self, fv: Followed) -> list[str]:
-        """Gyro and servo messages to ask for (the same choice as LiveMonitor.wanted_messages)."""
-        src = fv.stream.gyro_source
-        if src in MSG_ID and src != SERVO_MESSAGE:
-            gyro = [src]
-        else:
-            gyro = ["HIGHRES_IMU"] + (["SCALED_IMU"] if fv.requests["HIGHRES_IMU"] >= 1 else [])
-        return gyro + [SERVO_MESSAGE]
+        """Gyro and servo messages to ask for (:func:`mavfdi.live_policy.wanted_messages`)."""
+        return fv.rates.wanted(fv.stream.gyro_source)
 
     def _request_rates(self, fv: Followed, now: float) -> None:
         hz = self.rates_hz
-        if hz is None or self._streamrate_conflict or now - fv.last_request_wall < REQUEST_RETRY_S:
+        if hz is None or self._streamrate_conflict or fv.watch.kind == "silent":
             return
-        todo = []
-        for name in self.wanted_messages(fv):
-            r = fv.meter.rate(name, now)
-            if r >= 0.7 * hz:
-                fv.requests[name] = 0  # reached: a later drop (a reboot) is asked for again
-                fv.gave_up.discard(name)
-            elif fv.requests[name] < REQUEST_ATTEMPTS:
-                todo.append(name)
-            elif name not in fv.gave_up:
-                fv.gave_up.add(name)
-                self.console.writeln(f"{self._tag(fv)}FDI: the vehicle still sends {name} at {r:.0f} Hz after "
-                                     f"{REQUEST_ATTEMPTS} requests for {hz:g} Hz")
+        todo, news = fv.rates.due(fv.stream.gyro_source, fv.meter.rates(now), hz, now)
+        for n in news:
+            if n.kind == "still_low":
+                self.console.writeln(f"{self._tag(fv)}FDI: the vehicle still sends {n.message} at {n.rate_hz:.0f} Hz "
+                                     f"after {n.attempts} requests for {hz:g} Hz; asking again less often")
+            else:
+                # the module sees what the vehicle sends, not other ground stations' requests: no cause claimed
+                self.console.writeln(f"{self._tag(fv)}FDI: the vehicle now sends {n.message} at {n.rate_hz:.0f} Hz; "
+                                     "asking again")
         master = self.mpstate.master(fv.sysid)
         if not todo or master is None:
             return
-        fv.last_request_wall = now
+        fv.rates.sent(todo, now)
         for name in todo:
-            master.mav.command_long_send(fv.sysid, fv.compid, MAV_CMD_SET_MESSAGE_INTERVAL, fv.requests[name],
-                                         float(MSG_ID[name]), float(round(1e6 / hz)), 0.0, 0.0, 0.0, 0.0, 0.0)
-            fv.requests[name] += 1
+            f = interval_command(name, hz, fv.rates.requests[name] - 1)
+            master.mav.command_long_send(fv.sysid, fv.compid, f["command"], f["confirmation"], f["param1"],
+                                         f["param2"], f["param3"], f["param4"], f["param5"], f["param6"],
+                                         f["param7"])
 
     # ---------------------------------------------------------- status line
     def _state(self, fv: Followed) -> str:
-        if fv.blind is not None:
-            return "blind"
+        if fv.watch.kind is not None:
+            return "stale" if fv.watch.kind == "silent" else "blind"
         st = fv.status or "waiting"
         last = fv.detector.last
         if st in _ALARM and last is not None and last.rotor:
@@ -690,9 +679,7 @@ class FDIModule(mp_module.MPModule):
         print(line)
         now = self.clock()
         for fv in self.vehicles.values():
-            fv.requests.clear()
-            fv.gave_up.clear()
-            fv.last_request_wall = -1e9
+            fv.rates.reset()
             self._request_rates(fv, now)
 
     # ---------------------------------------------------------------- unload

@@ -77,11 +77,13 @@ class FakeConsole:
 
     def __init__(self):
         self.lines: list[tuple[float, str]] = []
+        self.colours: dict[str, tuple] = {}      # text -> (fg, bg) it was last written in
         self.status: dict = {}
         self.clock = lambda: 0.0
 
     def write(self, text, fg="black", bg="white"):
         self.lines.append((self.clock(), str(text)))
+        self.colours[str(text)] = (fg, bg)
 
     def writeln(self, text, fg="black", bg="white"):
         self.write(text, fg, bg)
@@ -123,7 +125,7 @@ class FakeOutput:
 class FakeMPState:
     """What an MPModule uses of MAVProxy's MPState, with MAVProxy's own settings class."""
 
-    def __init__(self, streamrate: int = 4):
+    def __init__(self, streamrate: int = 4, speech: bool = False):
         from MAVProxy.modules.lib.mp_settings import MPSetting, MPSettings
 
         self.console = FakeConsole()
@@ -136,7 +138,8 @@ class FakeMPState:
         self.functions = SimpleNamespace(say=say)
         self.settings = MPSettings([MPSetting("streamrate", int, streamrate, range=(-1, 500)),
                                     MPSetting("streamrate2", int, streamrate, range=(-1, 500)),
-                                    MPSetting("target_system", int, 1), MPSetting("target_component", int, 0)])
+                                    MPSetting("target_system", int, 1), MPSetting("target_component", int, 0)]
+                                   + ([MPSetting("speech", int, 1)] if speech else []))   # as the speech module adds
         self.status = SimpleNamespace(msgs={}, msg_count={})
         self.command_map: dict = {}
         self.completions: dict = {}
@@ -228,7 +231,7 @@ def _graph(mp, monkeypatch, *fields):
 @needs_mavproxy
 def test_in_process_fault_is_printed_spoken_once_and_graphed(tmp_path, monkeypatch, capsys):
     msgs = _flight(tmp_path, "fault", 14.0, fault_rotor=3, fault_f=0.6, fault_onset_s=9.0)
-    mp, clock = FakeMPState(streamrate=-1), Clock()
+    mp, clock = FakeMPState(streamrate=-1, speech=True), Clock()
     fdi = _load(mp, clock)
     rec = _graph(mp, monkeypatch, "FDI.f3", "FDI.fmin")
     mp.command("fdi status")
@@ -238,7 +241,7 @@ def test_in_process_fault_is_printed_spoken_once_and_graphed(tmp_path, monkeypat
     assert any("FDI: following vehicle 1:1" in s for _, s in lines)
     before = [s for t, s in lines if t < 9.0 and "FDI" in s and ("motor" in s or "blind" in s)]
     assert before == []
-    crit = [(t, s) for t, s in lines if t >= 9.0 and s.startswith("FDI: motor 3 thrust")]
+    crit = [(t, s) for t, s in lines if t >= 9.0 and s.startswith("CRITICAL FDI: motor 3 thrust")]
     assert crit and crit[0][0] - 9.0 < 1.0, crit[:3]
     # the first CRITICAL is said (printed once by say), its refinements only printed
     assert mp.said and mp.said[0] == crit[0][1] and len(mp.said) == 1, mp.said
@@ -267,7 +270,8 @@ def test_in_process_blind_at_4_hz_then_fdi_rates_takes_the_streams_from_mavproxy
     fdi = _load(mp, clock)
     _feed(mp, clock, msgs, until=5.0)
     blind = [s for s in mp.console.text() if "FDI blind" in s]
-    assert len(blind) == 1 and blind[0].startswith("FDI blind: gyro 4 Hz, servo 4 Hz"), blind
+    assert len(blind) == 1 and blind[0].startswith("WARNING FDI blind: gyro 4 Hz, servo 4 Hz (need >=10/5 Hz); "
+                                                   "to fix: set SRn_RAW_SENS >= 10 and SRn_RC_CHAN >= 5"), blind
     assert "'fdi rates 50'" in blind[0]
     assert mp.console.status["FDI"][0] == "FDI blind"
     mp.command("fdi rates 50")
@@ -301,8 +305,8 @@ def test_in_process_two_vehicles_one_detector_each(tmp_path):
     _feed(mp, clock, sorted(a + b, key=lambda x: x[0]))
     assert sorted(fdi.vehicles) == [1, 2]
     alerts = [s for s in mp.console.text() if "motor" in s]
-    assert all(s.startswith("sysid 2: FDI: ") and "motor 2" in s for s in alerts), alerts[:3]
-    assert any(s.startswith("sysid 2: FDI: motor 2 thrust") for s in alerts), alerts[:3]
+    assert all(re.match(r"sysid 2: (WARNING |CRITICAL )?FDI: ", s) and "motor 2" in s for s in alerts), alerts[:3]
+    assert any(s.startswith("sysid 2: CRITICAL FDI: motor 2 thrust") for s in alerts), alerts[:3]
     assert mp.the_master.sysid_state[2].messages["FDI"].rotor == 2
     assert mp.the_master.sysid_state[1].messages["FDI"].rotor == 0
     assert mp.console.status["FDI"][0].startswith("FDI 1:healthy 2:fault m2")
@@ -323,7 +327,7 @@ def test_in_process_send_on_puts_statustext_on_master_and_outputs(tmp_path):
     assert all(m.fields["severity"] == 4 for m in texts if "suspect" in m.fields["text"])  # WARNING
     assert all(m.sysid == 255 and m.compid == 230 for m in texts)  # as MAVProxy itself
     assert [m.fields["text"] for b in out.written for m in parse_packets(b)] == [m.fields["text"] for m in texts]
-    shown = [s for s in mp.console.text() if s.startswith("FDI: ") and "motor 1" in s]
+    shown = [re.sub(r"^(CRITICAL|WARNING) ", "", s) for s in mp.console.text() if "FDI: " in s and "motor 1" in s]
     assert set(m.fields["text"] for m in texts) <= set(shown) and len(texts) <= len(shown)
 
 
@@ -469,7 +473,7 @@ def test_mavproxy_console_names_the_motor_within_1s_of_the_fault(tmp_path):
             time.sleep(4.0)  # a few seconds of healthy flight
             assert gcs.addr_of(1, 1), "MAVProxy forwarded nothing of the vehicle to its --out"
             t_fault = gcs.inject_failure(1, rotor=3, f=0.6)
-            hit = mp.wait(r"FDI: motor (\d) thrust (\d+)% \(f=([0-9.]+)\)", 5.0, after=t_fault)
+            hit = mp.wait(r"CRITICAL FDI: motor (\d) thrust (\d+)% \(f=([0-9.]+)\)", 5.0, after=t_fault)
             assert hit is not None, mp.text()[-3000:]
             latency = hit[0] - t_fault
             assert hit[1].group(1) == "3"
@@ -478,7 +482,7 @@ def test_mavproxy_console_names_the_motor_within_1s_of_the_fault(tmp_path):
             assert ack is not None and ack.msg.fields["result"] == 0
             time.sleep(max(0.0, t_fault + 1.1 - time.time()))
             within = [(t - t_fault, s) for t, s in mp.lines if t_fault <= t <= t_fault + 1.0
-                      and s.startswith("FDI: motor 3 thrust")]
+                      and s.startswith("CRITICAL FDI: motor 3 thrust")]
             print(f"fault -> MAVProxy console: first {latency * 1000:.0f} ms ({hit[1].group(0)}), "
                   f"last within 1 s {within[-1][0] * 1000:.0f} ms ({within[-1][1]})")
         finally:
@@ -504,7 +508,9 @@ def test_mavproxy_default_streamrate_makes_fdi_say_blind(tmp_path):
         seen = mp.wait(r"FDI: following vehicle 1:1", 20.0)
         assert seen, mp.text()
         # the simulator starts at 200 Hz; MAVProxy's REQUEST_DATA_STREAM (4 Hz, every 15 s) slows it
-        hit = mp.wait(r"FDI blind: gyro (\d+) Hz, servo (\d+) Hz", 25.0, after=seen[0])
+        # a WARNING, said so in words (the text console has no colours), with the fix
+        hit = mp.wait(r"WARNING FDI blind: gyro (\d+) Hz, servo (\d+) Hz \(need >=10/5 Hz\); to fix: set "
+                      r"SRn_RAW_SENS >= 10 and SRn_RC_CHAN >= 5", 25.0, after=seen[0])
         assert hit is not None, mp.text()[-3000:]
         assert int(hit[1].group(1)) <= 5 and int(hit[1].group(2)) <= 5
         assert "'fdi rates 50' asks the vehicle for more" in mp.text()
@@ -524,7 +530,41 @@ def test_in_process_a_motor_weak_from_take_off_is_said_once(tmp_path):
     _feed(mp, clock, msgs)
     lines = [s for _, s in mp.console.lines]
     weak = [s for s in lines if "weak from start" in s]
-    assert len(weak) == 1 and weak[0].startswith("FDI: motor 3 weak from start (trim f="), weak
+    assert len(weak) == 1 and weak[0].startswith("WARNING FDI: motor 3 weak from start (trim f="), weak
     assert abs(float(weak[0].split("f=")[1].rstrip(")")) - 0.5) <= 0.05
     assert not [s for s in lines if "thrust" in s and s.startswith("FDI: motor")]
     assert mp.said == []
+
+
+@needs_mavproxy
+def test_monitor_and_module_say_blind_at_the_same_moment_in_the_same_words(tmp_path):
+    """One policy (mavfdi.live_policy) in both hosts: the same slow flight makes ``mavfdi
+    monitor`` and the MAVProxy module say blind at the same moment (the module looks every
+    CHECK_S), in the same words, and say how to fix it."""
+    from mavfdi.live import LiveMonitor
+    from mavfdi.mavlink import message_from_pymavlink
+    from tests.test_live import ScriptedLink
+
+    msgs = _flight(tmp_path, "slow", 6.0, rates={"HIGHRES_IMU": 4, "SERVO_OUTPUT_RAW": 4})
+    mp, clock = FakeMPState(streamrate=-1), Clock()
+    fdi = _load(mp, clock)
+    _feed(mp, clock, msgs)
+    t, events, link = [0.0], [], ScriptedLink()
+    mon = LiveMonitor(link, None, clock=lambda: t[0], on_event=events.append, param_requests=False)
+    for tt, m in msgs:
+        t[0] = tt
+        mon.process(message_from_pymavlink(m, t_wall=tt))
+        mon.tick(tt)
+    said = [e for e in events if e.get("type") == "blind" and e["blind"]]
+    shown = [(tt, s) for tt, s in mp.console.lines if "FDI blind" in s]
+    assert len(said) == 1 and len(shown) == 1, (said, shown)
+    assert abs(said[0]["t_wall"] - shown[0][0]) <= fdi_module().CHECK_S + 0.05
+    assert shown[0][1].startswith(f"WARNING {said[0]['text']}; ")
+    statustext = [m.fields["text"] for m in link.sent_messages() if m.name == "STATUSTEXT"]
+    assert statustext == [said[0]["text"]]
+    assert said[0]["fix"].split(", or ")[0] in shown[0][1]      # the same vehicle-side fix
+    assert fdi.vehicles[1].watch.why == mon.vehicles[1].watch.why == "gyro 4 Hz, servo 4 Hz"
+
+
+def fdi_module():
+    return _fdi_module()
