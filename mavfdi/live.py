@@ -78,7 +78,8 @@ from .command_checks import command_pending
 from .isolation import S_AMBIG, S_SUSPECT, STATUS_BY_CODE, Status
 from .live_policy import (FRESH_S, MSG_ID, AlertQueue, BlindWatch, ForeignRequests, RateMeter, RateRequests,
                           TokenBucket, assess, blind_fix, blind_text, fell_text, interval_command, queue_replacing)
-from .live_vehicle import ParamRequests, StartTrimTeller, VehicleModel, describe, follow_model, wanted_params
+from .live_vehicle import (ParamRequests, StartTrimTeller, VehicleModel, describe, follow_model, model_line,
+                           wanted_params)
 from .jit import njit
 from .mavlink import (CRC_TABLE, GYRO_PRIORITY, MSG_ID as _MSG_IDS, MSG_NAME, MULTIROTOR_TYPES, SERVO_MESSAGE,
                       Link, MavEncoder, Message, VehicleStream, encode_packet, is_vehicle_heartbeat, parse_packets)
@@ -766,7 +767,7 @@ class LiveMonitor:
                              identity=self._identity_for(msg.sysid), first_seen_wall=msg.t_wall, model=model,
                              autopilot=autopilot,
                              param_req=ParamRequests(wanted_params(autopilot)) if self.param_requests else None)
-        fv.model_note = f"model {model.vehicle.frame} ({model.vehicle.n_motors} motors, {model.detail})"
+        fv.model_note = model_line(model.vehicle, model.placeholder)
         self.vehicles[msg.sysid] = fv
         self._emit({"type": "vehicle", "t_wall": round(msg.t_wall, 3), "sysid": fv.sysid, "compid": fv.compid,
                     "mav_type": fv.mav_type, "identity": list(fv.identity),
@@ -791,17 +792,19 @@ class LiveMonitor:
             return
         ch, what, det = found
         v = ch.vehicle
-        if ch.applied:
+        if ch.applied and not ch.same:
             fv.detector = det
             fv.alerts_seen = 0
             fv.status_code = -1
             fv.trim.new_detector()
-            fv.model_note = f"model {what}" + (" (applied in flight: the monitor joined an armed vehicle with "
-                                                "only the built-in default)" if ch.in_flight else "")
+        if ch.applied:
+            fv.model_note = model_line(v, False) + (" (applied in flight: joined an armed vehicle)"
+                                                    if ch.in_flight else "")
         else:
-            fv.model_note = f"model {fv.detector.vehicle.frame} kept in flight; {what} applies at the next disarm"
+            fv.model_note = model_line(fv.detector.vehicle, False, pending=f"{v.frame}, {v.n_motors} motors")
         self._emit({"type": "vehicle_model", "t_wall": round(now, 3), "sysid": fv.sysid, "applied": ch.applied,
-                    "in_flight": ch.in_flight, **describe(v), "detail": ch.detail, "text": fv.model_note})
+                    "in_flight": ch.in_flight, "rebuilt": ch.applied and not ch.same, **describe(v),
+                    "detail": ch.detail, "text": fv.model_note})
 
     # -------------------------------------------------------------- alerts
     def _queue_alert(self, fv: FollowedVehicle, alert: Alert, now: float) -> None:

@@ -138,6 +138,8 @@ class Change:
     detail: str
     notes: list
     in_flight: bool = False        # applied while armed (it replaced the placeholder default)
+    same: bool = False             # the parameters describe the model in use: it now comes from them,
+                                   # nothing to rebuild (the placeholder default was the right frame)
 
 
 class VehicleModel:
@@ -175,8 +177,11 @@ class VehicleModel:
         if _same_model(cand, self.vehicle):
             self._built = key            # ESC and hover changes reach the detector as parameter samples
             if cand.source == "log parameters":
+                was = self.placeholder or self.vehicle.source != "log parameters"
                 self.placeholder = False
                 self.vehicle, self.detail = cand, ", ".join(used)
+                if was:                  # the model now comes from the parameters: say so
+                    return Change(cand, True, self.detail, notes, same=True)
             return None
         in_flight = bool(armed) and self.placeholder and cand.source == "log parameters"
         if armed and not in_flight:
@@ -220,22 +225,37 @@ def new_detector(vehicle: Vehicle, tuning, params: dict, armed: bool | None, t_s
     return det
 
 
+def model_line(vehicle: Vehicle, placeholder: bool, pending: str | None = None) -> str:
+    """The model in a few words for a console (at most ~70 columns with a frame name):
+    the built-in default until the parameters arrive, the parameters' model, or the user's
+    file; ``pending``: a model that waits for the next disarm."""
+    if pending is not None:
+        return f"model {vehicle.frame} kept in flight; {pending} at the next disarm"
+    if placeholder:
+        return f"model {vehicle.name}, the built-in default, until the parameters arrive"
+    if vehicle.source == "log parameters":
+        return f"model {vehicle.frame}, {vehicle.n_motors} motors, from the vehicle's parameters"
+    return f"model {vehicle.name} ({vehicle.frame}, {vehicle.n_motors} motors)"
+
+
 def follow_model(model: VehicleModel, stream, detector, tuning, now: float):
     """One look of a live host (the monitor, the MAVProxy module) at a vehicle's
     parameters: None when the model stands, else ``(change, what, detector)``, with
     ``what`` the new model in words and ``detector`` the one to use from now on (a
     new one, which has heard the parameters and the armed state, when the change
-    applies now; else the same)."""
+    applies now; else, and when the parameters only confirm the model in use
+    (``change.same``), the same)."""
     ch = model.check(stream.params, stream.texts, stream.changes, stream.armed, now)
     if ch is None:
         return None
     v = ch.vehicle
     what = f"{v.frame}, {v.n_motors} motors, from {v.source} ({ch.detail})"
-    if ch.applied:
+    if ch.applied and not ch.same:
         last = detector.last
         detector = new_detector(v, tuning, stream.params, stream.armed, last.t_s if last is not None else 0.0)
     return ch, what, detector
 
 
 __all__ = ["ARDUPILOT_PARAMS", "Change", "PX4_PARAMS", "ParamRequests", "REQUEST_ATTEMPTS", "SETTLE_S",
-           "StartTrimTeller", "VehicleModel", "describe", "follow_model", "new_detector", "wanted_params"]
+           "StartTrimTeller", "VehicleModel", "describe", "follow_model", "model_line", "new_detector",
+           "wanted_params"]

@@ -105,7 +105,7 @@ except ImportError:
 from .alerts import Alert, start_trim_text
 from .calibration import describe_line
 from .errors import MavfdiError
-from .live_vehicle import StartTrimTeller, VehicleModel, follow_model, new_detector
+from .live_vehicle import StartTrimTeller, VehicleModel, follow_model, model_line, new_detector
 from .monitor import Detector
 from .samples import GyroSample
 from .tuning import Tuning
@@ -251,8 +251,7 @@ class FDIModule(mp_module.MPModule):
         self.clock = clock
         self.tuning = tuning or Tuning()
         self.model = vehicle                 # None: from the vehicle's parameters (the built-in default until then)
-        self.model_name = self.model.name if vehicle is not None else \
-            f"from the parameters ({DEFAULT_VEHICLE} until they arrive)"
+        self.model_name = self.model.name if vehicle is not None else "from each vehicle's parameters"
         if vehicle is not None and describe_line(vehicle):
             self.model_name += f", {describe_line(vehicle)}"
         self.models: dict[int, tuple[Vehicle, str]] = {}   # per-sysid overrides from 'fdi vehicle FILE SYSID'
@@ -318,12 +317,14 @@ class FDIModule(mp_module.MPModule):
         return new_detector(veh, self.tuning, stream.params if stream is not None else {}, None)
 
     def _follow(self, sysid: int, compid: int, autopilot: int = 0) -> Followed:
-        vmodel = VehicleModel(self._model_for(sysid)[0])
+        base, name = self._model_for(sysid)
+        vmodel = VehicleModel(base)
         fv = Followed(sysid=sysid, compid=compid, detector=self._new_detector(sysid, vmodel=vmodel),
-                      stream=VehicleStream(sysid, compid), model=self._model_for(sysid)[1],
+                      stream=VehicleStream(sysid, compid),
+                      model=model_line(vmodel.vehicle, True) if base is None else f"model {name}",
                       first_wall=self.clock(), vmodel=vmodel, autopilot=autopilot)
         self.vehicles[sysid] = fv
-        self.console.writeln(f"FDI: following vehicle {sysid}:{compid} (model {fv.model})")
+        self.console.writeln(f"FDI: following vehicle {sysid}:{compid} ({fv.model})")
         if self.rates_hz is not None:
             self._request_rates(fv, fv.first_wall)
         return fv
@@ -424,16 +425,20 @@ class FDIModule(mp_module.MPModule):
             return
         ch, what, det = found
         v = ch.vehicle
-        if ch.applied:
+        if ch.applied and ch.same:       # the parameters confirm the model in use: it now comes from them
+            fv.model = model_line(v, False)
+            self.console.writeln(f"{self._tag(fv)}FDI: vehicle model {v.frame} from the parameters ({ch.detail})")
+        elif ch.applied:
             fv.detector = det
             fv.alerts_seen = 0
             fv.status = None
             fv.trim.new_detector()
-            fv.model = f"{v.name} ({v.frame}, {v.n_motors} motors)"
+            fv.model = model_line(v, False)
             self.console.writeln(f"{self._tag(fv)}FDI: vehicle model {what}"
                                  + (" (applied in flight: only the built-in default was known)" if ch.in_flight
                                     else ""))
         else:
+            fv.model = model_line(fv.detector.vehicle, False, pending=f"{v.frame}, {v.n_motors} motors")
             self.console.writeln(f"{self._tag(fv)}FDI: the parameters now describe {what}; the model "
                                  f"{fv.detector.vehicle.frame} is kept in flight and they apply at the next disarm")
 
@@ -584,18 +589,19 @@ class FDIModule(mp_module.MPModule):
         now = self.clock()
         sr = self.settings.streamrate
         rates = f"asking {self.rates_hz:g} Hz" if self.rates_hz is not None else "not requested"
-        head = (f"FDI: {len(self.vehicles)} vehicle(s), model {self.model_name}, rates {rates} "
-                f"(MAVProxy streamrate {sr}), STATUSTEXT out {'on' if self.send_statustext else 'off'}")
+        head = [f"FDI: {len(self.vehicles)} vehicle(s), model {self.model_name}",
+                f"FDI: rates {rates} (MAVProxy streamrate {sr}), STATUSTEXT out "
+                f"{'on' if self.send_statustext else 'off'}"]
         if not self.vehicles:
-            return [head, "FDI: no vehicle heard yet (waiting for a multirotor HEARTBEAT)"]
-        out = [head]
+            return head + ["FDI: no vehicle heard yet (waiting for a multirotor HEARTBEAT)"]
+        out = head
         for sysid, fv in sorted(self.vehicles.items()):
             last = fv.detector.last
             f = " ".join(f"{float(x):.2f}" for x in last.f_hat) if last is not None else "-"
             src = fv.stream.gyro_source
             g = f"{src} {fv.meter.rate(src, now):.0f} Hz" if src else "none"
             line = (f"FDI sysid {sysid}: {self._state(fv)}, f-hat {f}, gyro {g}, "
-                    f"servo {fv.meter.rate(SERVO_MESSAGE, now):.0f} Hz, model {fv.model}, alerts {fv.alerts_shown}")
+                    f"servo {fv.meter.rate(SERVO_MESSAGE, now):.0f} Hz, alerts {fv.alerts_shown}")
             if fv.blind is not None:
                 line += f" (blind: {fv.blind})"
             if fv.last_alert is not None:
@@ -603,6 +609,7 @@ class FDIModule(mp_module.MPModule):
             if self.send_statustext or fv.texts_sent:
                 line += f", STATUSTEXT sent {fv.texts_sent}"
             out.append(line)
+            out.append(f"FDI sysid {sysid}: {fv.model}")     # its own line: a console's 80 columns
         if self.delivery_errors:
             out.append("FDI: modules that raised on the FDI values: "
                        + ", ".join(f"{k} ({n})" for k, n in sorted(self.delivery_errors.items())))
@@ -637,7 +644,7 @@ class FDIModule(mp_module.MPModule):
             if sysid is None or s == sysid:
                 fv.vmodel = VehicleModel(veh)          # the parameters fill in what the file leaves out
                 fv.detector = self._new_detector(s, fv.stream, fv.vmodel)
-                fv.model = name
+                fv.model = f"model {name}"
                 fv.alerts_seen = 0
                 fv.status = None
                 fv.trim.new_detector()

@@ -190,6 +190,32 @@ def test_bad_connection_is_one_line(conn, expect):
     assert "Traceback" not in r.stderr
 
 
+@pytest.mark.parametrize("holder", ["monitor", "plain"])
+def test_a_udp_port_already_in_use_is_one_line_and_exit_2(holder):
+    """A second monitor on a port another program listens on: pymavlink's SO_REUSEADDR let it
+    bind beside the first and hear nothing, exit 0.  Now one line, exit 2.  The holder is a
+    real listening socket: a first monitor's (pymavlink, SO_REUSEADDR) or a plain one."""
+    import socket
+
+    from mavfdi.mavlink import open_link
+
+    port = free_udp_port()
+    conn = f"udpin:127.0.0.1:{port}"
+    if holder == "monitor":
+        held = open_link(conn)
+    else:
+        held = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        held.bind(("127.0.0.1", port))
+    try:
+        r = _cli(conn, "--duration", "1")
+    finally:
+        held.close()
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert r.stderr.strip() == f"mavfdi: error: {conn}: port already in use by another program"
+    # and once it is free again the same port opens
+    open_link(conn).close()
+
+
 def test_bad_vehicle_file_is_one_line(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("this is [ not toml")

@@ -90,6 +90,11 @@ def test_blind_says_how_to_fix_it_for_ardupilot_and_px4_and_fits_statustext():
     assert "--request-rates" in inspect.getsource(monitor)
     # said after the rate window (2 s) and the hold, not before
     assert 2.0 + BLIND_HOLD_S <= blind[0]["t_wall"] <= 2.0 + BLIND_HOLD_S + 0.6
+    # a service's log (stdout a pipe): the alert's line, then the fix
+    from mavfdi.commands.monitor_cmd import log_line
+    lines = [x for x in map(log_line, f.events) if x]
+    i = lines.index("sysid 1 WARNING: FDI blind: gyro 4 Hz, servo 4 Hz (need >=10/5 Hz)")
+    assert lines[i + 1].startswith("sysid 1 to fix: set SRn_RAW_SENS >= 10")
     px4 = blind_fix(12, 10, 5, "x")
     assert "mavlink stream" in px4 and "HIGHRES_IMU -r 10" in px4 and "SERVO_OUTPUT_RAW_0 -r 5" in px4
     assert len(blind_text("gyro 19 Hz, servo 19 Hz", 100, 50)) <= 50
@@ -133,6 +138,8 @@ def test_a_silent_vehicle_is_link_lost_not_lowered_rates_and_not_sent_on_the_lin
     assert f.typed("rates_lowered") == [] and f.typed("rates_fell") == []
     assert len(f.statustexts()) == n_text           # nothing of it went on the link
     assert f.mon.vehicles[1].shown_status() == "stale"
+    from mavfdi.commands.monitor_cmd import log_line
+    assert log_line(silent[0]).startswith("sysid 1 WARNING: FDI: nothing heard 2 s from the vehicle: link lost")
     # nor did it keep asking a vehicle that does not answer
     assert not [e for e in f.typed("request") if e["t_wall"] > silent[0]["t_wall"]]
     f.fly(3.0, 50, 50)

@@ -568,3 +568,47 @@ def test_monitor_and_module_say_blind_at_the_same_moment_in_the_same_words(tmp_p
 
 def fdi_module():
     return _fdi_module()
+
+
+@needs_mavproxy
+def test_model_line_follows_the_parameters_in_both_hosts_within_80_columns(tmp_path, capsys):
+    """Until the parameters arrive both hosts say the built-in default; once they describe the
+    same frame (a quad-x, as the default) the model is said to come from them, in the MAVProxy
+    status and the monitor's console alike, each line within 80 columns."""
+    from rich.console import Console
+
+    from mavfdi.commands.monitor_cmd import _table
+    from mavfdi.live import LiveMonitor
+    from mavfdi.mavlink import message_from_pymavlink
+    from tests.test_live import ScriptedLink
+
+    msgs = _flight(tmp_path, "params", 5.0)
+    mp, clock = FakeMPState(streamrate=-1), Clock()
+    _load(mp, clock)
+    _feed(mp, clock, msgs[:50])
+    mp.command("fdi status")
+    early = capsys.readouterr().out
+    assert "FDI sysid 1: model quad-x-450, the built-in default, until the parameters arrive" in early
+    _feed(mp, clock, msgs[50:])
+    mp.command("fdi status")
+    out = capsys.readouterr().out
+    assert "FDI sysid 1: model quad-x, 4 motors, from the vehicle's parameters" in out, out
+    assert "until" not in out
+    model_lines = [x for x in out.splitlines() if "model" in x]
+    assert model_lines and all(len(x) <= 80 for x in model_lines), model_lines
+
+    t, link = [0.0], ScriptedLink()
+    mon = LiveMonitor(link, None, clock=lambda: t[0], param_requests=False)
+    shots = []
+    for i, (tt, m) in enumerate(msgs):
+        t[0] = tt
+        mon.process(message_from_pymavlink(m, t_wall=tt))
+        mon.tick(tt)
+        if i in (50, len(msgs) - 1):
+            con = Console(width=80, record=True, file=open(os.devnull, "w"))
+            con.print(_table(mon))
+            shots.append(con.export_text())
+    assert "until the parameters arrive" in shots[0]
+    assert "sysid 1: model quad-x, 4 motors, from the vehicle's parameters" in shots[1], shots[1]
+    assert "until" not in shots[1]
+    assert all(len(x) <= 80 for s in shots for x in s.splitlines())

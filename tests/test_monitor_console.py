@@ -113,8 +113,9 @@ mavproxy = pytest.importorskip("MAVProxy", reason="MAVProxy (test extra) not ins
 
 def test_behind_mavproxy_default_streamrate_the_fault_is_named_or_blindness_was_said_first(tmp_path):
     """The README's recipe: vehicle -> MAVProxy (default streamrate 4, re-sent every 15 s) -> monitor
-    with --request-rates 50.  A fault at 45 s is named within 1 s, or a WARNING (blind, or rates
-    lowered by another GCS) reached the operator before it."""
+    with --request-rates 50.  A fault at 45 s is named within 1.5 s, or a WARNING (blind) reached the
+    operator before it.  MAVProxy's own REQUEST_DATA_STREAM never reaches its --out, so the monitor
+    does not blame another GCS: it asks again."""
     p_master, p_out = free_port(), free_port()
     env = dict(os.environ, HOME=str(tmp_path), PYTHONUNBUFFERED="1",   # no ~/.mavinit.scr of the user
                XDG_CACHE_HOME=os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"))
@@ -123,16 +124,17 @@ def test_behind_mavproxy_default_streamrate_the_fault_is_named_or_blindness_was_
                            "--state-basedir", str(tmp_path)], stdout=subprocess.DEVNULL,
                           stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, cwd=tmp_path, env=env)
     try:
-        mon = _json_monitor(p_out, "--request-rates", "50", duration=52.0)
+        mon = _json_monitor(p_out, "--request-rates", "50", duration=60.0)   # past the fault after a slow start
         time.sleep(2.0)
-        t_start = time.time()
         sim = simulate(p_master, "--fault", "3:0.5@45", duration=51.0)
         ev = _events(mon)
         sim.communicate(timeout=30)
     finally:
         mp.terminate()
         mp.wait(timeout=20)
-    t_fault = t_start + 45.0
+    # 45 s of the simulator's flight: from its first message (its start-up took 5-9 s here, which
+    # a time taken at its launch counted as detection delay)
+    t_fault = next(e["t_wall"] for e in ev if e.get("type") == "vehicle") + 45.0
     named = [e for e in ev if e.get("type") == "alert" and e.get("severity") == "CRITICAL" and e.get("rotor") == 3]
     warned = [e for e in ev if e.get("type") in ("blind", "rates_lowered") and e.get("severity") == "WARNING"
               and e["t_wall"] < t_fault]

@@ -44,6 +44,10 @@ def log_line(event: dict) -> str | None:
         return f"{who} heard (MAV_TYPE {event.get('mav_type')}), model {m.get('frame')} ({m.get('detail')})"
     if kind == "vehicle_model":
         return f"{who} {event.get('text')}"
+    if kind == "blind" and event.get("fix"):
+        return f"{who} {event['fix']}"          # the line after the blind alert's: how to fix it
+    if kind in ("silent", "rates_fell", "rates_low"):
+        return f"{who} {event.get('severity')}: {event.get('text')}"   # said here only, not on the link
     return None
 
 
@@ -108,14 +112,21 @@ def _table(mon):
         style = {"CRITICAL": "bold red", "WARNING": "yellow"}.get(a.severity, "")
         line = f"{tw - mon.t_start:6.1f}s {sysid:>3} {a.severity[:4]:<4} {a.text}"
         lines.append(Text(line[:WIDTH], style=style))
-    lines += [Text(f"sysid {fv.sysid}: {fv.model_note}"[:WIDTH]) for fv in mon.vehicles.values() if fv.model_note]
+    for fv in mon.vehicles.values():
+        if fv.model_note:           # wrapped, never cut: it says where the model comes from
+            lines += [Text(x) for x in _wrap(f"sysid {fv.sysid}: {fv.model_note}")]
     for fv in mon.vehicles.values():
         trim = fv.detector.start_trim or {}
         if trim.get("motor") is not None:
             lines.append(Text(f"sysid {fv.sysid}: * motor {trim['motor']} weak from the start (trim f={trim['f']:.2f}): "
                               f"its column is f-hat x {trim['f']:.2f}"[:WIDTH], style="yellow"))
-    blind = [f"sysid {fv.sysid}: FDI blind: {fv.blind}" for fv in mon.vehicles.values() if fv.blind]
-    lines += [Text(b[:WIDTH], style="bold magenta") for b in blind]
+    for fv in mon.vehicles.values():
+        if fv.watch.kind == "slow":
+            lines += [Text(x, style="bold magenta") for x in _wrap(f"sysid {fv.sysid}: FDI blind: {fv.blind}; "
+                                                                   + mon.blind_hint(fv))]
+        elif fv.watch.kind == "silent":
+            lines.append(Text(f"sysid {fv.sysid}: {fv.blind} from the vehicle: link lost or vehicle silent"[:WIDTH],
+                              style="bold magenta"))
     return Group(t, *lines)
 
 
@@ -252,6 +263,13 @@ def monitor(
         _json_line({"type": "summary", **summary})
     else:
         _print_summary(summary)
+
+
+def _wrap(text: str, indent: str = "") -> list[str]:
+    """``text`` in lines of at most WIDTH columns, broken between words (never inside one)."""
+    import textwrap
+    return textwrap.wrap(text, WIDTH, subsequent_indent=indent + "  ", break_long_words=False,
+                         break_on_hyphens=False, initial_indent=indent) or [""]
 
 
 def _echo_wrapped(text: str, indent: str = "") -> None:

@@ -6,6 +6,7 @@ packet) and bytes (an encoded packet).
 
 from __future__ import annotations
 
+import errno
 import os
 import socket
 import time
@@ -371,6 +372,8 @@ def open_link(conn_str: str, source_system: int = 1, source_component: int = 191
             raise ConnectionFailed(f"connection {conn_str!r} is a file; use read_log() / 'mavfdi analyze' for logs")
         if not os.path.exists(device):
             raise ConnectionFailed(f"connection {conn_str!r}: no such serial device")
+    if conn_str.startswith(("udpin:", "udp:")):
+        _check_port_free(conn_str)
     try:
         conn = mavutil.mavlink_connection(device, source_system=source_system,
                                           source_component=source_component, **kw)
@@ -388,6 +391,24 @@ def open_link(conn_str: str, source_system: int = 1, source_component: int = 191
         except OSError:
             pass
     return Link(conn, signing_key, require_signing, link_id=link_id)
+
+
+def _check_port_free(conn_str: str) -> None:
+    """Raise :class:`ConnectionFailed` when another program holds the UDP port ``conn_str``
+    would listen on.  pymavlink binds its listening socket with SO_REUSEADDR, and on Linux two
+    sockets that both set it share the port: the second binds without complaint and the
+    datagrams go to one of them, so a second monitor would hear nothing, silently.  A bind
+    without SO_REUSEADDR fails while anyone holds the port; the probe is closed at once."""
+    host, _, port = conn_str.split(":", 1)[1].rpartition(":")
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind((host, int(port)))
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise ConnectionFailed(f"{conn_str}: port already in use by another program") from None
+        # anything else (a host that is not ours, a port we may not bind) is for pymavlink to report
+    finally:
+        probe.close()
 
 
 def _is_loopback(host: str) -> bool:
