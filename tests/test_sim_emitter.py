@@ -210,3 +210,28 @@ def test_mismatch_truth_records_the_true_plant(tmp_path):
     assert t == truth["true"]
     assert t["thrust_coeff"] != V.thrust_coeff and t["thrust_expo"] != V.esc.thrust_expo
     assert load_vehicle(tmp_path / "m.toml").thrust_coeff == V.thrust_coeff  # the file keeps the nominal
+
+
+def test_fault_time_has_the_same_origin_in_a_tlog_and_a_bin(tmp_path):
+    """``--fault M:F@T``: T s from the log's first record in either format.  A .bin started
+    its log at boot 1 ms while the flight began at boot 5 s, so @10 read as 15 s there."""
+    from tests.support.cli import run_mavfdi
+
+    onset = {}
+    for ext in ("tlog", "bin"):
+        out = tmp_path / f"f.{ext}"
+        r = run_mavfdi("simulate", "--out", out, "--duration", "14", "--fault", "3:0.6@10", "--seed", "2")
+        assert r.returncode == 0, r.stderr
+        truth = json.loads((tmp_path / "f.truth.json").read_text())
+        assert truth["onset_s"] == pytest.approx(10.0, abs=0.01), (ext, truth["onset_s"])
+        r = run_mavfdi("analyze", out, "--json", tmp_path / "r.json")
+        assert r.returncode == 0, r.stderr
+        onset[ext] = json.loads((tmp_path / "r.json").read_text())["verdict"]["onset_s"]
+        (tmp_path / "r.json").unlink()
+        for p in tmp_path.glob("f.*"):
+            p.unlink()
+    assert onset["tlog"] == pytest.approx(10.0, abs=0.5) and onset["bin"] == pytest.approx(10.0, abs=0.5), onset
+    assert abs(onset["tlog"] - onset["bin"]) <= 0.3, onset
+    import re
+    shown = " ".join(re.sub(r"[│╭╮╰╯─]", " ", run_mavfdi("simulate", "--help").stdout).split())
+    assert "from the log's first record in a .tlog and a .bin alike" in shown

@@ -92,8 +92,10 @@ def simulate(
                           "octa-quad-x or any preset (hexa-plus-ardupilot, y6b-ardupilot, ...) on the 450's "
                           "motors.")] = DEFAULT_VEHICLE,
     fault: Annotated[Optional[str], typer.Option(
-        "--fault", help="ROTOR:F@T, rotor (1-based) keeps F of its thrust from T s; ROTOR:F@T+RAMP ramps over RAMP s. "
-                        "E.g. 3:0.6@10, 2:0@12, 1:0.5@10+3.")] = None,
+        "--fault", help="ROTOR:F@T, rotor (1-based) keeps F of its thrust from T s into the flight; "
+                        "ROTOR:F@T+RAMP ramps over RAMP s. E.g. 3:0.6@10, 2:0@12, 1:0.5@10+3. T (and "
+                        "--remove-output's) counts from the log's first record in a .tlog and a .bin alike "
+                        "(analyze reports times from there), with --connect from the start.")] = None,
     remove_output: Annotated[Optional[str], typer.Option(
         "--remove-output", help="MOTOR@T: motor's output reassigned away from its motor function at T s, as "
                                 "SERVOn_FUNCTION = 1 does in flight (1500 us, then MOT_PWM_MIN), with the "

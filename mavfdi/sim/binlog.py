@@ -18,7 +18,9 @@ reads them with pymavlink's DFReader, as it reads a real log):
   Volt in V) at 10 Hz, or ArduCopter 3.x's ``CURR`` (Volt in centivolts) with
   ``battery_record="CURR"``.
 
-Time is the boot clock: TimeUS = (simulated time + ``boot0_s``) in us.
+Time is the boot clock: TimeUS = (simulated time + ``boot0_s``) in us; the log starts
+with the flight (its first records, PARM and MSG, at simulated time 0), so a time
+from the log's first record is the simulated time, as in a simulated ``.tlog``.
 """
 
 from __future__ import annotations
@@ -62,8 +64,9 @@ def _msg(us: int, text: str) -> bytes:
 
 def dataflash_bytes(res: SimResult, params: dict[str, float], events=(), texts=(),
                     boot0_s: float = BOOT0_S, battery_record: str = "BAT") -> bytes:
-    """``res`` as dataflash bytes: ``params`` (name -> value) and ``texts`` (MSG) at boot
-    1 ms, then IMU / RCOU at their times, ``events`` ((t_s simulated, name, value))
+    """``res`` as dataflash bytes: ``params`` (name -> value) and ``texts`` (MSG) as the log
+    starts, at the flight's start (simulated time 0, boot ``boot0_s``; 1 ms at the least),
+    then IMU / RCOU at their times, ``events`` ((t_s simulated, name, value))
     as PARM records at theirs and the battery voltage (when ``res`` has one) as
     ``battery_record`` records (:data:`BATTERY_RECORDS`)."""
     has_batt = res.battery_t is not None
@@ -77,10 +80,13 @@ def dataflash_bytes(res: SimResult, params: dict[str, float], events=(), texts=(
     out += _fmt(MSG, "MSG", "QZ", "TimeUS,Message")
     if has_batt:
         out += _fmt(BAT, battery_record, *BATTERY_RECORDS[battery_record])
+    # the log starts with the flight: its first record is simulated time 0, as a .tlog's is, so
+    # a time in the flight (--fault M:F@T) is the same time from the log's start in both
+    start_us = max(1000, int(round(boot0_s * 1e6)))
     for k, v in params.items():
-        out += _parm(1000, k, v)
+        out += _parm(start_us, k, v)
     for text in texts:
-        out += _msg(1000, text)
+        out += _msg(start_us, text)
     events = list(events)
     order = sorted([(t, 0, i) for i, t in enumerate(res.gyro_t.tolist())]
                    + [(t, 1, i) for i, t in enumerate(res.servo_t.tolist())]
@@ -149,7 +155,7 @@ def write_simulated_bin(path, vehicle: Vehicle, sim_cfg, duration_s: float = 30.
     with atomic_path(p, force) as tmp:
         write_bin(tmp, res, params, boot0_s=boot0_s)
     truth = dict(res.truth)
-    first = 0.001  # the log's first record: the parameters at boot 1 ms
+    first = max(0.001, boot0_s)  # the log's first record: the parameters, at the flight's start
     if truth.get("onset_s") is not None:
         truth["onset_s"] = round(truth["onset_s"] + boot0_s - first, 6)
     n_gyro, n_servo = len(res.gyro_t), len(res.servo_t)
