@@ -8,7 +8,9 @@ an unexpected exception is a bug, reported in one line with exit code 3 (set
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import inspect
 import os
 import sys
 
@@ -24,14 +26,61 @@ def _plain_help(opt):
     return opt
 
 
+def _as_written(text: str | None, reflow: bool) -> str | None:
+    """Help text as its author wrote it, for typer's rich help: ``[...]`` (a TOML table,
+    an optional argument) escaped so rich does not take it for markup and drop it; with
+    ``reflow``, each paragraph's line breaks joined (rich then wraps it to the terminal
+    instead of breaking a long source line short), except a ``\\b`` paragraph's, whose
+    lines stand as written (click's convention)."""
+    if not text:
+        return text
+    from rich.markup import escape
+
+    if reflow:
+        paras = []
+        for para in inspect.cleandoc(text).partition("\f")[0].split("\n\n"):
+            if para.startswith("\b"):
+                paras.append(para[1:].strip("\n"))
+            else:
+                paras.append(" ".join(para.split()))
+        text = "\n\n".join(paras)
+    return escape(text)
+
+
+@contextlib.contextmanager
+def _written_help(cmd):
+    """``cmd``'s help and its parameters' help as written (:func:`_as_written`) while its
+    help is formatted."""
+    saved = (cmd.help, [getattr(p, "help", None) for p in cmd.params])
+    cmd.help = _as_written(cmd.help, reflow=True)
+    for p in cmd.params:
+        if getattr(p, "help", None):
+            p.help = _as_written(p.help, reflow=False)
+    try:
+        yield
+    finally:
+        cmd.help = saved[0]
+        for p, h in zip(cmd.params, saved[1]):
+            if h is not None:
+                p.help = h
+
+
 class _Command(TyperCommand):
     def get_help_option(self, ctx):
         return _plain_help(super().get_help_option(ctx))
+
+    def format_help(self, ctx, formatter):
+        with _written_help(self):
+            return super().format_help(ctx, formatter)
 
 
 class _Group(TyperGroup):
     def get_help_option(self, ctx):
         return _plain_help(super().get_help_option(ctx))
+
+    def format_help(self, ctx, formatter):
+        with _written_help(self):
+            return super().format_help(ctx, formatter)
 
 
 app = typer.Typer(

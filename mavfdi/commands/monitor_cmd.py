@@ -164,7 +164,8 @@ def monitor(
     \b
     Sends, as component --source-component of each vehicle's sysid:
       HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) at 1 Hz,
-      STATUSTEXT on each alert (fault CRITICAL, suspect/ambiguous WARNING, cleared NOTICE),
+      STATUSTEXT on each alert (fault CRITICAL, suspect/ambiguous WARNING,
+        cleared NOTICE),
       NAMED_VALUE_FLOAT FDI_F1..FDI_Fn (f-hat per rotor) at --values-rate,
       PARAM_REQUEST_READ (read-only, a few tries each) for the parameters that
       describe the vehicle (FRAME_CLASS, FRAME_TYPE, SERVOn_FUNCTION, MOT_*,

@@ -86,7 +86,7 @@ def simulate(
         "--out", help="Write this .tlog, or a dataflash .bin (faster than real time, simulated timestamps), "
                       "plus X.toml and X.truth.json.")] = None,
     connect: Annotated[Optional[str], typer.Option(
-        "--connect", help="Fly in real time on this MAVLink connection, e.g. udpout:127.0.0.1:14550.")] = None,
+        "--connect", help="Fly in real time on this MAVLink connection, e.g. udpout:HOST:PORT (a monitor listening there).")] = None,
     vehicle: Annotated[str, typer.Option(
         "--vehicle", help="Built-in vehicle name, a vehicle TOML file (with mass_kg), or a frame: hexa-x, octa-x, "
                           "octa-quad-x or any preset (hexa-plus-ardupilot, y6b-ardupilot, ...) on the 450's "
@@ -128,8 +128,9 @@ def simulate(
     battery_volts: Annotated[Optional[str], typer.Option(
         "--battery-volts", metavar="START:END",
         help="A battery sagging linearly from START to END volts over the flight (e.g. 16.8:14.8): the motors "
-             "slow with it, SYS_STATUS / BAT report it, and with esc.batt_voltage_max/min in the vehicle file "
-             "(MOT_BAT_VOLT_MAX/MIN) the mixer compensates as ArduPilot does.")] = None,
+             "slow with it, SYS_STATUS / BAT report it, and with esc.batt_voltage_max and "
+             "esc.batt_voltage_min in the vehicle file (MOT_BAT_VOLT_MAX and MOT_BAT_VOLT_MIN) the mixer "
+             "compensates as ArduPilot does.")] = None,
     gyro_msg: Annotated[str, typer.Option(
         "--gyro-msg", help="Gyro message: highres (HIGHRES_IMU), scaled (SCALED_IMU) or scaled2 (SCALED_IMU2).")] = "highres",
     rate: Annotated[Optional[list[str]], typer.Option(
@@ -141,7 +142,7 @@ def simulate(
     compid: Annotated[int, typer.Option("--compid", help="MAVLink component id of the vehicle.")] = 1,
     rough: Annotated[float, typer.Option(
         "--rough", help="With --out: write X.toml as a rough vehicle file, thrust coefficient this fraction too "
-                        "high and torque coefficient this fraction too low (0.15 = 15 %%), as 'mavfdi calibrate' "
+                        "high and torque coefficient this fraction too low (0.15 = 15 %), as 'mavfdi calibrate' "
                         "corrects; the plant flies the true vehicle (X.truth.json: true_vehicle).")] = 0.0,
     force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite existing --out files.")] = False,
     signing_key: Annotated[Optional[Path], typer.Option(
