@@ -230,7 +230,7 @@ def model_line(vehicle: Vehicle, placeholder: bool, pending: str | None = None) 
     the built-in default until the parameters arrive, the parameters' model, or the user's
     file; ``pending``: a model that waits for the next disarm."""
     if pending is not None:
-        return f"model {vehicle.frame} kept in flight; {pending} at the next disarm"
+        return f"model {vehicle.frame} kept in flight; {pending} applies at the next disarm"
     if placeholder:
         return f"model {vehicle.name}, the built-in default, until the parameters arrive"
     if vehicle.source == "log parameters":
