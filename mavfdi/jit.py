@@ -214,19 +214,46 @@ def new_record(dtype: np.dtype, values: dict | None = None) -> np.ndarray:
     return r
 
 
+#: What the notice says a cold compile takes: ``mavfdi selftest``'s three stages (detector,
+#: the monitor's datagram path, the simulated vehicle) took 79 + 20 + 11 s on a 2-core
+#: machine under a load average of 6-7 (two cores shared), and about 45 s in all idle.
+COLD_COMPILE = "about a minute on a 2-core machine, two when it is busy"
+#: While compiling, how often the notice says how long it has been, s.
+PROGRESS_EVERY_S = 10.0
+_explained = False          # the first notice of a process says why; the next ones only what
+
+
 def warm_up(compile_fn: Callable[[], None], what: str = "the detector", notice_after_s: float = 1.0,
-            stream=None) -> float:
+            stream=None, every_s: float = PROGRESS_EVERY_S) -> float:
     """Run ``compile_fn`` (which triggers compilation); if it takes longer than
     ``notice_after_s`` (a cold cache: the first run after an install), say so on
-    ``stream`` (stderr) while it works.  Returns the seconds it took."""
+    ``stream`` (stderr) while it works: what it compiles and what that takes, how long
+    it has been every ``every_s``, and when it is done.  Returns the seconds it took."""
     stream = stream or sys.stderr
     t0 = time.perf_counter()
-    timer = threading.Timer(notice_after_s, lambda: print(
-        f"mavfdi: compiling {what} (first run after an install only, ~20 s)...", file=stream, flush=True))
-    timer.daemon = True
-    timer.start()
+    done = threading.Event()
+    said = []
+
+    def notice() -> None:
+        global _explained
+        if done.wait(notice_after_s):
+            return
+        said.append(True)
+        why = "" if _explained else (f" (the first run after an install only; all of it takes {COLD_COMPILE}; "
+                                     "later runs load it in about a second)")
+        _explained = True
+        print(f"mavfdi: compiling {what}{why}...", file=stream, flush=True)
+        while not done.wait(every_s):
+            print(f"mavfdi:   still compiling {what}: {time.perf_counter() - t0:.0f} s", file=stream, flush=True)
+
+    th = threading.Thread(target=notice, daemon=True)
+    th.start()
     try:
         compile_fn()
     finally:
-        timer.cancel()
-    return time.perf_counter() - t0
+        done.set()
+        th.join(1.0)
+    took = time.perf_counter() - t0
+    if said:
+        print(f"mavfdi: compiled {what} in {took:.0f} s (cached for the next runs)", file=stream, flush=True)
+    return took

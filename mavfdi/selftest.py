@@ -442,14 +442,19 @@ def _warm_compiled_code() -> None:
     simulator compiling its own, and the run failed with "no message from the monitor".
     The compiled code is cached, so the children then load it in ~0.1 s; the notice
     "compiling the detector" shows here, where the user sees it."""
+    from .jit import warm_up
     from .live import LiveMonitor
+    from .monitor import warm
     from .sim.plant import Plant, SimConfig
     from .vehicle import load_vehicle
     vehicle = load_vehicle("quad-x-450")
-    # the monitor child's own start-up: the detector, and the framer, decoder and clock of
-    # its datagram path (these alone took the child ~13 s on a cold cache)
-    LiveMonitor(_NoLink(), vehicle, values_hz=0, clock=lambda: 0.0)
-    Plant(vehicle, SimConfig(seed=0)).step(1)
+    # one stage at a time, each said while it compiles: the detector, then the monitor child's
+    # own start-up (the framer, decoder and clock of its datagram path: these alone took the
+    # child ~13 s on a cold cache), then the simulator
+    warm()
+    warm_up(lambda: LiveMonitor(_NoLink(), vehicle, values_hz=0, clock=lambda: 0.0),
+            "the monitor's datagram path")
+    warm_up(lambda: Plant(vehicle, SimConfig(seed=0)).step(1), "the simulated vehicle")
 
 
 class _NoLink:
@@ -485,7 +490,11 @@ def run_selftest(rotor: int = 3, f_true: float = 0.6, healthy_s: float = 8.0, wi
             why = _startup_problem(hub, sim, mon)
             return SelftestResult(passed=False, reason=why, total_s=time.monotonic() - t0, **base)
         say(f"monitor follows the vehicle; {healthy_s:g} s healthy flight")
-        time.sleep(healthy_s)
+        t_end = time.monotonic() + healthy_s
+        while (left := t_end - time.monotonic()) > 0:        # progress, every 2 s
+            time.sleep(min(2.0, left))
+            if t_end - time.monotonic() > 0.5:
+                say(f"  healthy flight {healthy_s - (t_end - time.monotonic()):.0f} of {healthy_s:g} s")
         if not (sim.alive() and mon.alive()):
             return SelftestResult(passed=False, reason=_startup_problem(hub, sim, mon),
                                   total_s=time.monotonic() - t0, **base)

@@ -157,3 +157,27 @@ def test_hub_loses_nothing_and_keeps_arrival_times_while_its_thread_is_stalled()
     if hub._kernel_time:                                     # Linux: the kernel's receive stamps
         late = max(h.t - sent_at[int(h.msg.fields["custom_mode"]) - 1] for h in got)
         assert late < 0.05, late                             # not the time the thread got round to it
+
+
+def test_a_cold_compile_says_what_it_compiles_how_long_it_takes_and_keeps_saying_it():
+    """The first run compiles for a minute or more: the notice says so (it promised "~20 s"
+    and then said nothing for 39 s), says how long it has been while it works, and when it
+    is done; a second stage says only what it compiles."""
+    import io
+    import time
+
+    from mavfdi import jit
+
+    out = io.StringIO()
+    jit._explained = False
+    took = jit.warm_up(lambda: time.sleep(3.0), "the detector", notice_after_s=0.2, stream=out, every_s=0.5)
+    jit.warm_up(lambda: time.sleep(1.0), "the simulated vehicle", notice_after_s=0.2, stream=out, every_s=5.0)
+    jit.warm_up(lambda: None, "nothing", notice_after_s=0.2, stream=out)      # warm: silent
+    lines = out.getvalue().splitlines()
+    assert lines[0].startswith("mavfdi: compiling the detector (the first run after an install only; all of it "
+                               f"takes {jit.COLD_COMPILE};"), lines
+    assert "~20 s" not in out.getvalue()
+    assert [x for x in lines if x.startswith("mavfdi:   still compiling the detector: ")], lines
+    assert f"mavfdi: compiled the detector in {took:.0f} s (cached for the next runs)" in lines
+    assert "mavfdi: compiling the simulated vehicle..." in lines
+    assert not [x for x in lines if "nothing" in x]
