@@ -264,40 +264,66 @@ def test_sigint_exits_cleanly_with_a_summary(ignored):
 @pytest.mark.e2e
 @pytest.mark.xdist_group("live-1")
 def test_monitor_in_a_pipe_prints_a_stamped_line_per_event_and_the_alert_within_1_s():
-    """Run as a service (stdout a pipe, not a terminal) the monitor prints one stamped line
-    per event as it happens; the CRITICAL line reaches the pipe within 1 s of the fault."""
+    """Run as a service (``mavfdi monitor ... | cat``: stdout a pipe, not a terminal) the monitor
+    prints one stamped line per event as it happens.  The simulated vehicle flies over real UDP
+    on 127.0.0.1; its fault is injected (MAV_CMD_INJECT_FAILURE) at a known wall time.  The
+    CRITICAL line's own stamp is within 1 s of that time, and the line was in the pipe within
+    1 s of it too (flushed as it happened, not at the end)."""
+    import signal
     import threading
     import time
+    from datetime import datetime
 
-    port = free_udp_port()
-    mon = subprocess.Popen([sys.executable, "-m", "mavfdi", "monitor", f"udpin:127.0.0.1:{port}", "--duration", "16"],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lines: list[tuple[float, str]] = []
+    from mavfdi.selftest import Child, child_env, python_cmd, simulate_cmd
+    from tests.support.net import RecordingHub
 
-    def read():
-        for line in mon.stdout:
-            lines.append((time.monotonic(), line.rstrip("\n")))
+    with RecordingHub() as hub:
+        sim = Child(simulate_cmd(hub.conn_str, sysid=1, seed=4, duration_s=60), "vehicle")
+        mon = subprocess.Popen(python_cmd("monitor", hub.conn_str, "--sysid", "1", "--duration", "60"),
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env())
+        lines: list[tuple[float, str]] = []           # (wall time it was read, line)
 
-    reader = threading.Thread(target=read, daemon=True)
-    reader.start()
-    deadline = time.monotonic() + 90.0
-    while not lines and time.monotonic() < deadline:      # the monitor is up (compiled, bound)
-        time.sleep(0.05)
-    assert lines, mon.stderr.read() if mon.poll() is not None else "monitor printed nothing"
-    sim = subprocess.Popen([sys.executable, "-m", "mavfdi", "simulate", "--connect", f"udpout:127.0.0.1:{port}",
-                            "--duration", "12", "--fault", "3:0.6@8", "--seed", "4"],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    sim.stdout.readline()                                  # "simulating ..." before its first step
-    t_fault = time.monotonic() + 8.0                       # no earlier than this
-    sim.communicate(timeout=60)
-    mon.wait(timeout=60)
-    reader.join(timeout=5)
+        def read():
+            for line in mon.stdout:
+                lines.append((time.time(), line.rstrip("\n")))
+
+        reader = threading.Thread(target=read, daemon=True)
+        reader.start()
+        try:
+            # healthy and learned: the monitor's own "status healthy" line, then a few seconds
+            deadline = time.monotonic() + 90.0
+            while not any("status healthy" in x for _, x in lines) and time.monotonic() < deadline:
+                assert mon.poll() is None, mon.stderr.read()
+                time.sleep(0.05)
+            assert any("status healthy" in x for _, x in lines), lines
+            time.sleep(3.0)
+            t_fault = hub.inject_failure(1, rotor=3, f=0.6)
+            deadline = time.monotonic() + 5.0
+            while not any("CRITICAL: FDI: motor 3" in x for _, x in lines) and time.monotonic() < deadline:
+                time.sleep(0.02)
+        finally:
+            if mon.poll() is None:
+                mon.send_signal(signal.SIGINT)
+            try:
+                mon.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                mon.kill()
+            reader.join(timeout=5)
+            sim.close()
     texts = [x for _, x in lines]
-    # every line but the summary is stamped, ISO 8601 UTC
+    # every line but the summary is stamped, ISO 8601 UTC to the millisecond
     stamped = [x for x in texts if x[:4].isdigit() and x[10:11] == "T" and x[23:25] == "Z "]
-    assert any("status healthy" in x for x in stamped) and any("heard" in x for x in stamped), texts
+    assert any("heard" in x for x in stamped), texts
+
+    def stamp(x):
+        return datetime.fromisoformat(x[:23] + "+00:00").timestamp()
+
     crit = [(t, x) for t, x in lines if "CRITICAL: FDI: motor 3" in x]
     assert crit, texts
-    assert crit[0][0] - t_fault <= 1.0, (crit[0][0] - t_fault, texts)
-    assert not [x for t, x in lines if "CRITICAL" in x and t < t_fault - 0.2], texts
+    t_read, first = crit[0]
+    latency = stamp(first) - t_fault
+    assert -0.005 <= latency <= 1.0, (latency, first)          # its stamp: after the fault, within 1 s
+    assert t_read - t_fault <= 1.0, (t_read - t_fault, first)   # and already in the pipe by then
+    assert not [x for x in stamped if "CRITICAL" in x and stamp(x) < t_fault], texts
     assert mon.returncode == 0
+    print(f"fault -> CRITICAL line: stamp {latency * 1000:.0f} ms, in the pipe {(t_read - t_fault) * 1000:.0f} ms")

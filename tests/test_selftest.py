@@ -38,8 +38,8 @@ def test_selftest_passes_end_to_end_in_under_30_s():
 @pytest.mark.e2e
 def test_selftest_passes_on_a_cold_cache_the_first_run_after_an_install(tmp_path):
     """The README's first command as a new user runs it: the installed console script, in
-    the clone, on an empty cache.  The detector and the simulator compile first (~20 s on 2
-    cores), and the monitor child must still be heard within the start-up timeout.  In the
+    the clone, on an empty cache.  The detector and the simulator compile first (about a
+    minute on 2 cores, two when they are busy), and the monitor child must still be heard within the start-up timeout.  In the
     clone, a child's ``python -m mavfdi`` found the clone's package before the installed
     one, compiled it again, and every run there failed (:func:`mavfdi.selftest.python_cmd`)."""
     script = Path(sys.executable).with_name("mavfdi")
