@@ -612,3 +612,23 @@ def test_model_line_follows_the_parameters_in_both_hosts_within_80_columns(tmp_p
     assert "sysid 1: model quad-x, 4 motors, from the vehicle's parameters" in shots[1], shots[1]
     assert "until" not in shots[1]
     assert all(len(x) <= 80 for s in shots for x in s.splitlines())
+
+
+@needs_mavproxy
+def test_console_severity_is_in_the_words_and_the_colours(tmp_path):
+    """MAVProxy's text console prints no colours, so WARNING and CRITICAL differ in their
+    words; on the GUI console they take the colours MAVProxy gives a vehicle's STATUSTEXT
+    (CRITICAL white on red, WARNING black on orange).  Without speech the first CRITICAL is
+    printed in its colours (``say`` would print it plain)."""
+    msgs = _flight(tmp_path, "fault", 13.0, fault_rotor=3, fault_f=0.6, fault_onset_s=9.0)
+    mp, clock = FakeMPState(streamrate=-1), Clock()
+    _load(mp, clock)
+    _feed(mp, clock, msgs)
+    text = mp.console.text()
+    crit = [s for s in text if s.startswith("CRITICAL FDI: motor 3")]
+    warn = [s for s in text if s.startswith("WARNING FDI: ")]
+    assert crit and warn, text
+    assert {mp.console.colours[s] for s in crit} == {("white", "red")}
+    assert {mp.console.colours[s] for s in warn} == {("black", "orange")}
+    assert mp.said == []
+    assert not [s for s in text if s.startswith("FDI: ") and ("thrust" in s or "suspect" in s)]
