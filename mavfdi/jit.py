@@ -217,7 +217,7 @@ def new_record(dtype: np.dtype, values: dict | None = None) -> np.ndarray:
 #: What the notice says a cold compile takes: ``mavfdi selftest``'s three stages (detector,
 #: the monitor's datagram path, the simulated vehicle) took 79 + 20 + 11 s on a 2-core
 #: machine under a load average of 6-7 (two cores shared), and about 45 s in all idle.
-COLD_COMPILE = "about a minute on a 2-core machine, two when it is busy"
+COLD_COMPILE = "about a minute on 2 cores (two if busy)"
 #: While compiling, how often the notice says how long it has been, s.
 PROGRESS_EVERY_S = 10.0
 _explained = False          # the first notice of a process says why; the next ones only what
@@ -239,10 +239,10 @@ def warm_up(compile_fn: Callable[[], None], what: str = "the detector", notice_a
         if done.wait(notice_after_s):
             return
         said.append(True)
-        why = "" if _explained else (f" (the first run after an install only; all of it takes {COLD_COMPILE}; "
-                                     "later runs load it in about a second)")
+        print(f"mavfdi: compiling {what}...", file=stream, flush=True)     # each line fits 80 columns
+        if not _explained:
+            print(f"mavfdi:   only on the first run: {COLD_COMPILE}", file=stream, flush=True)
         _explained = True
-        print(f"mavfdi: compiling {what}{why}...", file=stream, flush=True)
         while not done.wait(every_s):
             print(f"mavfdi:   still compiling {what}: {time.perf_counter() - t0:.0f} s", file=stream, flush=True)
 
@@ -255,5 +255,5 @@ def warm_up(compile_fn: Callable[[], None], what: str = "the detector", notice_a
         th.join(1.0)
     took = time.perf_counter() - t0
     if said:
-        print(f"mavfdi: compiled {what} in {took:.0f} s (cached for the next runs)", file=stream, flush=True)
+        print(f"mavfdi: compiled {what} in {took:.0f} s; cached for the next runs", file=stream, flush=True)
     return took

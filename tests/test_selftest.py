@@ -174,10 +174,14 @@ def test_a_cold_compile_says_what_it_compiles_how_long_it_takes_and_keeps_saying
     jit.warm_up(lambda: time.sleep(1.0), "the simulated vehicle", notice_after_s=0.2, stream=out, every_s=5.0)
     jit.warm_up(lambda: None, "nothing", notice_after_s=0.2, stream=out)      # warm: silent
     lines = out.getvalue().splitlines()
-    assert lines[0].startswith("mavfdi: compiling the detector (the first run after an install only; all of it "
-                               f"takes {jit.COLD_COMPILE};"), lines
+    assert lines[:2] == ["mavfdi: compiling the detector...", f"mavfdi:   only on the first run: {jit.COLD_COMPILE}"]
     assert "~20 s" not in out.getvalue()
     assert [x for x in lines if x.startswith("mavfdi:   still compiling the detector: ")], lines
-    assert f"mavfdi: compiled the detector in {took:.0f} s (cached for the next runs)" in lines
+    assert f"mavfdi: compiled the detector in {took:.0f} s; cached for the next runs" in lines
     assert "mavfdi: compiling the simulated vehicle..." in lines
+    assert lines.count(f"mavfdi:   only on the first run: {jit.COLD_COMPILE}") == 1
     assert not [x for x in lines if "nothing" in x]
+    # a terminal's 80 columns, with the longest stage name and a slow machine's figures
+    longest = "the monitor's datagram path"
+    assert all(len(x) <= 80 for x in lines + [f"mavfdi: compiled {longest} in 999 s; cached for the next runs",
+                                              f"mavfdi:   still compiling {longest}: 999 s"])
