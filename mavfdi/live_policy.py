@@ -298,7 +298,7 @@ class SeenRequest:
 class ForeignRequests:
     """Rate requests from other systems seen on the link (REQUEST_DATA_STREAM, and
     COMMAND_LONG MAV_CMD_SET_MESSAGE_INTERVAL for a message the detector needs), by
-    target sysid."""
+    target sysid; a request from the target's own sysid is not another system's."""
 
     def __init__(self) -> None:
         self.last: dict[int, SeenRequest] = {}
@@ -323,6 +323,8 @@ class ForeignRequests:
         else:
             return False
         target = int(fields.get("target_system", 0))
+        if target == sysid:
+            return False             # the vehicle's own system (itself, its companions): not another GCS
         self.last[target] = SeenRequest(now, sysid, compid, what)
         self.count[target] += 1
         return True

@@ -171,3 +171,18 @@ def test_the_fix_names_the_vehicles_own_autopilot(autopilot):
     f.fly(4.5, 4, 4)
     fix = [e for e in f.typed("blind") if e["blind"]][0]["fix"]
     assert ("SERVO_OUTPUT_RAW_0" in fix) == (autopilot == 12) and ("SRn_RC_CHAN" in fix) == (autopilot == 3)
+
+
+def test_a_rate_request_from_the_vehicles_own_system_or_for_another_message_is_not_another_gcs():
+    from mavfdi.live_policy import ForeignRequests
+
+    fr = ForeignRequests()
+    assert not fr.note("REQUEST_DATA_STREAM", 1, 196, {"target_system": 1, "req_stream_id": 0}, 0.0)
+    assert not fr.note("COMMAND_LONG", 255, 190, {"target_system": 1, "command": 511, "param1": 33.0}, 0.0)
+    assert not fr.note("COMMAND_LONG", 255, 190, {"target_system": 1, "command": 400, "param1": 105.0}, 0.0)
+    assert fr.recent(1, 0.0) is None
+    assert fr.note("COMMAND_LONG", 255, 190, {"target_system": 1, "command": 511, "param1": 105.0,
+                                              "param2": 250000.0}, 1.0)
+    seen = fr.recent(1, 2.0)
+    assert (seen.sysid, seen.what) == (255, "SET_MESSAGE_INTERVAL HIGHRES_IMU 4 Hz")
+    assert fr.recent(1, 40.0) is None                       # long ago: explains nothing now
