@@ -185,3 +185,24 @@ def test_a_cold_compile_says_what_it_compiles_how_long_it_takes_and_keeps_saying
     longest = "the monitor's datagram path"
     assert all(len(x) <= 80 for x in lines + [f"mavfdi: compiled {longest} in 999 s; cached for the next runs",
                                               f"mavfdi:   still compiling {longest}: 999 s"])
+
+
+def test_the_simulator_caches_its_compiled_code_where_the_selftest_warms_it(tmp_path):
+    """The selftest compiles the simulator's functions first, in its own process, so that
+    the simulator child only loads them.  Imported on its own (as ``mavfdi simulate``
+    imports it) the simulator put that cache beside its sources instead, so a first run's
+    child compiled them again inside the start-up timeout ("no message from the simulated
+    vehicle")."""
+    code = ("import mavfdi.sim.controller as c, mavfdi.sim.plant as p\n"
+            "from numba.core.registry import CPUDispatcher\n"
+            "fns = [f for m in (c, p) for f in vars(m).values() if isinstance(f, CPUDispatcher)]\n"
+            "print(len(fns)); [print(f._cache._cache_path) for f in fns]\n")
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path)}
+    env.pop("NUMBA_CACHE_DIR", None)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")])
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    n, *paths = r.stdout.split("\n")
+    paths = [x for x in paths if x]
+    assert int(n) >= 5 and len(paths) == int(n)
+    assert all(Path(x).is_relative_to(tmp_path / "mavfdi") for x in paths), paths
