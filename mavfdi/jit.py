@@ -215,8 +215,8 @@ def new_record(dtype: np.dtype, values: dict | None = None) -> np.ndarray:
 
 
 #: What the notice says a cold compile takes: ``mavfdi selftest``'s three stages (detector,
-#: the monitor's datagram path, the simulated vehicle) took 79 + 20 + 11 s on a 2-core
-#: machine under a load average of 6-7 (two cores shared), and about 45 s in all idle.
+#: the monitor's datagram path, the simulated vehicle) took 40 + 16 + 10 s on a 2-core
+#: machine shared with other work (load average 5-7), 79 + 20 + 11 s under a heavier load.
 COLD_COMPILE = "about a minute on 2 cores (two if busy)"
 #: While compiling, how often the notice says how long it has been, s.
 PROGRESS_EVERY_S = 10.0
