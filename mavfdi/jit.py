@@ -221,19 +221,46 @@ def new_record(dtype: np.dtype, values: dict | None = None) -> np.ndarray:
     return r
 
 
+#: What the notice says a cold compile takes: ``mavfdi selftest``'s three stages (detector,
+#: the monitor's datagram path, the simulated vehicle) took 40 + 16 + 10 s on a 2-core
+#: machine shared with other work (load average 5-7), 79 + 20 + 11 s under a heavier load.
+COLD_COMPILE = "about a minute on 2 cores (two if busy)"
+#: While compiling, how often the notice says how long it has been, s.
+PROGRESS_EVERY_S = 10.0
+_explained = False          # the first notice of a process says why; the next ones only what
+
+
 def warm_up(compile_fn: Callable[[], None], what: str = "the detector", notice_after_s: float = 1.0,
-            stream=None) -> float:
+            stream=None, every_s: float = PROGRESS_EVERY_S) -> float:
     """Run ``compile_fn`` (which triggers compilation); if it takes longer than
     ``notice_after_s`` (a cold cache: the first run after an install), say so on
-    ``stream`` (stderr) while it works.  Returns the seconds it took."""
+    ``stream`` (stderr) while it works: what it compiles and what that takes, how long
+    it has been every ``every_s``, and when it is done.  Returns the seconds it took."""
     stream = stream or sys.stderr
     t0 = time.perf_counter()
-    timer = threading.Timer(notice_after_s, lambda: print(
-        f"mavfdi: compiling {what} (first run after an install only, ~20 s)...", file=stream, flush=True))
-    timer.daemon = True
-    timer.start()
+    done = threading.Event()
+    said = []
+
+    def notice() -> None:
+        global _explained
+        if done.wait(notice_after_s):
+            return
+        said.append(True)
+        print(f"mavfdi: compiling {what}...", file=stream, flush=True)     # each line fits 80 columns
+        if not _explained:
+            print(f"mavfdi:   only on the first run: {COLD_COMPILE}", file=stream, flush=True)
+        _explained = True
+        while not done.wait(every_s):
+            print(f"mavfdi:   still compiling {what}: {time.perf_counter() - t0:.0f} s", file=stream, flush=True)
+
+    th = threading.Thread(target=notice, daemon=True)
+    th.start()
     try:
         compile_fn()
     finally:
-        timer.cancel()
-    return time.perf_counter() - t0
+        done.set()
+        th.join(1.0)
+    took = time.perf_counter() - t0
+    if said:
+        print(f"mavfdi: compiled {what} in {took:.0f} s; cached for the next runs", file=stream, flush=True)
+    return took

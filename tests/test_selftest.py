@@ -38,8 +38,8 @@ def test_selftest_passes_end_to_end_in_under_30_s():
 @pytest.mark.e2e
 def test_selftest_passes_on_a_cold_cache_the_first_run_after_an_install(tmp_path):
     """The README's first command as a new user runs it: the installed console script, in
-    the clone, on an empty cache.  The detector and the simulator compile first (~20 s on 2
-    cores), and the monitor child must still be heard within the start-up timeout.  In the
+    the clone, on an empty cache.  The detector and the simulator compile first (about a
+    minute on 2 cores, two when they are busy), and the monitor child must still be heard within the start-up timeout.  In the
     clone, a child's ``python -m mavfdi`` found the clone's package before the installed
     one, compiled it again, and every run there failed (:func:`mavfdi.selftest.python_cmd`)."""
     script = Path(sys.executable).with_name("mavfdi")
@@ -157,3 +157,52 @@ def test_hub_loses_nothing_and_keeps_arrival_times_while_its_thread_is_stalled()
     if hub._kernel_time:                                     # Linux: the kernel's receive stamps
         late = max(h.t - sent_at[int(h.msg.fields["custom_mode"]) - 1] for h in got)
         assert late < 0.05, late                             # not the time the thread got to it
+
+
+def test_a_cold_compile_says_what_it_compiles_how_long_it_takes_and_keeps_saying_it():
+    """The first run compiles for a minute or more: the notice says so (it promised "~20 s"
+    and then said nothing for 39 s), says how long it has been while it works, and when it
+    is done; a second stage says only what it compiles."""
+    import io
+    import time
+
+    from mavfdi import jit
+
+    out = io.StringIO()
+    jit._explained = False
+    took = jit.warm_up(lambda: time.sleep(3.0), "the detector", notice_after_s=0.2, stream=out, every_s=0.5)
+    jit.warm_up(lambda: time.sleep(1.0), "the simulated vehicle", notice_after_s=0.2, stream=out, every_s=5.0)
+    jit.warm_up(lambda: None, "nothing", notice_after_s=0.2, stream=out)      # warm: silent
+    lines = out.getvalue().splitlines()
+    assert lines[:2] == ["mavfdi: compiling the detector...", f"mavfdi:   only on the first run: {jit.COLD_COMPILE}"]
+    assert "~20 s" not in out.getvalue()
+    assert [x for x in lines if x.startswith("mavfdi:   still compiling the detector: ")], lines
+    assert f"mavfdi: compiled the detector in {took:.0f} s; cached for the next runs" in lines
+    assert "mavfdi: compiling the simulated vehicle..." in lines
+    assert lines.count(f"mavfdi:   only on the first run: {jit.COLD_COMPILE}") == 1
+    assert not [x for x in lines if "nothing" in x]
+    # a terminal's 80 columns, with the longest stage name and a slow machine's figures
+    longest = "the monitor's datagram path"
+    assert all(len(x) <= 80 for x in lines + [f"mavfdi: compiled {longest} in 999 s; cached for the next runs",
+                                              f"mavfdi:   still compiling {longest}: 999 s"])
+
+
+def test_the_simulator_caches_its_compiled_code_where_the_selftest_warms_it(tmp_path):
+    """The selftest compiles the simulator's functions first, in its own process, so that
+    the simulator child only loads them.  Imported on its own (as ``mavfdi simulate``
+    imports it) the simulator put that cache beside its sources instead, so a first run's
+    child compiled them again inside the start-up timeout ("no message from the simulated
+    vehicle")."""
+    code = ("import mavfdi.sim.controller as c, mavfdi.sim.plant as p\n"
+            "from numba.core.registry import CPUDispatcher\n"
+            "fns = [f for m in (c, p) for f in vars(m).values() if isinstance(f, CPUDispatcher)]\n"
+            "print(len(fns)); [print(f._cache._cache_path) for f in fns]\n")
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path)}
+    env.pop("NUMBA_CACHE_DIR", None)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")])
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    n, *paths = r.stdout.split("\n")
+    paths = [x for x in paths if x]
+    assert int(n) >= 5 and len(paths) == int(n)
+    assert all(Path(x).is_relative_to(tmp_path / "mavfdi") for x in paths), paths

@@ -230,7 +230,7 @@ def test_outputs_equal_the_tlogs_servo_output_raw(tmp_path, capsys):
     for i in range(4):
         np.testing.assert_allclose(mot[f"control[{i}]"], want[:, i], rtol=1e-6)
     assert all(np.isnan(mot[f"control[{i}]"]).all() for i in range(4, 12))
-    assert truth["onset_s"] == pytest.approx(0.8 + PREARM_S)
+    assert truth["onset_s"] == pytest.approx(0.8)       # from the flight's start, as in a .tlog
 
 
 @pytest.mark.parametrize("name, autostart, mav_type", [("quad-x-450", 4001, 2), ("hexa-x", 6001, 13),
@@ -322,7 +322,7 @@ def test_simulate_writes_ulg_through_the_cli(tmp_path, capsys):
     assert r.returncode == 0, r.stderr
     assert "wrote" in r.stdout and "hexa-x" in r.stdout
     truth = json.loads((tmp_path / "cli.truth.json").read_text())
-    assert (truth["rotor"], truth["f"], truth["onset_s"]) == (4, 0.5, pytest.approx(1.0 + PREARM_S))
+    assert (truth["rotor"], truth["f"], truth["onset_s"]) == (4, 0.5, pytest.approx(1.0))
     assert (tmp_path / "cli.toml").exists()
     u = read_ulog(out, capsys)
     assert len(_data(u, "vehicle_angular_velocity")["timestamp"]) == 151

@@ -113,17 +113,19 @@ def simulate(
         "--out", help="Write this .tlog, a dataflash .bin or a PX4 ULog .ulg (faster than real time, simulated "
                       "timestamps), plus X.toml and X.truth.json.")] = None,
     connect: Annotated[Optional[str], typer.Option(
-        "--connect", help="Fly in real time on this MAVLink connection, e.g. udpout:127.0.0.1:14550.")] = None,
+        "--connect", help="Fly in real time on this MAVLink connection, e.g. udpout:HOST:PORT (a monitor listening there).")] = None,
     vehicle: Annotated[str, typer.Option(
         "--vehicle", help="Built-in vehicle name, a vehicle TOML file (with mass_kg), or a frame: hexa-x, octa-x, "
                           "octa-quad-x or any preset (hexa-plus-ardupilot, y6b-ardupilot, ...) on the 450's "
                           "motors.")] = DEFAULT_VEHICLE,
     fault: Annotated[Optional[str], typer.Option(
-        "--fault", help="ROTOR:F@T, rotor (1-based) keeps F of its thrust from T s (at the same speed); "
-                        "ROTOR:F@T+RAMP ramps over RAMP s. ROTOR:prop:P@T, a damaged propeller keeping P of "
-                        "its thrust and drag, so its motor, unloaded, spins faster for the same command; "
+        "--fault", help="ROTOR:F@T, rotor (1-based) keeps F of its thrust from T s into the flight (at the same "
+                        "speed); ROTOR:F@T+RAMP ramps over RAMP s. ROTOR:prop:P@T, a damaged propeller keeping P "
+                        "of its thrust and drag, so its motor, unloaded, spins faster for the same command; "
                         "ROTOR:stall@T, a stalled motor (speed and thrust to zero, the command goes on). "
-                        "E.g. 3:0.6@10, 2:0@12, 1:0.5@10+3, 2:prop:0.8@10, 2:stall@10.")] = None,
+                        "E.g. 3:0.6@10, 2:0@12, 1:0.5@10+3, 2:prop:0.8@10, 2:stall@10. T (and --remove-output's) "
+                        "counts from the flight's first record in a .tlog, a .bin and a .ulg alike (analyze "
+                        "reports times from there), with --connect from the start.")] = None,
     remove_output: Annotated[Optional[str], typer.Option(
         "--remove-output", help="MOTOR@T: motor's output reassigned away from its motor function at T s, as "
                                 "SERVOn_FUNCTION = 1 does in flight (1500 us, then MOT_PWM_MIN), with the "
@@ -156,8 +158,9 @@ def simulate(
     battery_volts: Annotated[Optional[str], typer.Option(
         "--battery-volts", metavar="START:END",
         help="A battery sagging linearly from START to END volts over the flight (e.g. 16.8:14.8): the motors "
-             "slow with it, SYS_STATUS / BAT report it, and with esc.batt_voltage_max/min in the vehicle file "
-             "(MOT_BAT_VOLT_MAX/MIN) the mixer compensates as ArduPilot does.")] = None,
+             "slow with it, SYS_STATUS / BAT report it, and with esc.batt_voltage_max and "
+             "esc.batt_voltage_min in the vehicle file (MOT_BAT_VOLT_MAX and MOT_BAT_VOLT_MIN) the mixer "
+             "compensates as ArduPilot does.")] = None,
     gyro_msg: Annotated[str, typer.Option(
         "--gyro-msg", help="Gyro message: highres (HIGHRES_IMU), scaled (SCALED_IMU) or scaled2 (SCALED_IMU2).")] = "highres",
     rate: Annotated[Optional[list[str]], typer.Option(
@@ -169,7 +172,7 @@ def simulate(
     compid: Annotated[int, typer.Option("--compid", help="MAVLink component id of the vehicle.")] = 1,
     rough: Annotated[float, typer.Option(
         "--rough", help="With --out: write X.toml as a rough vehicle file, thrust coefficient this fraction too "
-                        "high and torque coefficient this fraction too low (0.15 = 15 %%), as 'mavfdi calibrate' "
+                        "high and torque coefficient this fraction too low (0.15 = 15 %), as 'mavfdi calibrate' "
                         "corrects; the plant flies the true vehicle (X.truth.json: true_vehicle).")] = 0.0,
     esc_telemetry: Annotated[bool, typer.Option(
         "--esc-telemetry", metavar="", help="Send each motor's measured speed as ArduPilot does: "

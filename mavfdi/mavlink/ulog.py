@@ -32,7 +32,8 @@ pyulog (PX4's own parser) reads the file; this is its only user in mavfdi.  What
 * **Parameters**: the initial values (``ULog.initial_parameters``) at the log's start and
   later changes (``changed_parameters``) at their time.
 
-Times are the vehicle's boot clock (``timestamp``, us).  A truncated or damaged file gives
+Times are the vehicle's boot clock (``timestamp``, us); time 0 is the first gyro or
+motor-command record.  A truncated or damaged file gives
 what pyulog could read before the damage, and a note says so.
 """
 
@@ -546,8 +547,9 @@ def decode_ulog(path: Path, progress=None) -> Decoded:
             p_rows.append((k, float(v)))
 
     # ------------------------------------------------ one time line
-    # time 0 is the log's first record of any topic read (as for a .tlog)
-    firsts = [a[0] for a in [v[0] for v in gyro.values()] + [s_t, a_t, b_t] if len(a)]
+    # time 0 is the flight data's first record (gyro or motor commands): a PX4 log starts in
+    # standby, with only status topics, before the vehicle arms
+    firsts = [a[0] for a in [v[0] for v in gyro.values()] + [s_t] if len(a)]
     t0_us = int(min(firsts)) if firsts else 0
     p_t = np.array([t0_us if x < 0 else max(x, t0_us) for x in p_rows_t], np.int64)
     g_items = [(k, gyro[k]) for k in order]

@@ -781,8 +781,9 @@ def write_simulated_ulog(path, vehicle: Vehicle, sim_cfg, duration_s: float = 30
                          sysid: int = 1, compid: int = 1, esc_hz: float = 0.0) -> dict:
     """Fly ``vehicle`` and write ``X.ulg`` (:func:`ulog_bytes`), ``X.toml`` (the vehicle
     file: ``file_vehicle`` when given, else the vehicle flown; not when ``vehicle_file``
-    is false) and ``X.truth.json`` (onset in seconds since the log's start, the
-    header's timestamp, which is also its first sample's).  ``rotor_rpm`` (times,
+    is false) and ``X.truth.json`` (onset in seconds since the flight's first gyro and
+    output records, at arming, where the analysis counts its time from, as for a .tlog
+    or a .bin; the log itself starts ``prearm_s`` earlier, in standby).  ``rotor_rpm`` (times,
     rpm) or a callable ``SimResult -> (times, rpm)`` adds esc_status; so does
     ``esc_hz`` > 0 (the simulator's ESC telemetry at that rate).  Refuses to
     overwrite any of them without ``force``.  Returns the truth dict."""
@@ -805,9 +806,7 @@ def write_simulated_ulog(path, vehicle: Vehicle, sim_cfg, duration_s: float = 30
                     rotor_rpm=rotor_rpm, sysid=sysid, compid=compid)
     with atomic_path(p, force) as tmp:
         Path(tmp).write_bytes(w.to_bytes())
-    truth = dict(res.truth)
-    if truth.get("onset_s") is not None:
-        truth["onset_s"] = round(truth["onset_s"] + prearm_s, 6)
+    truth = dict(res.truth)     # onset_s from the flight's first gyro / output record, as in a .tlog or a .bin
     messages = {(name if multi_id == 0 else f"{name}.{multi_id}"): k for (name, multi_id), k in w.counts.items()}
     truth.update({"vehicle": vehicle.name, "duration_s": duration_s, "seed": sim_cfg.seed,
                   "manoeuvre": sim_cfg.manoeuvre, "gyro_noise_rad_s": sim_cfg.gyro_noise_rad_s,
