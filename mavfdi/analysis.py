@@ -526,6 +526,7 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
         from .calibration import describe, describe_line
         result["vehicle"]["calibration"] = describe(data.vehicle)
         result["vehicle"]["detail"] = f"{veh_detail}, {describe_line(data.vehicle)}"
+    motor_health(result, data)
     if "reason" in verdict:
         result["reason"] = verdict["reason"]
         if "hint" in verdict:
@@ -538,6 +539,40 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
     if progress is not None:
         progress(1.0)
     return result
+
+
+def motor_health(result: dict, data) -> None:
+    """The per-motor health section (:mod:`mavfdi.health`): ``motors`` (pinned: one object
+    per motor), ``motor_shares`` (the flight's raw shares, what a history is built from),
+    ``motor_health`` (the candidate, z-scores, signature, reason) and ``log_start_unix``
+    (the log's start time, which orders a history; null when the log has none)."""
+    from .health import flight_shares, motors_section
+
+    fs = flight_shares(data.vehicle, data.arrays)
+    rows, extra = motors_section(fs, data.vehicle)
+    result["motors"] = rows
+    keep = {}
+    for k in ("share", "share_sd", "share_se", "throttle_slope"):
+        keep[k] = None if fs.get(k) is None else [_r(x, 5) for x in fs[k]]
+    keep.update(windows=fs.get("windows"), steady_s=fs.get("steady_s"), reason=fs.get("reason"))
+    result["motor_shares"] = keep
+    result["motor_health"] = extra
+    result["log_start_unix"] = _r(data.first_t_unix, 3) if data.first_t_unix else None
+
+
+def history_vehicle(results: list[dict], vehicle: Vehicle | str | os.PathLike | None = None,
+                    sysid: int | None = None) -> Vehicle:
+    """The vehicle a history of ``results`` is judged as: ``vehicle`` when given (a calibrated
+    file gives the reference), else the first usable log's, resolved as its analysis was
+    (beside-the-log file, else the log's frame parameters)."""
+    if vehicle is not None:
+        return vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle)
+    first = next((r for r in results if not r.get("error")), None)
+    if first is None:
+        raise MavfdiError("no usable log to build a history from")
+    veh, veh_from, detail = resolve_vehicle(first["path"], None)
+    data = read_log(first["path"], veh, sysid=sysid)
+    return vehicle_from_log(veh, veh_from, detail, data.vehicle_params, data.frame_texts)[0]
 
 
 def verdict_line(res: dict) -> str:
@@ -696,16 +731,34 @@ def summary_rows(results: list[dict]) -> list[dict]:
             "finding": verdict_line(r), "f_source": v.get("f_source"),
             "start_trim_motor": st.get("motor"), "start_trim_f": st.get("f") if st.get("motor") is not None else None,
         })
+        rows[-1].update(_motor_values(r))
     return rows
 
 
+def _motor_values(res: dict) -> dict:
+    """A result's per-motor table values (share_mI, delta_mI, finding_mI)."""
+    from .health import table_values
+    return table_values(res)
+
+
 def table_csv(rows: list[dict]) -> str:
+    cols = list(TABLE_COLUMNS) + motor_columns(rows)
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(TABLE_COLUMNS), lineterminator="\n")
+    w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
     w.writeheader()
     for row in rows:
-        w.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in TABLE_COLUMNS})
+        w.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in cols})
     return buf.getvalue()
+
+
+def motor_columns(rows: list[dict]) -> list[str]:
+    """The per-motor table columns the rows carry (share_mI, delta_mI, finding_mI; after
+    :data:`TABLE_COLUMNS`), for the most motors any row has."""
+    n = 0
+    for row in rows:
+        while f"share_m{n + 1}" in row:
+            n += 1
+    return [f"{k}_m{i + 1}" for i in range(n) for k in ("share", "delta", "finding")]
 
 
 def table_paths(out: str | os.PathLike) -> tuple[Path, Path]:

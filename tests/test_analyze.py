@@ -268,7 +268,8 @@ def test_outputs_never_overwritten_without_force(faulty_tlog, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert json.loads((tmp_path / "r.json").read_text())["source"] == faulty_tlog.name
     assert (tmp_path / "r.png").read_bytes()[:4] == b"\x89PNG"
-    assert (tmp_path / "t.csv").read_text().splitlines()[0] == ",".join(TABLE_COLUMNS)
+    # the pinned columns, then the per-motor health columns (quad: motors 1-4)
+    assert (tmp_path / "t.csv").read_text().splitlines()[0] == ",".join(TABLE_COLUMNS) + "," + ",".join(f"{k}_m{i}" for i in range(1, 5) for k in ("share", "delta", "finding"))
     assert json.loads((tmp_path / "t.json").read_text())[0]["source"] == faulty_tlog.name
     assert not list(tmp_path.glob(".*.tmp"))
 
@@ -291,7 +292,7 @@ def test_jobs_2_on_a_directory_same_verdicts_and_tables(sample_dir, batch, tmp_p
         assert par[k]["alerts"] == batch[k]["alerts"], k
     rows = json.loads((tmp_path / "summary.json").read_text())
     csv_lines = table.read_text().splitlines()
-    assert csv_lines[0] == ",".join(TABLE_COLUMNS)
+    assert csv_lines[0].startswith(",".join(TABLE_COLUMNS) + ",share_m1,delta_m1,finding_m1")
     assert len(csv_lines) == 1 + len(batch) == 1 + len(rows)
     for row in rows:
         v = batch[Path(row["path"]).stem]["verdict"]

@@ -101,6 +101,22 @@ def _print_one(res: dict) -> None:
     for n in res.get("notes") or []:
         if not n.startswith("ESC values from the log's MOT_*"):  # shown above
             echo(f"  note: {n}")
+    _print_motors(res)
+
+
+def _print_motors(res: dict) -> None:
+    """The per-motor health lines (one per motor, <= 80 columns) and why there is no finding."""
+    from ..health import motor_line
+
+    rows = res.get("motors") or []
+    if not rows:
+        return
+    mh = res.get("motor_health") or {}
+    typer.echo("  motors (share of the total command in steady flight):")
+    for row in rows:
+        typer.echo(motor_line(row))
+    if mh.get("reason"):
+        _echo_fit(f"  motors: {mh['reason']}")
 
 
 def vehicle_line(veh: dict) -> str:
@@ -117,7 +133,7 @@ def _print_table(results: list[dict]) -> None:
     from rich.table import Table
 
     t = Table(title=f"{len(results)} logs", show_lines=False)
-    for col in ("log", "verdict", "rotor", "f", "onset s", "gyro Hz", "servo Hz", "alerts", "skipped"):
+    for col in ("log", "verdict", "rotor", "f", "onset s", "gyro Hz", "servo Hz", "alerts", "skipped", "motors"):
         t.add_column(col, justify="left" if col in ("log", "verdict") else "right",
                      overflow="fold" if col in ("log", "verdict") else "ellipsis")
     for r in results:
@@ -135,8 +151,20 @@ def _print_table(results: list[dict]) -> None:
                   "" if v.get("onset_s") is None else f"{v['onset_s']:.2f}",
                   "" if rates.get("gyro") is None else f"{rates['gyro']:.1f}",
                   "" if rates.get("servo") is None else f"{rates['servo']:.1f}",
-                  str(len(r.get("alerts") or [])), str(sum((r.get("skipped") or {}).values())))
+                  str(len(r.get("alerts") or [])), str(sum((r.get("skipped") or {}).values())),
+                  _motors_cell(r))
     Console(width=max(100, int(os.environ.get("COLUMNS", "0") or 0))).print(t)
+
+
+def _motors_cell(res: dict) -> str:
+    """The batch table's motor-health cell: the weak or strong motor, "ok", or "unknown"."""
+    rows = res.get("motors") or []
+    if not rows:
+        return ""
+    odd = [f"{m['motor']} {m['finding']}" for m in rows if m["finding"] in ("weak", "strong")]
+    if odd:
+        return ", ".join(odd)
+    return "ok" if all(m["finding"] == "ok" for m in rows) else "unknown"
 
 
 def _with_progress(paths, jobs, vehicle, sysid, plots, force) -> list[dict]:
@@ -179,7 +207,12 @@ def analyze(
         "--table", help="Write the batch summary table as OUT.csv and OUT.json.")] = None,
     sysid: Annotated[int | None, typer.Option("--sysid", min=1, max=255,
                                               help="Analyse this vehicle only (multi-vehicle logs).")] = None,
-    force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite existing --json/--plot/--table files.")] = False,
+    history_out: Annotated[Path | None, typer.Option(
+        "--history", help="Motor health across the flights: order them by log start time, judge each motor's "
+                          "share against the calibration (--vehicle CAL.toml) and the vehicle's own recent "
+                          "healthy flights, write the history JSON here. With --plot the figure is the "
+                          "history (one line per motor over the flights).")] = None,
+    force: Annotated[bool, typer.Option("--force", metavar="", help="Overwrite existing --json/--plot/--table/--history files.")] = False,
 ) -> None:
     """Find which rotor lost thrust, and how much, in recorded logs.
 
@@ -201,8 +234,12 @@ def analyze(
         load_vehicle(vehicle)  # fail early, one line, on a bad vehicle
     paths, bad_inputs = expand_inputs(files)
     # Refuse before any work if an output exists (and --force was not given).
-    plots = _plot_paths(plot, paths) if (plot is not None and paths) else {}
+    plots = _plot_paths(plot, paths) if (plot is not None and paths and history_out is None) else {}
     outs: list[Path] = []
+    if history_out is not None:
+        outs.append(history_out)
+        if plot is not None:
+            outs.append(plot)
     if json_out is not None:
         outs.append(json_out)
     if table is not None:
@@ -253,4 +290,21 @@ def analyze(
             typer.echo(f"wrote {r['plot']}")
     if not usable:
         raise typer.Exit(2)
+    if history_out is not None:
+        _write_history(usable, vehicle, sysid, history_out, plot, force)
+
+
+def _write_history(usable: list[dict], vehicle, sysid, out: Path, plot: Path | None, force: bool) -> None:
+    from ..analysis import history_vehicle
+    from ..health import history, history_lines, plot_history
+
+    veh = history_vehicle(usable, vehicle, sysid)
+    hist = history(usable, veh)
+    for line in history_lines(hist):
+        _echo_fit(line)
+    write_json(out, hist, force=force)
+    typer.echo(f"wrote {out}")
+    if plot is not None:
+        plot_history(hist, plot, force=force)
+        typer.echo(f"wrote {plot}")
 
