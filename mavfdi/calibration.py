@@ -169,7 +169,8 @@ class CalibrationConfig:
 TABLE_KEYS = ("date", "mavfdi", "base", "flight", "steady_s", "hover_thrust", "hover_thrust_sigma", "hover_omega2",
               "motor_trim", "motor_trim_sigma", "motor_trim_spread", "motor_thrust", "motor_pwm_ratio",
               "trim_torque_nm", "trim_torque_sigma_nm", "trim_band_nm", "band_sigmas", "gyro_noise_rad_s",
-              "disturbance_nm", "slow_disturbance_nm", "rates_hz", "identified", "not_identified", "fit")
+              "disturbance_nm", "slow_disturbance_nm", "rates_hz", "identified", "not_identified", "fit",
+              "motor_share", "motor_share_spread", "motor_share_flights", "motor_share_flights_se")
 _REQUIRED = ("date", "flight", "hover_omega2", "motor_trim", "trim_torque_nm", "trim_band_nm")
 
 
@@ -212,6 +213,7 @@ def check_calibration_table(tbl: dict, source: str, n_motors: int) -> dict:
     _vec(tbl, "motor_trim", n_motors, where, nonneg=True)
     _vec(tbl, "trim_torque_nm", 3, where)
     _vec(tbl, "trim_band_nm", 3, where, nonneg=True)
+    _check_shares(tbl, where, n_motors)
     if "band_sigmas" in tbl:
         b = tbl["band_sigmas"]
         if isinstance(b, bool) or not isinstance(b, (int, float)) or not 0 <= b <= 100:
@@ -219,6 +221,53 @@ def check_calibration_table(tbl: dict, source: str, n_motors: int) -> dict:
     if isinstance(tbl["date"], _dt.datetime):
         tbl = dict(tbl, date=tbl["date"].isoformat())
     return tbl
+
+
+def _check_shares(tbl: dict, where: str, n: int) -> None:
+    """The motor-health reference (:mod:`mavfdi.health`), when the table has one."""
+    for k in ("motor_share", "motor_share_spread"):
+        if k in tbl:
+            _vec(tbl, k, n, where, nonneg=True)
+    for k in ("motor_share_flights", "motor_share_flights_se"):
+        if k in tbl:
+            v = tbl[k]
+            if not isinstance(v, list) or not v or not all(
+                    isinstance(r, list) and len(r) == n and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                               and math.isfinite(x) and x >= 0 for x in r) for r in v):
+                raise VehicleError(f"{where} key 'calibration.{k}' must be a list of lists of {n} finite "
+                                   "non-negative numbers (one per flight)")
+    if "motor_share_flights_se" in tbl and len(tbl["motor_share_flights_se"]) != len(tbl.get("motor_share_flights", [])):
+        raise VehicleError(f"{where} key 'calibration.motor_share_flights_se' must have one row per "
+                           "motor_share_flights row")
+
+
+def share_reference(flights: list, names: list[str]) -> tuple[dict, list[str]]:
+    """The motor-health reference of a calibration: each flight's motor shares in steady
+    flight (:func:`mavfdi.health.flight_shares`, the measurement analyze makes), their
+    mean and flight-to-flight spread (sd over the flights; 0 with one flight).  Returns
+    the table keys and notes (a flight without enough steady flight, one flight only)."""
+    from .health import HealthConfig, flight_shares
+
+    rows, ses, notes = [], [], []
+    for fl, name in zip(flights, names):
+        fs = flight_shares(fl.vehicle, fl.arrays)
+        if fs.get("share") is None:
+            notes.append(f"{name}: no motor share ({fs.get('reason')})")
+            continue
+        rows.append([_r(x, 5) for x in fs["share"]])
+        ses.append([_r(x, 5) for x in fs["share_se"]])
+    if not rows:
+        return {}, notes
+    S = np.array(rows)
+    need = HealthConfig().min_reference_flights
+    if len(rows) < need:
+        notes.append(f"motor shares from {len(rows)} flight{'s' if len(rows) != 1 else ''}: no flight-to-flight "
+                     f"spread yet, so no motor-health finding against this calibration alone (it needs {need} "
+                     "healthy flights: calibrate from more, or let analyze --history add the next ones)")
+    out = {"motor_share": _r(S.mean(axis=0), 5),
+           "motor_share_spread": _r(S.std(axis=0, ddof=1) if len(rows) >= 2 else np.zeros(S.shape[1]), 5),
+           "motor_share_flights": rows, "motor_share_flights_se": ses}
+    return out, notes
 
 
 def detector_trim(cal: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -824,6 +873,8 @@ def calibrate(flights: Iterable[Flight], base: Vehicle, *, config: CalibrationCo
                        for fl, t, se, fs in zip(flights, trims, series, fault_s)]
     table["identified"] = identified
     table["not_identified"] = not_identified
+    shares, _ = share_reference(flights, [fl.name for fl in flights])
+    table.update(shares)     # what the console says of them: calibrate_cmd.share_lines
     if fit_info:
         table["fit"] = fit_info
     return cal_vehicle, table

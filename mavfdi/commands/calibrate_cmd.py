@@ -33,6 +33,30 @@ def print_table(table: dict, echo=typer.echo) -> None:
          f"spread {_fmt_value(table['motor_trim_spread'])}")
     for k, why in table["not_identified"].items():
         echo(f"  {k.replace('_', ' ')} not identifiable: {why}")
+    for line in share_lines(table):
+        echo(line)
+
+
+def share_lines(table: dict) -> list[str]:
+    """The motor-health reference in a few lines: the shares, their flight-to-flight spread
+    per motor, and, with fewer than three flights, that no history finding rests on it."""
+    from ..health import HealthConfig
+
+    rows = table.get("motor_share_flights") or []
+    n_fl = len(table.get("flight") or [])
+    if not rows:
+        return [f"  motor shares: none measured (no flight had {HealthConfig().min_steady_s:g} s of steady "
+                "flight windows): no motor-health reference"]
+    out = [f"  motor shares (steady flight) over {len(rows)} of {n_fl} flight(s): "
+           f"{_fmt_value(table['motor_share'])}",
+           f"  flight-to-flight spread of each motor's share (1 sd): {_fmt_value(table['motor_share_spread'])}"]
+    need = HealthConfig().min_reference_flights
+    if len(rows) < need:
+        out.append(f"  warning: {len(rows)} flight(s) cannot show how far a healthy flight's shares stand from "
+                   f"the next: motor-health findings need {need} healthy flights; until then analyze reports "
+                   "each motor's share and delta with finding 'unknown' (calibrate from more flights, or let "
+                   "analyze --history add them)")
+    return out
 
 
 @app.command("calibrate")
