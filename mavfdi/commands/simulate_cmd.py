@@ -110,6 +110,10 @@ def simulate(
         "--variability", help="none | real-like: a real vehicle's wandering trim (per-flight and slowly "
                               "drifting rotor efficiencies, a drifting roll/pitch/yaw trim torque, a trim that "
                               "moves with airspeed), sized to healthy flights of real ArduCopter quads.")] = "none",
+    vehicle_seed: Annotated[Optional[int], typer.Option(
+        "--vehicle-seed", help="With --variability real-like: draw the rotors' efficiency offsets from this seed "
+                               "instead of --seed, so flights of different --seed are one vehicle's (its own "
+                               "rotors, a new wander and gusts each flight).")] = None,
     dataflash_rates: Annotated[bool, typer.Option(
         "--dataflash-rates", metavar="", help="Gyro at 25 Hz and servo outputs at 10 Hz, as ArduCopter logs IMU "
                                               "and RCOU by default (a --rate given wins).")] = False,
@@ -205,6 +209,9 @@ def simulate(
                         battery_v_start=v_start, battery_v_end=v_end,
                         mismatch=mismatch, manoeuvre=manoeuvre, seed=seed)
         cfg = with_variability(cfg, variability)
+        if vehicle_seed is not None:
+            from dataclasses import replace as _replace
+            cfg = _replace(cfg, vehicle_seed=vehicle_seed)
         cfg.validate(veh.n_motors)
         if out is not None and rotor is not None and onset >= duration:
             raise ValueError(f"fault onset {onset} s is not inside the {duration} s flight")
@@ -238,7 +245,8 @@ def simulate(
         elif truth.get("kind") == "output_removed":
             what = f"motor {truth['rotor']}'s output removed at {truth['onset_s']} s"
         else:
-            what = f"rotor {truth['rotor']} at f = {truth['f']} from {truth['onset_s']} s"
+            when = "take-off" if onset == 0 and not ramp else f"{truth['onset_s']} s"
+            what = f"rotor {truth['rotor']} at f = {truth['f']} from {when}"
         side = f"{out.with_suffix('.toml')} and " if vehicle_file else ""
         typer.echo(f"wrote {out} ({veh.frame}, {veh.n_motors} motors, {n} messages, {duration:g} s, {what}), "
                    f"{side}{out.with_suffix('')}.truth.json")

@@ -115,6 +115,9 @@ class SimConfig:
     #: roll/pitch trim torque per m/s of horizontal speed (the body's own aerodynamics), as a
     #: fraction of one rotor's hover thrust times its arm
     airspeed_trim_frac: float = 0.0
+    #: draw the per-rotor efficiency offsets from this seed instead of the flight's: one
+    #: vehicle's own rotors over many flights (None: each flight draws its own)
+    vehicle_seed: int | None = None
 
     def validate(self, n_motors: int) -> None:
         """Raise ValueError with one line if a value is out of range."""
@@ -481,7 +484,9 @@ class Variability:
         self.airspeed_nm_per_ms = cfg.airspeed_trim_frac * rp_unit
         rng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), 4]))
         self._rng = rng
-        self.offset = np.clip(rng.normal(0.0, cfg.rotor_offset_sd, n), -2.5 * cfg.rotor_offset_sd,
+        orng = rng if cfg.vehicle_seed is None else np.random.default_rng(
+            np.random.SeedSequence([int(cfg.vehicle_seed), 5]))
+        self.offset = np.clip(orng.normal(0.0, cfg.rotor_offset_sd, n), -2.5 * cfg.rotor_offset_sd,
                               2.5 * cfg.rotor_offset_sd) if cfg.rotor_offset_sd > 0 else np.zeros(n)
         self._a_r = math.exp(-dt / cfg.rotor_drift_tau_s)
         self._a_t = math.exp(-dt / cfg.trim_drift_tau_s)
