@@ -584,7 +584,9 @@ def plot_history(hist: dict, path, force: bool = False) -> Path:
     ax.set_title(f"{hist['vehicle']} ({hist['frame']}): motor shares over {len(fl)} flights, "
                  f"{nflag} flagged (triangles); bands: healthy mean +- 2 sd", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", fontsize=8, ncol=min(n, 8))
+    ax.margins(y=0.12)
+    ax.plot([], [], "^", color="0.6", mec="k", ms=9, label="flagged weak")
+    ax.legend(loc="upper left", fontsize=8, ncol=min(n + 1, 9))
     if len(fl) <= 40:
         ax.set_xticks(x)
     fig.tight_layout()

@@ -182,7 +182,8 @@ def test_fault_from_take_off_tlog_and_bin_agree(tmp_path):
     """--fault M:F@0 is there from the first sample in a .tlog and a .bin alike."""
     shares = []
     for ext in ("tlog", "bin"):
-        out = tmp_path / f"f.{ext}"
+        out = tmp_path / ext / f"f.{ext}"
+        out.parent.mkdir()
         r = run_mavfdi("simulate", "--out", str(out), "--fault", "2:0.85@0", "--dataflash-rates", "--duration", "30",
                        "--seed", "2")
         assert r.returncode == 0, r.stderr
