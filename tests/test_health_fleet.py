@@ -39,7 +39,7 @@ def test_history_snippet_equals_jobs_2(tmp_path):
         r = run_mavfdi("simulate", "--out", str(tmp_path / where / f"flight{k}.bin"), "--seed", str(70 + k),
                        *common, *fault)
         assert r.returncode == 0, r.stderr
-    r = run_mavfdi("calibrate", *sorted(str(p) for p in (tmp_path / "cal").iterdir()), "--out",
+    r = run_mavfdi("calibrate", *sorted(str(p) for p in (tmp_path / "cal").glob("*.bin")), "--out",
                    str(tmp_path / "cal.toml"), "--vehicle", "quad-x-450")
     assert r.returncode == 0, r.stderr
     r = run_mavfdi("analyze", "flights", "--vehicle", "cal.toml", "--history", "jobs2.json", "--jobs", "2",
