@@ -36,6 +36,11 @@ verdict adds ``end_s``, ``f_source`` ("window_mean" or "last_alert": which of th
 ``f`` is; null with ``f``), ``f_alert_t_s`` (the time of the last sized alert),
 ``f_window_mean`` (the 2 s mean itself), and ``cause`` for a command fault.
 
+``motors`` (pinned format, docs/motor-health.md): one object per motor, {"motor", "share",
+"share_sd", "reference", "delta", "delta_sd", "thrust_f", "thrust_f_sd", "finding"}, the
+motor's share of the command in steady flight against healthy flights (:func:`motor_health`);
+with it ``motor_shares``, ``motor_health`` and ``log_start_unix``.
+
 Floats carry the digits they mean: times to the ms, f and volts to 3 decimals, rates to 2,
 parameters read from the log (float32 there) to 6 significant digits.
 
