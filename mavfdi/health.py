@@ -172,7 +172,13 @@ def steady_mask(vehicle: Vehicle, arrays: SampleArrays, cfg: HealthConfig | None
     margin = cfg.pwm_margin * (e.pwm_max - e.pwm_min)
     running = np.all((pwm > e.pwm_min + margin) & (pwm < e.pwm_max - margin), axis=1) & _armed_at(arrays, t)
     ubar = u.mean(axis=1) if len(t) else np.zeros(0)
-    hover = float(np.median(ubar[running])) if running.sum() >= 10 else None
+    # where to look for hover: the vehicle's own hover (mass, MOT_THST_HOVER, calibration), else
+    # the upper quartile of the running commands (a log is mostly flight; idling on the ground
+    # armed sits far below), then re-centred on the samples near it
+    hover = None
+    if running.sum() >= 10:
+        known = vehicle.hover_omega2()
+        hover = float(known) if known else float(np.percentile(ubar[running], 75))
     if hover is None or hover <= 0:
         return {"t": t, "u": u, "mask": np.zeros(len(t), bool), "hover_u": None}
     near = running & (np.abs(ubar / hover - 1.0) <= cfg.hover_band)

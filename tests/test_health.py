@@ -192,3 +192,20 @@ def test_fault_from_take_off_tlog_and_bin_agree(tmp_path):
         shares.append([m["share"] for m in json.loads((tmp_path / f"{ext}.json").read_text())["motors"]])
     assert np.allclose(shares[0], shares[1], atol=0.01)
     assert shares[0][1] == pytest.approx(4 / (1 + 3 * 0.85), abs=0.02)
+
+
+def test_idling_armed_on_the_ground_is_not_hover():
+    """A long armed idle before take-off (motors at spin-arm, body still) is not steady flight:
+    the hover is looked for near the vehicle's own, so the idle never becomes the reference."""
+    v = load_vehicle("quad-x-450")
+    r = simulate_flight(v, SimConfig(seed=4, fault_rotor=3, fault_f=0.85), 30.0, 25.0, 10.0)
+    idle_t = np.arange(0.0, 60.0, 0.1)
+    idle = np.zeros((len(idle_t), r.servo.shape[1]))
+    idle[:, v.servo_channels] = 1100.0
+    g_t = np.arange(0.0, 60.0, 0.04)
+    arr = SampleArrays(np.r_[g_t, r.gyro_t + 60.0], np.vstack([np.zeros((len(g_t), 3)), r.gyro]),
+                       np.r_[idle_t, r.servo_t + 60.0], np.vstack([idle, r.servo]), [ArmedSample(0.0, True)])
+    with_idle = flight_shares(v, arr)
+    alone = flight_shares(v, _arrays(r))
+    assert with_idle["windows"] == alone["windows"]
+    assert np.allclose(with_idle["share"], alone["share"], atol=1e-6)
