@@ -173,6 +173,35 @@ class CalibrationConfig:
         check_ranges(self, RANGES, "calibration config")
 
 
+def share_reference(flights: list, names: list[str]) -> tuple[dict, list[str]]:
+    """The motor-health reference of a calibration: each flight's motor shares in steady
+    flight (:func:`mavfdi.health.flight_shares`, the measurement analyze makes), their
+    mean and flight-to-flight spread (sd over the flights; 0 with one flight).  Returns
+    the table keys and notes (a flight without enough steady flight, one flight only)."""
+    from .health import HealthConfig, flight_shares
+
+    rows, ses, notes = [], [], []
+    for fl, name in zip(flights, names):
+        fs = flight_shares(fl.vehicle, fl.arrays)
+        if fs.get("share") is None:
+            notes.append(f"{name}: no motor share ({fs.get('reason')})")
+            continue
+        rows.append([_r(x, 5) for x in fs["share"]])
+        ses.append([_r(x, 5) for x in fs["share_se"]])
+    if not rows:
+        return {}, notes
+    S = np.array(rows)
+    need = HealthConfig().min_reference_flights
+    if len(rows) < need:
+        notes.append(f"motor shares from {len(rows)} flight{'s' if len(rows) != 1 else ''}: no flight-to-flight "
+                     f"spread yet, so no motor-health finding against this calibration alone (it needs {need} "
+                     "healthy flights: calibrate from more, or let analyze --history add the next ones)")
+    out = {"motor_share": _r(S.mean(axis=0), 5),
+           "motor_share_spread": _r(S.std(axis=0, ddof=1) if len(rows) >= 2 else np.zeros(S.shape[1]), 5),
+           "motor_share_flights": rows, "motor_share_flights_se": ses}
+    return out, notes
+
+
 # ------------------------------------------------------------------ one flight
 @dataclass
 class Flight:
@@ -737,6 +766,8 @@ def calibrate(flights: Iterable[Flight], base: Vehicle, *, config: CalibrationCo
                        for fl, t, se, fs in zip(flights, trims, series, fault_s)]
     table["identified"] = identified
     table["not_identified"] = not_identified
+    shares, _ = share_reference(flights, [fl.name for fl in flights])
+    table.update(shares)     # what the console says of them: calibrate_cmd.share_lines
     if fit_info:
         table["fit"] = fit_info
     return cal_vehicle, table

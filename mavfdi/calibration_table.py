@@ -25,7 +25,8 @@ BAND_SIGMAS = 3.0
 TABLE_KEYS = ("date", "mavfdi", "base", "flight", "steady_s", "hover_thrust", "hover_thrust_sigma", "hover_omega2",
               "motor_trim", "motor_trim_sigma", "motor_trim_spread", "motor_thrust", "motor_pwm_ratio",
               "trim_torque_nm", "trim_torque_sigma_nm", "trim_band_nm", "band_sigmas", "gyro_noise_rad_s",
-              "disturbance_nm", "slow_disturbance_nm", "rates_hz", "identified", "not_identified", "fit")
+              "disturbance_nm", "slow_disturbance_nm", "rates_hz", "identified", "not_identified", "fit",
+              "motor_share", "motor_share_spread", "motor_share_flights", "motor_share_flights_se")
 _REQUIRED = ("date", "flight", "hover_omega2", "motor_trim", "trim_torque_nm", "trim_band_nm")
 
 
@@ -68,6 +69,7 @@ def check_calibration_table(tbl: dict, source: str, n_motors: int) -> dict:
     _vec(tbl, "motor_trim", n_motors, where, nonneg=True)
     _vec(tbl, "trim_torque_nm", 3, where)
     _vec(tbl, "trim_band_nm", 3, where, nonneg=True)
+    _check_shares(tbl, where, n_motors)
     if "band_sigmas" in tbl:
         b = tbl["band_sigmas"]
         if isinstance(b, bool) or not isinstance(b, (int, float)) or not 0 <= b <= 100:
@@ -75,6 +77,24 @@ def check_calibration_table(tbl: dict, source: str, n_motors: int) -> dict:
     if isinstance(tbl["date"], _dt.datetime):
         tbl = dict(tbl, date=tbl["date"].isoformat())
     return tbl
+
+
+def _check_shares(tbl: dict, where: str, n: int) -> None:
+    """The motor-health reference (:mod:`mavfdi.health`), when the table has one."""
+    for k in ("motor_share", "motor_share_spread"):
+        if k in tbl:
+            _vec(tbl, k, n, where, nonneg=True)
+    for k in ("motor_share_flights", "motor_share_flights_se"):
+        if k in tbl:
+            v = tbl[k]
+            if not isinstance(v, list) or not v or not all(
+                    isinstance(r, list) and len(r) == n and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                               and math.isfinite(x) and x >= 0 for x in r) for r in v):
+                raise VehicleError(f"{where} key 'calibration.{k}' must be a list of lists of {n} finite "
+                                   "non-negative numbers (one per flight)")
+    if "motor_share_flights_se" in tbl and len(tbl["motor_share_flights_se"]) != len(tbl.get("motor_share_flights", [])):
+        raise VehicleError(f"{where} key 'calibration.motor_share_flights_se' must have one row per "
+                           "motor_share_flights row")
 
 
 def detector_trim(cal: dict) -> tuple[np.ndarray, np.ndarray]:
