@@ -231,18 +231,18 @@ def rpm_not_spinning(st, cf, tn, t, i):
 
 
 @njit
-def _median_others(st, n, i):
-    """Median of the other motors' ratios (NaN with none)."""
+def _median_except(x, have, n, i):
+    """Median of ``x[j]`` over the motors j != ``i`` with ``have[j]`` and a value (NaN with none)."""
     buf = np.empty(n)
     k = 0
     for j in range(n):
-        if j != i and st.rp_rhas[j] != 0:
-            x = st.rp_ratio[j]
+        if j != i and have[j] != 0 and x[j] == x[j]:
+            v = x[j]
             m = k
-            while m > 0 and buf[m - 1] > x:
+            while m > 0 and buf[m - 1] > v:
                 buf[m] = buf[m - 1]
                 m -= 1
-            buf[m] = x
+            buf[m] = v
             k += 1
     if k == 0:
         return np.nan
@@ -251,24 +251,16 @@ def _median_others(st, n, i):
 
 
 @njit
+def _median_others(st, n, i):
+    """Median of the other motors' speed ratios (NaN with none)."""
+    return _median_except(st.rp_ratio, st.rp_rhas, n, i)
+
+
+@njit
 def _median_gain(st, n, i):
     """Median of the gains of the motors other than ``i`` (all with ``i`` = -1) that have
     one (NaN with none): the vehicle's common speed scale against its model."""
-    buf = np.empty(n)
-    k = 0
-    for j in range(n):
-        if j != i and st.rp_ghas[j] != 0 and st.rp_gain[j] == st.rp_gain[j]:
-            x = st.rp_gain[j]
-            m = k
-            while m > 0 and buf[m - 1] > x:
-                buf[m] = buf[m - 1]
-                m -= 1
-            buf[m] = x
-            k += 1
-    if k == 0:
-        return np.nan
-    h = k // 2
-    return buf[h] if k % 2 else 0.5 * (buf[h - 1] + buf[h])
+    return _median_except(st.rp_gain, st.rp_ghas, n, i)
 
 
 @njit

@@ -243,7 +243,7 @@ def test_mavproxy_module_names_a_stalled_motor(tmp_path):
     _load(mp, clock)
     _feed(mp, clock, msgs)
     lines = [(t, s) for t, s in mp.console.lines if "not spinning" in s]
-    assert lines and lines[0][1].startswith("FDI: motor 2 not spinning (") and 8.0 < lines[0][0] < 8.5, lines
+    assert lines and lines[0][1].startswith("CRITICAL FDI: motor 2 not spinning (") and 8.0 < lines[0][0] < 8.5, lines
 
 
 def test_fault_forms_parse():

@@ -234,4 +234,4 @@ def test_fault_time_has_the_same_origin_in_a_tlog_and_a_bin(tmp_path):
     assert abs(onset["tlog"] - onset["bin"]) <= 0.3, onset
     import re
     shown = " ".join(re.sub(r"[│╭╮╰╯─]", " ", run_mavfdi("simulate", "--help").stdout).split())
-    assert "from the log's first record in a .tlog and a .bin alike" in shown
+    assert "from the flight's first record in a .tlog, a .bin and a .ulg alike" in shown

@@ -14,7 +14,7 @@ from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
-from tests.support.fuzz import Mutant
+from tests.support.fuzz import Mutant, bit_flips
 
 HEADER = 16
 
@@ -37,14 +37,6 @@ def messages(data: bytes) -> list[tuple[int, int, int]]:
 def _data_msgs(data: bytes) -> list[tuple[int, int, int]]:
     m = [x for x in messages(data) if x[2] == ord("D")]
     return m or messages(data)
-
-
-def bit_flips(data: bytes, rng: np.random.Generator) -> bytes:
-    b = bytearray(data)
-    for _ in range(int(rng.integers(1, 33))):
-        i = int(rng.integers(0, len(b)))
-        b[i] ^= 1 << int(rng.integers(0, 8))
-    return bytes(b)
 
 
 def truncate(data: bytes, rng: np.random.Generator) -> bytes:
