@@ -46,6 +46,8 @@ ROOT = Path(__file__).resolve().parents[1]
 # ------------------------------------------------------------ without MAVProxy
 def test_import_without_mavproxy_is_one_clear_import_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "MAVProxy", None)  # "not installed"
+    for name in [m for m in sys.modules if m.startswith("MAVProxy.")]:
+        monkeypatch.setitem(sys.modules, name, None)      # (an earlier test in this process imported them)
     monkeypatch.delitem(sys.modules, "mavfdi.mavproxy", raising=False)
     with pytest.raises(ImportError) as exc:
         importlib.import_module("mavfdi.mavproxy")
