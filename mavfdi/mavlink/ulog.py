@@ -468,7 +468,6 @@ def decode_ulog(path: Path, progress=None) -> Decoded:
             counts[name if d.multi_id == 0 else f"{name}[{d.multi_id}]"] += len(d.data["timestamp"])
     dec.counts = dict(counts)
 
-    rows_t: list[np.ndarray] = []   # every kept row's time, to number the rows in time order
 
     # ----------------------------------------------------------- gyro
     gyro: dict[str, tuple[np.ndarray, np.ndarray]] = {}
