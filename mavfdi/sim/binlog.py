@@ -36,6 +36,7 @@ import numpy as np
 from ..vehicle import Vehicle
 from .emitter import frame_text, vehicle_params
 from .plant import SimResult
+from .sidecars import flight_facts, sidecar_paths, write_sidecars
 
 _CH = {"Q": "Q", "f": "f", "H": "H", "h": "h", "N": "16s", "B": "B", "n": "4s", "Z": "64s", "c": "h"}
 #: RCOU carries outputs 1..14 (ArduPilot 4.x; 15..18 go to RCO2).
@@ -158,14 +159,11 @@ def write_simulated_bin(path, vehicle: Vehicle, sim_cfg, duration_s: float = 30.
     flown; not when ``vehicle_file`` is false) and ``X.truth.json`` (onset in
     seconds since the log's first record, as ``read_log`` counts them).  Refuses to
     overwrite any of them without ``force``.  Returns the truth dict."""
-    from ..outputs import atomic_path, check_writable, write_json, write_text
+    from ..outputs import atomic_path
     from .plant import simulate_flight
 
     p = Path(path)
-    base = p.with_suffix("")
-    toml_p, truth_p = Path(f"{base}.toml"), Path(f"{base}.truth.json")
-    for q in (p, truth_p) + ((toml_p,) if vehicle_file else ()):
-        check_writable(q, force)
+    toml_p, truth_p = sidecar_paths(p, p.with_suffix(""), vehicle_file, force)
     res = simulate_flight(vehicle, sim_cfg, duration_s, gyro_hz, servo_hz, jitter_s, loss, esc_rate_hz=esc_hz)
     params = vehicle_params(vehicle)
     with atomic_path(p, force) as tmp:
@@ -175,9 +173,8 @@ def write_simulated_bin(path, vehicle: Vehicle, sim_cfg, duration_s: float = 30.
     if truth.get("onset_s") is not None:
         truth["onset_s"] = round(truth["onset_s"] + boot0_s - first, 6)
     n_gyro, n_servo = len(res.gyro_t), len(res.servo_t)
-    truth.update({"vehicle": vehicle.name, "duration_s": duration_s, "seed": sim_cfg.seed,
-                  "manoeuvre": sim_cfg.manoeuvre, "gyro_noise_rad_s": sim_cfg.gyro_noise_rad_s,
-                  "disturbance_nm": sim_cfg.disturbance_nm, "rates_hz": {"IMU": gyro_hz, "RCOU": servo_hz},
+    truth.update(flight_facts(vehicle, sim_cfg, duration_s))
+    truth.update({"rates_hz": {"IMU": gyro_hz, "RCOU": servo_hz},
                   "messages": {"PARM": len(params), "MSG": 1 if frame_text(params) else 0, "IMU": n_gyro,
                                "RCOU": n_servo}})
     if res.esc_t is not None:
@@ -186,14 +183,7 @@ def write_simulated_bin(path, vehicle: Vehicle, sim_cfg, duration_s: float = 30.
     if res.battery_t is not None:
         truth["battery_v"] = [sim_cfg.battery_v_start, sim_cfg.battery_v_end]
         truth["messages"]["BAT"] = len(res.battery_t)
-    if file_vehicle is not None:
-        truth["true_vehicle"] = {"thrust_coeff": vehicle.thrust_coeff, "torque_coeff": vehicle.torque_coeff,
-                                 "ixx": vehicle.ixx, "iyy": vehicle.iyy, "izz": vehicle.izz,
-                                 "time_constant_s": vehicle.time_constant_s}
-    write_json(truth_p, truth, force=force)
-    if vehicle_file:
-        write_text(toml_p, (file_vehicle or vehicle).to_toml(), force=force)
-    return truth
+    return write_sidecars(truth, vehicle, file_vehicle, toml_p, truth_p, vehicle_file, force)
 
 
 __all__ = ["BOOT0_S", "dataflash_bytes", "flight_events", "write_bin", "write_simulated_bin"]

@@ -58,6 +58,7 @@ from ..mavlink.enums import (FAILURE_TYPE_OFF, FAILURE_TYPE_OK, FAILURE_TYPE_SLO
                              MAV_TYPE_HEXAROTOR, MAV_TYPE_OCTOROTOR, MAV_TYPE_QUADROTOR)
 from ..vehicle import Vehicle
 from .plant import GRAVITY, Plant, quat_to_euler
+from .sidecars import flight_facts, sidecar_paths, write_sidecars
 
 #: tlog timestamps in --out mode: simulated time from this fixed epoch (2024-01-01T00:00:00Z).
 TLOG_EPOCH_S = 1704067200.0
@@ -531,23 +532,18 @@ def write_simulated_log(path, vehicle, sim_cfg, em_cfg: EmitterConfig | None = N
     is written as X.toml instead of the vehicle flown; the truth then records the
     flown vehicle's coefficients under ``"true_vehicle"``.
     """
-    import json
     from pathlib import Path
 
-    from ..outputs import atomic_path, check_writable, write_json, write_text
+    from ..outputs import atomic_path
 
     tlog = Path(path)
-    base = tlog.with_suffix("") if tlog.suffix == ".tlog" else tlog
-    toml_p, truth_p = Path(f"{base}.toml"), Path(f"{base}.truth.json")
-    for p in (tlog, truth_p) + ((toml_p,) if vehicle_file else ()):
-        check_writable(p, force)
+    toml_p, truth_p = sidecar_paths(tlog, tlog.with_suffix("") if tlog.suffix == ".tlog" else tlog, vehicle_file, force)
     em_cfg = em_cfg or EmitterConfig(send_params_at_start=True, seed=sim_cfg.seed)
     plant = Plant(vehicle, sim_cfg)
     with atomic_path(tlog, force) as tmp:
         truth = run_to_tlog(plant, em_cfg, duration_s, tmp, epoch_s=epoch_s)
-    truth.update({"vehicle": vehicle.name, "duration_s": duration_s, "seed": sim_cfg.seed,
-                  "manoeuvre": sim_cfg.manoeuvre, "gyro_noise_rad_s": sim_cfg.gyro_noise_rad_s,
-                  "disturbance_nm": sim_cfg.disturbance_nm, "gyro_msg": em_cfg.gyro_msg,
+    truth.update(flight_facts(vehicle, sim_cfg, duration_s))
+    truth.update({"gyro_msg": em_cfg.gyro_msg,
                   "rates_hz": {k: v for k, v in em_cfg.resolved_rates().items() if v > 0}})
     if sim_cfg.battery_sag:
         truth["battery_sag"] = sim_cfg.battery_sag
@@ -555,12 +551,4 @@ def write_simulated_log(path, vehicle, sim_cfg, em_cfg: EmitterConfig | None = N
         truth["battery_v"] = [sim_cfg.battery_v_start, sim_cfg.battery_v_end]
     if any(sim_cfg.cg_offset_m):
         truth["cg_offset_m"] = list(sim_cfg.cg_offset_m)
-    if file_vehicle is not None:
-        truth["true_vehicle"] = {"thrust_coeff": vehicle.thrust_coeff, "torque_coeff": vehicle.torque_coeff,
-                                 "ixx": vehicle.ixx, "iyy": vehicle.iyy, "izz": vehicle.izz,
-                                 "time_constant_s": vehicle.time_constant_s}
-    json.dumps(truth)  # fail before writing if something is not JSON
-    if vehicle_file:
-        write_text(toml_p, (file_vehicle or vehicle).to_toml(), force=force)
-    write_json(truth_p, truth, force=force)
-    return truth
+    return write_sidecars(truth, vehicle, file_vehicle, toml_p, truth_p, vehicle_file, force)

@@ -41,6 +41,7 @@ import numpy as np
 
 from ..vehicle import Vehicle, match_layout
 from .plant import GRAVITY, SimResult
+from .sidecars import flight_facts, sidecar_paths, write_sidecars
 
 MAGIC = b"ULog\x01\x12\x35"
 VERSION = 1
@@ -787,14 +788,11 @@ def write_simulated_ulog(path, vehicle: Vehicle, sim_cfg, duration_s: float = 30
     rpm) or a callable ``SimResult -> (times, rpm)`` adds esc_status; so does
     ``esc_hz`` > 0 (the simulator's ESC telemetry at that rate).  Refuses to
     overwrite any of them without ``force``.  Returns the truth dict."""
-    from ..outputs import atomic_path, check_writable, write_json, write_text
+    from ..outputs import atomic_path
     from .plant import simulate_flight
 
     p = Path(path)
-    base = p.with_suffix("")
-    toml_p, truth_p = Path(f"{base}.toml"), Path(f"{base}.truth.json")
-    for q in (p, truth_p) + ((toml_p,) if vehicle_file else ()):
-        check_writable(q, force)
+    toml_p, truth_p = sidecar_paths(p, p.with_suffix(""), vehicle_file, force)
     res = simulate_flight(vehicle, sim_cfg, duration_s, gyro_hz, servo_hz, jitter_s, loss, esc_rate_hz=esc_hz)
     if callable(rotor_rpm):
         rotor_rpm = rotor_rpm(res)
@@ -808,22 +806,13 @@ def write_simulated_ulog(path, vehicle: Vehicle, sim_cfg, duration_s: float = 30
         Path(tmp).write_bytes(w.to_bytes())
     truth = dict(res.truth)     # onset_s from the flight's first gyro / output record, as in a .tlog or a .bin
     messages = {(name if multi_id == 0 else f"{name}.{multi_id}"): k for (name, multi_id), k in w.counts.items()}
-    truth.update({"vehicle": vehicle.name, "duration_s": duration_s, "seed": sim_cfg.seed,
-                  "manoeuvre": sim_cfg.manoeuvre, "gyro_noise_rad_s": sim_cfg.gyro_noise_rad_s,
-                  "disturbance_nm": sim_cfg.disturbance_nm,
-                  "rates_hz": {"vehicle_angular_velocity": gyro_hz, "actuator_outputs": servo_hz},
+    truth.update(flight_facts(vehicle, sim_cfg, duration_s))
+    truth.update({"rates_hz": {"vehicle_angular_velocity": gyro_hz, "actuator_outputs": servo_hz},
                   "log_start_us": int(_us(-prearm_s, boot0_s)), "armed_us": int(_us(0.0, boot0_s)),
                   "messages": messages})
     if res.battery_t is not None:
         truth["battery_v"] = [sim_cfg.battery_v_start, sim_cfg.battery_v_end]
-    if file_vehicle is not None:
-        truth["true_vehicle"] = {"thrust_coeff": vehicle.thrust_coeff, "torque_coeff": vehicle.torque_coeff,
-                                 "ixx": vehicle.ixx, "iyy": vehicle.iyy, "izz": vehicle.izz,
-                                 "time_constant_s": vehicle.time_constant_s}
-    write_json(truth_p, truth, force=force)
-    if vehicle_file:
-        write_text(toml_p, (file_vehicle or vehicle).to_toml(), force=force)
-    return truth
+    return write_sidecars(truth, vehicle, file_vehicle, toml_p, truth_p, vehicle_file, force)
 
 
 __all__ = ["BOOT0_S", "FLIGHT_TOPICS", "Field", "Format", "flight_ulog", "PREARM_S", "PX4_FORMATS", "ULogWriter", "layout",
