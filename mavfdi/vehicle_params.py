@@ -25,7 +25,7 @@ outputs and ``THR_MDL_FAC`` (thrust = (1-f) s + f s^2, s the output between MIN
 and MAX: the ESC map with spin 0..1), ``MPC_THR_HOVER``.  ``|KM|`` is kQ/kT.  PX4
 normalises its effectiveness matrix, so the positions give the layout and the arm length
 stays the vehicle's.  Before control allocation (no ``CA_ROTOR_COUNT``): the airframe
-range of ``SYS_AUTOSTART`` (:data:`PX4_AUTOSTART_FRAMES`; a standard VTOL, ``MAV_TYPE`` 22,
+range of ``SYS_AUTOSTART`` (:data:`mavfdi.px4_airframes.PX4_AUTOSTART_FRAMES`; a standard VTOL, ``MAV_TYPE`` 22,
 as a quad X of lift motors), motor i on MAIN i, ``PWM_MAIN_MIN/MAX`` or ``PWM_MIN/MAX``.
 
 Which source wins, item by item (each decision is one line in the notes):
@@ -54,6 +54,7 @@ import re
 from dataclasses import replace
 from typing import Iterable, Mapping
 
+from .px4_airframes import MAV_TYPE_STANDARD_VTOL, autostart_frame, is_vtol
 from .vehicle import (
     ARDUPILOT_FRAMES, PRESET_FRAMES, PRESETS, EscMap, Motor, Vehicle,
     ardupilot_frame_label, ardupilot_preset, load_vehicle, match_layout, preset_motors,
@@ -168,19 +169,6 @@ def _declared_ardupilot_frame(p: dict[str, float], messages: Iterable[str],
     return None
 
 
-#: PX4 airframes before control allocation (no CA_ROTOR_COUNT): the SYS_AUTOSTART range gives the
-#: frame as an ArduPilot (FRAME_CLASS, FRAME_TYPE).  PX4's legacy mixers number the motors as
-#: ArduPilot's matrices do (checked rotor by rotor for quad X, hexa X and octo coaxial against
-#: PX4's generated mixer tables: position, spin and order agree).
-PX4_AUTOSTART_FRAMES: tuple[tuple[int, int, int, int, str], ...] = (
-    (4000, 4999, 1, 1, "quad X"), (5000, 5999, 1, 0, "quad +"), (6000, 6999, 2, 1, "hexa X"),
-    (7000, 7999, 2, 0, "hexa +"), (8000, 8999, 3, 1, "octo X"), (9000, 9999, 3, 0, "octo +"),
-    (10000, 10999, 1, 1, "wide quad, modelled as X"), (12000, 12999, 4, 1, "octo coaxial"),
-)
-#: MAV_TYPE of a standard VTOL (MAV_TYPE_VTOL_FIXEDROTOR): hovers on a quad X of lift motors.
-MAV_TYPE_STANDARD_VTOL = 22
-
-
 def is_px4(p: Mapping[str, float]) -> bool:
     """True for PX4's parameters (control allocation's CA_ROTOR_COUNT, or SYS_AUTOSTART)."""
     return "CA_ROTOR_COUNT" in p or "SYS_AUTOSTART" in p
@@ -189,15 +177,16 @@ def is_px4(p: Mapping[str, float]) -> bool:
 def _declared_px4_legacy_frame(p: dict[str, float], notes: list[str]) -> tuple[int, int, str] | None:
     """(ArduPilot class, type, how) of a PX4 airframe from SYS_AUTOSTART / MAV_TYPE, or None."""
     auto = int(p.get("SYS_AUTOSTART", 0))
-    if int(p.get("MAV_TYPE", 0)) == MAV_TYPE_STANDARD_VTOL or 13000 <= auto <= 13999:
+    if is_vtol(p):
         if int(p.get("MAV_TYPE", MAV_TYPE_STANDARD_VTOL)) != MAV_TYPE_STANDARD_VTOL:
             notes.append(f"frame: SYS_AUTOSTART={auto} is a VTOL other than a standard VTOL "
                          f"(MAV_TYPE={int(p['MAV_TYPE'])}); not modelled")
             return None
         return 1, 1, f"SYS_AUTOSTART={auto} (standard VTOL: its four lift motors as a quad X)"
-    for lo, hi, cls, typ, what in PX4_AUTOSTART_FRAMES:
-        if lo <= auto <= hi:
-            return cls, typ, f"SYS_AUTOSTART={auto} ({what})"
+    got = autostart_frame(auto)
+    if got is not None and got[0] is not None:
+        cls, typ, _n, what = got
+        return cls, typ, f"SYS_AUTOSTART={auto} ({what})"
     if auto:
         notes.append(f"frame: SYS_AUTOSTART={auto} is not an airframe range mavfdi models")
     return None

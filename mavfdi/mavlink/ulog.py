@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogError
+from ..px4_airframes import autostart_frame, is_vtol
 from .decoded import TEXT_COLS, Decoded, to_table
 from .enums import MAV_AUTOPILOT_PX4, MAV_MODE_FLAG_SAFETY_ARMED, MAV_TYPE_QUADROTOR
 from .stream import PARAMS_KEPT
@@ -113,30 +114,24 @@ def _rate(t_us: np.ndarray) -> float:
     return float(1e6 / np.median(d)) if len(d) else 0.0
 
 
-def _motor_channels(params: dict, n_fallback: int) -> list[int]:
-    """Output channels (1-based) of motors 1..n from PWM_MAIN_FUNCn, else 1..n_fallback."""
+def _mapped_channels(params: dict) -> list[int]:
+    """Output channels (1-based) of motors 1.. from PWM_MAIN_FUNCn (101.. = motor 1..), or []."""
     funcs = {int(k[len("PWM_MAIN_FUNC"):]): int(v) for k, v in params.items()
              if k.startswith("PWM_MAIN_FUNC") and k[len("PWM_MAIN_FUNC"):].isdigit()}
-    chans = sorted((f - 100, ch) for ch, f in funcs.items() if 101 <= f <= 112)
-    if chans:
-        return [ch for _, ch in chans]
-    return list(range(1, n_fallback + 1))
+    return [ch for _, ch in sorted((f - 100, ch) for ch, f in funcs.items() if 101 <= f <= 112)]
 
 
-def _n_motors(params: dict) -> int:
+def _motor_channels(params: dict) -> list[int]:
+    """Output channels of motors 1..n: PWM_MAIN_FUNCn's, else motor i on output i, n from
+    CA_ROTOR_COUNT or the SYS_AUTOSTART airframe (4 when neither says)."""
+    mapped = _mapped_channels(params)
+    if mapped:
+        return mapped
     n = params.get("CA_ROTOR_COUNT")
     if n is not None and 1 <= int(n) <= 12:
-        return int(n)
-    auto = int(params.get("SYS_AUTOSTART", 0))
-    if 6000 <= auto < 8000 or 11000 <= auto < 12000:
-        return 6
-    if 8000 <= auto < 10000 or 12000 <= auto < 13000:
-        return 8
-    return 4
-
-
-def _has_motor_map(params: dict) -> bool:
-    return any(k.startswith("PWM_MAIN_FUNC") and 101 <= int(v) <= 112 for k, v in params.items())
+        return list(range(1, int(n) + 1))
+    frame = None if is_vtol(params) else autostart_frame(int(params.get("SYS_AUTOSTART", 0)))
+    return list(range(1, (frame[2] if frame is not None else 4) + 1))
 
 
 def _classify(out: np.ndarray, chans: list[int]) -> tuple[str | None, float]:
@@ -192,10 +187,9 @@ def _from_motors(motors, notes: list[str]):
 
 def _choose_outputs(outputs: list, motors, params: dict, notes: list[str]):
     """(t_us (M,), pwm (M, 16) us, how, params_override) of the motor commands, or None."""
-    n = _n_motors(params)
     modern = "CA_ROTOR_COUNT" in params
-    mapped = _has_motor_map(params)
-    chans = _motor_channels(params, n)
+    mapped = bool(_mapped_channels(params))
+    chans = _motor_channels(params)
     best: dict[str, tuple] = {}
     for d in outputs:
         out = _series(d, "output", 16)
@@ -503,8 +497,7 @@ def decode_ulog(path: Path, progress=None) -> Decoded:
                              f"estimates) rather than MPC_THR_HOVER={params.get('MPC_THR_HOVER', float('nan')):g}")
             params_override["MPC_THR_HOVER"] = est
     eff = {**params, **params_override}
-    n = _n_motors(eff)
-    chan_of_motor = dict(enumerate(_motor_channels(eff, n), 1))
+    chan_of_motor = dict(enumerate(_motor_channels(eff), 1))
 
     # ------------------------------------------------ armed, battery, ESC
     if "vehicle_status" in by:
