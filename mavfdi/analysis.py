@@ -79,7 +79,7 @@ from .isolation import ROUGH_SOURCES
 from .report import plot_history, status_counts, verdict_window_mean
 from .tuning import Tuning
 from .vehicle import Vehicle, load_vehicle
-from .vehicle_params import params_used, vehicle_from_params
+from .vehicle_params import is_px4, params_used, vehicle_from_params
 
 #: File suffixes taken from a directory or glob.
 LOG_SUFFIXES = (".tlog", ".bin", ".ulg")
@@ -471,8 +471,8 @@ def _analyze(path, vehicle, tuning: Tuning, sysid, progress, plot, force, fast) 
                           f"{[m.servo for m in data.vehicle.motors]}: check the frame (--vehicle)")
     arr = data.arrays
     hist, alerts, counters, hover_source = _detect(data, tuning, progress, batch=fast)
-    if data.kind == "ulg" and hover_source == "MOT_THST_HOVER":
-        hover_source = "MPC_THR_HOVER"   # the same setting, by its PX4 name
+    if hover_source == "MOT_THST_HOVER" and is_px4(data.vehicle_params):
+        hover_source = "MPC_THR_HOVER"   # the same setting, by its PX4 name (.ulg or .px4log)
     battery = battery_section(data.vehicle, arr, counters["battery_voltages"])
     if battery["applied"]:
         data.notes.append(f"battery compensation: thrust map at the log's battery voltage "
