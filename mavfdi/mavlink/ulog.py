@@ -164,8 +164,7 @@ def _vtol_lift_block(out: np.ndarray) -> list[int] | None:
 
 
 def _pwm_result(d, out):
-    return (np.asarray(d.data["timestamp"], np.int64), np.where(np.isfinite(out), out, 0.0),
-            f"actuator_outputs (instance {d.multi_id}, PWM)", {})
+    return np.asarray(d.data["timestamp"], np.int64), np.where(np.isfinite(out), out, 0.0), {}
 
 
 def _from_motors(motors, notes: list[str]):
@@ -182,11 +181,11 @@ def _from_motors(motors, notes: list[str]):
         override[f"PWM_MAIN_MIN{i}"], override[f"PWM_MAIN_MAX{i}"] = 1000.0, 2000.0
     notes.append(f"motor commands: actuator_motors (each motor's normalised thrust 0..1), read as outputs "
                  f"1..{k} at 1000 + 1000 x us with a linear thrust map (PX4 applies THR_MDL_FAC after it)")
-    return np.asarray(motors.data["timestamp"], np.int64), pwm, "actuator_motors", override
+    return np.asarray(motors.data["timestamp"], np.int64), pwm, override
 
 
 def _choose_outputs(outputs: list, motors, params: dict, notes: list[str]):
-    """(t_us (M,), pwm (M, 16) us, how, params_override) of the motor commands, or None."""
+    """(t_us (M,), pwm (M, 16) us, params_override) of the motor commands, or None."""
     modern = "CA_ROTOR_COUNT" in params
     mapped = bool(_mapped_channels(params))
     chans = _motor_channels(params)
@@ -217,8 +216,8 @@ def _choose_outputs(outputs: list, motors, params: dict, notes: list[str]):
                 notes.append(f"motor commands: standard VTOL: lift motors read on MAIN{block[0]}..{block[-1]} "
                              "(the outputs whose PWM idles near 1000 us and moves as motors do; the log has "
                              "no output map)")
-                t, pwm, how, _ = _pwm_result(d, out)
-                return t, pwm, how, {f"PWM_MAIN_FUNC{c}": float(101 + i) for i, c in enumerate(block)}
+                t, pwm, _ = _pwm_result(d, out)
+                return t, pwm, {f"PWM_MAIN_FUNC{c}": float(101 + i) for i, c in enumerate(block)}
         return _pwm_result(d, out)
     if motors is not None:
         got = _from_motors(motors, notes)
@@ -232,8 +231,7 @@ def _choose_outputs(outputs: list, motors, params: dict, notes: list[str]):
         override = {f"PWM_MAIN_{w}{c}": v for c in range(1, 17) for w, v in (("MIN", 1000.0), ("MAX", 2000.0))}
         notes.append(f"motor commands: actuator_outputs instance {d.multi_id} carries UAVCAN ESC commands "
                      f"(0..{UAVCAN_FULL_SCALE:g}), read as 1000..2000 us")
-        return (np.asarray(d.data["timestamp"], np.int64), pwm,
-                f"actuator_outputs (instance {d.multi_id}, UAVCAN)", override)
+        return np.asarray(d.data["timestamp"], np.int64), pwm, override
     if "pwm" in best:      # a modern vehicle without a motor map and no actuator_motors
         _, d, out = best["pwm"]
         notes.append("motor commands: no PWM_MAIN_FUNCn motor map and no actuator_motors; motor i on output i")
@@ -481,9 +479,8 @@ def decode_ulog(path: Path, progress=None) -> Decoded:
     params_override: dict[str, float] = {}
     servo = _choose_outputs(by.get("actuator_outputs", []), (by.get("actuator_motors") or [None])[0], params,
                             dec.notes)
-    servo_how = None
     if servo is not None:
-        s_t, s_pwm, servo_how, params_override = servo
+        s_t, s_pwm, params_override = servo
     else:
         s_t, s_pwm = np.zeros(0, np.int64), np.zeros((0, 16))
     if "hover_thrust_estimate" in by:
@@ -577,8 +574,6 @@ def decode_ulog(path: Path, progress=None) -> Decoded:
     ze = np.zeros(len(esc_t), np.int64)
     dec.esc = {"ofs": ofs[k + 4], "hdr": esc_t / 1e6, "sysid": ze, "compid": ze, "first": ze,
                "rpm": esc_rpm.reshape(-1, 16)}
-    dec.servo_source = servo_how
-    dec.params_override = params_override
     if progress is not None:
         progress(0.9)
     return dec
