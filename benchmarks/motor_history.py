@@ -1,7 +1,7 @@
 """Motor health across flights: a rotor damaged before take-off, found against the vehicle's
 own history of healthy flights.
 
-    python benchmarks/motor_history.py                      # held-out vehicles 100-107
+    python benchmarks/motor_history.py                      # held-out vehicles 200-207
     python benchmarks/motor_history.py --seeds 0 1 2 3      # the design vehicles
     python benchmarks/motor_history.py --quick              # one vehicle per frame, a smoke run
 
@@ -36,13 +36,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from mavfdi.health import HealthConfig, flight_shares, history
+from mavfdi.health import HealthConfig, Pool, Signatures, flight_shares, history, judge
 from mavfdi.samples import SampleArrays
 from mavfdi.sim.frames import frame_vehicle
 from mavfdi.sim.plant import SimConfig, simulate_flight, with_variability
 
 FRAMES = ("quad-x-450", "hexa-x")
-F_VALUES = (0.85, 0.9)
+F_VALUES = (0.75, 0.85, 0.9, 0.95)
 N_HEALTHY = 20
 
 
@@ -69,16 +69,45 @@ def _result(fl: dict) -> dict:
             "motor_shares": fl["shares"]}
 
 
+def _count(det: dict, key: str, x: dict, flagged, finding, thrust_f) -> None:
+    d = det.setdefault(key, {"n": 0, "hit": 0, "wrong": 0, "f": []})
+    d["n"] += 1
+    if flagged == x["rotor"] and finding == "weak":
+        d["hit"] += 1
+        d["f"].append(thrust_f)
+    elif flagged is not None:
+        d["wrong"] += 1
+
+
+def true_spread(flights: list[dict]) -> np.ndarray:
+    """The frame's flight-to-flight covariance of the shares, from every vehicle's healthy
+    flights about that vehicle's own mean (what the judge estimates from a few flights)."""
+    D, nv = [], 0
+    for vs in sorted({x["vseed"] for x in flights}):
+        S = np.array([x["shares"]["share"] for x in flights if x["vseed"] == vs and x["rotor"] is None])
+        D.append(S - S.mean(axis=0))
+        nv += 1
+    D = np.vstack(D)
+    return D.T @ D / max(len(D) - nv, 1)
+
+
 def evaluate(flights: list[dict], n_cal: int, cfg: HealthConfig) -> dict:
-    """False alarms and detections of one frame's vehicles."""
-    out = {"healthy": 0, "healthy_flagged": 0, "spread_sd": [], "range8": [], "thr_sd": [], "thr_range8": [],
-           "det": {}}
+    """False alarms and detections of one frame's vehicles, three ways: the history (each
+    flight against the calibration and the earlier unflagged flights), the calibration alone
+    (as ``mavfdi analyze --vehicle CAL.toml`` judges one flight), and the ceiling (the
+    vehicle's mean over all its healthy flights and the frame's true spread: what a flight's
+    shares can tell at best, with these thresholds)."""
+    out = {"healthy": 0, "healthy_flagged": 0, "cal_healthy": 0, "cal_healthy_flagged": 0,
+           "spread_sd": [], "range8": [], "thr_sd": [], "thr_range8": [], "det": {}, "det_cal": {},
+           "det_ceiling": {}, "ceiling_healthy_flagged": 0}
     by_v: dict = {}
     for fl in flights:
         by_v.setdefault(fl["vseed"], []).append(fl)
+    C_true = true_spread(flights)
     for vs, fls in sorted(by_v.items()):
         frame = fls[0]["frame"]
         v = frame_vehicle(frame)
+        sig = Signatures(v)
         healthy = sorted([x for x in fls if x["rotor"] is None], key=lambda x: x["k"])
         S = np.array([x["shares"]["share"] for x in healthy])
         out["spread_sd"].append(S.std(axis=0, ddof=1).tolist())
@@ -91,33 +120,54 @@ def evaluate(flights: list[dict], n_cal: int, cfg: HealthConfig) -> dict:
         veh = replace(v, calibration={"motor_share_flights": [x["shares"]["share"] for x in cal],
                                       "motor_share_flights_se": [x["shares"]["share_se"] for x in cal],
                                       "flight": [{"name": f"cal{x['k']}"} for x in cal]})
+        cal_pool = Pool(np.array([x["shares"]["share"] for x in cal]), np.array([x["shares"]["share_se"] for x in cal]))
         base = [_result(x) for x in healthy[n_cal:]]
         h = history(base, veh, cfg)
         out["healthy"] += len(h["flights"])
         out["healthy_flagged"] += sum(1 for f in h["flights"] if f["flagged_motor"] is not None)
+        for x in healthy[n_cal:]:
+            j = judge(np.array(x["shares"]["share"]), np.array(x["shares"]["share_se"]), cal_pool, sig, cfg)
+            out["cal_healthy"] += 1
+            out["cal_healthy_flagged"] += j["candidate"] is not None
+        # the ceiling: leave-one-out for the healthy flights
+        for k, x in enumerate(healthy):
+            rest = np.delete(S, k, axis=0)
+            jc = _ceiling_judge(x, rest, C_true, sig, cfg)
+            out["ceiling_healthy_flagged"] += jc["candidate"] is not None
         for x in fls:
             if x["rotor"] is None:
                 continue
             hh = history(base + [_result(x)], veh, cfg)
             last = hh["flights"][-1]
-            d = out["det"].setdefault(str(x["f"]), {"n": 0, "hit": 0, "wrong": 0, "f": []})
-            d["n"] += 1
-            if last["flagged_motor"] == x["rotor"] and last["finding"] == "weak":
-                d["hit"] += 1
-                d["f"].append(last["motors"][x["rotor"] - 1]["thrust_f"])
-            elif last["flagged_motor"] is not None:
-                d["wrong"] += 1
+            _count(out["det"], str(x["f"]), x, last["flagged_motor"], last["finding"],
+                   last["motors"][x["rotor"] - 1]["thrust_f"])
+            j = judge(np.array(x["shares"]["share"]), np.array(x["shares"]["share_se"]), cal_pool, sig, cfg)
+            _count(out["det_cal"], str(x["f"]), x, j["candidate"],
+                   j["finding"][j["candidate"] - 1] if j["candidate"] else None, j["thrust_f"][x["rotor"] - 1])
+            jc = _ceiling_judge(x, S, C_true, sig, cfg)
+            _count(out["det_ceiling"], str(x["f"]), x, jc["candidate"],
+                   jc["finding"][jc["candidate"] - 1] if jc["candidate"] else None, jc["thrust_f"][x["rotor"] - 1])
+    out["ceiling_healthy"] = sum(1 for x in flights if x["rotor"] is None)
     return out
+
+
+def _ceiling_judge(x: dict, S: np.ndarray, C_true: np.ndarray, sig: Signatures, cfg: HealthConfig) -> dict:
+    """``judge`` with the frame's true spread in place of the estimated one, against the
+    vehicle's mean as if it were known (the reference's own error left out)."""
+    ref = Pool(S.mean(axis=0)[None, :], np.zeros((1, S.shape[1])))
+    return judge(np.array(x["shares"]["share"]), np.array(x["shares"]["share_se"]), ref, sig,
+                 replace(cfg, min_reference_flights=1), spread=C_true)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, nargs="+", default=list(range(100, 108)),
-                    help="vehicles (default 100-107: held out, never used for a choice; 0-7 were the design seeds)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(range(200, 208)),
+                    help="vehicles (default 200-207: held out, never used for a choice; 0-7 are the design "
+                         "seeds; 100-107 were held out for an earlier version of the test)")
     ap.add_argument("--frames", nargs="+", default=list(FRAMES))
     ap.add_argument("--duration", type=float, default=240.0, help="flight length, s")
     ap.add_argument("--cg-sd", type=float, default=0.004, help="per-flight CG offset, 1 sigma in x and y, m")
-    ap.add_argument("--cal", type=int, default=5, help="healthy flights in the calibration")
+    ap.add_argument("--cal", type=int, default=6, help="healthy flights in the calibration")
     ap.add_argument("--rates", default="25/10", help="gyro/servo Hz")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="one vehicle per frame, 60 s flights")
@@ -175,12 +225,17 @@ def main() -> None:
         print(f"  in throttle share ((PWM - min) / range, as the real figures): sd {td.min():.3f}-{td.max():.3f} "
               f"(median {np.median(td):.3f}); range over 8 flights {np.median(res['thr_range8']):.3f} median, "
               f"{max(res['thr_range8']):.3f} max (real quad: up to ~0.08)")
-        print(f"  healthy flights flagged: {res['healthy_flagged']} of {res['healthy']} "
-              f"({100 * res['healthy_flagged'] / max(res['healthy'], 1):.1f} %)")
-        for f, d in sorted(res["det"].items()):
-            med = f"{np.median(d['f']):.2f}" if d["f"] else "-"
-            print(f"  f = {f}: damaged motor flagged weak {d['hit']} of {d['n']} ({100 * d['hit'] / d['n']:.0f} %), "
-                  f"another motor flagged {d['wrong']}, median f of the flagged {med}")
+        for title, det, nfa, nh in (
+                ("history (calibration + earlier flights)", res["det"], res["healthy_flagged"], res["healthy"]),
+                (f"calibration alone ({a.cal} flights, as analyze --vehicle CAL.toml)", res["det_cal"],
+                 res["cal_healthy_flagged"], res["cal_healthy"]),
+                ("ceiling (true spread, known mean)", res["det_ceiling"], res["ceiling_healthy_flagged"],
+                 res["ceiling_healthy"])):
+            print(f"  {title}: healthy flights flagged {nfa} of {nh} ({100 * nfa / max(nh, 1):.1f} %)")
+            for f, d in sorted(det.items()):
+                med = f"{np.median(d['f']):.2f}" if d["f"] else "-"
+                print(f"    f = {f}: damaged motor flagged weak {d['hit']} of {d['n']} ({100 * d['hit'] / d['n']:.0f} %), "
+                      f"another motor flagged {d['wrong']}, median f of the flagged {med}")
     if a.json:
         with open(a.json, "w") as fh:
             json.dump({"seeds": a.seeds, "duration_s": a.duration, "cg_sd_m": a.cg_sd, "rates": a.rates,

@@ -36,9 +36,14 @@ motor; :class:`HealthConfig`) updated by the pool's own scatter, plus the flight
 and the reference's standard errors.  For each motor the generalised likelihood
 ratio of "motor i lost thrust" gives a size ``a_i`` and a z-score; the largest is
 the candidate.  It is "weak" when its z passes ``z_weak``, its f is at most
-``1 - min_loss``, and the yaw combination carries its share of the step (a CG move
-carries none): ``yaw_z`` at least ``min_yaw_z``.  "strong" is the mirror image (a
-motor working less than its history: a new propeller, or all the others worn).
+``1 - min_loss``, the yaw combination carries its share of the step (a CG move
+carries none): ``yaw_z`` at least ``min_yaw_z``, its step explains the delta (what is
+left is a healthy flight's scatter: a yaw pair's wander or a moved battery is no one
+motor's step) and it explains it clearly better than the runner-up motor; two motors
+that explain it about as well are both "unknown" (``ambiguous``).  "strong" is the
+mirror image (a motor working less than its history: a new propeller, or all the
+others worn), tried only when no motor is weak: on a hexa X a weak motor and a strong
+opposite one move the shares alike, and damage makes rotors weak.
 Fewer than ``min_reference_flights`` healthy flights give "unknown": one flight's
 trim says nothing about how far the next healthy one stands from it.
 """
@@ -46,7 +51,7 @@ trim says nothing about how far the next healthy one stands from it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -86,13 +91,23 @@ class HealthConfig:
     throttle_ridge: float = 20.0
     #: prior flight-to-flight spread of a motor's share (1 sigma per motor) in each pattern:
     #: CG roll and pitch (battery placement), the yaw pair, and each motor alone
-    prior_rp_sd: float = 0.015
+    prior_rp_sd: float = 0.02
     prior_yaw_sd: float = 0.015
     prior_motor_sd: float = 0.006
     #: the prior counts as this many flights of scatter
     prior_flights: float = 4.0
-    #: z of a weak (or strong) motor
+    #: z of a weak motor; of a strong one (tried only when no motor is weak)
     z_weak: float = 3.0
+    z_strong: float = 3.5
+    #: the weak (or strong) motor must explain the delta better than the runner-up by
+    #: runner_up_chi2 + runner_up_frac z^2 (z^2 - z_2^2, twice a log-likelihood ratio);
+    #: else the step is "ambiguous"
+    runner_up_chi2: float = 1.0
+    runner_up_frac: float = 0.05
+    #: what the candidate's step leaves unexplained may be a healthy flight's scatter (chi^2
+    #: at this probability) plus this fraction of its own z^2 (the signature's model error)
+    fit_p: float = 0.999
+    fit_model_frac: float = 0.1
     #: smallest loss (1 - f) named weak, and gain (f - 1) named strong
     min_loss: float = 0.03
     #: the yaw combination must carry the candidate's step, in its own sigmas (a CG move has none)
@@ -324,7 +339,6 @@ class Pool:
 def spread_cov(sig: Signatures, pool: Pool, cfg: HealthConfig) -> np.ndarray:
     """Flight-to-flight covariance of the shares (n, n): the structured prior, updated by
     the pool's own scatter about its mean (inverse-Wishart-like shrinkage)."""
-    n = sig.n
     P = sig.patterns
     prior = (cfg.prior_rp_sd ** 2 * (np.outer(P[0], P[0]) + np.outer(P[1], P[1]))
              + cfg.prior_yaw_sd ** 2 * np.outer(P[2], P[2]) + cfg.prior_motor_sd ** 2 * sig.P0)
@@ -340,23 +354,69 @@ def spread_cov(sig: Signatures, pool: Pool, cfg: HealthConfig) -> np.ndarray:
     return prior
 
 
+def decide(z: np.ndarray, fs: np.ndarray, yaw_z: np.ndarray, cfg: HealthConfig,
+           misfit: np.ndarray | None = None, dof: int = 2) -> tuple[list, int | None, list]:
+    """The findings from each motor's z (positive: weak), f, yaw z and misfit.
+
+    Damage makes a rotor weak, so the weak hypotheses are tried first: the motor with the
+    largest z is "weak" when z >= ``z_weak``, its f is at most ``1 - min_loss``, the yaw
+    combination carries its step (``min_yaw_z``), its step leaves no more of the delta
+    unexplained than a healthy flight's scatter (``misfit``: the delta's chi^2 less z^2,
+    against chi^2(``dof``) at ``fit_p``, plus ``fit_model_frac`` of z^2 for the model's own
+    error) and it explains the delta better than the runner-up weak motor:
+    z^2 - z_2^2 >= ``runner_up_chi2`` + ``runner_up_frac`` z^2 (the spread is estimated
+    from a few flights, so a large step's tie is broken only by a clear margin).  Only when
+    no motor passes as weak is the mirror test ("strong", at ``z_strong``) tried.  A step
+    that passes but that two motors explain about as well names neither: both are
+    "unknown" and listed in ``ambiguous``.  A step that no single motor explains (a yaw
+    pair's wander, a moved battery) names none.  Returns ``(finding per motor, candidate
+    (1-based) or None, ambiguous)``."""
+    from scipy.stats import chi2
+
+    n = len(z)
+    finding = ["ok"] * n
+    misfit = np.zeros(n) if misfit is None else misfit
+    fit_q = float(chi2.ppf(cfg.fit_p, max(dof, 1)))
+    for sign, name, zmin in ((1.0, "weak", cfg.z_weak), (-1.0, "strong", cfg.z_strong)):
+        zz = sign * z
+        order = np.argsort(-zz)
+        i = int(order[0])
+        big = sign * (1.0 - fs[i]) >= cfg.min_loss and sign * yaw_z[i] >= cfg.min_yaw_z
+        fits = misfit[i] <= fit_q + cfg.fit_model_frac * zz[i] ** 2
+        if zz[i] < zmin or not big or not fits:
+            continue
+        second = int(order[1]) if n > 1 else i
+        if zz[i] ** 2 - max(zz[second], 0.0) ** 2 < cfg.runner_up_chi2 + cfg.runner_up_frac * zz[i] ** 2:
+            finding[i] = finding[second] = "unknown"
+            return finding, None, sorted([i + 1, second + 1])
+        finding[i] = name
+        return finding, i + 1, []
+    return finding, None, []
+
+
 def judge(share: np.ndarray, share_se: np.ndarray, pool: Pool, sig: Signatures,
-          cfg: HealthConfig) -> dict:
+          cfg: HealthConfig, spread: np.ndarray | None = None) -> dict:
     """One flight's shares against a pool of healthy flights: per motor delta, its sd,
-    z, thrust f and finding, plus the candidate and its signature."""
+    z, thrust f and finding, plus the candidate and its signature.  ``spread``: the
+    covariance of a healthy flight's shares about the pool's mean when it is known exactly
+    (a benchmark's ceiling: the reference then has no error of its own), else
+    :func:`spread_cov` estimates it from the pool."""
     n = sig.n
     share = np.asarray(share, float)
     share_se = np.asarray(share_se, float)
     out = {"reference": None, "delta": None, "delta_sd": None, "z": None, "thrust_f": None,
-           "thrust_f_sd": None, "finding": ["unknown"] * n, "candidate": None, "signature": None,
-           "reason": None}
+           "thrust_f_sd": None, "finding": ["unknown"] * n, "candidate": None, "ambiguous": [],
+           "signature": None, "reason": None}
     if pool.k == 0:
         out["reason"] = "no reference: calibrate from healthy flights (mavfdi calibrate) or give a history"
         return out
     ref = pool.shares.mean(axis=0)
-    C_flight = spread_cov(sig, pool, cfg)
-    ref_se2 = (C_flight / max(pool.k, 1)) + np.diag(np.mean(pool.se ** 2, axis=0) / max(pool.k, 1))
-    C = C_flight + np.diag(share_se ** 2) + ref_se2
+    if spread is None:
+        C_flight = spread_cov(sig, pool, cfg)
+        ref_se2 = (C_flight / max(pool.k, 1)) + np.diag(np.mean(pool.se ** 2, axis=0) / max(pool.k, 1))
+        C = C_flight + np.diag(share_se ** 2) + ref_se2
+    else:
+        C = np.asarray(spread, float)
     C = sig.P0 @ C @ sig.P0
     W = np.linalg.pinv(C, rcond=1e-10, hermitian=True)
     d = share - ref
@@ -383,6 +443,7 @@ def judge(share: np.ndarray, share_se: np.ndarray, pool: Pool, sig: Signatures,
     yaw_z = np.array([float(py @ d) / yaw_sd * np.sign(py @ sig.g[:, i]) for i in range(n)])
     comp = sig.components(d)
     out["z"] = z.tolist()
+    out["yaw_z"] = yaw_z.tolist()
     out["thrust_f"] = fs.tolist()
     out["thrust_f_sd"] = f_sd.tolist()
     out["signature"] = {"roll": float(comp[0]), "pitch": float(comp[1]), "yaw": float(comp[2])}
@@ -391,17 +452,12 @@ def judge(share: np.ndarray, share_se: np.ndarray, pool: Pool, sig: Signatures,
                          f"flight-to-flight spread is unknown; a finding needs {cfg.min_reference_flights} "
                          "(calibrate from several flights, or build a history)")
         return out
-    finding = ["ok"] * n
-    i = int(np.argmax(z))
-    j = int(np.argmin(z))
-    if z[i] >= cfg.z_weak and fs[i] <= 1.0 - cfg.min_loss and yaw_z[i] >= cfg.min_yaw_z:
-        finding[i] = "weak"
-        out["candidate"] = i + 1
-    elif -z[j] >= cfg.z_weak and fs[j] >= 1.0 + cfg.min_loss and yaw_z[j] <= -cfg.min_yaw_z:
-        finding[j] = "strong"
-        out["candidate"] = j + 1
+    chi_all = float(d @ W @ d)
+    misfit = np.maximum(chi_all - z ** 2, 0.0)
+    finding, cand, ambiguous = decide(z, fs, yaw_z, cfg, misfit, dof=n - 2)
     out["finding"] = finding
-    out["yaw_z"] = yaw_z.tolist()
+    out["candidate"] = cand
+    out["ambiguous"] = ambiguous
     return out
 
 
@@ -439,7 +495,7 @@ def motors_section(fs: dict, vehicle: Vehicle, pool: Pool | None = None,
     if fs.get("share") is None:
         rows = [{"motor": i + 1, "share": None, "share_sd": None, "reference": None, "delta": None,
                  "delta_sd": None, "thrust_f": None, "thrust_f_sd": None, "finding": "unknown"} for i in range(n)]
-        return rows, {"reason": fs.get("reason"), "candidate": None}
+        return rows, {"reason": fs.get("reason"), "candidate": None, "ambiguous": []}
     sig = Signatures(vehicle)
     j = judge(np.array(fs["share"]), np.array(fs["share_se"]), pool, sig, cfg)
     rows = []
@@ -454,7 +510,8 @@ def motors_section(fs: dict, vehicle: Vehicle, pool: Pool | None = None,
             "thrust_f_sd": _r(j["thrust_f_sd"][i], 3) if have else None,
             "finding": j["finding"][i],
         })
-    extra = {"candidate": j["candidate"], "reason": j["reason"], "reference_flights": pool.k,
+    extra = {"candidate": j["candidate"], "ambiguous": j["ambiguous"], "reason": j["reason"],
+             "reference_flights": pool.k,
              "z": [_r(v, 2) for v in j["z"]] if j["z"] is not None else None,
              "signature": {k: _r(v) for k, v in j["signature"].items()} if j["signature"] else None}
     return rows, extra
@@ -531,10 +588,11 @@ def history(results: list[dict], vehicle: Vehicle, cfg: HealthConfig | None = No
             "source": r.get("source"), "path": r.get("path"), "log_start_unix": r.get("log_start_unix"),
             "reference_flights": pool.k, "flagged_motor": flagged,
             "finding": (None if flagged is None else j["finding"][flagged - 1]),
+            "ambiguous": j["ambiguous"],
             "reason": j["reason"],
             "signature": {k: _r(v) for k, v in j["signature"].items()} if j["signature"] else None,
             "motors": motors})
-        if flagged is None:      # a flagged flight stays out of the healthy pool
+        if flagged is None and not j["ambiguous"]:   # a flagged flight stays out of the healthy pool
             recent_s.append(share)
             recent_se.append(se)
             recent_names.append(r.get("source") or "")
@@ -546,8 +604,11 @@ def history(results: list[dict], vehicle: Vehicle, cfg: HealthConfig | None = No
         band = {"share": [_r(x) for x in allp.shares.mean(axis=0)],
                 "sd": [_r(math.sqrt(max(C[i, i], 0.0))) for i in range(n)], "flights": allp.k}
     return {"version": HISTORY_VERSION, "vehicle": vehicle.name, "frame": vehicle.frame, "motors": n,
-            "calibration_flights": cal.k, "config": {"z_weak": cfg.z_weak, "min_loss": cfg.min_loss,
-                                                     "min_yaw_z": cfg.min_yaw_z,
+            "calibration_flights": cal.k, "config": {"z_weak": cfg.z_weak, "z_strong": cfg.z_strong,
+                                                     "min_loss": cfg.min_loss, "min_yaw_z": cfg.min_yaw_z,
+                                                     "runner_up_chi2": cfg.runner_up_chi2,
+                                                     "runner_up_frac": cfg.runner_up_frac, "fit_p": cfg.fit_p,
+                                                     "fit_model_frac": cfg.fit_model_frac,
                                                      "min_reference_flights": cfg.min_reference_flights,
                                                      "recent_flights": cfg.recent_flights},
             "healthy_band": band, "flights": out_flights, "skipped": skipped}
@@ -610,9 +671,13 @@ def history_lines(hist: dict) -> list[str]:
             m = f["motors"][f["flagged_motor"] - 1]
             lines.append(f"  {f['source']}: motor {f['flagged_motor']} {f['finding']}: share {m['share']:.3f} "
                          f"against {m['reference']:.3f} (z {m['z']:.1f}, f {m['thrust_f']:.2f})")
+        elif f.get("ambiguous"):
+            lines.append(f"  {f['source']}: motor {' or '.join(map(str, f['ambiguous']))} weak: a step that "
+                         "either explains (inspect both)")
     few = [f for f in hist["flights"] if f["reason"]]
+    n_amb = sum(1 for f in hist["flights"] if f.get("ambiguous"))
     head = (f"history: {len(hist['flights'])} flights, {sum(1 for f in hist['flights'] if f['flagged_motor'])} "
-            f"flagged" + (f", {len(few)} without a finding (too few healthy flights before them)" if few else ""))
+            f"flagged" + (f", {n_amb} ambiguous between two motors" if n_amb else "") + (f", {len(few)} without a finding (too few healthy flights before them)" if few else ""))
     return [head] + lines
 
 
@@ -634,6 +699,6 @@ def table_values(res: dict) -> dict:
     return out
 
 
-__all__ = ["FINDINGS", "HealthConfig", "Pool", "Signatures", "calibration_pool", "flight_shares", "history",
+__all__ = ["FINDINGS", "HealthConfig", "Pool", "Signatures", "calibration_pool", "decide", "flight_shares", "history",
            "judge", "motor_commands", "motor_line", "motors_section", "order_flights", "plot_history",
            "spread_cov", "steady_mask", "table_columns", "table_values"]

@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from mavfdi.health import (HealthConfig, Pool, Signatures, calibration_pool, flight_shares, history, judge,
+from mavfdi.health import (HealthConfig, Pool, Signatures, calibration_pool, decide, flight_shares, history, judge,
                            motor_line, order_flights)
 from mavfdi.samples import ArmedSample, SampleArrays
 from mavfdi.sim.frames import frame_vehicle
@@ -83,6 +83,48 @@ def test_judge_names_the_weak_motor_and_not_a_cg_move():
     cg = np.ones(4) + 0.06 * sig.patterns[1]
     moved = judge(cg / cg.mean(), np.full(4, 0.003), pool, sig, cfg)
     assert moved["candidate"] is None and set(moved["finding"]) == {"ok"}
+
+
+def test_a_yaw_pair_step_names_neither_motor_of_the_pair():
+    """Motors 1 and 2 of a quad X spin the same way: both up together is the yaw pair's
+    wander.  Each of them alone would pass the z test, but neither explains the step (it
+    has no roll/pitch part): no motor is named.  Two motors that explain a step about as
+    well are both "unknown" and listed as ambiguous."""
+    v = load_vehicle("quad-x-450")
+    sig = Signatures(v)
+    pool = _pool(v, 10, 0.01, np.random.default_rng(2))
+    for size in (0.08, 0.12):
+        yaw = np.ones(4) + size * sig.patterns[2]      # motors 1 and 2 (ccw) up, 3 and 4 down
+        j = judge(yaw / yaw.mean(), np.full(4, 0.003), pool, sig, HealthConfig())
+        assert j["z"][0] > 4 and j["z"][1] > 4
+        assert j["candidate"] is None and j["ambiguous"] == [] and set(j["finding"]) == {"ok"}
+    # the same size of step on motor 1 alone is named
+    one = judge(sig.shares_at(0, 0.85), np.full(4, 0.003), pool, sig, HealthConfig())
+    assert one["candidate"] == 1 and one["ambiguous"] == []
+    # a near tie between two motors: neither is named
+    finding, cand, amb = decide(np.array([4.0, 3.8, -2.0, -2.2]), np.array([0.9, 0.9, 1.05, 1.05]),
+                                np.array([3.0, 3.0, -3.0, -3.0]), HealthConfig())
+    assert (cand, amb, finding) == (None, [1, 2], ["unknown", "unknown", "ok", "ok"])
+
+
+def test_weak_is_tried_before_strong():
+    """On a hexa X, motor 1 weak and motor 2 (opposite, other spin) strong move the shares
+    alike: damage makes rotors weak, so weak is the finding.  A strong motor needs z_strong."""
+    sig = Signatures(frame_vehicle("hexa-x"))
+    assert np.allclose(sig.g[:, 0], -sig.g[:, 1], atol=1e-6)
+    cfg = HealthConfig()
+    z = np.array([4.0, -4.0, 1.0, -1.0, 0.5, -0.5])
+    f = np.array([0.85, 1.15, 0.97, 1.03, 0.99, 1.01])
+    yz = np.array([2.0, -2.0, 0.5, -0.5, 0.2, -0.2])
+    finding, cand, amb = decide(z, f, yz, cfg)
+    assert (cand, finding[0], amb) == (1, "weak", [])
+    # no weak motor: a strong one at z_strong, not below
+    z2 = np.array([-0.5, -1.0, -3.2, 0.3, 0.2, 0.1])
+    f2 = np.array([1.01, 1.02, 1.08, 0.99, 0.99, 1.0])
+    y2 = np.array([-0.2, -0.5, -2.0, 0.1, 0.1, 0.0])
+    assert decide(z2, f2, y2, cfg)[1] is None
+    finding, cand, _ = decide(z2 * 1.2, f2, y2, cfg)
+    assert (cand, finding[2]) == (3, "strong")
 
 
 def test_one_flight_is_not_enough_for_a_finding():

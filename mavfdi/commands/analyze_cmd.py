@@ -118,6 +118,9 @@ def _print_motors(res: dict) -> None:
     typer.echo("  motors (share of the total command in steady flight):")
     for row in rows:
         typer.echo(motor_line(row))
+    if mh.get("ambiguous"):
+        pair = " or ".join(map(str, mh["ambiguous"]))
+        typer.echo(f"  motors: motor {pair} weak: a step that either explains; inspect both")
     if mh.get("reason"):
         _echo_fit(f"  motors: {mh['reason']}")
 
