@@ -6,6 +6,15 @@ import json
 from pathlib import Path
 
 
+def map_jobs(fn, jobs: list, processes: int) -> list:
+    """``[fn(j) for j in jobs]``, in ``processes`` spawned processes when more than one."""
+    if processes <= 1:
+        return [fn(j) for j in jobs]
+    import multiprocessing as mp
+    with mp.get_context("spawn").Pool(processes) as pool:
+        return pool.map(fn, jobs, chunksize=4)
+
+
 def emit(rep: dict, md: str, json_path: Path | None, md_path: Path | None) -> None:
     print(md)
     if json_path:

@@ -36,6 +36,8 @@ from dataclasses import replace
 
 import numpy as np
 
+from _report import map_jobs  # noqa: E402  (benchmarks/, the script's own folder)
+
 from mavfdi.health import HealthConfig, Pool, Signatures, flight_shares, history, judge
 from mavfdi.samples import SampleArrays
 from mavfdi.sim.frames import frame_vehicle
@@ -61,7 +63,8 @@ def _fly(args) -> dict:
     thr = (r.servo[:, v.servo_channels] - e.pwm_min) / (e.pwm_max - e.pwm_min)
     thr_share = (thr / thr.mean(axis=1, keepdims=True))[int(3 * servo_hz):].mean(axis=0)
     return {"frame": frame, "vseed": vseed, "k": k, "rotor": rotor, "f": f, "shares": fs,
-            "throttle_share": thr_share.tolist()}
+            "throttle_share": thr_share.tolist(), "duration": duration, "cg_sd": cg_sd,
+            "rates": f"{gyro_hz:g}/{servo_hz:g}"}
 
 
 def _result(fl: dict) -> dict:
@@ -97,7 +100,8 @@ def evaluate(flights: list[dict], n_cal: int, cfg: HealthConfig) -> dict:
     (as ``mavfdi analyze --vehicle CAL.toml`` judges one flight), and the ceiling (the
     vehicle's mean over all its healthy flights and the frame's true spread: what a flight's
     shares can tell at best, with these thresholds)."""
-    out = {"healthy": 0, "healthy_flagged": 0, "cal_healthy": 0, "cal_healthy_flagged": 0,
+    out = {"healthy": 0, "healthy_flagged": 0, "cal_healthy": 0, "cal_healthy_flagged": 0, "cal_self": 0,
+           "cal_self_flagged": 0,
            "spread_sd": [], "range8": [], "thr_sd": [], "thr_range8": [], "det": {}, "det_cal": {},
            "det_ceiling": {}, "ceiling_healthy_flagged": 0}
     by_v: dict = {}
@@ -125,6 +129,10 @@ def evaluate(flights: list[dict], n_cal: int, cfg: HealthConfig) -> dict:
         h = history(base, veh, cfg)
         out["healthy"] += len(h["flights"])
         out["healthy_flagged"] += sum(1 for f in h["flights"] if f["flagged_motor"] is not None)
+        for x in cal:        # the calibration's own flights, judged against it (as a user re-checks them)
+            j = judge(np.array(x["shares"]["share"]), np.array(x["shares"]["share_se"]), cal_pool, sig, cfg)
+            out["cal_self"] += 1
+            out["cal_self_flagged"] += j["candidate"] is not None
         for x in healthy[n_cal:]:
             j = judge(np.array(x["shares"]["share"]), np.array(x["shares"]["share_se"]), cal_pool, sig, cfg)
             out["cal_healthy"] += 1
@@ -188,16 +196,17 @@ def main() -> None:
                     jobs.append((frame, vs, k, rotor, f, a.duration, a.cg_sd, g_hz, s_hz))
                     k += 1
     t0 = time.perf_counter()
-    if a.cache and os.path.exists(a.cache):
+    loaded = bool(a.cache and os.path.exists(a.cache))
+    if loaded:
         import pickle
         with open(a.cache, "rb") as fh:
             flights = pickle.load(fh)
-    elif a.jobs > 1:
-        import multiprocessing as mp
-        with mp.get_context("spawn").Pool(a.jobs) as pool:
-            flights = pool.map(_fly, jobs, chunksize=4)
+        a.seeds = sorted({f["vseed"] for f in flights})      # what the cache holds, not the flags
+        if "duration" in flights[0]:
+            a.duration, a.cg_sd, a.rates = flights[0]["duration"], flights[0]["cg_sd"], flights[0]["rates"]
+        a.frames = [fr for fr in a.frames if any(f["frame"] == fr for f in flights)]
     else:
-        flights = [_fly(j) for j in jobs]
+        flights = map_jobs(_fly, jobs, a.jobs)
     sim_s = time.perf_counter() - t0
     if a.cache and not os.path.exists(a.cache):
         import pickle
@@ -212,7 +221,8 @@ def main() -> None:
           f"{N_HEALTHY} healthy flights each ({a.cal} as calibration), {a.duration:g} s flights, "
           f"{a.rates} Hz, real-like variability, CG sd {1000 * a.cg_sd:g} mm per flight")
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {sys.version.split()[0]}; "
-          f"{len(jobs)} flights simulated and measured in {sim_s:.0f} s ({a.jobs} processes)")
+          + (f"{len(flights)} flights from the cache {a.cache}" if loaded else
+             f"{len(jobs)} flights simulated and measured in {sim_s:.0f} s ({a.jobs} processes)"))
     allres = {}
     for frame in a.frames:
         res = evaluate([f for f in flights if f["frame"] == frame], a.cal, cfg)
@@ -231,7 +241,9 @@ def main() -> None:
                  res["cal_healthy_flagged"], res["cal_healthy"]),
                 ("ceiling (true spread, known mean)", res["det_ceiling"], res["ceiling_healthy_flagged"],
                  res["ceiling_healthy"])):
-            print(f"  {title}: healthy flights flagged {nfa} of {nh} ({100 * nfa / max(nh, 1):.1f} %)")
+            print(f"  {title}: healthy flights flagged {nfa} of {nh} ({100 * nfa / max(nh, 1):.1f} %)"
+                  + (f"; the calibration's own flights flagged {res['cal_self_flagged']} of {res['cal_self']}"
+                     if det is res["det_cal"] else ""))
             for f, d in sorted(det.items()):
                 med = f"{np.median(d['f']):.2f}" if d["f"] else "-"
                 print(f"    f = {f}: damaged motor flagged weak {d['hit']} of {d['n']} ({100 * d['hit'] / d['n']:.0f} %), "

@@ -113,3 +113,21 @@ def test_compile_time(tmp_path):
     run("benchmarks/compile_time.py", "--repeats", "1", "--json", str(js), timeout_s=1800)
     res = json.loads(js.read_text())
     assert res["cold_compile_s"] > 0 and res["steps"]["batch_steps_per_s"] > 0
+
+
+def test_motor_history_quick(tmp_path):
+    js = tmp_path / "h.json"
+    run("benchmarks/motor_history.py", "--quick", "--json", str(js), timeout_s=900)
+    res = json.loads(js.read_text())["results"]
+    for frame, n in (("quad-x-450", 4), ("hexa-x", 6)):
+        r = res[frame]
+        assert r["det"]["0.75"]["n"] == n and r["det_cal"]["0.75"]["n"] == n
+        assert r["cal_self_flagged"] == 0          # the calibration's own flights, against it
+
+
+def test_start_trim(tmp_path):
+    js = tmp_path / "s.json"
+    run("benchmarks/start_trim.py", "--seeds", "300", "--healthy", "4", "--json", str(js), timeout_s=900)
+    rows = json.loads(js.read_text())["table"]
+    assert len(rows) == 4 and all(r["healthy"]["n"] == 4 for r in rows)
+    assert all(r["0.5"]["wrong"] == 0 for r in rows)

@@ -107,7 +107,7 @@ class HealthConfig:
     #: what the candidate's step leaves unexplained may be a healthy flight's scatter (chi^2
     #: at this probability) plus this fraction of its own z^2 (the signature's model error)
     fit_p: float = 0.999
-    fit_model_frac: float = 0.1
+    fit_model_frac: float = 0.2
     #: smallest loss (1 - f) named weak, and gain (f - 1) named strong
     min_loss: float = 0.03
     #: the yaw combination must carry the candidate's step, in its own sigmas (a CG move has none)
@@ -609,6 +609,7 @@ def history(results: list[dict], vehicle: Vehicle, cfg: HealthConfig | None = No
                                                      "runner_up_chi2": cfg.runner_up_chi2,
                                                      "runner_up_frac": cfg.runner_up_frac, "fit_p": cfg.fit_p,
                                                      "fit_model_frac": cfg.fit_model_frac,
+                                                     "prior_flights": cfg.prior_flights,
                                                      "min_reference_flights": cfg.min_reference_flights,
                                                      "recent_flights": cfg.recent_flights},
             "healthy_band": band, "flights": out_flights, "skipped": skipped}

@@ -3,7 +3,7 @@
 
 One simulated quad (real-like variability, its own rotors: ``--vehicle-seed 11``), dataflash
 rates (IMU 25 Hz, RCOU 10 Hz), 240 s flights, the battery placed anew each flight (a CG
-offset drawn per flight, 2 mm sd): four healthy flights calibrate it, then the history is
+offset drawn per flight, 4 mm sd): six healthy flights calibrate it, then the history is
 ten healthy flights, three with motor 1 at f = 0.9 from take-off and three at f = 0.85.
 
     mavfdi simulate --out DIR/flightNN.bin ...       (x 20)
@@ -40,13 +40,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--force", action="store_true", help="overwrite the existing figure")
     a = ap.parse_args(argv)
     rng = np.random.default_rng(2024)
-    plan = [("cal", None)] * 4 + [("history", None)] * 10 + [("history", 0.9)] * 3 + [("history", 0.85)] * 3
+    plan = [("cal", None)] * 6 + [("history", None)] * 10 + [("history", 0.9)] * 3 + [("history", 0.85)] * 3
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         (d / "cal").mkdir()
         (d / "history").mkdir()
         for k, (where, f) in enumerate(plan, start=1):
-            cg = rng.normal(0.0, 0.002, 2)
+            cg = rng.normal(0.0, 0.004, 2)
             fault = ["--fault", f"1:{f}@0"] if f is not None else []
             mavfdi("simulate", "--out", str(d / where / f"flight{k:02d}.bin"), "--vehicle", "quad-x-450",
                    "--variability", "real-like", "--vehicle-seed", "11", "--seed", str(300 + k),

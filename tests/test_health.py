@@ -107,6 +107,30 @@ def test_a_yaw_pair_step_names_neither_motor_of_the_pair():
     assert (cand, amb, finding) == (None, [1, 2], ["unknown", "unknown", "ok", "ok"])
 
 
+def _shares_thrust_drag(sig, i, f_thrust, f_drag):
+    """A symmetric hover's shares with rotor i at f_thrust of its thrust and f_drag of its
+    drag torque (the Signatures model has both at f)."""
+    eff_t, eff_d = np.ones(sig.n), np.ones(sig.n)
+    eff_t[i], eff_d[i] = f_thrust, f_drag
+    A = np.vstack([sig.B4[:3] * eff_t, sig.B4[3] * eff_d]) @ sig.M
+    u = sig.M @ np.linalg.solve(A, sig.B4 @ np.ones(sig.n))
+    return u / u.mean()
+
+
+@pytest.mark.parametrize("f_thrust,f_drag", [(0.8, 0.8 ** 1.25), (0.8, 0.9), (0.75, 0.6), (0.7, 0.8)])
+def test_a_cut_propeller_is_named_when_its_drag_falls_otherwise_than_its_thrust(f_thrust, f_drag):
+    """A propeller cut at the tips loses more drag torque than thrust (thrust ~ D^4, torque
+    ~ D^5); a chipped one may lose less.  The signature (thrust and drag both at f) is then
+    off in yaw; a large step is still named, on its own motor, sized near its thrust."""
+    v = load_vehicle("quad-x-450")
+    sig = Signatures(v)
+    pool = _pool(v, 40, 0.004, np.random.default_rng(5))     # a long, tight history: large z
+    for i in range(4):
+        j = judge(_shares_thrust_drag(sig, i, f_thrust, f_drag), np.full(4, 0.004), pool, sig, HealthConfig())
+        assert (j["candidate"], j["finding"][i]) == (i + 1, "weak"), (i, j["z"], j["ambiguous"])
+        assert abs(j["thrust_f"][i] - f_thrust) < 0.08
+
+
 def test_weak_is_tried_before_strong():
     """On a hexa X, motor 1 weak and motor 2 (opposite, other spin) strong move the shares
     alike: damage makes rotors weak, so weak is the finding.  A strong motor needs z_strong."""

@@ -139,9 +139,12 @@ def _print_table(results: list[dict]) -> None:
     from rich.table import Table
 
     t = Table(title=f"{len(results)} logs", show_lines=False)
+    # the log's name whole on one line where it fits (up to 28 characters); the verdict folds
+    name_w = min(28, max([len(r.get("source") or "") for r in results] + [3]))
     for col in ("log", "verdict", "rotor", "f", "onset s", "gyro Hz", "servo Hz", "alerts", "skipped", "motors"):
         t.add_column(col, justify="left" if col in ("log", "verdict") else "right",
-                     overflow="fold" if col in ("log", "verdict") else "ellipsis")
+                     overflow="fold" if col in ("log", "verdict") else "ellipsis",
+                     min_width=name_w if col == "log" else None)
     for r in results:
         v = r.get("verdict") or {}
         rates = r.get("rates_hz") or {}
