@@ -131,3 +131,10 @@ def test_start_trim(tmp_path):
     rows = json.loads(js.read_text())["table"]
     assert len(rows) == 4 and all(r["healthy"]["n"] == 4 for r in rows)
     assert all(r["0.5"]["wrong"] == 0 for r in rows)
+
+
+def test_cut_props_cli(tmp_path):
+    js = tmp_path / "c.json"
+    run("benchmarks/cut_props_cli.py", "--vehicles", "240", "--json", str(js), timeout_s=1200)
+    (v,) = json.loads(js.read_text())["vehicles"]
+    assert v["good_flagged"] == 0 and v["25 mm"]["motor1_weak"] >= 5
