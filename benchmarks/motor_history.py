@@ -1,26 +1,34 @@
 """Motor health across flights: a rotor damaged before take-off, found against the vehicle's
 own history of healthy flights.
 
-    python benchmarks/motor_history.py                      # held-out vehicles 200-207
+    python benchmarks/motor_history.py                      # held-out vehicles 216-231
     python benchmarks/motor_history.py --seeds 0 1 2 3      # the design vehicles
     python benchmarks/motor_history.py --quick              # one vehicle per frame, a smoke run
+    python benchmarks/motor_history.py --cache c.pkl        # keep the flights; judge again later
 
 Each seed is one simulated vehicle (its own rotors: ``SimConfig.vehicle_seed``) with the
 real-like variability (``simulate --variability real-like``), flown at dataflash rates
 (gyro 25 Hz, servo 10 Hz) in the moderate manoeuvre: 20 healthy flights, each with its
 battery placed anew (a CG offset drawn per flight, ``--cg-sd`` m in x and y), then one
-flight per rotor and f (0.85, 0.9) with that rotor at f from take-off.  The first
-``--cal`` healthy flights are the calibration; the others are the history (each judged
-against the calibration and its own earlier unflagged flights: a healthy flight flagged
-is a false alarm); each damaged flight is judged after all 20.  Quad X and hexa X.
+flight per rotor and f (0.75, 0.85, 0.9, 0.95) with that rotor at f from take-off.  The
+first ``--cal`` healthy flights are the calibration.  Every flight is judged three ways:
 
-Prints: the healthy flight-to-flight spread (per-motor sd of the flight share, and the
-largest range over a block of 8 flights; in Omega^2 share, and in throttle share, (PWM -
-min) / range over the motors' mean, the unit of the real figures: real quads show up to
-~0.08 there; on the 450 quad an Omega^2 share moves about 2.1 times a throttle share), the false-alarm
-rate, and per frame and f how often the damaged motor is flagged weak, another motor
-flagged, and the median f the flagged motor is sized at.  The measurement is the one
-``mavfdi analyze`` makes (:func:`mavfdi.health.flight_shares` on the flight's samples,
+* history: against the calibration and the vehicle's own earlier unflagged flights (a
+  healthy flight flagged is a false alarm; each damaged flight after all 20);
+* calibration alone, as ``mavfdi analyze --vehicle CAL.toml`` judges one flight (and the
+  calibration's own flights against it);
+* ceiling: against the vehicle's mean over its 20 healthy flights and the frame's true
+  flight-to-flight spread (over all its vehicles), with the same thresholds: what a
+  flight's shares can tell at best.
+
+Quad X and hexa X.  Prints: the healthy flight-to-flight spread (per-motor sd of the
+flight share, and the largest range over a block of 8 flights; in Omega^2 share, and in
+throttle share, (PWM - min) / range over the motors' mean, the unit of the real figures:
+real quads show up to ~0.08 there; on the 450 quad an Omega^2 share moves about 2.1 times a
+throttle share), and per mode the false-alarm rate and per frame and f how often the
+damaged motor is flagged weak, another motor flagged, and the median f the flagged motor
+is sized at.  The measurement is the one ``mavfdi analyze`` makes
+(:func:`mavfdi.health.flight_shares` on the flight's samples, :func:`mavfdi.health.judge`,
 :func:`mavfdi.health.history`).
 """
 
@@ -169,9 +177,9 @@ def _ceiling_judge(x: dict, S: np.ndarray, C_true: np.ndarray, sig: Signatures, 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, nargs="+", default=list(range(200, 208)),
-                    help="vehicles (default 200-207: held out, never used for a choice; 0-7 are the design "
-                         "seeds; 100-107 were held out for an earlier version of the test)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(range(216, 232)),
+                    help="vehicles (default 216-231: held out, never used for a choice; 0-7 are the design "
+                         "seeds; 100-107 and 200-215 were held out for earlier versions of the test)")
     ap.add_argument("--frames", nargs="+", default=list(FRAMES))
     ap.add_argument("--duration", type=float, default=240.0, help="flight length, s")
     ap.add_argument("--cg-sd", type=float, default=0.004, help="per-flight CG offset, 1 sigma in x and y, m")

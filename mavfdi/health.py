@@ -366,9 +366,9 @@ def decide(z: np.ndarray, fs: np.ndarray, yaw_z: np.ndarray, cfg: HealthConfig,
     error) and it explains the delta better than the runner-up weak motor:
     z^2 - z_2^2 >= ``runner_up_chi2`` + ``runner_up_frac`` z^2 (the spread is estimated
     from a few flights, so a large step's tie is broken only by a clear margin).  Only when
-    no motor passes as weak is the mirror test ("strong", at ``z_strong``) tried.  A step
-    that passes but that two motors explain about as well names neither: both are
-    "unknown" and listed in ``ambiguous``.  A step that no single motor explains (a yaw
+    no motor passes as weak is the mirror test ("strong", at ``z_strong``) tried.  A loss
+    that two motors explain about as well names neither: both are "unknown" and listed in
+    ``ambiguous`` (a near tie of two strong motors names none).  A step that no single motor explains (a yaw
     pair's wander, a moved battery) names none.  Returns ``(finding per motor, candidate
     (1-based) or None, ambiguous)``."""
     from scipy.stats import chi2
@@ -387,6 +387,8 @@ def decide(z: np.ndarray, fs: np.ndarray, yaw_z: np.ndarray, cfg: HealthConfig,
             continue
         second = int(order[1]) if n > 1 else i
         if zz[i] ** 2 - max(zz[second], 0.0) ** 2 < cfg.runner_up_chi2 + cfg.runner_up_frac * zz[i] ** 2:
+            if name == "strong":          # a near tie of two strong motors says nothing to inspect
+                return finding, None, []
             finding[i] = finding[second] = "unknown"
             return finding, None, sorted([i + 1, second + 1])
         finding[i] = name
