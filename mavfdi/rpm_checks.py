@@ -105,7 +105,6 @@ def rpm_init(st):
         st.rp_uin[i] = 0.0
         st.rp_pwm[i] = 0.0
         st.rp_act[i] = -1.0
-        st.rp_warned[i] = 0
     st.rp_n = 0.0
     st.rp_any = False
     rpm_reset(st)
